@@ -21,6 +21,7 @@ class MotionFileError(BayesGPDMError, ValueError):
         message: what was wrong and what was expected.
         line: 1-based line number in the file, if known.
         frame: 0-based frame index, if the problem is tied to a frame.
+
     """
 
     def __init__(

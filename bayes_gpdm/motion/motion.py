@@ -32,6 +32,7 @@ class ContactLabels:
         in_contact: ``(num_frames, num_effectors)`` booleans.
         states: ``(num_frames,)`` integer state per frame, an index into ``alphabet``.
         alphabet: state names, e.g. ``("left", "right", "both", "none")``.
+
     """
 
     end_effectors: tuple[str, ...]
@@ -79,6 +80,7 @@ class Motion:
         contacts: optional per-frame contact labels.
         name: a label (clip name or file stem).
         loop: whether the clip is cyclic (DeepMimic ``"wrap"``).
+
     """
 
     skeleton: Skeleton
@@ -111,9 +113,7 @@ class Motion:
         bad = np.argwhere(norms < 1e-8)
         if bad.size:
             t, j = bad[0]
-            raise BayesGPDMError(
-                f"{self.name}: frame {t}, joint {sk.names[j]!r}: zero quaternion"
-            )
+            raise BayesGPDMError(f"{self.name}: frame {t}, joint {sk.names[j]!r}: zero quaternion")
         object.__setattr__(self, "rotations", rq / norms[..., None])
         if self.joint_translations is not None:
             jt = np.asarray(self.joint_translations, dtype=np.float64)
@@ -151,10 +151,12 @@ class Motion:
         """``(num_frames, num_joints, 3)`` offsets, animated ones where present."""
         if self.joint_translations is not None:
             return self.joint_translations
-        return np.broadcast_to(self.skeleton.offsets, (self.num_frames, *self.skeleton.offsets.shape))
+        return np.broadcast_to(
+            self.skeleton.offsets, (self.num_frames, *self.skeleton.offsets.shape)
+        )
 
     def animated_translation_joints(self, atol: float = 1e-9) -> list[int]:
-        """Non-root joints whose local offset changes over the clip or differs from the rest offset."""
+        """Non-root joints whose local offset moves in the clip or differs from the rest offset."""
         if self.joint_translations is None:
             return []
         dev = np.abs(self.joint_translations - self.skeleton.offsets[None]).max(axis=(0, 2))
@@ -172,7 +174,9 @@ class Motion:
             self,
             root_translation=self.root_translation[s],
             rotations=self.rotations[s],
-            joint_translations=None if self.joint_translations is None else self.joint_translations[s],
+            joint_translations=None
+            if self.joint_translations is None
+            else self.joint_translations[s],
             contacts=None if self.contacts is None else self.contacts.take(s),
         )
 

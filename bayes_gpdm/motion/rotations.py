@@ -76,14 +76,14 @@ def from_matrix(m: np.ndarray) -> np.ndarray:
 
 
 def from_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Quaternions of rotations by ``angle`` (radians, ``(...)``) about unit ``axis`` (``(..., 3)``)."""
+    """Quaternions of rotations by ``angle`` (radians, ``(...)``) about unit ``axis`` (..., 3)."""
     axis = np.asarray(axis, dtype=np.float64)
     angle = np.asarray(angle, dtype=np.float64)[..., None]
     return np.concatenate([np.cos(angle / 2), np.sin(angle / 2) * axis], axis=-1)
 
 
 def exp_map(r: np.ndarray) -> np.ndarray:
-    """Quaternion ``(..., 4)`` of rotation vectors ``r`` (``(..., 3)``): ``(cos(|r|/2), sinc * r)``."""
+    """Quaternions ``(..., 4)`` of rotation vectors ``r`` (..., 3): ``(cos(|r|/2), sinc * r)``."""
     r = np.asarray(r, dtype=np.float64)
     theta = np.linalg.norm(r, axis=-1, keepdims=True)
     half = 0.5 * theta
@@ -108,7 +108,7 @@ def log_map(q: np.ndarray) -> np.ndarray:
 
 
 def continuous_log_map(q: np.ndarray) -> np.ndarray:
-    """Rotation vectors of a time series of quaternions ``(num_frames, ..., 4)``, continuous in time.
+    """Rotation vectors of quaternions ``(num_frames, ..., 4)``, continuous in time.
 
     The first frame takes the principal branch (norm <= pi). Every later frame takes, among the
     equivalent vectors ``r + 2*pi*k*r/|r|`` (k = -1, 0, 1, one full turn either way), the one

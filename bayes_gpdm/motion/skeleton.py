@@ -60,6 +60,7 @@ class Skeleton:
         axes: unit rotation axis of each revolute joint in its parent frame (zeros otherwise).
         end_effectors: named points attached to joints.
         name: a label for the skeleton (e.g. ``"deepmimic_humanoid"``).
+
     """
 
     names: tuple[str, ...]
@@ -145,7 +146,12 @@ class Skeleton:
     def with_end_effectors(self, end_effectors) -> Skeleton:
         """The same skeleton with another set of end effectors."""
         return Skeleton(
-            self.names, self.parents, self.offsets, self.kinds, self.axes, tuple(end_effectors),
+            self.names,
+            self.parents,
+            self.offsets,
+            self.kinds,
+            self.axes,
+            tuple(end_effectors),
             self.name,
         )
 
@@ -180,20 +186,22 @@ def _side_swapped_forms(name: str) -> list[str]:
 
 
 def find_joint(skeleton: Skeleton, side: str, part: str) -> int | None:
-    """Index of the joint that is the ``side`` (left/right) ``part`` (foot/toe/hand), or ``None``."""
+    """Index of the ``side`` (left/right) ``part`` (foot/toe/hand) joint, or ``None``.
+
+    Patterns are tried in order of preference (``LeftHand`` before ``LeftWrist``, exact names
+    before loose ones); among several joints matching the same pattern the one closest to the
+    root wins (``LeftFoot`` over ``LeftFoot_End``).
+    """
     exact, loose = _PART_PATTERNS[part]
     forms = [(j, _side_swapped_forms(n)) for j, n in enumerate(skeleton.names)]
-    for patterns in (exact, loose):
-        hits = []
-        for j, fs in forms:
-            for pat in patterns:
-                if any(
-                    fnmatch.fnmatchcase(f, pat.format(s=s)) for s in _SIDE[side] for f in fs
-                ):
-                    hits.append(j)
-                    break
-        # prefer the joint closest to the root among several hits (LeftFoot over LeftFoot_End)
-        hits = [h for h in hits if not skeleton.names[h].lower().endswith(("_end", "end", "site"))] or hits
+    for pat in (*exact, *loose):
+        hits = [
+            j
+            for j, fs in forms
+            if any(fnmatch.fnmatchcase(f, pat.format(s=s)) for s in _SIDE[side] for f in fs)
+        ]
+        ends = ("_end", "end", "site")
+        hits = [h for h in hits if not skeleton.names[h].lower().endswith(ends)] or hits
         if hits:
             return min(hits, key=lambda h: _depth(skeleton, h))
     return None

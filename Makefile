@@ -1,0 +1,37 @@
+# bayes_gpdm: two commands set everything up on a fresh machine.
+#   make report   creates the environment and runs the main job on the bundled walk clip
+#   make test     creates the environment and runs the whole test suite
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+OUT    ?= reports/walk
+
+.PHONY: env test report lint bench-fk stance clean
+
+env: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(BIN)/ruff check bayes_gpdm tests scripts
+	$(BIN)/python -m pytest
+
+report: $(STAMP)
+	$(BIN)/python scripts/walk_job.py --out $(OUT)
+
+lint: $(STAMP)
+	$(BIN)/ruff check bayes_gpdm tests scripts
+
+bench-fk: $(STAMP)
+	$(BIN)/python scripts/bench_fk.py
+
+stance: $(STAMP)
+	$(BIN)/python scripts/stance_table.py
+
+clean:
+	rm -rf $(VENV) .pytest_cache .hypothesis .ruff_cache

@@ -1,0 +1,7 @@
+"""``python -m bayes_gpdm`` runs the command line."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())

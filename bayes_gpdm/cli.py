@@ -1,0 +1,159 @@
+"""The ``bayes-gpdm`` command line.
+
+Subcommands: ``inspect`` (a motion's frames, skeleton, contacts and foot heights). Bad input ends
+with a one-line ``error: ...`` on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .errors import BayesGPDMError
+
+
+def _end_effector_map(pairs):
+    out = {}
+    for p in pairs or []:
+        if "=" not in p:
+            raise BayesGPDMError(f"--end-effector expects NAME=JOINT, got {p!r}")
+        k, v = p.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out
+
+
+def _add_source_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "source", help="bundled clip name (e.g. walk), a .bvh file, or an .amc with --asf"
+    )
+    p.add_argument("--asf", help="ASF skeleton for an AMC motion")
+    p.add_argument("--units", choices=["m", "cm", "mm", "inch", "cmu"], help="BVH length unit")
+    p.add_argument("--scale", type=float, help="BVH length factor to metres (overrides --units)")
+    p.add_argument("--drop-first-frame", action="store_true", help="drop a T-pose first frame")
+    p.add_argument("--amc-rate", type=float, default=120.0, help="AMC frame rate (default 120)")
+    p.add_argument("--fps", type=float, help="resample to this frame rate")
+    p.add_argument(
+        "--end-effector",
+        action="append",
+        metavar="NAME=JOINT",
+        help="name an end effector's joint, e.g. left_foot=LeftAnkle (repeatable)",
+    )
+    p.add_argument("--labels", help="state labels from a frame,state CSV instead of contacts")
+
+
+def load_source(args):
+    """The motion and its labels named by the common source arguments."""
+    from .contacts import label_contacts, read_labels_csv
+    from .motion.io import load_motion
+    from .motion.resample import resample
+
+    m = load_motion(
+        args.source,
+        asf=args.asf,
+        end_effectors=_end_effector_map(args.end_effector),
+        bvh_units=args.units,
+        bvh_scale=args.scale,
+        drop_first_frame=args.drop_first_frame,
+        amc_frame_rate=args.amc_rate,
+    )
+    if args.fps:
+        m = resample(m, args.fps)
+    auto = label_contacts(m)
+    labels = read_labels_csv(args.labels, m.num_frames) if args.labels else auto
+    return m.with_contacts(labels), auto
+
+
+def inspect_summary(motion, contacts) -> dict:
+    """The facts ``inspect`` prints, as a JSON-ready dict."""
+    from .contacts import contact_signals, stance_fraction, state_summary
+
+    sk = motion.skeleton
+    labels = motion.contacts
+    y, _ = contact_signals(motion, contacts.end_effectors)
+    sf = stance_fraction(contacts)
+    return {
+        "name": motion.name,
+        "frames": motion.num_frames,
+        "frame_rate": motion.frame_rate,
+        "duration_s": motion.duration,
+        "skeleton": sk.name,
+        "joints": [
+            {"name": n, "parent": (sk.names[p] if p >= 0 else None), "kind": k}
+            for n, p, k in zip(sk.names, sk.parents, sk.kinds, strict=True)
+        ],
+        "end_effectors": {e.name: sk.names[e.joint] for e in sk.end_effectors},
+        "stance_fraction": {n: sf[n] for n in contacts.end_effectors},
+        "side_stance_fraction": {s: sf[s] for s in ("left", "right") if s in sf},
+        "states": state_summary(labels, motion.frame_time, cyclic=motion.loop),
+        "state_sequence": "".join(
+            labels.alphabet[s][0].upper()
+            if len(set(a[0] for a in labels.alphabet)) == len(labels.alphabet)
+            else str(s)
+            for s in labels.states
+        ),
+        "foot_height_m": {
+            n: {"min": float(y[:, k].min()), "max": float(y[:, k].max())}
+            for k, n in enumerate(contacts.end_effectors)
+        },
+    }
+
+
+def _print_inspect(s: dict) -> None:
+    print(
+        f"{s['name']}: {s['frames']} frames at {s['frame_rate']:.2f} Hz "
+        f"({s['duration_s']:.3f} s), skeleton {s['skeleton']}"
+    )
+    print(f"joints ({len(s['joints'])}):")
+    for j in s["joints"]:
+        print(f"  {j['name']:<24} {j['kind']:<10} parent {j['parent']}")
+    print("end effectors: " + ", ".join(f"{k} ({v})" for k, v in s["end_effectors"].items()))
+    print("stance fraction:")
+    for k, v in {**s["stance_fraction"], **s["side_stance_fraction"]}.items():
+        print(f"  {k:<12} {v:6.1%}")
+    print("states:")
+    for k, v in s["states"].items():
+        print(
+            f"  {k:<10} {v['frames']:5d} frames {v['fraction']:6.1%}  {v['runs']:3d} runs, "
+            f"mean {v['mean_duration_s']:.3f} s"
+        )
+    print(f"  sequence: {s['state_sequence']}")
+    print("foot height (world y, m):")
+    for k, v in s["foot_height_m"].items():
+        print(f"  {k:<12} {v['min']:+.3f} .. {v['max']:+.3f}")
+
+
+def cmd_inspect(args) -> int:
+    motion, auto = load_source(args)
+    s = inspect_summary(motion, auto)
+    if args.json:
+        print(json.dumps(s, indent=2))
+    else:
+        _print_inspect(s)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="bayes-gpdm", description="Bayesian GP dynamical models of human motion with contact"
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("inspect", help="frames, skeleton, contacts and foot heights of a motion")
+    _add_source_args(p)
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_inspect)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except BayesGPDMError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,181 @@
+"""The bundled real mocap: DeepMimic humanoid clips shipped in the ``pybullet_data`` package.
+
+The clips (``data/motions/humanoid3d_<name>.txt`` and ``data/motions/walker/<name>.txt``) are read
+from the installed package, never copied. Each frame holds: frame duration (s), root position
+(x, y, z; y up; metres), root rotation (w, x, y, z), then per joint the local rotation in this
+order: chest, neck, right_hip, right_knee, right_ankle, right_shoulder, right_elbow, left_hip,
+left_knee, left_ankle, left_shoulder, left_elbow; spherical joints as quaternions (w, x, y, z),
+knees and elbows as one angle (radians) about their z axis.
+
+The skeleton is parsed from ``humanoid/humanoid.urdf`` at the DeepMimic scale of 0.25. End
+effectors: the centre of each foot box's sole (``left_foot``/``right_foot``), the middle of its
+front and back bottom edges (``left_toe``/``left_heel``...), and the wrists (``left_hand``...).
+"""
+
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import MotionFileError, UnknownClipError
+from .motion import Motion
+from .rotations import from_axis_angle
+from .skeleton import EndEffector, Skeleton
+from .urdf import read_urdf
+
+#: DeepMimic humanoid global scale (URDF units to metres).
+HUMANOID_SCALE = 0.25
+
+#: Joints in the order their values appear in a frame, with the number of values of each.
+FRAME_JOINTS = (
+    ("chest", 4),
+    ("neck", 4),
+    ("right_hip", 4),
+    ("right_knee", 1),
+    ("right_ankle", 4),
+    ("right_shoulder", 4),
+    ("right_elbow", 1),
+    ("left_hip", 4),
+    ("left_knee", 1),
+    ("left_ankle", 4),
+    ("left_shoulder", 4),
+    ("left_elbow", 1),
+)
+FRAME_SIZE = 1 + 3 + 4 + sum(n for _, n in FRAME_JOINTS)  # 44
+
+
+def data_path() -> Path:
+    """The installed ``pybullet_data`` folder."""
+    try:
+        import pybullet_data
+    except ImportError as e:  # pragma: no cover - pybullet is a hard dependency
+        raise UnknownClipError(
+            "the bundled clips come from the 'pybullet' package, which is not installed"
+        ) from e
+    return Path(pybullet_data.getDataPath())
+
+
+def _clip_files() -> dict[str, Path]:
+    mdir = data_path() / "data" / "motions"
+    files = {p.stem[len("humanoid3d_") :]: p for p in sorted(mdir.glob("humanoid3d_*.txt"))}
+    for p in sorted((mdir / "walker").glob("*.txt")):
+        files[f"walker/{p.stem}"] = p
+    return files
+
+
+def list_clips() -> list[str]:
+    """Names of the bundled clips: humanoid clips (``walk``, ``run``...) and ``walker/<name>``."""
+    return list(_clip_files())
+
+
+def clip_path(name: str) -> Path:
+    """File of a bundled clip."""
+    files = _clip_files()
+    if name not in files:
+        raise UnknownClipError(
+            f"unknown bundled clip {name!r}; bundled clips are: {', '.join(files)}"
+        )
+    return files[name]
+
+
+@lru_cache(maxsize=1)
+def humanoid_skeleton() -> Skeleton:
+    """The DeepMimic humanoid from ``humanoid/humanoid.urdf`` (scale 0.25) with end effectors."""
+    sk, geom = read_urdf(
+        data_path() / "humanoid" / "humanoid.urdf", scale=HUMANOID_SCALE, name="deepmimic_humanoid"
+    )
+    effs = []
+    for side in ("left", "right"):
+        ankle = f"{side}_ankle"
+        box = geom[ankle]
+        centre, (sx, sy, _) = box.origin, box.size
+        sole = centre - np.array([0.0, sy / 2, 0.0])
+        effs.append(EndEffector(f"{side}_foot", sk.index(ankle), sole))
+        effs.append(EndEffector(f"{side}_toe", sk.index(ankle), sole + [sx / 2, 0.0, 0.0]))
+        effs.append(EndEffector(f"{side}_heel", sk.index(ankle), sole - [sx / 2, 0.0, 0.0]))
+    for side in ("left", "right"):
+        effs.append(EndEffector(f"{side}_hand", sk.index(f"{side}_wrist"), np.zeros(3)))
+    order = [
+        "left_foot",
+        "right_foot",
+        "left_toe",
+        "right_toe",
+        "left_heel",
+        "right_heel",
+        "left_hand",
+        "right_hand",
+    ]
+    effs.sort(key=lambda e: order.index(e.name))
+    return sk.with_end_effectors(effs)
+
+
+def read_deepmimic(path: str | Path, *, name: str | None = None) -> Motion:
+    """Read a DeepMimic humanoid motion file (JSON with ``Loop`` and ``Frames``)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise MotionFileError(path, f"cannot read: {e.strerror}") from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise MotionFileError(path, f"not valid JSON: {e.msg}", line=e.lineno) from None
+    if not isinstance(doc, dict) or "Frames" not in doc:
+        raise MotionFileError(path, "expected a JSON object with a 'Frames' list")
+    frames = doc["Frames"]
+    if not isinstance(frames, list) or not frames:
+        raise MotionFileError(path, "'Frames' must be a non-empty list")
+    for t, f in enumerate(frames):
+        if not isinstance(f, list) or len(f) != FRAME_SIZE:
+            got = len(f) if isinstance(f, list) else type(f).__name__
+            raise MotionFileError(
+                path, f"expected {FRAME_SIZE} numbers per frame (humanoid), got {got}", frame=t
+            )
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in f):
+            raise MotionFileError(path, "frame values must be numbers", frame=t)
+    a = np.asarray(frames, dtype=np.float64)
+    bad = np.argwhere(~np.isfinite(a))
+    if bad.size:
+        raise MotionFileError(
+            path, f"non-finite value at position {bad[0][1]}", frame=int(bad[0][0])
+        )
+    durations = a[:, 0]
+    # the last frame's duration is not used by a clip; the frame time is that of the others
+    dt = float(np.median(durations[:-1] if len(durations) > 1 else durations))
+    if dt <= 0:
+        raise MotionFileError(path, f"frame duration must be positive, got {dt}")
+    sk = humanoid_skeleton()
+    n = a.shape[0]
+    quats = np.zeros((n, sk.num_joints, 4))
+    quats[..., 0] = 1.0
+    quats[:, 0] = a[:, 4:8]
+    col = 8
+    for jn, size in FRAME_JOINTS:
+        j = sk.index(jn)
+        if size == 4:
+            quats[:, j] = a[:, col : col + 4]
+        else:
+            quats[:, j] = from_axis_angle(sk.axes[j], a[:, col])
+        col += size
+    norms = np.linalg.norm(quats, axis=-1)
+    bad = np.argwhere(norms < 1e-8)
+    if bad.size:
+        raise MotionFileError(
+            path, f"zero quaternion for joint {sk.names[bad[0][1]]!r}", frame=int(bad[0][0])
+        )
+    return Motion(
+        skeleton=sk,
+        frame_time=dt,
+        root_translation=a[:, 1:4],
+        rotations=quats,
+        name=name or path.stem,
+        loop=doc.get("Loop") == "wrap",
+    )
+
+
+def load_clip(name: str) -> Motion:
+    """A bundled clip by name, e.g. ``load_clip("walk")`` or ``load_clip("walker/turn_left0")``."""
+    return read_deepmimic(clip_path(name), name=name)
