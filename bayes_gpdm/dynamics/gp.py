@@ -1,0 +1,298 @@
+"""GP dynamics: the GPDM transition likelihood and the conditioned predictive.
+
+Notation (Rémillard & Kry; Wang, Fleet & Hertzmann 2008). A clip is a latent trajectory
+``z_1 .. z_N`` (``(num_frames, latent_dim)``). The dynamics map ``z_t -> z_{t+1}`` is a GP with one
+kernel ``k`` shared by the ``latent_dim`` output columns:
+
+* ``X = Z₋ = (z_1 .. z_{N-1})`` are the inputs, ``Y = Z₊ = (z_2 .. z_N)`` the targets
+  (:func:`transitions`), stacked over clips without cross-clip transitions;
+* ``K = k(X, X) + noise I + jitter I`` (``(num_transitions, num_transitions)``);
+* ``log p(Y | X, θ) = -d/2 log|K| - 1/2 tr(K⁻¹ Y Yᵀ) - N d/2 log 2π``
+  (:func:`log_marginal_likelihood`), with ``N = num_transitions`` and ``d = latent_dim`` columns.
+
+| symbol | code |
+|---|---|
+| ``Z₋``, ``Z₊`` | ``X``, ``Y`` |
+| ``K`` | ``kernel.gram(X) + jitter * I`` |
+| ``L`` (``K = L Lᵀ``) | ``GPPosterior.cho_factor`` |
+| ``K⁻¹ Y`` | ``GPPosterior.alpha`` |
+| ``μ(z)``, ``σ²(z)`` | the two outputs of :func:`predict` |
+
+Jitter policy: a **fixed absolute** jitter (:data:`DEFAULT_JITTER` ``= 1e-8`` unless the caller
+passes another value) is added to the diagonal of every training Gram matrix, in the likelihood
+and in :func:`condition` alike, so both see exactly the same ``K``. It is part of the model
+(it acts as a floor on the noise variance): :func:`predict` with ``include_noise=True`` adds
+``noise + jitter``. A fixed value (rather than one relative to ``mean(diag K)``) keeps the model a
+plain function of ``θ`` and ``X``, gives gradients without a jitter term and matches
+scikit-learn's ``alpha``. The GPDM kernel has its own noise variance, so the jitter only guards
+the Cholesky factorisation when that noise is tiny; latent coordinates of order one (variances
+of order one) keep ``1e-8`` negligible next to the kernel's scale.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.scipy.linalg import cho_factor, cho_solve, solve_triangular
+
+from ..config import require_float64
+from .kernels import Kernel, gpdm_kernel
+
+#: Absolute jitter added to the diagonal of training Gram matrices (see the module docstring).
+DEFAULT_JITTER = 1e-8
+
+_LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+def transitions(
+    segments: Sequence[jax.Array] | jax.Array, *, difference: bool = False
+) -> tuple[jax.Array, jax.Array]:
+    """Inputs ``Z₋`` and targets ``Z₊`` of the dynamics GP, stacked over clips.
+
+    For each segment ``z_1 .. z_N`` the inputs are ``z_1 .. z_{N-1}`` and the targets are
+    ``z_2 .. z_N`` (the paper's form) or, with ``difference=True``, ``z_{t+1} - z_t`` (the
+    "velocity" option of the GPDM literature). Segments are stacked in order; no transition joins
+    the last frame of one clip to the first frame of the next.
+
+    Differentiable in the segments (plain ``jnp`` slicing and concatenation).
+
+    Args:
+        segments: one latent trajectory ``(num_frames_i, latent_dim)`` per clip, each with at
+            least two frames. A single 2-D array is one segment.
+        difference: targets are ``z_{t+1} - z_t`` instead of ``z_{t+1}``.
+
+    Returns:
+        ``(X, Y)``, each ``(sum_i (num_frames_i - 1), latent_dim)``.
+
+    Raises:
+        ValueError: no segment, a segment that is not 2-D or has fewer than two frames, or
+            segments of different ``latent_dim``.
+    """
+    if hasattr(segments, "ndim") and segments.ndim == 2:
+        segments = [segments]
+    segments = [jnp.asarray(s) for s in segments]
+    if not segments:
+        raise ValueError("transitions() needs at least one segment")
+    latent_dim = segments[0].shape[-1] if segments[0].ndim == 2 else None
+    for i, s in enumerate(segments):
+        if s.ndim != 2 or s.shape[0] < 2:
+            raise ValueError(
+                f"segment {i} has shape {s.shape}; expected (num_frames >= 2, latent_dim)"
+            )
+        if s.shape[1] != latent_dim:
+            raise ValueError(f"segment {i} has latent_dim {s.shape[1]}, segment 0 has {latent_dim}")
+    X = jnp.concatenate([s[:-1] for s in segments], axis=0)  # Z₋ = z_1 .. z_{N-1}
+    Y = jnp.concatenate([s[1:] for s in segments], axis=0)  # Z₊ = z_2 .. z_N
+    if difference:
+        Y = Y - X  # z_{t+1} - z_t
+    return X, Y
+
+
+def _as_targets(X: jax.Array, Y: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Check shapes: ``X (N, latent_dim)``, ``Y (N, d)`` (a 1-D ``Y`` is one column)."""
+    X = jnp.atleast_2d(jnp.asarray(X))
+    Y = jnp.asarray(Y)
+    if Y.ndim == 1:
+        Y = Y[:, None]
+    if X.ndim != 2 or Y.ndim != 2 or X.shape[0] != Y.shape[0]:
+        raise ValueError(f"expected X (N, latent_dim) and Y (N, d); got {X.shape} and {Y.shape}")
+    return X, Y
+
+
+def training_covariance(kernel: Kernel, X: jax.Array, jitter: float = DEFAULT_JITTER) -> jax.Array:
+    """``K = k(X, X) + noise I + jitter I``, the Gram matrix of both likelihood and predictive."""
+    K = kernel.gram(X)
+    return K + jitter * jnp.eye(K.shape[0], dtype=K.dtype)
+
+
+@jax.custom_jvp
+def safe_cholesky(K: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Lower Cholesky factor of ``K`` that is always finite, and whether it succeeded.
+
+    ``K = L Lᵀ``. When the factorisation fails (``K`` not numerically positive definite, or not
+    finite) JAX returns NaNs; here ``L`` is replaced by the identity and ``ok`` is ``False``, so
+    that everything computed from ``L`` stays finite and the caller can select ``-inf`` with
+    :func:`jax.numpy.where` without NaN gradients leaking through the unselected branch.
+
+    The derivative is the usual one, ``dL = L Φ(L⁻¹ dK L⁻ᵀ)`` with ``Φ`` the lower triangle with
+    halved diagonal (the input is symmetrised, as :func:`jax.numpy.linalg.cholesky` does), and
+    zero where the factorisation failed.
+
+    Args:
+        K: symmetric ``(n, n)`` matrix.
+
+    Returns:
+        ``(L, ok)``: ``L (n, n)`` lower triangular, ``ok`` a boolean scalar.
+    """
+    L = jnp.linalg.cholesky(K)
+    ok = jnp.all(jnp.isfinite(L))
+    return jnp.where(ok, L, jnp.eye(K.shape[-1], dtype=L.dtype)), ok
+
+
+@safe_cholesky.defjvp
+def _safe_cholesky_jvp(primals, tangents):
+    (K,), (dK,) = primals, tangents
+    L, ok = safe_cholesky(K)
+    dK = 0.5 * (dK + dK.T)  # the primal factorises the symmetrised input
+    S = solve_triangular(L, dK, lower=True)  # L⁻¹ dK
+    S = solve_triangular(L, S.T, lower=True)  # L⁻¹ (L⁻¹ dK)ᵀ = L⁻¹ dK L⁻ᵀ (dK symmetric)
+    phi = jnp.tril(S) - 0.5 * jnp.diag(jnp.diag(S))  # Φ(S): L⁻¹ dL is lower triangular
+    dL = jnp.where(ok, L @ phi, 0.0)
+    return (L, ok), (dL, np.zeros((), dtype=jax.dtypes.float0))
+
+
+def log_marginal_likelihood(
+    kernel: Kernel, X: jax.Array, Y: jax.Array, *, jitter: float = DEFAULT_JITTER
+) -> jax.Array:
+    """GPDM transition log-likelihood with one kernel shared by the ``d`` output columns.
+
+    ``log p(Y | X, θ) = -d/2 log|K| - 1/2 tr(K⁻¹ Y Yᵀ) - N d/2 log 2π``, with
+    ``K = k(X, X) + (noise + jitter) I``, ``N`` transitions and ``d`` output columns.
+
+    It is the sum over columns of the GP log-likelihoods ``log N(Y[:, j] | 0, K)``. With
+    ``K = L Lᵀ``: ``log|K| = 2 Σ_i log L_ii`` and ``tr(K⁻¹ Y Yᵀ) = ||L⁻¹ Y||²_F``.
+
+    Pure and jittable; differentiable in the kernel's hyperparameters (a pytree), in ``X`` and in
+    ``Y``. Returns ``-inf`` (never NaN, and with finite zero gradients) when the Cholesky
+    factorisation fails; any other non-finite result also becomes ``-inf``. It does not check
+    float64 itself (it is meant to run inside jitted code): use :func:`make_log_likelihood` or
+    check with :func:`bayes_gpdm.config.require_float64`.
+
+    Args:
+        kernel: covariance kernel (including its white noise).
+        X: inputs ``Z₋``, ``(N, latent_dim)``.
+        Y: targets ``Z₊``, ``(N, d)``; a 1-D ``Y`` is one column.
+        jitter: absolute jitter added to the diagonal (see the module docstring).
+
+    Returns:
+        The scalar log-likelihood.
+    """
+    X, Y = _as_targets(X, Y)
+    N, d = Y.shape
+    L, ok = safe_cholesky(training_covariance(kernel, X, jitter))  # K = L Lᵀ
+    half_log_det = jnp.sum(jnp.log(jnp.diag(L)))  # ½ log|K|
+    A = solve_triangular(L, Y, lower=True)  # L⁻¹ Y
+    quad = jnp.sum(A * A)  # tr(K⁻¹ Y Yᵀ) = ||L⁻¹ Y||²_F
+    value = -d * half_log_det - 0.5 * quad - 0.5 * N * d * _LOG_2PI
+    return jnp.where(ok & jnp.isfinite(value), value, -jnp.inf)
+
+
+def make_log_likelihood(
+    kernel_fn: Callable[[dict[str, jax.Array]], Kernel] = gpdm_kernel,
+    *,
+    jitter: float = DEFAULT_JITTER,
+) -> Callable[[dict[str, jax.Array], jax.Array, jax.Array], jax.Array]:
+    """A jitted ``log_lik(theta, X, Y)`` = :func:`log_marginal_likelihood` of ``kernel_fn(theta)``.
+
+    Checks float64 once, here. The returned function is compiled once per shape of its
+    arguments; new values of the same shapes reuse the compiled code.
+
+    Args:
+        kernel_fn: builds the kernel from a dict of log hyperparameters ``theta``
+            (default :func:`bayes_gpdm.dynamics.kernels.gpdm_kernel`).
+        jitter: absolute jitter (see the module docstring).
+
+    Returns:
+        ``log_lik(theta, X, Y) -> scalar``, differentiable in ``theta`` and ``X``.
+    """
+    require_float64()
+
+    def log_lik(theta, X, Y):
+        return log_marginal_likelihood(kernel_fn(theta), X, Y, jitter=jitter)
+
+    return jax.jit(log_lik)
+
+
+class GPPosterior(NamedTuple):
+    """A dynamics GP conditioned on training transitions (a pytree).
+
+    Attributes:
+        kernel: the kernel.
+        X: training inputs ``(N, latent_dim)``.
+        cho_factor: lower Cholesky factor ``L`` of ``K = k(X, X) + (noise + jitter) I``.
+        alpha: ``K⁻¹ Y``, ``(N, d)``.
+        jitter: the jitter used in ``K`` (added to the noise by ``predict(include_noise=True)``).
+    """
+
+    kernel: Kernel
+    X: jax.Array
+    cho_factor: jax.Array
+    alpha: jax.Array
+    jitter: jax.Array
+
+
+def condition(
+    kernel: Kernel, X: jax.Array, Y: jax.Array, *, jitter: float = DEFAULT_JITTER
+) -> GPPosterior:
+    """Condition the dynamics GP on transitions ``X -> Y``.
+
+    Computes ``K = L Lᵀ`` (the same ``K`` as :func:`log_marginal_likelihood`) and
+    ``alpha = K⁻¹ Y = L⁻ᵀ L⁻¹ Y``. Jittable. If ``K`` is not positive definite the factor is NaN
+    and so are the predictions (check the likelihood, which is ``-inf`` then).
+
+    Args:
+        kernel: covariance kernel (including its white noise).
+        X: inputs ``Z₋``, ``(N, latent_dim)``.
+        Y: targets ``Z₊`` (or differences), ``(N, d)``.
+        jitter: absolute jitter (see the module docstring).
+
+    Returns:
+        The :class:`GPPosterior`.
+
+    Raises:
+        Float64Required: JAX is not in float64.
+    """
+    require_float64()
+    X, Y = _as_targets(X, Y)
+    L, lower = cho_factor(training_covariance(kernel, X, jitter), lower=True)
+    alpha = cho_solve((L, lower), Y)  # K⁻¹ Y
+    return GPPosterior(kernel, X, L, alpha, jnp.asarray(jitter, dtype=L.dtype))
+
+
+def predict(
+    posterior: GPPosterior,
+    Xstar: jax.Array,
+    *,
+    include_noise: bool = False,
+    difference: bool = False,
+) -> tuple[jax.Array, jax.Array]:
+    """Predictive mean and variance of the next latent point at test inputs ``Xstar``.
+
+    ``μ(z) = k(z, X) K⁻¹ Y`` and ``σ²(z) = k(z, z) - k(z, X) K⁻¹ k(X, z)``,
+    computed as ``μ = k(z, X) alpha`` and ``σ² = k(z, z) - ||L⁻¹ k(X, z)||²``. ``σ²`` is the
+    variance of the latent function ``f(z)``, shared by the ``d`` output columns; it is clipped
+    at zero (rounding can make it slightly negative near training inputs). With
+    ``include_noise=True`` it is the variance of a new target, ``σ²(z) + noise + jitter``.
+
+    Args:
+        posterior: from :func:`condition`.
+        Xstar: test inputs ``(num_test, latent_dim)``.
+        include_noise: add the white-noise variance (and the jitter, which the likelihood counts
+            as noise) to ``σ²``.
+        difference: the posterior was conditioned on difference targets ``z_{t+1} - z_t``; the
+            mean returned is then that of ``z_{t+1}``, ``z + μ(z)`` (the variance is unchanged).
+
+    Returns:
+        ``(mean, var)``: ``mean (num_test, d)``, ``var (num_test,)``.
+    """
+    kernel, X, L, alpha, jitter = posterior
+    Xstar = jnp.atleast_2d(jnp.asarray(Xstar))
+    Ks = kernel(Xstar, X)  # k(z, X), (num_test, N); white noise does not enter
+    mean = Ks @ alpha  # μ(z) = k(z, X) K⁻¹ Y
+    V = solve_triangular(L, Ks.T, lower=True)  # L⁻¹ k(X, z)
+    var = kernel.diag(Xstar) - jnp.sum(V * V, axis=0)  # k(z,z) - k(z,X) K⁻¹ k(X,z)
+    var = jnp.maximum(var, 0.0)
+    if include_noise:
+        var = var + kernel.noise_variance() + jitter
+    if difference:
+        if mean.shape[-1] != Xstar.shape[-1]:
+            raise ValueError(
+                f"difference=True needs d == latent_dim; got d={mean.shape[-1]}, "
+                f"latent_dim={Xstar.shape[-1]}"
+            )
+        mean = Xstar + mean  # z_{t+1} = z_t + (z_{t+1} - z_t)
+    return mean, var
