@@ -1,0 +1,14 @@
+"""The latent map f (PCA) and f⁻¹, and the paper's Figure 1 (foot error vs latent dimension)."""
+
+from .figure1 import foot_error_by_dimension, heading_frame_points
+from .pca import LatentMap, energy_curve, fit_pca, project, reconstruct
+
+__all__ = [
+    "LatentMap",
+    "energy_curve",
+    "fit_pca",
+    "foot_error_by_dimension",
+    "heading_frame_points",
+    "project",
+    "reconstruct",
+]
