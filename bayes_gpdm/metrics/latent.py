@@ -1,0 +1,177 @@
+"""Latent-space metrics of dynamics rollouts: does a rollout keep cycling, and near the data?
+
+Both metrics are in latent units (the units of ``z``) or ratios of them. A rollout is a latent
+trajectory ``(num_steps, latent_dim)``; a batch of rollouts (e.g. one per posterior draw) is
+``(..., num_steps, latent_dim)`` and every result then carries the leading ``...`` axes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..errors import BayesGPDMError
+
+#: Most elements of one ``(chunk, num_segments, latent_dim)`` block in
+#: :func:`distance_to_training_curve` (bounds its memory at about 32 MiB of float64).
+_MAX_BLOCK = 1 << 22
+
+
+def _as_points(x, name: str, *, batch: bool) -> np.ndarray:
+    x = np.asarray(x, dtype=float)
+    if (x.ndim < 2 if batch else x.ndim != 2) or x.shape[-2] < 1:
+        want = "(..., num_steps >= 1, latent_dim)" if batch else "(num_frames >= 1, latent_dim)"
+        raise BayesGPDMError(f"{name} must be {want}, got shape {x.shape}")
+    return x
+
+
+def _as_segments(training) -> list[np.ndarray]:
+    """One 2-D array, or a sequence of them, as a list of ``(num_frames_i, latent_dim)``."""
+    if hasattr(training, "ndim") and np.ndim(training) == 2:
+        training = [training]
+    segs = [_as_points(s, f"training segment {i}", batch=False) for i, s in enumerate(training)]
+    if not segs:
+        raise BayesGPDMError("need at least one training segment")
+    if len({s.shape[1] for s in segs}) != 1:
+        raise BayesGPDMError(f"training segments differ in latent_dim: {[s.shape for s in segs]}")
+    return segs
+
+
+def latent_amplitude(points: np.ndarray) -> np.ndarray:
+    """RMS distance of points to their mean: ``sqrt(tr Cov)`` with the population covariance.
+
+    ``A = sqrt(1/n sum_i ||z_i - z̄||²)`` with ``z̄ = 1/n sum_i z_i``, in latent units.
+
+    Args:
+        points: ``(..., n, latent_dim)``.
+
+    Returns:
+        ``(...)`` amplitudes (a float for a single set of points).
+    """
+    points = _as_points(points, "points", batch=True)
+    centred = points - points.mean(axis=-2, keepdims=True)
+    amp = np.sqrt(np.mean(np.sum(centred**2, axis=-1), axis=-1))
+    return amp.item() if amp.ndim == 0 else amp
+
+
+def cycle_persistence(rollout: np.ndarray, training, *, window: int = 200):
+    """Latent amplitude at the end of a rollout relative to the training curve's amplitude.
+
+    ``P = A(z_{T-w+1} .. z_T) / A(training)`` with ``A`` the RMS distance to the mean
+    (:func:`latent_amplitude`) and ``w = min(window, T)``: a rollout shorter than ``window``
+    is judged over all of it. A rollout that collapses to a fixed point scores ≈ 0; one that keeps
+    cycling with the training amplitude ≈ 1 (exactly 1 when the window holds a whole number of
+    training cycles). The ratio is unitless; it does not check *where* the rollout cycles (see
+    :func:`distance_to_training_curve`).
+
+    Args:
+        rollout: ``(..., num_steps, latent_dim)`` latent rollout(s).
+        training: the training latent curve ``(num_frames, latent_dim)``, or a sequence of clips
+            whose frames are pooled.
+        window: number of final rollout steps judged, >= 2.
+
+    Returns:
+        ``P``, a float (or ``(...)`` array for a batch of rollouts).
+
+    Raises:
+        BayesGPDMError: bad shapes, different ``latent_dim``, ``window < 2`` or a training curve
+            of zero amplitude.
+    """
+    rollout = _as_points(rollout, "rollout", batch=True)
+    segs = _as_segments(training)
+    if rollout.shape[-1] != segs[0].shape[1]:
+        raise BayesGPDMError(
+            f"rollout latent_dim {rollout.shape[-1]} != training latent_dim {segs[0].shape[1]}"
+        )
+    if int(window) < 2:
+        raise BayesGPDMError(f"window must be >= 2 steps, got {window}")
+    reference = latent_amplitude(np.concatenate(segs, axis=0))
+    if not reference > 0:
+        raise BayesGPDMError("the training latent curve has zero amplitude")
+    tail = rollout[..., -int(window) :, :]  # the whole rollout when it is shorter than window
+    out = np.asarray(latent_amplitude(tail)) / reference
+    return out.item() if out.ndim == 0 else out
+
+
+def _polyline_segments(segs: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end points of the polyline pieces within each clip (never across clips).
+
+    A clip of one frame contributes a degenerate piece from that point to itself.
+    """
+    starts = [s[:-1] if len(s) > 1 else s for s in segs]
+    ends = [s[1:] if len(s) > 1 else s for s in segs]
+    return np.concatenate(starts, axis=0), np.concatenate(ends, axis=0)
+
+
+def point_to_segments_distance(
+    points: np.ndarray, starts: np.ndarray, ends: np.ndarray
+) -> np.ndarray:
+    """Euclidean distance from each point to the nearest of a set of line segments.
+
+    For a segment ``a -> b`` with ``u = b - a``, the closest point to ``p`` is
+    ``a + s u`` with ``s = clip(((p - a)·u) / ||u||², 0, 1)`` (``s = 0`` when ``a = b``), and
+    ``d(p) = min_segments ||p - a - s u||``. Exact (no expansion of squares), vectorised over
+    blocks of points.
+
+    Args:
+        points: ``(n, latent_dim)``.
+        starts: ``(num_segments, latent_dim)`` segment start points ``a``.
+        ends: ``(num_segments, latent_dim)`` segment end points ``b``.
+
+    Returns:
+        ``(n,)`` distances, in latent units.
+    """
+    points = np.asarray(points, dtype=float)
+    a = np.asarray(starts, dtype=float)
+    u = np.asarray(ends, dtype=float) - a
+    uu = np.sum(u * u, axis=-1)  # ||u||², (num_segments,)
+    inv = np.divide(1.0, uu, out=np.zeros_like(uu), where=uu > 0)
+    chunk = max(1, _MAX_BLOCK // max(1, a.size))
+    out = np.empty(points.shape[0])
+    for i in range(0, points.shape[0], chunk):
+        rel = points[i : i + chunk, None, :] - a[None]  # p - a, (chunk, num_segments, d)
+        s = np.clip(np.einsum("psd,sd->ps", rel, u) * inv, 0.0, 1.0)
+        gap = rel - s[..., None] * u  # p - (a + s u)
+        out[i : i + chunk] = np.sqrt(np.min(np.sum(gap * gap, axis=-1), axis=-1))
+    return out
+
+
+def distance_to_training_curve(rollout: np.ndarray, training_segments: Sequence[np.ndarray]):
+    """Distance of rollout points to the training latent polyline(s).
+
+    For each rollout point ``z``, ``d(z) = min ||z - c||`` over the points ``c`` of the piecewise
+    linear curve through each training clip's consecutive latent frames; pieces join frames of the
+    same clip only, never the last frame of one clip to the first of the next (a one-frame clip is
+    a single point). See :func:`point_to_segments_distance` for the exact point-to-segment
+    distance. Units: latent units.
+
+    Args:
+        rollout: ``(..., num_steps, latent_dim)`` latent rollout(s).
+        training_segments: the training clips' latent curves, each ``(num_frames_i, latent_dim)``
+            (a single 2-D array is one clip).
+
+    Returns:
+        ``{"mean", "max", "median"}`` of ``d`` over the rollout's points (floats, or ``(...)``
+        arrays for a batch) and ``"per_point"``, ``(..., num_steps)`` distances.
+    """
+    rollout = _as_points(rollout, "rollout", batch=True)
+    segs = _as_segments(training_segments)
+    if rollout.shape[-1] != segs[0].shape[1]:
+        raise BayesGPDMError(
+            f"rollout latent_dim {rollout.shape[-1]} != training latent_dim {segs[0].shape[1]}"
+        )
+    starts, ends = _polyline_segments(segs)
+    flat = rollout.reshape(-1, rollout.shape[-1])
+    d = point_to_segments_distance(flat, starts, ends).reshape(rollout.shape[:-1])
+
+    def stat(fn):
+        v = fn(d, axis=-1)
+        return v.item() if np.ndim(v) == 0 else v
+
+    return {
+        "mean": stat(np.mean),
+        "max": stat(np.max),
+        "median": stat(np.median),
+        "per_point": d,
+    }
