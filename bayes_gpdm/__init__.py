@@ -6,7 +6,17 @@ Pipeline: motion (I/O, skeletons) -> features (pose vector q_t) -> latent map ->
 numerical entry points check it (see :func:`bayes_gpdm.config.require_float64`).
 """
 
-import jax
+import os
+
+# XLA's CPU "concurrency optimized" scheduler (jax 0.10) sometimes deadlocks on programs that mix
+# while loops with gradients (the GP classifier's implicit gradient hit it): every XLA thread
+# idles and the call never returns. Turn it off unless the user already chose; this only takes
+# effect when bayes_gpdm is imported before JAX starts its CPU backend.
+_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler"
+if _FLAG not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" {_FLAG}=false").strip()
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 

@@ -1,7 +1,8 @@
 """The ``bayes-gpdm`` command line.
 
-Subcommands: ``inspect`` (a motion's frames, skeleton, contacts and foot heights). Bad input ends
-with a one-line ``error: ...`` on stderr and exit status 2.
+Subcommands: ``inspect`` (a motion's frames, skeleton, contacts and foot heights) and ``compare``
+(fit unswitched and switched GP dynamics, roll both out, print every metric). Bad input ends with
+a one-line ``error: ...`` on stderr and exit status 2.
 """
 
 from __future__ import annotations
@@ -133,6 +134,105 @@ def cmd_inspect(args) -> int:
     return 0
 
 
+#: Held-out clips used by default for bundled clips (train on one walk, test on another).
+DEFAULT_HELDOUT = {"walk": "walker/0walk_forward", "walker/0walk_forward": "walk"}
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, dict):
+        return ", ".join(f"{k} {_fmt(x)}" for k, x in v.items())
+    return str(v)
+
+
+def _print_compare(r: dict) -> None:
+    print(
+        f"{r['clip']}: {r['frames']} frames at {r['frame_rate']:.2f} Hz, states "
+        f"{', '.join(r['states'])}; latent_dim {r['latent']['latent_dim']} captures "
+        f"{r['latent']['energy']:.1%} of the energy; cyclic {r['cyclic']}"
+    )
+    rows = [
+        ("log-likelihood (train)", lambda d: d.get("log_likelihood")),
+        ("foot-skating ratio", lambda d: d["foot_skating_ratio"]),
+        ("foot-skating by side", lambda d: d["foot_skating_ratio_by_side"]),
+        ("mean contact speed (m/s)", lambda d: d["mean_contact_speed_m_s"]),
+        ("cycle persistence", lambda d: d["cycle_persistence"]),
+        ("distance to training curve", lambda d: d["distance_to_training_curve"]["mean"]),
+        ("contact-state fraction", lambda d: d["contact_state_fraction"]),
+        (
+            "mean contact-state duration (s)",
+            lambda d: {k: v["mean"] for k, v in d["contact_durations_s"].items()},
+        ),
+        (
+            "held-out one-step log density / transition (nats)",
+            lambda d: d.get("heldout", {}).get("one_step_log_density_per_transition"),
+        ),
+        (
+            "classifier accuracy (train / held-out)",
+            lambda d: (
+                f"{d['classifier_train_accuracy']:.3f} / "
+                f"{_fmt(d.get('classifier_heldout_accuracy'))}"
+                if "classifier_train_accuracy" in d
+                else None
+            ),
+        ),
+    ]
+    notes = {
+        "training": " (the clip itself)",
+        "reconstruction": " (the clip through f and f⁻¹, no dynamics)",
+    }
+    for key in ("training", "reconstruction", "unswitched", "switched"):
+        print(f"\n[{key}]{notes.get(key, '')}")
+        for label, get in rows:
+            try:
+                v = get(r[key])
+            except KeyError:
+                continue
+            if v is not None:
+                print(f"  {label:<50} {_fmt(v)}")
+    if r["switched"].get("dropped_states"):
+        print(f"\nstates too rare for their own GP: {', '.join(r['switched']['dropped_states'])}")
+
+
+def cmd_compare(args) -> int:
+    from .compare import CompareSettings, compare
+    from .contacts import label_contacts, rename_states
+    from .motion.io import load_motion
+    from .motion.resample import resample
+
+    motion, auto = load_source(args)
+    labels = motion.contacts
+    if args.rename:
+        labels = rename_states(labels, _end_effector_map(args.rename))
+    settings = CompareSettings(
+        latent_dim=args.latent_dim,
+        num_steps=args.steps,
+        method=args.method,
+        difference=args.difference,
+        share_hyperparameters=not args.independent_states,
+    )
+    heldout_name = args.heldout or DEFAULT_HELDOUT.get(args.source)
+    heldout = heldout_labels = None
+    if heldout_name and heldout_name != "none":
+        heldout = load_motion(heldout_name)
+        if args.fps:
+            heldout = resample(heldout, args.fps)
+        heldout_labels = label_contacts(heldout)
+    r = compare(
+        motion.with_contacts(labels),
+        labels,
+        settings,
+        heldout=heldout,
+        heldout_labels=heldout_labels,
+    )
+    if args.json:
+        print(json.dumps(r, indent=2))
+    else:
+        _print_compare(r)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="bayes-gpdm", description="Bayesian GP dynamical models of human motion with contact"
@@ -142,6 +242,27 @@ def build_parser() -> argparse.ArgumentParser:
     _add_source_args(p)
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_inspect)
+    p = sub.add_parser("compare", help="fit unswitched and switched GP dynamics and compare them")
+    _add_source_args(p)
+    p.add_argument("--latent-dim", type=int, default=3, help="PCA components (default 3)")
+    p.add_argument("--steps", type=int, default=1000, help="rollout length (default 1000)")
+    p.add_argument("--method", choices=["scg", "lbfgs"], default="scg", help="optimiser")
+    p.add_argument("--difference", action="store_true", help="GPs predict z_{t+1} - z_t")
+    p.add_argument(
+        "--independent-states",
+        action="store_true",
+        help="fit each state's GP hyperparameters on its own (default: shared)",
+    )
+    p.add_argument("--heldout", help="clip or file for held-out scores ('none' to skip)")
+    p.add_argument(
+        "--rename",
+        action="append",
+        metavar="OLD=NEW",
+        help="rename or merge states, e.g. none=flight (repeatable)",
+    )
+    p.add_argument("--plot", metavar="PNG", help="save the latent trajectory coloured by state")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_compare)
     return parser
 
 

@@ -1,0 +1,338 @@
+"""The paper's experiment: fit unswitched and switched GP dynamics to a clip, roll both out,
+and measure them on equal terms.
+
+Pipeline: motion -> pose features q_t -> PCA latent z_t (f) -> GP dynamics (one GP, or one per
+contact state plus a GP classifier) fitted by maximum likelihood -> mean rollouts
+``z_t = μ(z_{t-1})`` from ``z_0 = f(q_0)`` -> decoded by f⁻¹ -> integrated root path and
+kinematics -> metrics (:mod:`bayes_gpdm.metrics`).
+
+Contacts on generated motion are judged with the *training clip's* resting heights, by height
+alone for the foot-skating ratio (a point is in contact below 5 cm; a transition skates when the
+point is in contact at both ends and moves horizontally faster than 0.5 m/s) and by the same
+labeller as the data (height and speed with hysteresis) for contact-state durations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import jax.numpy as jnp
+import numpy as np
+
+from .contacts import ContactThresholds, contact_effectors, contact_signals, label_contacts
+from .dynamics.gp import predict
+from .dynamics.model import DynamicsModel, close_cycles, fit_dynamics, stack_transitions
+from .dynamics.rollout import rollout, rollout_switched
+from .errors import BayesGPDMError
+from .features.pose import PoseFeatures, decode, encode, feature_kinematics
+from .kinematics.fk import point_index
+from .latent.pca import LatentMap, fit_pca, project, reconstruct
+from .metrics import (
+    cycle_persistence,
+    distance_to_training_curve,
+    duration_summary,
+    foot_skating,
+    one_step_log_density,
+    side_skating_ratio,
+    state_durations,
+)
+from .motion.motion import ContactLabels, Motion
+from .switching.classifier import state_logits_mean
+from .switching.model import SwitchedDynamics, fit_switched
+
+
+@dataclass(frozen=True)
+class CompareSettings:
+    """Settings of :func:`compare` (defaults follow the paper)."""
+
+    latent_dim: int = 3
+    num_steps: int = 1000
+    method: str = "scg"
+    difference: bool = False
+    standardize: bool = False
+    min_transitions: int = 4
+    share_hyperparameters: bool = True
+    cyclic: bool | None = None  # None: from the clip (DeepMimic "wrap")
+    thresholds: ContactThresholds = field(default_factory=ContactThresholds)
+
+
+@dataclass(frozen=True)
+class FittedModels:
+    """Both models fitted to one clip, with what is needed to generate and judge motion."""
+
+    motion: Motion
+    labels: ContactLabels
+    features: PoseFeatures
+    latent_map: LatentMap
+    latents: np.ndarray
+    cyclic: bool
+    unswitched: DynamicsModel
+    switched: SwitchedDynamics
+    effectors: tuple[str, ...]
+    rest_heights: np.ndarray
+    settings: CompareSettings
+
+
+@dataclass(frozen=True)
+class Rollout:
+    """A generated trajectory: latents, model states (switched only), features, world points."""
+
+    latents: np.ndarray
+    states: np.ndarray | None
+    features: PoseFeatures
+    positions: np.ndarray
+
+
+def fit_models(motion: Motion, labels: ContactLabels, settings: CompareSettings) -> FittedModels:
+    """Fit the latent map and both dynamics models to a clip with per-frame state labels."""
+    if labels.num_frames != motion.num_frames:
+        raise BayesGPDMError(
+            f"{motion.name}: {labels.num_frames} labels for {motion.num_frames} frames"
+        )
+    if motion.num_frames < 2 * settings.min_transitions:
+        raise BayesGPDMError(
+            f"{motion.name}: {motion.num_frames} frames is too short to fit (need at least "
+            f"{2 * settings.min_transitions})"
+        )
+    cyclic = motion.loop if settings.cyclic is None else settings.cyclic
+    f = encode(motion)
+    lmap = fit_pca(f.values, settings.latent_dim, standardize=settings.standardize)
+    Z = np.asarray(project(lmap, jnp.asarray(f.values)))
+    segs = close_cycles([Z], cyclic)
+    X, Y = stack_transitions(segs, difference=settings.difference)
+    unswitched = fit_dynamics(X, Y, difference=settings.difference, method=settings.method)
+    states = close_cycles([labels.states], cyclic)
+    switched = fit_switched(
+        segs,
+        [s.astype(int) for s in states],
+        labels.alphabet,
+        difference=settings.difference,
+        method=settings.method,
+        min_transitions=settings.min_transitions,
+        share_hyperparameters=settings.share_hyperparameters,
+        theta0=unswitched.theta,
+    )
+    effectors = contact_effectors(motion)
+    y, _ = contact_signals(motion, effectors)
+    rest = np.percentile(y, settings.thresholds.rest_percentile, axis=0)
+    return FittedModels(
+        motion, labels, f, lmap, Z, cyclic, unswitched, switched, effectors, rest, settings
+    )
+
+
+def _decode_rollout(fm: FittedModels, zs, states) -> Rollout:
+    values = np.asarray(reconstruct(fm.latent_map, jnp.asarray(zs)))
+    feats = PoseFeatures(values, fm.features.origin, fm.features.layout)
+    pos = feature_kinematics(fm.features.layout)(jnp.asarray(values), jnp.asarray(feats.origin))
+    return Rollout(
+        np.asarray(zs), None if states is None else np.asarray(states), feats, np.asarray(pos)
+    )
+
+
+def generate(fm: FittedModels, model: str, num_steps: int | None = None) -> Rollout:
+    """Mean rollout of ``"unswitched"`` or ``"switched"`` from the clip's first frame."""
+    n = num_steps or fm.settings.num_steps
+    z0 = jnp.asarray(fm.latents[0])
+    if model == "unswitched":
+        zs = rollout(fm.unswitched.posterior, z0, n, fm.settings.difference)
+        return _decode_rollout(fm, zs, None)
+    if model == "switched":
+        sw = fm.switched
+        zs, ss = rollout_switched(
+            sw.posteriors, sw.classifier.params, state_logits_mean, z0, n, fm.settings.difference
+        )
+        return _decode_rollout(fm, zs, ss)
+    raise BayesGPDMError(f"unknown model {model!r} (expected 'unswitched' or 'switched')")
+
+
+def _switched_predict(sw: SwitchedDynamics, difference: bool):
+    def predict_fn(X):
+        X = jnp.asarray(X)
+        s = np.asarray(
+            jnp.argmax(jnp.stack([state_logits_mean(sw.classifier.params, x) for x in X]), axis=1)
+        )
+        mean = np.zeros(X.shape)
+        var = np.zeros(X.shape[0])
+        for k, post in enumerate(sw.posteriors):
+            idx = np.flatnonzero(s == k)
+            if idx.size:
+                m, v = predict(post, X[idx], include_noise=True, difference=difference)
+                mean[idx], var[idx] = np.asarray(m), np.asarray(v)
+        return mean, var
+
+    return predict_fn
+
+
+def _predict_fn(fm: FittedModels, model: str):
+    if model == "unswitched":
+        post, d = fm.unswitched.posterior, fm.settings.difference
+        return lambda X: predict(post, jnp.asarray(X), include_noise=True, difference=d)
+    return _switched_predict(fm.switched, fm.settings.difference)
+
+
+def rollout_metrics(fm: FittedModels, ro: Rollout) -> dict:
+    """Every comparison metric of one rollout (see :mod:`bayes_gpdm.metrics` for definitions)."""
+    sk = fm.features.layout.skeleton
+    dt = fm.features.layout.frame_time
+    idx = [point_index(sk, e) for e in fm.effectors]
+    sk_res = foot_skating(
+        ro.positions[:, idx],
+        dt,
+        rest_heights=fm.rest_heights,
+        height_threshold=fm.settings.thresholds.height_on,
+    )
+    sides = side_skating_ratio(sk_res["skating"], fm.effectors)
+    gen = decode(ro.features, name=f"{fm.motion.name}_rollout")
+    labels = label_contacts(
+        gen,
+        fm.effectors,
+        thresholds=fm.settings.thresholds,
+        floor=0.0,
+        clearance=dict(zip(fm.effectors, fm.rest_heights.tolist(), strict=True)),
+        positions=ro.positions,
+    )
+    durs = state_durations(labels.states, dt, len(labels.alphabet))
+    out = {
+        "foot_skating_ratio": float(sk_res["any_skating_ratio"]),
+        "foot_skating_ratio_by_side": {k: float(v) for k, v in sides.items()},
+        "mean_contact_speed_m_s": float(sk_res["pooled_mean_contact_speed"]),
+        "contact_state_fraction": {
+            name: float(np.mean(labels.states == i)) for i, name in enumerate(labels.alphabet)
+        },
+        "contact_durations_s": {
+            name: duration_summary(durs[i]) for i, name in enumerate(labels.alphabet)
+        },
+        "cycle_persistence": float(cycle_persistence(ro.latents, fm.latents)),
+        "distance_to_training_curve": {
+            k: float(v)
+            for k, v in distance_to_training_curve(
+                ro.latents, close_cycles([fm.latents], fm.cyclic)
+            ).items()
+            if k != "per_point"
+        },
+        "finite": bool(np.all(np.isfinite(ro.positions))),
+    }
+    if ro.states is not None:
+        sw = fm.switched
+        md = state_durations(ro.states, dt, sw.num_states)
+        out["model_state_durations_s"] = {
+            name: duration_summary(md[i]) for i, name in enumerate(sw.alphabet)
+        }
+        out["model_state_fraction"] = {
+            name: float(np.mean(ro.states == i)) for i, name in enumerate(sw.alphabet)
+        }
+    return out
+
+
+def heldout_metrics(fm: FittedModels, heldout: Motion, model: str) -> dict:
+    """One-step predictive log density (nats) of a held-out clip's latent transitions."""
+    f = encode(heldout)
+    if f.layout.columns != fm.features.layout.columns:
+        raise BayesGPDMError(
+            f"held-out clip {heldout.name!r} has another skeleton or feature layout"
+        )
+    Z = np.asarray(project(fm.latent_map, jnp.asarray(f.values)))
+    res = one_step_log_density(_predict_fn(fm, model), [Z])
+    return {
+        "clip": heldout.name,
+        "one_step_log_density_per_transition": float(res["mean_per_transition"]),
+        "one_step_log_density_total": float(res["total"]),
+        "num_transitions": int(res["num_transitions"]),
+    }
+
+
+def model_summary(fm: FittedModels, model: str) -> dict:
+    if model == "unswitched":
+        m = fm.unswitched
+        return {
+            "log_likelihood": m.log_likelihood,
+            "theta": m.theta,
+            "num_transitions": m.num_transitions,
+            "converged": m.converged,
+        }
+    sw = fm.switched
+    return {
+        "states": list(sw.alphabet),
+        "dropped_states": list(sw.dropped),
+        "log_likelihood": float(sum(m.log_likelihood for m in sw.models)),
+        "per_state": {
+            name: {
+                "log_likelihood": m.log_likelihood,
+                "theta": m.theta,
+                "num_transitions": m.num_transitions,
+                "converged": m.converged,
+            }
+            for name, m in zip(sw.alphabet, sw.models, strict=True)
+        },
+        "classifier_train_accuracy": sw.train_accuracy,
+    }
+
+
+def classifier_heldout_accuracy(fm: FittedModels, heldout: Motion, labels: ContactLabels):
+    """Classifier accuracy on a held-out clip's frames whose state the model knows."""
+    sw = fm.switched
+    f = encode(heldout)
+    Z = np.asarray(project(fm.latent_map, jnp.asarray(f.values)))
+    names = [labels.alphabet[s] for s in labels.states]
+    keep = np.array([n in sw.alphabet for n in names])
+    if not keep.any():
+        return None
+    truth = np.array([sw.alphabet.index(n) for n, k in zip(names, keep, strict=True) if k])
+    pred = sw.classifier.predict_state(Z[keep])
+    return float(np.mean(pred == truth))
+
+
+def compare(
+    motion: Motion,
+    labels: ContactLabels,
+    settings: CompareSettings | None = None,
+    *,
+    heldout: Motion | None = None,
+    heldout_labels: ContactLabels | None = None,
+) -> dict:
+    """Fit both models, roll them out and measure them; a JSON-ready dict.
+
+    Keys: ``clip``, ``settings``, ``latent`` (energy captured), two references -- ``training``
+    (the clip itself) and ``reconstruction`` (the clip through f and f⁻¹, which bounds what any
+    latent dynamics can do at this latent dimension) -- and ``unswitched`` / ``switched``, each
+    with every metric.
+    """
+    settings = settings or CompareSettings()
+    fm = fit_models(motion, labels, settings)
+    train_ro = Rollout(
+        fm.latents,
+        None,
+        fm.features,
+        np.asarray(
+            feature_kinematics(fm.features.layout)(
+                jnp.asarray(fm.features.values), jnp.asarray(fm.features.origin)
+            )
+        ),
+    )
+    out = {
+        "clip": motion.name,
+        "frames": motion.num_frames,
+        "frame_rate": motion.frame_rate,
+        "states": list(labels.alphabet),
+        "settings": {k: v for k, v in asdict(settings).items() if k != "thresholds"},
+        "latent": {
+            "latent_dim": settings.latent_dim,
+            "energy": float(fm.latent_map.energy[settings.latent_dim - 1]),
+        },
+        "cyclic": fm.cyclic,
+        "training": rollout_metrics(fm, train_ro),
+        "reconstruction": rollout_metrics(fm, _decode_rollout(fm, fm.latents, None)),
+    }
+    rollouts = {}
+    for model in ("unswitched", "switched"):
+        ro = generate(fm, model)
+        rollouts[model] = ro.latents
+        res = {**model_summary(fm, model), **rollout_metrics(fm, ro)}
+        if heldout is not None:
+            res["heldout"] = heldout_metrics(fm, heldout, model)
+        out[model] = res
+    if heldout is not None and heldout_labels is not None:
+        out["switched"]["classifier_heldout_accuracy"] = classifier_heldout_accuracy(
+            fm, heldout, heldout_labels
+        )
+    return out

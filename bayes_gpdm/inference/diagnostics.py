@@ -1,0 +1,216 @@
+"""Convergence diagnostics of MCMC runs, shared by the ensemble (emcee) and NUTS samplers.
+
+:func:`summarize` reads an :class:`arviz.InferenceData` (or anything with
+``to_inference_data()``) and reports per parameter the posterior mean and sd, the rank-normalised
+split R-hat (Vehtari et al. 2021, :func:`arviz.rhat`), bulk and tail effective sample sizes
+(:func:`arviz.ess`) and the Monte Carlo standard error of the mean; for emcee runs also the
+integrated autocorrelation time τ and the acceptance fraction, for NUTS runs E-BFMI and
+divergences. :func:`diagnostic_warnings` turns a plain dict of such statistics into messages, so
+that any sampler can reuse the checks:
+
+=====================  ==========================================  =========================
+check                  fails when                                   default threshold
+=====================  ==========================================  =========================
+R-hat                  ``r_hat > rhat_max``                         1.01
+bulk ESS               ``ess_bulk < ess_min``                       400
+ESS from τ (emcee)     ``ess_tau < ess_min``                        400
+run length             ``chain_length < tau_factor · τ``            50
+acceptance (emcee)     outside ``acceptance_band``                  [0.2, 0.5]
+E-BFMI (NUTS)          ``ebfmi < ebfmi_min``                        0.3
+divergences (NUTS)     ``divergences > 0``                          0
+=====================  ==========================================  =========================
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, NamedTuple
+
+import numpy as np
+
+RHAT_MAX = 1.01
+ESS_MIN = 400.0
+TAU_FACTOR = 50.0
+ACCEPTANCE_BAND = (0.2, 0.5)
+EBFMI_MIN = 0.3
+
+
+class ConvergenceWarning(UserWarning):
+    """A sampler's output failed a convergence diagnostic."""
+
+
+class Summary(NamedTuple):
+    """Result of :func:`summarize`.
+
+    Attributes:
+        table: ``{parameter: {"mean", "sd", "r_hat", "ess_bulk", "ess_tail", "mcse_mean"[,
+            "tau", "ess_tau"]}}``.
+        stats: the statistics :func:`diagnostic_warnings` checks (see there).
+        warnings: one message per failed check (empty when all pass).
+    """
+
+    table: dict[str, dict[str, float]]
+    stats: dict[str, Any]
+    warnings: list[str]
+
+
+def diagnostic_warnings(
+    stats: Mapping[str, Any],
+    *,
+    rhat_max: float = RHAT_MAX,
+    ess_min: float = ESS_MIN,
+    tau_factor: float = TAU_FACTOR,
+    acceptance_band: tuple[float, float] = ACCEPTANCE_BAND,
+    ebfmi_min: float = EBFMI_MIN,
+) -> list[str]:
+    """Messages for the failed checks of a dict of sampler statistics; every key is optional.
+
+    Args:
+        stats: any of
+
+            * ``"r_hat"``: ``{name: value}``;
+            * ``"ess_bulk"``: ``{name: value}``;
+            * ``"ess_tau"``: ``{name: value}``, emcee's ESS ``walkers · kept steps / τ`` (checked
+              like ``ess_bulk``; the bulk ESS of interleaved walkers can come out too high);
+            * ``"tau"``: ``{name: value}`` (steps; for emcee pooled over ensembles) with
+              ``"chain_length"``
+              (steps per chain, burn-in included);
+            * ``"acceptance"``: one acceptance fraction per chain (checked against
+              ``acceptance_band``: meant for emcee's stretch move, not for tuned NUTS rates);
+            * ``"ebfmi"``: one E-BFMI per chain;
+            * ``"divergences"``: total number of divergent transitions.
+        rhat_max: largest acceptable R-hat.
+        ess_min: smallest acceptable bulk ESS.
+        tau_factor: a chain must be longer than ``tau_factor · τ``.
+        acceptance_band: acceptable ``(low, high)`` acceptance fractions.
+        ebfmi_min: smallest acceptable E-BFMI.
+
+    Returns:
+        One message per failed check, naming the parameters or chains concerned.
+    """
+    out = []
+    bad = {n: v for n, v in stats.get("r_hat", {}).items() if not v <= rhat_max}
+    if bad:
+        out.append(
+            f"R-hat > {rhat_max} for {_fmt(bad)}: the chains disagree; run longer or check for "
+            "multiple modes"
+        )
+    bad = {n: v for n, v in stats.get("ess_bulk", {}).items() if not v >= ess_min}
+    if bad:
+        out.append(f"bulk ESS < {ess_min:g} for {_fmt(bad, '.0f')}: too few effective draws")
+    bad = {n: v for n, v in stats.get("ess_tau", {}).items() if not v >= ess_min}
+    if bad:
+        out.append(
+            f"ESS from τ (walkers x kept steps / τ) < {ess_min:g} for {_fmt(bad, '.0f')}: too "
+            "few effective draws"
+        )
+    if "tau" in stats and "chain_length" in stats:
+        length = stats["chain_length"]
+        bad = {n: v for n, v in stats["tau"].items() if not length > tau_factor * v}
+        if bad:
+            out.append(
+                f"chain of {length} steps is shorter than {tau_factor:g} autocorrelation times "
+                f"(τ: {_fmt(bad, '.1f')}): τ and the posterior are not reliably estimated; "
+                "increase max_steps"
+            )
+    if "acceptance" in stats:
+        low, high = acceptance_band
+        acc = np.atleast_1d(np.asarray(stats["acceptance"], dtype=float))
+        bad = {f"chain {i}": a for i, a in enumerate(acc) if not low <= a <= high}
+        if bad:
+            out.append(
+                f"acceptance fraction outside [{low}, {high}] for {_fmt(bad, '.2f')}: the "
+                "sampler mixes poorly (multimodal or badly scaled target?)"
+            )
+    if "ebfmi" in stats:
+        e = np.atleast_1d(np.asarray(stats["ebfmi"], dtype=float))
+        bad = {f"chain {i}": v for i, v in enumerate(e) if not v >= ebfmi_min}
+        if bad:
+            out.append(
+                f"E-BFMI < {ebfmi_min} for {_fmt(bad, '.2f')}: the momentum resampling explores "
+                "the energy poorly (heavy tails?); reparameterise"
+            )
+    if int(stats.get("divergences", 0)) > 0:
+        out.append(
+            f"{int(stats['divergences'])} divergent transitions: the posterior has regions of "
+            "high curvature the sampler cannot follow; draws may be biased"
+        )
+    return out
+
+
+def _fmt(values: Mapping[str, float], spec: str = ".3f") -> str:
+    return ", ".join(f"{n} ({v:{spec}})" for n, v in values.items())
+
+
+def _flat(dataset) -> dict[str, float]:
+    """``{name or name[i, ...]: value}`` from a per-variable arviz result (an xarray Dataset)."""
+    out = {}
+    for name, da in dataset.data_vars.items():
+        values = np.asarray(da.values, dtype=float)
+        if values.ndim == 0:
+            out[name] = float(values)
+        else:
+            for idx in np.ndindex(values.shape):
+                out[f"{name}[{', '.join(map(str, idx))}]"] = float(values[idx])
+    return out
+
+
+def summarize(obj, **thresholds) -> Summary:
+    """Posterior summary and convergence checks of an MCMC run.
+
+    Args:
+        obj: an :class:`arviz.InferenceData` with a ``posterior`` (chains = independent chains
+            or ensembles) or an object with ``to_inference_data()`` (e.g. an
+            :class:`~bayes_gpdm.inference.ensemble.EnsembleResult`). emcee runs carry
+            ``tau_<name>``, ``num_steps``, ``burn`` and ``num_walkers`` in
+            ``sample_stats.attrs`` and an ``acceptance`` variable; NUTS runs may carry
+            ``diverging`` and ``energy`` (arviz's names).
+        **thresholds: keyword arguments of :func:`diagnostic_warnings`.
+
+    Returns:
+        A :class:`Summary`.
+    """
+    import arviz as az
+
+    idata = obj.to_inference_data() if hasattr(obj, "to_inference_data") else obj
+    post = idata.posterior
+    mean = _flat(post.mean(dim=("chain", "draw")))
+    sd = _flat(post.std(dim=("chain", "draw"), ddof=1))
+    r_hat = _flat(az.rhat(idata, method="rank"))
+    ess_bulk = _flat(az.ess(idata, method="bulk"))
+    ess_tail = _flat(az.ess(idata, method="tail"))
+    mcse = _flat(az.mcse(idata, method="mean"))
+    table = {
+        n: {
+            "mean": mean[n],
+            "sd": sd[n],
+            "r_hat": r_hat[n],
+            "ess_bulk": ess_bulk[n],
+            "ess_tail": ess_tail[n],
+            "mcse_mean": mcse[n],
+        }
+        for n in mean
+    }
+    stats: dict[str, Any] = {"r_hat": r_hat, "ess_bulk": ess_bulk}
+    ss = idata.get("sample_stats")
+    if ss is not None:
+        attrs = ss.attrs
+        taus = {n: float(attrs[f"tau_{n}"]) for n in table if f"tau_{n}" in attrs}
+        if taus and "num_steps" in attrs:
+            stats["tau"] = taus
+            stats["chain_length"] = int(attrs["num_steps"])
+            for n, t in taus.items():
+                table[n]["tau"] = t
+            if "num_walkers" in attrs and "burn" in attrs:
+                kept = int(attrs["num_steps"]) - int(attrs["burn"])
+                total = post.sizes["chain"] * int(attrs["num_walkers"]) * kept
+                stats["ess_tau"] = {n: total / t for n, t in taus.items()}
+                for n, e in stats["ess_tau"].items():
+                    table[n]["ess_tau"] = e
+        if "acceptance" in ss:
+            stats["acceptance"] = np.asarray(ss["acceptance"].mean(dim="draw").values).tolist()
+        if "diverging" in ss:
+            stats["divergences"] = int(np.asarray(ss["diverging"].values).sum())
+        if "energy" in ss:
+            stats["ebfmi"] = np.asarray(az.bfmi(idata)).tolist()
+    return Summary(table, stats, diagnostic_warnings(stats, **thresholds))

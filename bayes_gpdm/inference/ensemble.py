@@ -1,0 +1,669 @@
+"""Posterior of the GPDM log hyperparameters with emcee's affine-invariant ensemble sampler.
+
+Scope. The target is ``p(θ | Z) ∝ p(θ) Π_s p(Z₊^s | Z₋^s, θ)`` over the log hyperparameters θ
+with the latent trajectories ``Z`` held fixed (the latents get their own sampler, see the NUTS
+module). The log density is a pure JAX function of a pytree ``theta``; this module is the impure
+shell around it: it flattens ``theta`` (:func:`jax.flatten_util.ravel_pytree`, only here), hands
+emcee one batched call per half-ensemble (``vectorize=True`` over a jitted ``vmap`` returning a
+numpy array, non-finite values as ``-inf``), chooses the run length, stores chains in HDF5 and
+builds :class:`arviz.InferenceData`.
+
+Ensembles and chains. The walkers of one ensemble move together (each proposal uses the others),
+so they are not independent chains: convergence is judged from the integrated autocorrelation
+time τ (emcee's estimator, averaged over walkers) and from R-hat over several independent
+ensembles, each started from its own random ball around the MAP with its own seed.
+
+Run length (the emcee recipe). The ensembles advance in lockstep chunks of ``check_every``
+steps. After each chunk ``τ_j`` of every parameter is estimated from the walkers of all ensembles
+pooled (every ensemble targets the same τ; pooling makes the estimate, and so the rule, less
+noisy than one ensemble's), and sampling stops when ``n > tau_factor · max_j τ_j`` (default 50)
+and every ``τ_j`` changed by less than ``tau_rtol`` (1 %) since the previous check, or when
+``n = max_steps``. Then ``burn = ⌊2 max_j τ_j⌋`` steps are discarded and every
+``thin = max(1, ⌊min_j τ_j / 2⌋)``-th step is kept.
+
+Resuming. With ``backend_path`` each ensemble is an :class:`emcee.backends.HDFBackend` group
+``{backend_prefix}ensemble_{k}`` of one HDF5 file, written after every step. Calling again with
+the same path continues every ensemble from its last stored state and random state (emcee's
+``run_mcmc(None, n)``): stored samples are kept as they are and an interrupted run continues the
+same Markov chain it would have run without the interruption.
+
+Switched dynamics. Given the state labels, transitions split into per-state sets
+``(Z₋^s, Z₊^s)``. With one θ per state the posterior factorises,
+``p(θ_1..θ_S | Z) = Π_s p(θ_s | Z^s)``, and each state is sampled on its own
+(:func:`sample_switched` with ``share_hyperparameters=False``); with θ shared across states the
+log posterior is ``Σ_s log p(Z₊^s | Z₋^s, θ) + log p(θ)`` (:func:`gpdm_log_posterior` with one
+pair per state).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import tempfile
+import time
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import emcee
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+
+from ..config import require_float64
+from ..dynamics.gp import DEFAULT_JITTER, log_marginal_likelihood
+from ..dynamics.kernels import GPDM_PARAMS, gpdm_kernel
+from ..errors import BayesGPDMError
+from ..optim.fit import fit_hyperparameters, initial_gpdm_theta
+from .diagnostics import ConvergenceWarning, summarize
+from .priors import LogNormalPrior, default_priors, log_prior
+
+#: Default smallest walkers-to-dimension ratio (emcee's advice: at least twice, better more).
+WALKERS_FACTOR = 4
+#: Default standard deviation of the starting ball about the MAP, in log-hyperparameter units.
+INIT_SCALE = 1e-2
+#: Tries at redrawing a start point whose log density is not finite.
+_MAX_INIT_TRIES = 100
+
+
+# --------------------------------------------------------------------------- log densities
+
+
+def gpdm_log_posterior(
+    theta: Mapping[str, jax.Array],
+    data: Sequence[tuple[jax.Array, jax.Array]],
+    priors: Mapping[str, LogNormalPrior],
+    fixed: Mapping[str, jax.Array],
+    jitter: float,
+) -> jax.Array:
+    """Unnormalised log posterior of GPDM log hyperparameters shared by transition sets.
+
+    ``log p(θ | Z) = Σ_s log p(Y_s | X_s, θ) + log p(θ) + const``, the GPDM transition
+    likelihood (:func:`~bayes_gpdm.dynamics.gp.log_marginal_likelihood`) of each pair
+    ``(X_s, Y_s)`` with one kernel, plus :func:`~bayes_gpdm.inference.priors.log_prior` of the
+    free entries. One pair is the unswitched model; one pair per state is the switched model with
+    shared hyperparameters. Pure and jittable; ``-inf`` where a Cholesky factorisation fails.
+
+    Args:
+        theta: the free log hyperparameters (a subset of ``GPDM_PARAMS``).
+        data: transition sets ``((X_s, Y_s), ...)``.
+        priors: a prior per free name.
+        fixed: the other log hyperparameters, held at these values (empty when all are free).
+        jitter: absolute diagonal jitter.
+
+    Returns:
+        The scalar log posterior density (up to a constant).
+    """
+    kernel = gpdm_kernel({**fixed, **theta})
+    value = sum(log_marginal_likelihood(kernel, X, Y, jitter=jitter) for X, Y in data)
+    return value + log_prior(theta, priors)
+
+
+def _neg_gpdm_log_posterior(theta, data, priors, fixed, jitter):
+    """``-gpdm_log_posterior`` for the MAP fit (module level: compiled once per shapes)."""
+    return -gpdm_log_posterior(theta, data, priors, fixed, jitter)
+
+
+def _leaf_names(tree) -> tuple[str, ...]:
+    """One name per flat coordinate, in :func:`ravel_pytree` order (``name`` or ``name[i]``)."""
+    names = []
+    for path, leaf in jax.tree_util.tree_flatten_with_path(tree)[0]:
+        base = ".".join(
+            str(getattr(p, "key", getattr(p, "name", getattr(p, "idx", p)))) for p in path
+        )
+        size = int(np.size(leaf))
+        if np.ndim(leaf) == 0:
+            names.append(base or "x")
+        else:
+            names.extend(f"{base}[{i}]" for i in range(size))
+    return tuple(names)
+
+
+@functools.cache
+def _batched_log_density(logdensity_fn: Callable, treedef, shapes: tuple) -> Callable:
+    """``jit(vmap(x -> logdensity_fn(unravel(x), *args)))`` with non-finite values as ``-inf``.
+
+    Cached on the function object and the parameter structure, so every ensemble (and every later
+    call with the same function) reuses one compiled function per batch shape; data enter as
+    traced ``args``.
+    """
+    template = jax.tree_util.tree_unflatten(
+        treedef, [jnp.zeros(s, dtype=jnp.float64) for s in shapes]
+    )
+    _, unravel = ravel_pytree(template)
+
+    def flat(x, args):
+        value = logdensity_fn(unravel(x), *args)
+        return jnp.where(jnp.isfinite(value), value, -jnp.inf)  # never NaN
+
+    return jax.jit(jax.vmap(flat, in_axes=(0, None)))
+
+
+def _evaluate(batched: Callable, x: np.ndarray, args: tuple) -> np.ndarray:
+    """The numpy boundary: ``(num_walkers, dim)`` positions -> ``(num_walkers,)`` float64."""
+    # numpy in, numpy out: jnp.asarray on the input would cost more than the evaluation itself
+    value = np.asarray(batched(np.asarray(x, dtype=np.float64), args), dtype=np.float64)
+    return np.where(np.isfinite(value), value, -np.inf)
+
+
+# --------------------------------------------------------------------------- result
+
+
+@dataclass(frozen=True)
+class EnsembleResult:
+    """Draws from :func:`sample_hyperparameters`, after burn-in and thinning.
+
+    Draw layout: within an ensemble the kept steps ``t = burn + thin - 1, burn + 2 thin - 1, ...``
+    are taken in order and, at each, the walkers ``0 .. num_walkers - 1``, i.e.
+    ``draw = step_index * num_walkers + walker``. Thinned by ``τ/2`` after a burn-in of ``2τ``,
+    successive draws of one walker are weakly correlated (about ``e^{-1/2}`` for an AR(1)-like
+    chain) and the walkers of one step nearly independent; ESS estimates from these interleaved
+    draws can therefore come out up to about twice too high, and :attr:`ess_tau` gives emcee's
+    estimate ``num_ensembles · num_walkers · (num_steps - burn) / τ`` beside them.
+
+    Attributes:
+        names: one name per flat coordinate (``ravel_pytree`` order).
+        chains: ``(num_ensembles, num_draws, dim)`` flat draws.
+        log_prob: ``(num_ensembles, num_draws)`` log densities of the draws.
+        tau: ``(dim,)`` integrated autocorrelation times (steps) at the last check, pooled over
+            ensembles (the estimate the run-length rule, burn-in and thinning use).
+        tau_ensembles: ``(num_ensembles, dim)`` the same, estimated per ensemble.
+        acceptance: ``(num_ensembles, num_walkers)`` acceptance fraction of every walker.
+        num_walkers: walkers per ensemble.
+        num_steps: steps of every ensemble, burn-in included.
+        burn: steps discarded at the start.
+        thin: thinning interval (steps).
+        converged: the τ rule stopped the run (rather than ``max_steps``).
+        wall_time: seconds spent sampling (compilation excluded).
+        compile_time: seconds spent compiling (first calls of the batched log density).
+        unravel: maps a flat ``(dim,)`` vector back to the ``theta`` pytree.
+    """
+
+    names: tuple[str, ...]
+    chains: np.ndarray
+    log_prob: np.ndarray
+    tau: np.ndarray
+    tau_ensembles: np.ndarray
+    acceptance: np.ndarray
+    num_walkers: int
+    num_steps: int
+    burn: int
+    thin: int
+    converged: bool
+    wall_time: float
+    compile_time: float
+    unravel: Callable = field(repr=False, compare=False)
+
+    @property
+    def num_ensembles(self) -> int:
+        return self.chains.shape[0]
+
+    @property
+    def ess_tau(self) -> np.ndarray:
+        """Effective sample size per parameter by emcee's rule, all ensembles together.
+
+        ``num_ensembles · num_walkers · (num_steps - burn) / τ_j``, ``(dim,)``.
+        """
+        return self.num_ensembles * self.num_walkers * (self.num_steps - self.burn) / self.tau
+
+    def theta_draws(self) -> Any:
+        """The draws as a ``theta`` pytree with leading ``(num_ensembles, num_draws)`` axes."""
+        flat = jnp.asarray(self.chains)
+        return jax.vmap(jax.vmap(self.unravel))(flat)
+
+    def to_inference_data(self):
+        """An :class:`arviz.InferenceData`: chains are ensembles, draws as described above.
+
+        ``posterior`` has one scalar variable per flat coordinate (:attr:`names`);
+        ``sample_stats`` has ``lp`` (the log density) and ``acceptance`` (the acceptance
+        fraction of the walker that made the draw). ``sample_stats.attrs`` carry ``tau_<name>``
+        (pooled), ``tau_ensembles_<name>`` (per ensemble), ``num_steps``, ``burn``, ``thin``,
+        ``num_walkers`` and ``converged`` for
+        :func:`~bayes_gpdm.inference.diagnostics.summarize`.
+        """
+        import arviz as az
+
+        num_kept = self.chains.shape[1] // self.num_walkers
+        acc = np.tile(self.acceptance, (1, num_kept))  # draw = step * num_walkers + walker
+        attrs = {
+            "sampler": "emcee",
+            "num_steps": int(self.num_steps),
+            "burn": int(self.burn),
+            "thin": int(self.thin),
+            "num_walkers": int(self.num_walkers),
+            "converged": int(self.converged),
+            "wall_time": float(self.wall_time),
+            "compile_time": float(self.compile_time),
+        }
+        for j, n in enumerate(self.names):
+            attrs[f"tau_{n}"] = float(self.tau[j])
+            attrs[f"tau_ensembles_{n}"] = self.tau_ensembles[:, j].astype(np.float64)
+        idata = az.from_dict(
+            posterior={n: self.chains[..., j] for j, n in enumerate(self.names)},
+            sample_stats={"lp": self.log_prob, "acceptance": acc},
+        )
+        idata.sample_stats.attrs.update(attrs)
+        return idata
+
+
+def save_netcdf(idata, path: str | os.PathLike) -> None:
+    """Write ``idata`` to NetCDF atomically: a temporary file in the same folder, then rename.
+
+    A reader never sees a half-written file, and an existing file is replaced only once the new
+    one is complete (:func:`os.replace` is atomic on one file system).
+    """
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".nc")
+    os.close(fd)
+    try:
+        idata.to_netcdf(tmp, engine="h5netcdf")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def load_netcdf(path: str | os.PathLike):
+    """Read an :class:`arviz.InferenceData` written by :func:`save_netcdf` (fully into memory)."""
+    import arviz as az
+
+    idata = az.from_netcdf(os.fspath(path), engine="h5netcdf")
+    for group in idata.groups():
+        idata[group].load()
+    return idata
+
+
+# --------------------------------------------------------------------------- sampler
+
+
+def _num_walkers(dim: int, walkers_factor: int, num_walkers: int | None) -> int:
+    """``num_walkers`` or the smallest even number ``≥ walkers_factor · dim`` (and ``≥ 2 dim``)."""
+    if num_walkers is None:
+        num_walkers = max(walkers_factor, 2) * dim
+        num_walkers += num_walkers % 2
+    if num_walkers < 2 * dim or num_walkers % 2:
+        raise ValueError(f"need an even number of walkers >= 2 dim = {2 * dim}; got {num_walkers}")
+    return num_walkers
+
+
+def _seed_sequence(seed: int | Sequence[int], k: int) -> np.random.SeedSequence:
+    """Seed of ensemble ``k``: ``SeedSequence([*seed, k])``."""
+    return np.random.SeedSequence([*np.atleast_1d(np.asarray(seed, dtype=np.int64)).tolist(), k])
+
+
+def _initial_ball(evaluate, x_map, num_walkers, scale, rng) -> np.ndarray:
+    """Walkers ``x_map + scale ε``, ``ε ~ N(0, I)``, redrawing those with a non-finite density."""
+    x = x_map + scale * rng.standard_normal((num_walkers, x_map.size))
+    for _ in range(_MAX_INIT_TRIES):
+        bad = ~np.isfinite(evaluate(x))
+        if not bad.any():
+            return x
+        x[bad] = x_map + scale * rng.standard_normal((int(bad.sum()), x_map.size))
+    raise BayesGPDMError(
+        "could not start the walkers: the log density is not finite about theta_map "
+        f"(ball sd {scale}); check theta_map and the data"
+    )
+
+
+def _autocorr(chain: np.ndarray) -> np.ndarray:
+    """Integrated autocorrelation time per parameter of a ``(steps, walkers, dim)`` chain.
+
+    emcee's estimator (autocorrelation averaged over walkers, automatic window); ``inf`` where
+    it is undefined.
+    """
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tau = emcee.autocorr.integrated_time(chain, tol=0)
+    return np.where(np.isfinite(tau), tau, np.inf)
+
+
+def _check(chains: list[np.ndarray], check_every: int, tau_factor: float, tau_rtol: float):
+    """τ pooled over ensembles, τ per ensemble, and whether the τ rule is met.
+
+    The pooled estimate treats the walkers of all ensembles as one set (emcee's estimator averages
+    the autocorrelation function over walkers); every ensemble targets the same τ, and pooling
+    makes the estimate, and so the stopping rule, less noisy than any single ensemble's.
+    """
+    n = chains[0].shape[0]
+    pooled = np.concatenate(chains, axis=1)  # (steps, num_ensembles * num_walkers, dim)
+    tau = _autocorr(pooled)
+    tau_each = np.stack([_autocorr(c) for c in chains])
+    if n <= check_every:
+        return tau, tau_each, False
+    old = _autocorr(pooled[: n - check_every])
+    long_enough = bool(np.all(n > tau_factor * tau))
+    with np.errstate(invalid="ignore"):
+        stable = bool(np.all(np.abs(old - tau) < tau_rtol * tau))
+    return tau, tau_each, long_enough and stable
+
+
+def _burn_thin(tau: np.ndarray, num_steps: int) -> tuple[int, int]:
+    """``burn = ⌊2 max τ⌋`` (at most half the run), ``thin = max(1, ⌊min τ / 2⌋)``."""
+    tau_max, tau_min = float(np.max(tau)), float(np.min(tau))
+    burn = int(2 * tau_max) if np.isfinite(tau_max) else num_steps // 2
+    burn = min(burn, num_steps // 2)
+    thin = max(1, int(0.5 * tau_min)) if np.isfinite(tau_min) else 1
+    thin = min(thin, max(1, (num_steps - burn) // 2))
+    return burn, thin
+
+
+def sample_hyperparameters(
+    logdensity_fn: Callable[..., jax.Array],
+    *,
+    theta_map: Any,
+    seed: int | Sequence[int],
+    args: tuple = (),
+    num_ensembles: int = 4,
+    walkers_factor: int = WALKERS_FACTOR,
+    num_walkers: int | None = None,
+    max_steps: int = 20_000,
+    check_every: int = 100,
+    tau_factor: float = 50.0,
+    tau_rtol: float = 0.01,
+    init_scale: float = INIT_SCALE,
+    backend_path: str | os.PathLike | None = None,
+    backend_prefix: str = "",
+    progress: bool = False,
+    warn: bool = True,
+) -> EnsembleResult:
+    """Sample ``p(θ) ∝ exp(logdensity_fn(θ, *args))`` with independent emcee ensembles.
+
+    See the module docstring for the run-length rule, burn-in, thinning and resuming.
+
+    Args:
+        logdensity_fn: pure JAX ``(theta, *args) -> scalar``, the unnormalised log density of a
+            pytree ``theta`` (e.g. :func:`gpdm_log_posterior`). Compilations are cached on this
+            function object: pass the same object to reuse them.
+        theta_map: a point of high density (e.g. the MAP, or ``fit_dynamics(...).theta``); gives
+            the pytree structure and the centre of the starting balls.
+        seed: seed of the run; ensemble ``k`` uses ``numpy.random.SeedSequence([*seed, k])`` for
+            its starting ball and for emcee's random state. Only ensembles that start afresh use
+            it: resumed ones continue with the random state stored in the backend.
+        args: data arguments of ``logdensity_fn``, traced (new values of the same shapes reuse the
+            compiled function).
+        num_ensembles: independent ensembles (chains of R-hat); at least 1.
+        walkers_factor: walkers per ensemble as a multiple of the dimension (made even).
+        num_walkers: walkers per ensemble, overriding ``walkers_factor`` (even, ``≥ 2 dim``).
+        max_steps: most steps per ensemble, burn-in and earlier runs on the backend included.
+        check_every: steps between τ checks.
+        tau_factor: the run must be longer than ``tau_factor · τ``.
+        tau_rtol: largest relative change of τ between checks.
+        init_scale: sd of the starting ball about ``theta_map`` (log units).
+        backend_path: HDF5 file to store (and resume) the chains; ``None`` keeps them in memory.
+        backend_prefix: prefix of the ensembles' group names in that file.
+        progress: show a tqdm progress bar over all ensembles' steps.
+        warn: issue a :class:`~bayes_gpdm.inference.diagnostics.ConvergenceWarning` for every
+            failed diagnostic (R-hat, ESS, run length, acceptance).
+
+    Returns:
+        An :class:`EnsembleResult`.
+
+    Raises:
+        BayesGPDMError: no start point with a finite log density near ``theta_map``.
+        ValueError: a bad number of walkers or ensembles, or a backend of another shape.
+        Float64Required: JAX is not in float64.
+    """
+    require_float64()
+    if num_ensembles < 1 or max_steps < 1 or check_every < 1:
+        raise ValueError(
+            "num_ensembles, max_steps and check_every must be >= 1; got "
+            f"{num_ensembles}, {max_steps}, {check_every}"
+        )
+    theta_map = jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype=jnp.float64), theta_map)
+    x_map, unravel = ravel_pytree(theta_map)
+    x_map = np.asarray(x_map)
+    dim = x_map.size
+    leaves, treedef = jax.tree_util.tree_flatten(theta_map)
+    batched = _batched_log_density(logdensity_fn, treedef, tuple(np.shape(v) for v in leaves))
+    args = jax.tree_util.tree_map(jnp.asarray, tuple(args))  # convert once, not at every call
+    n_walk = _num_walkers(dim, walkers_factor, num_walkers)
+
+    def evaluate(x):
+        return _evaluate(batched, x, args)
+
+    # Compile (or find compiled) both batch shapes emcee uses: all walkers and half of them.
+    t0 = time.perf_counter()
+    for rows in (n_walk, n_walk // 2):
+        evaluate(np.tile(x_map, (rows, 1)))
+    compile_time = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    samplers, starts = [], []
+    for k in range(num_ensembles):
+        backend = None
+        if backend_path is not None:
+            backend = emcee.backends.HDFBackend(
+                os.fspath(backend_path), name=f"{backend_prefix}ensemble_{k}"
+            )
+        sampler = emcee.EnsembleSampler(n_walk, dim, evaluate, vectorize=True, backend=backend)
+        if sampler.iteration == 0:  # fresh: seeded ball and random state
+            rng = np.random.default_rng(_seed_sequence(seed, k))
+            starts.append(_initial_ball(evaluate, x_map, n_walk, init_scale, rng))
+            sampler.random_state = np.random.RandomState(
+                np.random.MT19937(_seed_sequence(seed, k).spawn(1)[0])
+            ).get_state()
+        else:  # resume from the stored last state and random state
+            starts.append(None)
+        samplers.append(sampler)
+
+    from tqdm.auto import tqdm
+
+    iters = [s.iteration for s in samplers]
+    with tqdm(total=num_ensembles * max_steps, initial=sum(iters), disable=not progress) as bar:
+        while True:
+            iters = [s.iteration for s in samplers]
+            if iters[0] > 0 and min(iters) == max(iters):
+                tau, tau_each, converged = _check(
+                    [s.get_chain() for s in samplers], check_every, tau_factor, tau_rtol
+                )
+                bar.set_postfix(tau=f"{np.max(tau):.1f}")
+                if converged or iters[0] >= max_steps:
+                    break
+            target = min(max_steps, (max(iters) // check_every + 1) * check_every)
+            target = max(target, max(iters))
+            for k, sampler in enumerate(samplers):
+                steps = target - sampler.iteration
+                if steps > 0:
+                    sampler.run_mcmc(starts[k], steps)
+                    starts[k] = None  # continue from the sampler's (or backend's) last state
+                    bar.update(steps)
+    wall_time = time.perf_counter() - t0
+
+    num_steps = iters[0]
+    burn, thin = _burn_thin(tau, num_steps)
+    chains = np.stack([s.get_chain(discard=burn, thin=thin) for s in samplers])
+    log_prob = np.stack([s.get_log_prob(discard=burn, thin=thin) for s in samplers])
+    result = EnsembleResult(
+        names=_leaf_names(theta_map),
+        chains=chains.reshape(num_ensembles, -1, dim),
+        log_prob=log_prob.reshape(num_ensembles, -1),
+        tau=tau,
+        tau_ensembles=tau_each,
+        acceptance=np.stack([s.acceptance_fraction for s in samplers]),
+        num_walkers=n_walk,
+        num_steps=int(num_steps),
+        burn=burn,
+        thin=thin,
+        converged=bool(converged),
+        wall_time=wall_time,
+        compile_time=compile_time,
+        unravel=unravel,
+    )
+    if warn:
+        for message in summarize(result).warnings:
+            warnings.warn(message, ConvergenceWarning, stacklevel=2)
+    return result
+
+
+# --------------------------------------------------------------------------- GPDM front ends
+
+
+def _as_data(per_state) -> tuple[tuple[jax.Array, jax.Array], ...]:
+    data = []
+    for X, Y in per_state:
+        X = jnp.atleast_2d(jnp.asarray(X, dtype=jnp.float64))
+        Y = jnp.asarray(Y, dtype=jnp.float64)
+        data.append((X, Y[:, None] if Y.ndim == 1 else Y))
+    if not data:
+        raise BayesGPDMError("no transition sets given")
+    return tuple(data)
+
+
+def map_hyperparameters(
+    per_state: Sequence[tuple[jax.Array, jax.Array]],
+    priors: Mapping[str, LogNormalPrior],
+    *,
+    fixed: Mapping[str, float] | None = None,
+    theta0: Mapping[str, float] | None = None,
+    jitter: float = DEFAULT_JITTER,
+    method: str = "lbfgs",
+    max_iter: int = 2000,
+) -> dict[str, jax.Array]:
+    """The MAP of :func:`gpdm_log_posterior` over the free log hyperparameters.
+
+    ``argmax_θ Σ_s log p(Y_s | X_s, θ) + log p(θ)``, from ``theta0`` (default: the data-driven
+    :func:`~bayes_gpdm.optim.fit.initial_gpdm_theta` of the pooled transitions).
+    """
+    data = _as_data(per_state)
+    fixed = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in (fixed or {}).items()}
+    if theta0 is None:
+        pooled = initial_gpdm_theta(
+            np.concatenate([np.asarray(X) for X, _ in data]),
+            np.concatenate([np.asarray(Y) for _, Y in data]),
+        )
+        theta0 = {k: v for k, v in pooled.items() if k not in fixed}
+    res = fit_hyperparameters(
+        _neg_gpdm_log_posterior,
+        theta0,
+        args=(data, priors, fixed, float(jitter)),
+        method=method,
+        max_iter=max_iter,
+    )
+    return res.theta
+
+
+def sample_gpdm(
+    per_state: Sequence[tuple[jax.Array, jax.Array]],
+    *,
+    seed: int | Sequence[int],
+    priors: Mapping[str, LogNormalPrior] | None = None,
+    theta_map: Mapping[str, float] | None = None,
+    fixed: Mapping[str, float] | None = None,
+    jitter: float = DEFAULT_JITTER,
+    **kwargs,
+) -> EnsembleResult:
+    """Posterior of GPDM log hyperparameters shared by one or more transition sets.
+
+    Samples :func:`gpdm_log_posterior`: ``per_state = [(X, Y)]`` for the unswitched model, one
+    pair per state for the switched model with shared θ.
+
+    Args:
+        per_state: transition sets ``[(X_s, Y_s), ...]``.
+        seed: seed of the run (see :func:`sample_hyperparameters`).
+        priors: priors of the free names; default :func:`~bayes_gpdm.inference.priors.
+            default_priors` of the pooled transitions.
+        theta_map: centre of the starting balls (free names only); default the MAP
+            (:func:`map_hyperparameters`).
+        fixed: log hyperparameters held fixed (left out of the sampled vector).
+        jitter: absolute diagonal jitter.
+        **kwargs: passed to :func:`sample_hyperparameters`.
+
+    Returns:
+        An :class:`EnsembleResult` over the free names, in sorted order.
+    """
+    data = _as_data(per_state)
+    fixed = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in (fixed or {}).items()}
+    if priors is None:
+        priors = default_priors(
+            np.concatenate([np.asarray(X) for X, _ in data]),
+            np.concatenate([np.asarray(Y) for _, Y in data]),
+        )
+    if theta_map is None:
+        theta_map = map_hyperparameters(data, priors, fixed=fixed, jitter=jitter)
+    free = {k: theta_map[k] for k in GPDM_PARAMS if k in theta_map and k not in fixed}
+    missing = [k for k in GPDM_PARAMS if k not in free and k not in fixed]
+    no_prior = [k for k in free if k not in priors]
+    if missing or no_prior:
+        raise BayesGPDMError(
+            f"every hyperparameter must be free (in theta_map) or fixed: missing {missing}; "
+            f"every free one needs a prior: missing {no_prior}"
+        )
+    return sample_hyperparameters(
+        gpdm_log_posterior,
+        theta_map=free,
+        seed=seed,
+        args=(data, priors, fixed, float(jitter)),
+        **kwargs,
+    )
+
+
+def sample_switched(
+    per_state: Sequence[tuple[jax.Array, jax.Array]],
+    *,
+    seed: int | Sequence[int],
+    share_hyperparameters: bool = True,
+    priors: Mapping[str, LogNormalPrior] | Sequence[Mapping[str, LogNormalPrior]] | None = None,
+    theta_map: Mapping[str, float] | Sequence[Mapping[str, float]] | None = None,
+    backend_path: str | os.PathLike | None = None,
+    **kwargs,
+) -> EnsembleResult | list[EnsembleResult]:
+    """Hyperparameter posterior of the switched model given the state labels.
+
+    * ``share_hyperparameters=True``: one θ for all states,
+      ``log p(θ | Z) = Σ_s log p(Z₊^s | Z₋^s, θ) + log p(θ)``; one :class:`EnsembleResult`.
+    * ``False``: one θ_s per state. Given the labels the posterior factorises,
+      ``p(θ_1..θ_S | Z) = Π_s p(θ_s | Z^s)``, so each state is sampled on its own (seed
+      ``(*seed, s)``, HDF5 groups ``state_{s}/ensemble_{k}``); a list of results, one per state.
+
+    Args:
+        per_state: transitions per state, e.g. from
+            :func:`~bayes_gpdm.switching.model.state_transitions`.
+        seed: seed of the run.
+        share_hyperparameters: one θ for all states, or one per state.
+        priors: priors (one mapping, or one per state when not shared); default data-relative.
+        theta_map: starting centre (one, or one per state); default the MAP.
+        backend_path: HDF5 file for the chains (see :func:`sample_hyperparameters`).
+        **kwargs: passed to :func:`sample_gpdm`.
+    """
+    if share_hyperparameters:
+        return sample_gpdm(
+            per_state,
+            seed=seed,
+            priors=priors,
+            theta_map=theta_map,
+            backend_path=backend_path,
+            **kwargs,
+        )
+    num = len(per_state)
+
+    def per(x):
+        return list(x) if isinstance(x, Sequence) and not isinstance(x, Mapping) else [x] * num
+
+    seed_list = np.atleast_1d(np.asarray(seed, dtype=np.int64)).tolist()
+    return [
+        sample_gpdm(
+            [pair],
+            seed=[*seed_list, s],
+            priors=p,
+            theta_map=t,
+            backend_path=backend_path,
+            backend_prefix=f"state_{s}/",
+            **kwargs,
+        )
+        for s, (pair, p, t) in enumerate(zip(per_state, per(priors), per(theta_map), strict=True))
+    ]
+
+
+__all__ = [
+    "EnsembleResult",
+    "gpdm_log_posterior",
+    "load_netcdf",
+    "map_hyperparameters",
+    "sample_gpdm",
+    "sample_hyperparameters",
+    "sample_switched",
+    "save_netcdf",
+]

@@ -1,0 +1,696 @@
+"""Posterior over the latent trajectory: the GPDM as a probabilistic model, sampled with NUTS.
+
+The model (Rémillard & Kry's GPDM read as a joint density; Wang, Fleet & Hertzmann 2008). One
+clip of pose features ``Q`` (``(num_frames, pose_dim)``, rows ``q_t``) is observed through the
+**fixed** linear latent map ``f⁻¹(x) = (x @ W) * c + m`` of a fitted
+:class:`~bayes_gpdm.latent.pca.LatentMap`, with Gaussian noise::
+
+    q_t = f⁻¹(x_t) + ε_t,        ε_tj ~ N(0, σ_q² c_j²)
+
+(one observation noise ``σ_q²`` per clip, in the PCA's scaled units: column ``j`` has variance
+``σ_q² c_j²``; with an unstandardised map ``c = 1`` and the noise is one shared ``σ_q²``). The
+latent trajectory ``X = (x_1 .. x_N)`` (``(num_frames, latent_dim)``) has the GPDM prior::
+
+    p(X | θ) = p(x_1) · p(X₊ | X₋, θ),        p(x_1) = N(0, s₁² I)   (s₁ = ``x1_scale``, 1)
+
+where ``p(X₊ | X₋, θ)`` is the GP likelihood of the transitions ``x_t -> x_{t+1}`` with one
+kernel shared by the ``latent_dim`` columns
+(:func:`~bayes_gpdm.dynamics.gp.log_marginal_likelihood`); a cyclic clip also has the wrap
+transition ``x_N -> x_1``. In the switched model (labels fixed) transition ``t`` belongs to the
+state of its *source* frame, and the prior is the product over states of each state's GP
+likelihood on its own transitions, with one θ shared by the states or one θ per state.
+The joint posterior over ``(X, θ, log σ_q²)`` is::
+
+    log p = Σ_t log N(q_t; f⁻¹(x_t), σ_q² diag(c²)) + log p(x_1) + Σ_s log p(X₊^s | X₋^s, θ_s)
+            + log_prior_theta(θ) + log_prior_noise(log σ_q²) - log p(Q)
+
+Symmetries. In the original GPDM the map ``f⁻¹`` is learned with ``X``, so the latent space can
+be rotated and scaled freely. Here ``W``, ``c`` and ``m`` are FIXED (from the PCA), so the
+observation term pins the orientation and scale of ``X``: there is no rotational or sign
+symmetry. ``W`` has orthonormal rows, so for fixed ``σ_q`` the observation term alone is a
+non-degenerate Gaussian in ``X`` (``x_t ~ N(f(q_t), σ_q² I)``); the posterior over ``X`` is then
+proper for any θ. It is proper jointly when ``log_prior_theta`` and ``log_prior_noise`` are.
+
+Positions are pytrees (dicts) ``{"X": (num_frames, latent_dim), "theta": {...},
+"log_obs_noise": ()}``; ``theta`` holds the kernel's log hyperparameters (the GPDM kernel's
+:data:`~bayes_gpdm.dynamics.kernels.GPDM_PARAMS` by default), scalars when shared and arrays
+``(num_states,)`` when per state. Parameters can be fixed (left out of the position).
+
+| symbol | code |
+|---|---|
+| ``q_t``, ``Q`` | ``Q[t]``, ``Q`` |
+| ``f⁻¹`` | :func:`~bayes_gpdm.latent.pca.reconstruct` |
+| ``x_t``, ``X`` | ``position["X"][t]`` |
+| ``θ`` | ``position["theta"]`` |
+| ``log σ_q²`` | ``position["log_obs_noise"]`` |
+| ``s₁`` | ``x1_scale`` |
+
+Sampling (:func:`sample_latent_posterior`) is BlackJAX NUTS with Stan-style window adaptation
+(step size and diagonal inverse mass matrix) per chain, chains vmapped and compiled once per
+(log density, chain count, warmup and sample lengths, shapes).
+"""
+
+from __future__ import annotations
+
+import collections
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.optimize
+from jax.flatten_util import ravel_pytree
+
+from ..config import require_float64
+from ..dynamics.gp import DEFAULT_JITTER, log_marginal_likelihood
+from ..dynamics.kernels import Kernel, gpdm_kernel
+from ..latent.pca import LatentMap, project, reconstruct
+from ..optim.fit import initial_gpdm_theta
+
+Position = dict[str, Any]
+
+#: Log-scale parameters (θ and ``log σ_q²``) outside ``[-LOG_BOUND, LOG_BOUND]`` get log density
+#: ``-inf``: ``e^±100`` spans every physical scale, and beyond it ``exp`` over/underflows
+#: (an infinite variance or a zero lengthscale would give NaN gradients).
+LOG_BOUND = 100.0
+
+_LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+# ----------------------------------------------------------------------------------------------
+# the model
+# ----------------------------------------------------------------------------------------------
+
+
+def transition_sources(
+    num_frames: int,
+    *,
+    cyclic: bool,
+    states: Sequence[Sequence[int]] | np.ndarray | None = None,
+    num_states: int | None = None,
+) -> tuple[np.ndarray, ...]:
+    """Source frames of the transitions of each state.
+
+    Transition ``t`` is ``x_t -> x_{(t+1) mod N}`` (0-based frames): ``t = 0 .. N-2``, plus the
+    wrap transition ``t = N-1`` (``x_N -> x_1`` in 1-based notation) for a cyclic clip.
+
+    Args:
+        num_frames: ``N``.
+        cyclic: include the wrap transition.
+        states: ``None`` (one state), a state index per frame ``(num_frames,)`` (transition
+            ``t`` takes the state of its source frame ``t``), or a sequence of per-state index
+            sets of source frames, which must partition the transitions.
+        num_states: number of states for a state vector (default ``max(states) + 1``); states
+            without transitions are allowed (their GP term is 0).
+
+    Returns:
+        One sorted integer array of source frames per state.
+
+    Raises:
+        ValueError: bad shapes, indices out of range, or index sets that do not partition the
+            transitions.
+    """
+    if num_frames < 2:
+        raise ValueError(f"a latent trajectory needs at least 2 frames, got {num_frames}")
+    num_transitions = num_frames if cyclic else num_frames - 1
+    all_sources = np.arange(num_transitions)
+    if states is None:
+        return (all_sources,)
+    is_index_sets = isinstance(states, list | tuple) and all(np.ndim(s) == 1 for s in states)
+    if is_index_sets:
+        sets = tuple(np.sort(np.asarray(s, dtype=int).reshape(-1)) for s in states)
+        if num_states is not None and num_states != len(sets):
+            raise ValueError(f"num_states={num_states} but {len(sets)} index sets")
+        flat = np.concatenate(sets) if sets else np.zeros(0, dtype=int)
+        if flat.size != num_transitions or not np.array_equal(np.sort(flat), all_sources):
+            raise ValueError(
+                f"the index sets must partition the {num_transitions} transition sources "
+                f"0 .. {num_transitions - 1} (each source frame in exactly one state)"
+            )
+        return sets
+    s = np.asarray(states)
+    if s.shape != (num_frames,) or not np.issubdtype(s.dtype, np.integer):
+        raise ValueError(f"states must be integers of shape ({num_frames},), got {s.shape}")
+    if s.min() < 0:
+        raise ValueError("state indices must be >= 0")
+    n = int(s.max()) + 1 if num_states is None else int(num_states)
+    if s.max() >= n:
+        raise ValueError(f"state index {int(s.max())} >= num_states={n}")
+    src = s[:num_transitions]
+    return tuple(all_sources[src == k] for k in range(n))
+
+
+def log_observation(
+    X: jax.Array, log_obs_noise: jax.Array, Q: jax.Array, lmap: LatentMap
+) -> jax.Array:
+    """``Σ_t Σ_j log N(q_tj; f⁻¹(x_t)_j, σ_q² c_j²)``.
+
+    With scaled residuals ``r_tj = (q_tj - f⁻¹(x_t)_j) / c_j`` and ``l = log σ_q²``::
+
+        -N D/2 log 2π - N Σ_j log c_j - N D l / 2 - e^{-l} Σ r² / 2
+
+    Args:
+        X: latents ``(num_frames, latent_dim)``.
+        log_obs_noise: ``l = log σ_q²``, a scalar.
+        Q: poses ``(num_frames, pose_dim)``.
+        lmap: the fixed latent map.
+
+    Returns:
+        The scalar log-likelihood.
+    """
+    N, D = Q.shape
+    R = (Q - reconstruct(lmap, X)) / lmap.scale  # r_tj
+    return (
+        -0.5 * N * D * (_LOG_2PI + log_obs_noise)
+        - N * jnp.sum(jnp.log(lmap.scale))
+        - 0.5 * jnp.exp(-log_obs_noise) * jnp.sum(R * R)
+    )
+
+
+def log_initial(X: jax.Array, x1_scale: float) -> jax.Array:
+    """``log N(x_1; 0, s₁² I) = -d/2 log(2π s₁²) - |x_1|² / (2 s₁²)``."""
+    x1 = X[0]
+    d = x1.shape[0]
+    return -0.5 * d * (_LOG_2PI + 2.0 * np.log(x1_scale)) - 0.5 * jnp.sum(x1 * x1) / x1_scale**2
+
+
+def log_dynamics(
+    X: jax.Array,
+    theta: Mapping[str, jax.Array],
+    sources: Sequence[np.ndarray],
+    *,
+    share_theta: bool = True,
+    kernel_fn: Callable[[Mapping[str, jax.Array]], Kernel] = gpdm_kernel,
+    jitter: float = DEFAULT_JITTER,
+) -> jax.Array:
+    """``Σ_s log p(X₊^s | X₋^s, θ_s)``: per-state GP likelihoods of the transitions.
+
+    State ``s`` has inputs ``X₋^s = X[sources[s]]`` and targets
+    ``X₊^s = X[(sources[s] + 1) mod N]``; a state without transitions contributes 0.
+
+    Args:
+        X: latents ``(num_frames, latent_dim)``.
+        theta: log hyperparameters: scalars (shared) or arrays ``(num_states,)`` (per state).
+        sources: per-state source frames (:func:`transition_sources`), static numpy arrays.
+        share_theta: ``theta`` is shared by the states.
+        kernel_fn: builds the kernel from one state's log hyperparameters.
+        jitter: absolute diagonal jitter of the Gram matrices.
+
+    Returns:
+        The scalar log-likelihood (``-inf`` if a Cholesky factorisation fails).
+    """
+    N = X.shape[0]
+    total = jnp.zeros((), dtype=X.dtype)
+    for s, src in enumerate(sources):
+        if src.size == 0:
+            continue
+        theta_s = theta if share_theta else {k: v[s] for k, v in theta.items()}
+        total = total + log_marginal_likelihood(
+            kernel_fn(theta_s), X[src], X[(src + 1) % N], jitter=jitter
+        )
+    return total
+
+
+def _all_finite(tree) -> jax.Array:
+    leaves = jax.tree_util.tree_leaves(tree)
+    if not leaves:
+        return jnp.asarray(True)
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+
+
+def _within_bound(tree) -> jax.Array:
+    leaves = jax.tree_util.tree_leaves(tree)
+    if not leaves:
+        return jnp.asarray(True)
+    return jnp.all(jnp.stack([jnp.all(jnp.abs(x) <= LOG_BOUND) for x in leaves]))
+
+
+def make_latent_logdensity(
+    Q,
+    lmap: LatentMap,
+    *,
+    cyclic: bool,
+    states: Sequence[Sequence[int]] | np.ndarray | None = None,
+    num_states: int | None = None,
+    share_theta: bool = True,
+    log_prior_theta: Callable[[Mapping[str, jax.Array]], jax.Array],
+    log_prior_noise: Callable[[jax.Array], jax.Array],
+    fixed: Mapping[str, Any] | None = None,
+    theta0: Mapping[str, Any] | None = None,
+    x1_scale: float = 1.0,
+    kernel_fn: Callable[[Mapping[str, jax.Array]], Kernel] = gpdm_kernel,
+    jitter: float = DEFAULT_JITTER,
+) -> tuple[Callable[[Position], jax.Array], Position]:
+    """The joint log posterior of ``(X, θ, log σ_q²)`` for one clip (see the module docstring).
+
+    ``log p(position) = log_observation + log_initial + log_dynamics + log_prior_theta(θ)
+    + log_prior_noise(log σ_q²)``, up to the evidence. With per-state θ the prior is
+    ``Σ_s log_prior_theta(θ_s)``.
+
+    The returned ``logdensity_fn(position) -> scalar`` is pure and jittable, float64, and
+    returns ``-inf`` (never NaN) for a position with a non-finite leaf, a log-scale parameter
+    outside ``[-LOG_BOUND, LOG_BOUND]``, a failed Cholesky factorisation, or any other
+    non-finite value; its gradient is then finite (a rejected position is replaced by the
+    initial one before evaluation, so no NaN leaks through the unselected branch).
+
+    Args:
+        Q: poses of the clip ``(num_frames, pose_dim)``.
+        lmap: the fixed latent map ``f`` (``latent_dim`` columns).
+        cyclic: the clip loops: add the wrap transition ``x_N -> x_1``.
+        states: ``None``, a state per frame, or per-state index sets of transition source
+            frames (see :func:`transition_sources`); labels are fixed.
+        num_states: number of states for a state vector.
+        share_theta: one θ for all states (scalars) or one per state (arrays
+            ``(num_states,)`` in the position).
+        log_prior_theta: ``log p(θ)`` of one θ dict (scalars), pure JAX.
+        log_prior_noise: ``log p(log σ_q²)``, pure JAX, of a scalar.
+        fixed: parameters held fixed and left out of the position: ``{"theta": dict}`` and/or
+            ``{"log_obs_noise": scalar}``; priors of fixed parameters are not added.
+        theta0: initial θ (one dict of scalars, broadcast to the states when per state);
+            default data-driven from the PCA latents
+            (:func:`~bayes_gpdm.optim.fit.initial_gpdm_theta`, GPDM kernel only).
+        x1_scale: standard deviation ``s₁`` of ``p(x_1) = N(0, s₁² I)``.
+        kernel_fn: builds the kernel from a θ dict (default the GPDM kernel).
+        jitter: absolute diagonal jitter of the GP Gram matrices.
+
+    Returns:
+        ``(logdensity_fn, initial_position)``. ``initial_position`` has ``X = f(Q)`` (the PCA
+        latents), ``θ = theta0`` and ``log σ_q²`` = log of the mean squared scaled PCA
+        residual (floored at ``1e-6`` times the mean squared scaled feature), minus the fixed
+        entries.
+
+    Raises:
+        ValueError: bad shapes or states, unknown fixed keys, a non-GPDM ``kernel_fn``
+            without ``theta0``, or fixed values outside the support.
+        Float64Required: JAX is not in float64.
+    """
+    require_float64()
+    Q = jnp.asarray(Q, dtype=jnp.float64)
+    if Q.ndim != 2 or Q.shape[1] != lmap.components.shape[1]:
+        raise ValueError(
+            f"Q must be (num_frames, pose_dim={lmap.components.shape[1]}), got {Q.shape}"
+        )
+    fixed = dict(fixed or {})
+    unknown = set(fixed) - {"theta", "log_obs_noise"}
+    if unknown:
+        raise ValueError(f"unknown fixed parameters {sorted(unknown)}")
+    N = Q.shape[0]
+    sources = transition_sources(N, cyclic=cyclic, states=states, num_states=num_states)
+    S = len(sources)
+
+    # --- initial position ---
+    X0 = project(lmap, Q)  # f(Q): the PCA latents
+    if theta0 is None:
+        if kernel_fn is not gpdm_kernel:
+            raise ValueError("theta0 is required with a custom kernel_fn")
+        all_src = np.concatenate(sources)
+        theta0 = initial_gpdm_theta(X0[all_src], X0[(all_src + 1) % N])
+    theta0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in theta0.items()}
+    if not share_theta:
+        theta0 = {k: jnp.broadcast_to(v, (S,)) + 0.0 for k, v in theta0.items()}
+    Z = (Q - lmap.mean) / lmap.scale
+    resid = float(jnp.mean((Z - X0 @ lmap.components) ** 2))
+    floor = 1e-6 * max(float(jnp.mean(Z**2)), 1e-12)
+    full0 = {
+        "X": X0,
+        "theta": theta0,
+        "log_obs_noise": jnp.asarray(np.log(max(resid, floor)), dtype=jnp.float64),
+    }
+    if "theta" in fixed:
+        fixed["theta"] = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in fixed["theta"].items()}
+        shape = () if share_theta else (S,)
+        for k, v in fixed["theta"].items():
+            if v.shape != shape:
+                raise ValueError(f"fixed theta[{k!r}] has shape {v.shape}, expected {shape}")
+    if "log_obs_noise" in fixed:
+        fixed["log_obs_noise"] = jnp.asarray(fixed["log_obs_noise"], dtype=jnp.float64)
+    reference = {**full0, **fixed}  # a valid full position: stands in for rejected ones
+    if not (bool(_all_finite(fixed)) and bool(_within_bound({k: reference[k] for k in fixed}))):
+        raise ValueError("fixed parameters must be finite and within [-LOG_BOUND, LOG_BOUND]")
+    initial_position = {k: v for k, v in full0.items() if k not in fixed}
+
+    def log_prior_theta_all(theta):
+        if share_theta:
+            return log_prior_theta(theta)
+        return sum(log_prior_theta({k: v[s] for k, v in theta.items()}) for s in range(S))
+
+    def logdensity_fn(position: Position) -> jax.Array:
+        full = {**fixed, **position}
+        log_scale = {"theta": full["theta"], "log_obs_noise": full["log_obs_noise"]}
+        ok = _all_finite(full) & _within_bound(log_scale)
+        # double-where: evaluate at a valid position when rejecting, so gradients stay finite
+        safe = jax.tree_util.tree_map(lambda x, r: jnp.where(ok, x, r), full, reference)
+        X, theta, l_obs = safe["X"], safe["theta"], safe["log_obs_noise"]
+        value = (
+            log_observation(X, l_obs, Q, lmap)  # Σ_t log N(q_t; f⁻¹(x_t), σ_q² diag(c²))
+            + log_initial(X, x1_scale)  # log p(x_1)
+            + log_dynamics(  # Σ_s log p(X₊^s | X₋^s, θ_s)
+                X, theta, sources, share_theta=share_theta, kernel_fn=kernel_fn, jitter=jitter
+            )
+        )
+        if "theta" not in fixed:
+            value = value + log_prior_theta_all(theta)
+        if "log_obs_noise" not in fixed:
+            value = value + log_prior_noise(l_obs)
+        return jnp.where(ok & jnp.isfinite(value), value, -jnp.inf)
+
+    return logdensity_fn, initial_position
+
+
+# ----------------------------------------------------------------------------------------------
+# MAP point (GPDM-style estimate)
+# ----------------------------------------------------------------------------------------------
+
+
+class MapResult(NamedTuple):
+    """Result of :func:`latent_map_point`.
+
+    Attributes:
+        position: the MAP position, a pytree like the initial one.
+        log_density: ``logdensity_fn`` there.
+        nit: L-BFGS iterations.
+        nfev: value-and-gradient evaluations.
+        success: L-BFGS met its convergence test.
+        message: L-BFGS's message.
+    """
+
+    position: Position
+    log_density: float
+    nit: int
+    nfev: int
+    success: bool
+    message: str
+
+
+def latent_map_point(
+    logdensity_fn: Callable[[Position], jax.Array],
+    initial_position: Position,
+    *,
+    max_iter: int = 2000,
+    gtol: float = 1e-6,
+) -> MapResult:
+    """The MAP estimate ``argmax log p(X, θ, log σ_q² | Q)`` by L-BFGS-B (the GPDM point estimate).
+
+    Minimises ``-logdensity_fn`` with :func:`scipy.optimize.minimize` (``jac=True``), value and
+    gradient from one jitted :func:`jax.value_and_grad`; the pytree is flattened with
+    :func:`jax.flatten_util.ravel_pytree` at that boundary only. Non-finite trial points are
+    returned to the line search as ``+inf`` (rejected).
+
+    Args:
+        logdensity_fn: from :func:`make_latent_logdensity`.
+        initial_position: starting point (finite log density).
+        max_iter: iteration limit.
+        gtol: tolerance on the largest absolute gradient component.
+
+    Returns:
+        A :class:`MapResult`.
+
+    Raises:
+        ValueError: the log density is not finite at ``initial_position``.
+    """
+    x0, unravel = ravel_pytree(initial_position)
+    value_and_grad = jax.jit(jax.value_and_grad(lambda x: -logdensity_fn(unravel(x))))
+
+    def fun(x):
+        v, g = value_and_grad(jnp.asarray(x))
+        v, g = float(v), np.asarray(g)
+        if not (np.isfinite(v) and np.all(np.isfinite(g))):
+            return np.inf, np.zeros_like(g)
+        return v, g
+
+    if not np.isfinite(fun(np.asarray(x0))[0]):
+        raise ValueError("the log density is not finite at initial_position")
+    res = scipy.optimize.minimize(
+        fun,
+        np.asarray(x0),
+        jac=True,
+        method="L-BFGS-B",
+        options={"maxiter": max_iter, "gtol": gtol, "ftol": 1e-12},
+    )
+    return MapResult(
+        position=unravel(jnp.asarray(res.x)),
+        log_density=-float(res.fun),
+        nit=int(res.nit),
+        nfev=int(res.nfev),
+        success=bool(res.success),
+        message=str(res.message),
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# NUTS
+# ----------------------------------------------------------------------------------------------
+
+
+class ChainStats(NamedTuple):
+    """Per-chain diagnostics, each ``(num_chains,)``.
+
+    Attributes:
+        num_divergent: divergent transitions while sampling (``info.is_divergent``), ints ≥ 0.
+        num_warmup_divergent: divergent transitions during warmup.
+        acceptance_rate: mean NUTS acceptance statistic.
+        mean_num_steps: mean number of leapfrog steps per transition.
+        step_size: adapted step size.
+        ebfmi: ``Σ_t (E_t - E_{t-1})² / Σ_t (E_t - Ē)²`` of the Hamiltonian energies ``E_t``
+            (:func:`ebfmi`).
+    """
+
+    num_divergent: np.ndarray
+    num_warmup_divergent: np.ndarray
+    acceptance_rate: np.ndarray
+    mean_num_steps: np.ndarray
+    step_size: np.ndarray
+    ebfmi: np.ndarray
+
+
+class LatentPosterior(NamedTuple):
+    """Draws of :func:`sample_latent_posterior`.
+
+    Attributes:
+        samples: the position pytree, each leaf ``(num_chains, num_samples, ...)``.
+        sample_stats: per-draw ``(num_chains, num_samples)`` arrays: ``diverging``, ``energy``,
+            ``acceptance_rate``, ``lp`` (log density of the draw), ``n_steps`` (leapfrog
+            steps), ``tree_depth`` (trajectory doublings).
+        stats: :class:`ChainStats`.
+        inverse_mass_matrix: adapted diagonal ``(num_chains, num_parameters)`` (flattened
+            position order).
+        wall_time_s: whole call (compilation included).
+        compile_time_s: tracing and compilation (0 when the compiled sampler was reused).
+    """
+
+    samples: Position
+    sample_stats: dict[str, np.ndarray]
+    stats: ChainStats
+    inverse_mass_matrix: np.ndarray
+    wall_time_s: float
+    compile_time_s: float
+
+    def to_inference_data(self):
+        """An :class:`arviz.InferenceData` with ``posterior`` and ``sample_stats`` groups.
+
+        Posterior variables: ``X`` with dims ``("frame", "latent")``, each θ entry under its
+        name (dim ``("state",)`` when per state) and ``log_obs_noise``; sample stats
+        ``diverging``, ``energy``, ``acceptance_rate``, ``lp``, ``n_steps``, ``step_size``
+        (the chain's adapted step size, repeated per draw) and ``tree_depth``.
+        """
+        import arviz as az
+
+        posterior, dims = {}, {}
+        for key, value in self.samples.items():
+            if key == "theta":
+                for name, v in value.items():
+                    posterior[name] = np.asarray(v)
+                    if np.ndim(v) == 3:
+                        dims[name] = ["state"]
+            else:
+                posterior[key] = np.asarray(value)
+        if "X" in posterior:
+            dims["X"] = ["frame", "latent"]
+        stats = dict(self.sample_stats)
+        stats["step_size"] = np.broadcast_to(
+            self.stats.step_size[:, None], stats["energy"].shape
+        ).copy()
+        return az.from_dict(posterior=posterior, sample_stats=stats, dims=dims)
+
+
+def ebfmi(energy) -> np.ndarray:
+    """Energy Bayesian fraction of missing information per chain.
+
+    ``E-BFMI = Σ_{t=2}^{S} (E_t - E_{t-1})² / Σ_{t=1}^{S} (E_t - Ē)²`` (Betancourt 2016).
+    It is the value of :func:`arviz.bfmi` (mean squared difference over the ``ddof=1``
+    variance); below 0.3 signals poor momentum resampling (heavy-tailed energy).
+
+    Args:
+        energy: ``(num_chains, num_samples)`` Hamiltonian energies.
+
+    Returns:
+        ``(num_chains,)``.
+    """
+    E = np.atleast_2d(np.asarray(energy, dtype=np.float64))
+    num = np.sum(np.diff(E, axis=1) ** 2, axis=1)
+    den = np.sum((E - E.mean(axis=1, keepdims=True)) ** 2, axis=1)
+    return num / den
+
+
+class _Draw(NamedTuple):
+    position: Position
+    lp: jax.Array
+    diverging: jax.Array
+    energy: jax.Array
+    acceptance_rate: jax.Array
+    n_steps: jax.Array
+    tree_depth: jax.Array
+
+
+def _chains_fn(
+    logdensity_fn, num_warmup, num_samples, target_acceptance_rate, max_doublings, init_jitter
+):
+    """``run(keys (C, 2), position) -> per-chain draws``: NUTS with window adaptation, vmapped.
+
+    Traced and compiled by :func:`sample_latent_posterior`, which keeps the executable in
+    :data:`_COMPILED`.
+    """
+    import blackjax
+    from blackjax.adaptation.base import get_filter_adapt_info_fn
+
+    def one_chain(key, position0):
+        k_jitter, k_warm, k_sample = jax.random.split(key, 3)
+        leaves, treedef = jax.tree_util.tree_flatten(position0)
+        ks = jax.random.split(k_jitter, len(leaves))
+        noisy = [
+            x + init_jitter * jax.random.normal(k, x.shape, x.dtype)
+            for x, k in zip(leaves, ks, strict=True)
+        ]
+        jittered = jax.tree_util.tree_unflatten(treedef, noisy)
+        usable = jnp.isfinite(logdensity_fn(jittered))  # else start at position0 itself
+        start = jax.tree_util.tree_map(lambda a, b: jnp.where(usable, a, b), jittered, position0)
+        warmup = blackjax.window_adaptation(
+            blackjax.nuts,
+            logdensity_fn,
+            is_mass_matrix_diagonal=True,
+            target_acceptance_rate=target_acceptance_rate,
+            adaptation_info_fn=get_filter_adapt_info_fn(info_keys={"is_divergent"}),
+            max_num_doublings=max_doublings,
+        )
+        (state, params), warm_info = warmup.run(k_warm, start, num_warmup)
+        step = blackjax.nuts(logdensity_fn, **params).step
+
+        def body(state, k):
+            state, info = step(k, state)
+            return state, _Draw(
+                state.position,
+                state.logdensity,
+                info.is_divergent,
+                info.energy,
+                info.acceptance_rate,
+                info.num_integration_steps,
+                info.num_trajectory_expansions,
+            )
+
+        _, draws = jax.lax.scan(body, state, jax.random.split(k_sample, num_samples))
+        warm_div = jnp.sum(warm_info.info.is_divergent)
+        return draws, params["step_size"], params["inverse_mass_matrix"], warm_div
+
+    return jax.vmap(one_chain, in_axes=(0, None))
+
+
+#: Compiled samplers, keyed on (configuration, position structure and shapes, key type and
+#: chain count); the least recently used are dropped beyond :data:`_MAX_COMPILED`.
+_COMPILED: collections.OrderedDict = collections.OrderedDict()
+_MAX_COMPILED = 16
+
+
+def sample_latent_posterior(
+    logdensity_fn: Callable[[Position], jax.Array],
+    initial_position: Position,
+    *,
+    key: jax.Array,
+    num_chains: int = 4,
+    num_warmup: int,
+    num_samples: int,
+    target_acceptance_rate: float = 0.8,
+    max_num_doublings: int = 10,
+    init_jitter: float = 1e-2,
+) -> LatentPosterior:
+    """NUTS draws from the latent posterior, ``num_chains`` independent chains.
+
+    Each chain starts at ``initial_position`` (the PCA latents, or better the MAP of
+    :func:`latent_map_point`) plus ``init_jitter · N(0, I)`` on every coordinate (the
+    unjittered point if that has no finite density), runs BlackJAX's window adaptation
+    (``blackjax.window_adaptation``: dual-averaging step size and diagonal inverse mass matrix,
+    Stan's windows) for ``num_warmup`` steps, then ``num_samples`` NUTS transitions in a
+    :func:`jax.lax.scan`. ``key`` is split into one key per chain. Chains are vmapped in one
+    compiled function; it is compiled once per (``logdensity_fn`` object, ``num_chains``,
+    ``num_warmup``, ``num_samples``, settings, position shapes) and reused by later calls
+    (``compile_time_s == 0``), e.g. a second batch of chains with a new key. A new
+    :func:`make_latent_logdensity` call gives a new function object, hence a new compilation
+    (about 15 s on two CPU cores for the small models of the tests).
+
+    Args:
+        logdensity_fn: pure ``position -> scalar`` (:func:`make_latent_logdensity`).
+        initial_position: one position pytree.
+        key: PRNG key.
+        num_chains: independent chains.
+        num_warmup: adaptation steps per chain.
+        num_samples: draws kept per chain.
+        target_acceptance_rate: dual-averaging target.
+        max_num_doublings: NUTS tree depth limit (at most ``2^max_num_doublings`` steps).
+        init_jitter: standard deviation of the jitter of the starting points.
+
+    Returns:
+        A :class:`LatentPosterior`.
+    """
+    require_float64()
+    t0 = time.perf_counter()
+    position = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.float64), initial_position)
+    keys = jax.random.split(key, num_chains)
+    config = (
+        logdensity_fn,
+        int(num_warmup),
+        int(num_samples),
+        float(target_acceptance_rate),
+        int(max_num_doublings),
+        float(init_jitter),
+    )
+    leaves, treedef = jax.tree_util.tree_flatten(position)
+    shapes = tuple(x.shape for x in leaves)
+    cache_key = (config, treedef, shapes, str(keys.dtype), keys.shape)
+    compiled = _COMPILED.get(cache_key)
+    compile_time = 0.0
+    if compiled is None:
+        tc = time.perf_counter()
+        compiled = jax.jit(_chains_fn(*config)).lower(keys, position).compile()
+        compile_time = time.perf_counter() - tc
+        _COMPILED[cache_key] = compiled
+        while len(_COMPILED) > _MAX_COMPILED:
+            _COMPILED.popitem(last=False)
+    else:
+        _COMPILED.move_to_end(cache_key)
+    draws, step_size, inv_mass, warm_div = jax.block_until_ready(compiled(keys, position))
+
+    sample_stats = {
+        "diverging": np.asarray(draws.diverging, dtype=bool),
+        "energy": np.asarray(draws.energy),
+        "acceptance_rate": np.asarray(draws.acceptance_rate),
+        "lp": np.asarray(draws.lp),
+        "n_steps": np.asarray(draws.n_steps, dtype=np.int64),
+        "tree_depth": np.asarray(draws.tree_depth, dtype=np.int64),
+    }
+    stats = ChainStats(
+        num_divergent=sample_stats["diverging"].sum(axis=1).astype(np.int64),
+        num_warmup_divergent=np.asarray(warm_div, dtype=np.int64),
+        acceptance_rate=sample_stats["acceptance_rate"].mean(axis=1),
+        mean_num_steps=sample_stats["n_steps"].mean(axis=1),
+        step_size=np.asarray(step_size),
+        ebfmi=ebfmi(sample_stats["energy"]),
+    )
+    return LatentPosterior(
+        samples=jax.tree_util.tree_map(np.asarray, draws.position),
+        sample_stats=sample_stats,
+        stats=stats,
+        inverse_mass_matrix=np.asarray(inv_mass),
+        wall_time_s=time.perf_counter() - t0,
+        compile_time_s=compile_time,
+    )

@@ -1,0 +1,1 @@
+"""Figures and reports (thin, impure shells over the numerical core)."""

@@ -1,0 +1,208 @@
+"""Switched GP dynamics: one GP per contact state and a GP classifier choosing the state.
+
+Given latent trajectories and a state per frame, transition ``z_t -> z_{t+1}`` belongs to the
+state of its *source* frame ``s_t``; each state's GP is conditioned on its own transitions only,
+and the classifier maps ``z`` to ``s`` (Laplace GP classification, see
+:mod:`bayes_gpdm.switching.classifier`). Given the labels, the dynamics and the classifier are
+independent problems.
+
+Hyperparameters. By default the states share one kernel θ, fitted by maximum likelihood of all
+states together, ``max_θ sum_s log p(Z₊^s | Z₋^s, θ)``, while each state keeps its own training
+transitions (so its own predictive). A state seen for a few frames per cycle (double support:
+about 10 transitions in the bundled walk) does not pin down four hyperparameters on its own:
+independent maximum-likelihood fits then degenerate (an RBF variance driven to zero leaves a
+contracting linear map) and mean rollouts collapse to a fixed point. ``share_hyperparameters=
+False`` gives the independent per-state fits, the literal reading of the paper.
+
+States with fewer than ``min_transitions`` source frames cannot carry a GP: each such run of
+frames takes the state of the frame before it (the one after it at the start of a clip), and
+the state is left out of the model's alphabet (:attr:`SwitchedDynamics.dropped`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..dynamics.gp import DEFAULT_JITTER, condition, log_marginal_likelihood
+from ..dynamics.kernels import gpdm_kernel
+from ..dynamics.model import DynamicsModel, fit_dynamics
+from ..errors import BayesGPDMError
+from ..optim.fit import fit_hyperparameters, initial_gpdm_theta
+from .classifier import GPClassifier, fit_classifier
+
+
+@dataclass(frozen=True)
+class SwitchedDynamics:
+    """A fitted switched model.
+
+    Attributes:
+        alphabet: names of the states the model uses (index = model state).
+        models: one :class:`DynamicsModel` per model state.
+        classifier: maps latent points to model states.
+        dropped: state names of the labels too rare to model.
+        train_accuracy: classifier accuracy on the training frames.
+    """
+
+    alphabet: tuple[str, ...]
+    models: tuple[DynamicsModel, ...]
+    classifier: GPClassifier
+    dropped: tuple[str, ...]
+    train_accuracy: float
+
+    @property
+    def num_states(self) -> int:
+        return len(self.alphabet)
+
+    @property
+    def posteriors(self):
+        return tuple(m.posterior for m in self.models)
+
+
+def _absorb_rare(states: list[np.ndarray], keep: set[int]) -> list[np.ndarray]:
+    """Relabel frames of states not in ``keep`` with the previous (else next) kept state."""
+    out = []
+    for s in states:
+        s = np.asarray(s).copy()
+        for t in range(s.size):
+            if s[t] not in keep and t > 0 and s[t - 1] in keep:
+                s[t] = s[t - 1]
+        for t in range(s.size - 2, -1, -1):
+            if s[t] not in keep and s[t + 1] in keep:
+                s[t] = s[t + 1]
+        if np.any([x not in keep for x in s]):
+            raise BayesGPDMError("a clip has no frame in any state with enough transitions")
+        out.append(s)
+    return out
+
+
+def state_transitions(
+    segments: Sequence[np.ndarray],
+    state_segments: Sequence[np.ndarray],
+    num_states: int,
+    *,
+    difference: bool = False,
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per state, the transitions ``(X, Y)`` whose source frame is in that state."""
+    xs = [[] for _ in range(num_states)]
+    ys = [[] for _ in range(num_states)]
+    for z, s in zip(segments, state_segments, strict=True):
+        z = np.asarray(z, dtype=np.float64)
+        s = np.asarray(s)
+        if z.shape[0] != s.shape[0]:
+            raise BayesGPDMError(f"{z.shape[0]} latent frames but {s.shape[0]} state labels")
+        for t in range(z.shape[0] - 1):
+            xs[s[t]].append(z[t])
+            ys[s[t]].append(z[t + 1] - z[t] if difference else z[t + 1])
+    d = np.asarray(segments[0]).shape[1]
+    return [
+        (np.array(x).reshape(-1, d), np.array(y).reshape(-1, d))
+        for x, y in zip(xs, ys, strict=True)
+    ]
+
+
+def _neg_joint_log_likelihood(theta, data, jitter):
+    """``-sum_s log p(Y_s | X_s, θ)`` for per-state transition sets ``data = ((X_s, Y_s), ...)``."""
+    return -sum(log_marginal_likelihood(gpdm_kernel(theta), X, Y, jitter=jitter) for X, Y in data)
+
+
+def fit_shared(
+    per_state,
+    *,
+    difference: bool,
+    method: str,
+    theta0: dict | None = None,
+    jitter: float = DEFAULT_JITTER,
+    max_iter: int = 2000,
+) -> tuple[DynamicsModel, ...]:
+    """Per-state GPs with one θ fitted jointly (see the module docstring)."""
+    data = tuple((jnp.asarray(X), jnp.asarray(Y)) for X, Y in per_state)
+    X = jnp.concatenate([d[0] for d in data])
+    Y = jnp.concatenate([d[1] for d in data])
+    if theta0 is None:
+        theta0 = initial_gpdm_theta(X, Y)
+    res = fit_hyperparameters(
+        _neg_joint_log_likelihood,
+        {k: jnp.asarray(v) for k, v in theta0.items()},
+        args=(data, jitter),
+        method=method,
+        max_iter=max_iter,
+    )
+    theta = {k: float(v) for k, v in res.theta.items()}
+    kernel = gpdm_kernel(res.theta)
+    return tuple(
+        DynamicsModel(
+            theta=theta,
+            posterior=condition(kernel, Xs, Ys, jitter=jitter),
+            difference=difference,
+            log_likelihood=float(log_marginal_likelihood(kernel, Xs, Ys, jitter=jitter)),
+            num_transitions=int(Xs.shape[0]),
+            converged=bool(res.success),
+        )
+        for Xs, Ys in data
+    )
+
+
+def fit_switched(
+    segments: Sequence[np.ndarray],
+    state_segments: Sequence[np.ndarray],
+    alphabet: Sequence[str],
+    *,
+    difference: bool = False,
+    method: str = "scg",
+    min_transitions: int = 4,
+    share_hyperparameters: bool = True,
+    theta0: dict | None = None,
+) -> SwitchedDynamics:
+    """Fit one GP per state and the state classifier.
+
+    Args:
+        segments: latent trajectories, one ``(N_i, latent_dim)`` per clip (with the first frame
+            appended for cyclic clips, see :func:`~bayes_gpdm.dynamics.model.close_cycles`).
+        state_segments: the state index of every frame, ``(N_i,)`` per clip, into ``alphabet``.
+        alphabet: state names.
+        difference: GP targets are differences.
+        method: hyperparameter optimiser, ``"scg"`` or ``"lbfgs"``.
+        min_transitions: fewest source frames a state needs for its own GP.
+        share_hyperparameters: one θ for all states (default) or one per state.
+        theta0: starting hyperparameters of every fit, e.g. the unswitched model's optimum
+            (per-state likelihoods of a few frames have a broad local optimum that explains
+            everything as noise; starting from the pooled fit avoids it). Default: data-driven.
+    """
+    alphabet = tuple(alphabet)
+    counts = np.zeros(len(alphabet), dtype=int)
+    for s in state_segments:
+        counts += np.bincount(np.asarray(s)[:-1], minlength=len(alphabet))
+    keep = {i for i in range(len(alphabet)) if counts[i] >= min_transitions}
+    if not keep:
+        raise BayesGPDMError(
+            f"no state has {min_transitions} transitions or more (counts: "
+            f"{dict(zip(alphabet, counts.tolist(), strict=True))}); the clip is too short to fit"
+        )
+    state_segments = _absorb_rare(state_segments, keep)
+    kept = sorted(keep)
+    remap = np.full(len(alphabet), -1)
+    remap[kept] = np.arange(len(kept))
+    model_states = [remap[s] for s in state_segments]
+    per_state = state_transitions(segments, model_states, len(kept), difference=difference)
+    if share_hyperparameters:
+        models = fit_shared(per_state, difference=difference, method=method, theta0=theta0)
+    else:
+        models = tuple(
+            fit_dynamics(X, Y, difference=difference, method=method, theta0=theta0)
+            for X, Y in per_state
+        )
+    Z = np.concatenate([np.asarray(z) for z in segments])
+    S = np.concatenate(model_states)
+    clf = fit_classifier(Z, S, len(kept))
+    acc = float(np.mean(clf.predict_state(Z) == S))
+    return SwitchedDynamics(
+        alphabet=tuple(alphabet[i] for i in kept),
+        models=models,
+        classifier=clf,
+        dropped=tuple(alphabet[i] for i in range(len(alphabet)) if i not in keep and counts[i]),
+        train_accuracy=acc,
+    )

@@ -1,0 +1,75 @@
+import json
+
+import numpy as np
+import pytest
+
+from bayes_gpdm.cli import main
+from bayes_gpdm.compare import CompareSettings, compare, fit_models, generate, rollout_metrics
+from bayes_gpdm.contacts import label_contacts
+from bayes_gpdm.errors import BayesGPDMError
+
+METRICS = (
+    "foot_skating_ratio",
+    "mean_contact_speed_m_s",
+    "contact_durations_s",
+    "contact_state_fraction",
+    "cycle_persistence",
+    "distance_to_training_curve",
+)
+
+
+@pytest.fixture(scope="module")
+def walk_models(walk):
+    return fit_models(walk, label_contacts(walk), CompareSettings(method="lbfgs"))
+
+
+def test_training_clip_is_its_own_reference(walk_models):
+    """Metrics of the clip itself: persistence 1, distance 0, states as labelled."""
+    fm = walk_models
+    from bayes_gpdm.compare import Rollout
+    from bayes_gpdm.features import feature_kinematics
+
+    pos = np.asarray(feature_kinematics(fm.features.layout)(fm.features.values, fm.features.origin))
+    r = rollout_metrics(fm, Rollout(fm.latents, None, fm.features, pos))
+    assert r["cycle_persistence"] == pytest.approx(1.0)
+    assert r["distance_to_training_curve"]["max"] == pytest.approx(0.0, abs=1e-12)
+    frac = r["contact_state_fraction"]
+    assert frac["none"] == 0.0 and 0.1 < frac["both"] < 0.35
+
+
+@pytest.mark.parametrize("model", ["unswitched", "switched"])
+def test_rollouts_decode_to_finite_walking(walk_models, model):
+    ro = generate(walk_models, model, 1000)
+    assert ro.latents.shape == (1000, 3)
+    assert np.all(np.isfinite(ro.positions))
+    # the root advances: rollouts integrate a world path
+    root = ro.positions[:, 0]
+    assert np.linalg.norm(root[-1, [0, 2]] - root[0, [0, 2]]) > 10.0
+    if model == "switched":
+        assert ro.states.shape == (1000,)
+
+
+def test_compare_json_has_both_models_and_every_metric(walk, capsys):
+    r = compare(
+        walk, label_contacts(walk), CompareSettings(num_steps=300, method="lbfgs"), heldout=None
+    )
+    for model in ("unswitched", "switched"):
+        for k in METRICS:
+            assert k in r[model], (model, k)
+    json.dumps(r)  # JSON-ready
+
+
+def test_cli_compare(capsys):
+    assert main(["compare", "walk", "--steps", "250", "--method", "lbfgs", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert set(r) >= {"unswitched", "switched", "training", "reconstruction"}
+    h = r["unswitched"]["heldout"]
+    assert h["clip"] == "walker/0walk_forward" and np.isfinite(h["one_step_log_density_total"])
+    assert 0.0 <= r["switched"]["classifier_heldout_accuracy"] <= 1.0
+    assert r["switched"]["classifier_train_accuracy"] >= 0.95
+
+
+def test_too_short_clip(walk):
+    short = walk.slice(0, 5)
+    with pytest.raises(BayesGPDMError, match="too short"):
+        fit_models(short, label_contacts(short), CompareSettings())

@@ -1,0 +1,410 @@
+"""The emcee hyperparameter sampler: a known Gaussian (with negative controls), a tiny GP problem,
+HDF5 resuming, compile-once, -inf instead of NaN, arviz output and the diagnostics."""
+
+import os
+import warnings
+
+import arviz as az
+import emcee
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import bayes_gpdm  # noqa: F401  (turns on float64)
+from bayes_gpdm import BayesGPDMError
+from bayes_gpdm.dynamics import GPDM_PARAMS, gpdm_kernel, log_marginal_likelihood
+from bayes_gpdm.inference import (
+    ConvergenceWarning,
+    default_priors,
+    diagnostic_warnings,
+    gpdm_log_posterior,
+    load_netcdf,
+    log_prior,
+    sample_gpdm,
+    sample_hyperparameters,
+    sample_switched,
+    save_netcdf,
+    summarize,
+)
+from bayes_gpdm.inference import ensemble as ens
+
+# --------------------------------------------------------------------------- a known Gaussian
+
+COV = np.array([[1.0, 0.6], [0.6, 2.0]])
+PREC = jnp.asarray(np.linalg.inv(COV))
+
+
+def gaussian(theta, prec):
+    """``log N(x | 0, prec⁻¹)`` up to a constant."""
+    x = theta["x"]
+    return -0.5 * x @ prec @ x
+
+
+def gaussian_missing_half(theta, prec):
+    """A wrong target: the ½ forgotten, so every variance is halved."""
+    x = theta["x"]
+    return -x @ prec @ x
+
+
+def _moments_agree(result, mean, cov, k=4.0):
+    """Per coordinate ``|m̂ - μ| ≤ k σ/√ESS`` and ``|v̂ - σ²| ≤ k √2 σ²/√ESS`` (Gaussian errors).
+
+    ESS is emcee's ``walkers · kept steps / τ`` (lower, i.e. stricter, than the bulk ESS of the
+    interleaved walkers). With two coordinates and two moments at k = 4, a correct sampler fails
+    with probability about 2.5e-4.
+    """
+    draws = result.chains.reshape(-1, result.chains.shape[-1])
+    ess = result.ess_tau
+    sd = np.sqrt(np.diag(cov))
+    mean_ok = np.abs(draws.mean(axis=0) - mean) <= k * sd / np.sqrt(ess)
+    var_ok = np.abs(draws.var(axis=0, ddof=1) - sd**2) <= k * np.sqrt(2.0) * sd**2 / np.sqrt(ess)
+    return bool(np.all(mean_ok) and np.all(var_ok))
+
+
+def _run_gaussian(logdensity, seed, **kwargs):
+    kwargs = {"num_ensembles": 4, "walkers_factor": 8, "max_steps": 4000, "warn": False} | kwargs
+    return sample_hyperparameters(
+        logdensity, theta_map={"x": jnp.zeros(2)}, args=(PREC,), seed=seed, **kwargs
+    )
+
+
+@pytest.fixture(scope="module")
+def gaussian_run():
+    return _run_gaussian(gaussian, seed=101)
+
+
+def test_gaussian_moments_within_the_ess_band(gaussian_run):
+    res = gaussian_run
+    assert res.converged and res.num_steps < 4000
+    assert res.chains.shape[0] == 4 and res.chains.shape[2] == 2
+    assert np.all(res.ess_tau > 1000), res.ess_tau  # gate: enough effective draws to judge
+    assert _moments_agree(res, np.zeros(2), COV)
+    draws = res.chains.reshape(-1, 2)  # the correlation too, at the same tolerance
+    rho = np.corrcoef(draws.T)[0, 1]
+    assert abs(rho - 0.6 / np.sqrt(2.0)) < 4.0 * (1 - 0.18) / np.sqrt(res.ess_tau.min())
+
+
+def test_negative_control_misstated_variance_fails(gaussian_run):
+    """The same chains checked against a variance 30 % too large must fail."""
+    assert not _moments_agree(gaussian_run, np.zeros(2), 1.3 * COV)
+
+
+def test_negative_control_wrong_target_fails():
+    """A sampler of the wrong target (the ½ forgotten) must fail the same check."""
+    wrong = _run_gaussian(gaussian_missing_half, seed=102, num_ensembles=2)
+    assert np.all(wrong.ess_tau > 500)
+    assert not _moments_agree(wrong, np.zeros(2), COV)
+    assert _moments_agree(wrong, np.zeros(2), COV / 2)  # it is right about its own target
+
+
+def test_run_stops_at_max_steps_with_a_warning_when_the_tau_rule_fails():
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = _run_gaussian(gaussian, seed=103, num_ensembles=2, max_steps=300, warn=True)
+    assert not res.converged and res.num_steps == 300
+    messages = [str(w.message) for w in caught if issubclass(w.category, ConvergenceWarning)]
+    assert any("autocorrelation times" in m for m in messages), messages
+
+
+def test_progress_bar(capsys):
+    _run_gaussian(gaussian, seed=104, num_ensembles=1, max_steps=20, check_every=10, progress=True)
+    assert "20/20" in capsys.readouterr().err
+
+
+def test_nan_regions_become_minus_inf_and_are_never_visited():
+    """log x₀ is NaN for x₀ < 0: emcee must see -inf there (it raises on NaN)."""
+
+    def half_plane(theta):
+        x = theta["x"]
+        return -0.5 * jnp.sum((x - 1.0) ** 2) + 0.0 * jnp.log(x[0])
+
+    res = sample_hyperparameters(
+        half_plane, theta_map={"x": jnp.array([1.0, 1.0])}, seed=5, max_steps=300, warn=False
+    )
+    assert np.all(res.chains[..., 0] > 0)
+    assert np.all(np.isfinite(res.log_prob))
+
+
+# --------------------------------------------------------------------------- a tiny GP problem
+
+TRUE_THETA = {
+    "log_rbf_variance": np.log(1.0),
+    "log_lengthscale": np.log(1.0),
+    "log_linear_variance": np.log(0.25),
+    "log_noise_variance": np.log(0.01),
+}
+
+
+def _gp_data(seed, n=30, dim=2):
+    """``X`` iid ``N(0, I)``, ``Y`` drawn from the GPDM GP with :data:`TRUE_THETA`."""
+    rng = np.random.default_rng(seed)
+    X = rng.normal(size=(n, dim))
+    theta = {k: jnp.asarray(v) for k, v in TRUE_THETA.items()}
+    K = np.asarray(gpdm_kernel(theta).gram(jnp.asarray(X))) + 1e-8 * np.eye(n)
+    return X, np.linalg.cholesky(K) @ rng.normal(size=(n, dim))
+
+
+@pytest.fixture(scope="module")
+def gp_data():
+    return _gp_data(7)
+
+
+@pytest.fixture(scope="module")
+def gp_run(gp_data):
+    return sample_gpdm([gp_data], seed=2, num_ensembles=4, max_steps=6000, warn=False)
+
+
+def test_gp_run_stops_by_the_tau_rule(gp_run):
+    res = gp_run
+    assert res.names == tuple(sorted(GPDM_PARAMS))
+    assert res.converged and res.num_steps < 6000
+    assert res.num_steps > 50 * res.tau.max()
+    assert res.burn == int(2 * res.tau.max()) and res.thin == max(1, int(res.tau.min() / 2))
+    assert res.chains.shape == (4, res.chains.shape[1], 4)
+    assert res.chains.shape[1] % res.num_walkers == 0 and res.num_walkers == 16
+    assert res.compile_time > 0 and res.wall_time > 0
+    assert np.all(np.isfinite(res.log_prob))
+    draws = res.theta_draws()  # back to the theta dict, ravel_pytree (sorted) order
+    for j, name in enumerate(res.names):
+        np.testing.assert_array_equal(np.asarray(draws[name]), res.chains[..., j])
+
+
+def test_gp_rhat_over_four_ensembles(gp_run):
+    summary = summarize(gp_run)
+    assert set(summary.table) == set(GPDM_PARAMS)
+    for name, row in summary.table.items():
+        assert row["r_hat"] < 1.01, (name, row)
+        assert row["ess_bulk"] > 400 and row["ess_tau"] > 400
+        assert row["mcse_mean"] < 0.1 * row["sd"]
+    # the only check a healthy 4-D run fails is the upper end of emcee's usual acceptance band
+    assert all("acceptance" in w for w in summary.warnings)
+
+
+def test_gp_posterior_is_near_the_truth(gp_run):
+    """Loose sanity check: the well-identified hyperparameters lie within 4 posterior sd."""
+    table = summarize(gp_run).table
+    for name in ("log_lengthscale", "log_noise_variance"):
+        row = table[name]
+        assert abs(row["mean"] - TRUE_THETA[name]) < 4 * row["sd"], (name, row)
+
+
+def test_inference_data_round_trips_through_netcdf(gp_run, tmp_path):
+    idata = gp_run.to_inference_data()
+    assert {"posterior", "sample_stats"} <= set(idata.groups())
+    assert idata.posterior.sizes["chain"] == 4
+    assert idata.posterior.sizes["draw"] == gp_run.chains.shape[1]
+    assert {"lp", "acceptance"} <= set(idata.sample_stats.data_vars)
+    path = tmp_path / "posterior.nc"
+    save_netcdf(idata, path)
+    save_netcdf(idata, path)  # replacing an existing file works too
+    assert os.listdir(tmp_path) == ["posterior.nc"]  # no temporary file left behind
+    back = load_netcdf(path)
+    for name in gp_run.names:
+        np.testing.assert_array_equal(back.posterior[name].values, idata.posterior[name].values)
+    np.testing.assert_array_equal(back.sample_stats["lp"].values, gp_run.log_prob)
+    assert back.sample_stats.attrs["num_steps"] == gp_run.num_steps
+    assert summarize(back).table == summarize(idata).table
+
+
+def _log_lik(theta, X, Y):
+    return log_marginal_likelihood(gpdm_kernel(theta), X, Y)
+
+
+_log_post = gpdm_log_posterior
+
+
+def test_gp_log_posterior_is_likelihood_plus_prior(gp_data):
+    X, Y = gp_data
+    priors = default_priors(X, Y)
+    theta = {k: jnp.asarray(v + 0.1) for k, v in TRUE_THETA.items()}
+    expected = _log_lik(theta, X, Y) + log_prior(theta, priors)
+    got = _log_post(theta, [(X, Y)], priors, {}, 1e-8)
+    np.testing.assert_allclose(float(got), float(expected), rtol=1e-12)
+    # fixed hyperparameters enter the kernel but not the prior
+    free = {"log_noise_variance": theta["log_noise_variance"]}
+    fixed = {k: v for k, v in theta.items() if k not in free}
+    got = _log_post(free, [(X, Y)], priors, fixed, 1e-8)
+    expected = _log_lik(theta, X, Y) + log_prior(free, priors)
+    np.testing.assert_allclose(float(got), float(expected), rtol=1e-12)
+
+
+def test_shared_switched_posterior_sums_state_likelihoods_with_one_prior(gp_data):
+    X, Y = gp_data
+    priors = default_priors(X, Y)
+    theta = {k: jnp.asarray(v) for k, v in TRUE_THETA.items()}
+    states = [(X[:15], Y[:15]), (X[15:], Y[15:])]
+    got = _log_post(theta, states, priors, {}, 1e-8)
+    lls = sum(_log_lik(theta, Xs, Ys) for Xs, Ys in states)
+    np.testing.assert_allclose(float(got), float(lls + log_prior(theta, priors)), rtol=1e-12)
+
+
+def test_every_hyperparameter_must_be_free_or_fixed(gp_data):
+    theta_map = {"log_noise_variance": -4.0}
+    with pytest.raises(BayesGPDMError, match="free"):
+        sample_gpdm([gp_data], seed=0, theta_map=theta_map)
+    fixed = {k: v for k, v in TRUE_THETA.items() if k != "log_noise_variance"}
+    with pytest.raises(BayesGPDMError, match="prior"):
+        sample_gpdm([gp_data], seed=0, theta_map=theta_map, fixed=fixed, priors={})
+
+
+def test_non_finite_log_posterior_is_minus_inf_never_nan(gp_data):
+    X, Y = gp_data
+    priors = default_priors(X, Y)
+    theta = {k: jnp.asarray(v) for k, v in TRUE_THETA.items()}
+    _, treedef = jax.tree_util.tree_flatten(theta)
+    batched = ens._batched_log_density(gpdm_log_posterior, treedef, ((),) * 4)
+    args = (((jnp.asarray(X), jnp.asarray(Y)),), priors, {}, jnp.asarray(1e-8))
+    good = np.array([TRUE_THETA[k] for k in sorted(TRUE_THETA)])
+    rows = np.stack([good, good, good, good])
+    rows[1, 3] = 800.0  # exp overflows: K is infinite, the Cholesky fails
+    rows[2, 0] = np.nan  # a NaN hyperparameter
+    rows[3, 2] = -800.0  # noise 0 and ...
+    rows[3, 3] = -800.0  # ... no RBF term: K = a X Xᵀ + jitter I has rank 2 + 1e-8 (fine)
+    out = ens._evaluate(batched, rows, args)
+    assert out.dtype == np.float64 and not np.any(np.isnan(out))
+    assert np.isfinite(out[0]) and out[1] == -np.inf and out[2] == -np.inf
+    # the Cholesky failure itself: an indefinite K (negative noise cannot be written in log
+    # space, so build one directly) gives -inf from the likelihood
+    bad = jax.jit(log_marginal_likelihood)(gpdm_kernel(theta), jnp.asarray(X) * np.nan, Y)
+    assert float(bad) == -np.inf
+
+
+def test_a_second_ensemble_and_a_second_run_do_not_recompile(gp_data):
+    traces = []
+
+    def counted(theta, *args):
+        traces.append(1)  # runs once per trace, not per call
+        return gpdm_log_posterior(theta, *args)
+
+    X, Y = gp_data
+    priors = default_priors(X, Y)
+    theta_map = {k: jnp.asarray(v) for k, v in TRUE_THETA.items()}
+    run = dict(theta_map=theta_map, num_ensembles=3, max_steps=50, warn=False)
+    first = sample_hyperparameters(counted, args=(((X, Y),), priors, {}, 1e-8), seed=1, **run)
+    assert len(traces) == 2  # one trace per batch shape (all walkers, half of them), 3 ensembles
+    Y2 = Y + 0.01  # new data of the same shapes
+    second = sample_hyperparameters(counted, args=(((X, Y2),), priors, {}, 1e-8), seed=2, **run)
+    assert len(traces) == 2
+    assert second.compile_time < first.compile_time
+    assert not np.allclose(first.chains[0, :16], second.chains[0, :16])
+
+
+# --------------------------------------------------------------------------- HDF5 resuming
+
+
+def _raw_chain(path, k):
+    return emcee.backends.HDFBackend(str(path), name=f"ensemble_{k}", read_only=True).get_chain()
+
+
+def test_interrupted_run_resumes_from_the_backend_and_loses_nothing(gp_data, tmp_path, monkeypatch):
+    X, Y = gp_data
+    path = tmp_path / "chains.h5"
+    run = dict(seed=9, num_ensembles=2, max_steps=200, check_every=100, warn=False)
+    theta_map = {k: float(v) for k, v in TRUE_THETA.items()}
+
+    # "interrupt": the log density raises KeyboardInterrupt part-way through ensemble 0's 2nd chunk
+    calls = {"n": 0}
+    evaluate = ens._evaluate
+
+    def interrupting(*a):
+        calls["n"] += 1
+        if calls["n"] > 480:
+            raise KeyboardInterrupt
+        return evaluate(*a)
+
+    monkeypatch.setattr(ens, "_evaluate", interrupting)
+    with pytest.raises(KeyboardInterrupt):
+        sample_gpdm([(X, Y)], theta_map=theta_map, backend_path=path, **run)
+    monkeypatch.setattr(ens, "_evaluate", evaluate)
+    before = [_raw_chain(path, k) for k in range(2)]
+    assert 100 < before[0].shape[0] < 200 and before[1].shape[0] == 100  # mid-chunk
+
+    resumed = sample_gpdm([(X, Y)], theta_map=theta_map, backend_path=path, **run)
+    after = [_raw_chain(path, k) for k in range(2)]
+    assert resumed.num_steps == 200 and all(a.shape[0] == 200 for a in after)
+    for b, a in zip(before, after, strict=True):
+        np.testing.assert_array_equal(a[: b.shape[0]], b)  # stored samples are unchanged
+
+    # the resumed run is the very chain an uninterrupted run gives
+    reference = sample_gpdm([(X, Y)], theta_map=theta_map, **run)
+    np.testing.assert_array_equal(resumed.chains, reference.chains)
+    np.testing.assert_array_equal(resumed.log_prob, reference.log_prob)
+
+    # calling again on a finished run adds nothing and restarts nothing
+    again = sample_gpdm([(X, Y)], theta_map=theta_map, backend_path=path, **run)
+    assert again.num_steps == 200 and _raw_chain(path, 0).shape[0] == 200
+    np.testing.assert_array_equal(again.chains, resumed.chains)
+
+
+def test_independent_states_are_sampled_separately(gp_data, tmp_path):
+    X, Y = gp_data
+    path = tmp_path / "states.h5"
+    states = [(X[:15], Y[:15]), (X[15:], Y[15:])]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        results = sample_switched(
+            states,
+            seed=4,
+            share_hyperparameters=False,
+            num_ensembles=1,
+            max_steps=60,
+            check_every=30,
+            backend_path=path,
+            warn=False,
+        )
+    assert len(results) == 2 and all(r.num_steps == 60 for r in results)
+    assert not np.allclose(results[0].chains.mean(), results[1].chains.mean())
+    for s in range(2):
+        b = emcee.backends.HDFBackend(str(path), name=f"state_{s}/ensemble_0", read_only=True)
+        assert b.iteration == 60
+
+
+# --------------------------------------------------------------------------- diagnostics
+
+
+def test_diagnostic_warnings_pass_a_healthy_run_and_name_each_failure():
+    healthy = {
+        "r_hat": {"a": 1.001},
+        "ess_bulk": {"a": 2000.0},
+        "ess_tau": {"a": 1500.0},
+        "tau": {"a": 20.0},
+        "chain_length": 5000,
+        "acceptance": [0.3, 0.35],
+        "ebfmi": [0.9],
+        "divergences": 0,
+    }
+    assert diagnostic_warnings(healthy) == []
+    assert diagnostic_warnings({}) == []
+    failures = {
+        "r_hat": ({"a": 1.05}, "R-hat"),
+        "ess_bulk": ({"a": 120.0}, "bulk ESS"),
+        "ess_tau": ({"a": 120.0}, "ESS from τ"),
+        "chain_length": (800, "autocorrelation times"),
+        "acceptance": ([0.3, 0.05], "acceptance"),
+        "ebfmi": ([0.1], "E-BFMI"),
+        "divergences": (3, "divergent"),
+    }
+    for key, (value, text) in failures.items():
+        messages = diagnostic_warnings(healthy | {key: value})
+        assert len(messages) == 1 and text in messages[0], (key, messages)
+    assert "chain 1" in diagnostic_warnings(healthy | {"acceptance": [0.3, 0.05]})[0]
+    assert diagnostic_warnings(healthy | {"r_hat": {"a": np.nan}})  # NaN fails, not passes
+
+
+def test_summarize_flags_disagreeing_chains_and_nuts_statistics():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(4, 500)) + np.array([0.0, 0.0, 0.0, 1.0])[:, None]  # chain 3 is off
+    idata = az.from_dict(
+        posterior={"x": x},
+        sample_stats={
+            "diverging": np.zeros((4, 500), dtype=bool) | (rng.random((4, 500)) < 0.01),
+            "energy": np.cumsum(rng.normal(size=(4, 500)), axis=1),  # random walk: low E-BFMI
+        },
+    )
+    summary = summarize(idata)
+    assert summary.table["x"]["r_hat"] > 1.01
+    text = " | ".join(summary.warnings)
+    assert "R-hat" in text and "divergent" in text and "E-BFMI" in text
+    good = az.from_dict(posterior={"x": rng.normal(size=(4, 500))})
+    assert summarize(good).warnings == []

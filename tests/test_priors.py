@@ -1,0 +1,157 @@
+"""Priors on the GPDM log hyperparameters against scipy, Monte Carlo bands and the data scale."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.stats
+
+import bayes_gpdm  # noqa: F401  (turns on float64)
+from bayes_gpdm.dynamics import GPDM_PARAMS
+from bayes_gpdm.inference import (
+    GPDMPriors,
+    LogNormalPrior,
+    default_priors,
+    log_prior,
+    prior_predictive_rollouts,
+    sample_prior,
+)
+from bayes_gpdm.inference.priors import LENGTHSCALE_SD, VARIANCE_SD
+from bayes_gpdm.optim import initial_gpdm_theta
+
+
+@pytest.fixture(scope="module")
+def data():
+    """A noisy circle: 24 transitions in 2-D."""
+    rng = np.random.default_rng(11)
+    t = np.linspace(0.0, 2.0 * np.pi, 25)
+    Z = np.stack([np.cos(t), np.sin(t)], axis=1) + 0.02 * rng.normal(size=(25, 2))
+    return Z[:-1], Z[1:]
+
+
+@pytest.fixture(scope="module")
+def priors(data):
+    return default_priors(*data)
+
+
+def test_log_prior_is_the_sum_of_normal_log_densities(priors):
+    theta = {"log_rbf_variance": -0.3, "log_lengthscale": 0.7, "log_noise_variance": -5.0}
+    expected = sum(
+        scipy.stats.norm.logpdf(v, loc=priors[n].mean, scale=priors[n].sd) for n, v in theta.items()
+    )
+    got = log_prior({n: jnp.asarray(v) for n, v in theta.items()}, priors)
+    np.testing.assert_allclose(float(got), expected, rtol=1e-12)
+    # jittable, with the priors traced
+    np.testing.assert_allclose(float(jax.jit(log_prior)(theta, priors)), expected, rtol=1e-12)
+
+
+def test_array_valued_entries_sum_over_elements(priors):
+    values = np.array([-1.0, 0.0, 2.0])
+    expected = scipy.stats.norm.logpdf(values, priors["log_lengthscale"].mean, LENGTHSCALE_SD).sum()
+    got = log_prior({"log_lengthscale": jnp.asarray(values)}, priors)
+    np.testing.assert_allclose(float(got), expected, rtol=1e-12)
+
+
+def test_defaults_are_centred_on_the_data_driven_start(data, priors):
+    centre = initial_gpdm_theta(*data)
+    assert tuple(priors) == GPDM_PARAMS
+    for name in GPDM_PARAMS:
+        assert priors[name].mean == pytest.approx(float(centre[name]))
+        expected_sd = LENGTHSCALE_SD if name == "log_lengthscale" else VARIANCE_SD
+        assert priors[name].sd == expected_sd
+
+
+def test_defaults_follow_the_data_scale(data, priors):
+    """Scaling the data by c moves the variance centres by 2 log c (scale-relative priors)."""
+    X, Y = data
+    scaled = default_priors(3.0 * X, 3.0 * Y)
+    shift = 2.0 * np.log(3.0)
+    for name in ("log_rbf_variance", "log_noise_variance"):
+        assert scaled[name].mean - priors[name].mean == pytest.approx(shift)
+    assert scaled["log_lengthscale"].mean - priors["log_lengthscale"].mean == pytest.approx(
+        np.log(3.0)
+    )
+
+
+def test_sample_prior_moments_within_monte_carlo_band(priors):
+    n = 20_000
+    draws = sample_prior(priors, jax.random.key(3), n)
+    assert set(draws) == set(GPDM_PARAMS)
+    for name, d in draws.items():
+        d = np.asarray(d)
+        assert d.shape == (n,) and d.dtype == np.float64
+        m, s = priors[name].mean, priors[name].sd
+        # 4-sigma bands: mean ± 4 s/√n, sd ± 4 s/√(2n) (Gaussian sampling errors)
+        assert abs(d.mean() - m) < 4.0 * s / np.sqrt(n)
+        assert abs(d.std(ddof=1) - s) < 4.0 * s / np.sqrt(2 * n)
+    # the draws of different names are independent streams
+    assert abs(np.corrcoef(draws["log_rbf_variance"], draws["log_noise_variance"])[0, 1]) < 0.05
+
+
+def test_sample_prior_depends_on_the_key_only(priors):
+    a = sample_prior(priors, jax.random.key(5), 10)
+    b = sample_prior(priors, jax.random.key(5), 10)
+    c = sample_prior(priors, jax.random.key(6), 10)
+    for name in GPDM_PARAMS:
+        np.testing.assert_array_equal(a[name], b[name])
+        assert not np.allclose(a[name], c[name])
+
+
+def test_overriding_a_prior_changes_it(priors):
+    theta = {"log_noise_variance": jnp.asarray(-2.0)}
+    tight = priors.replace(log_noise_variance=LogNormalPrior(-2.0, 0.1))
+    assert isinstance(tight, GPDMPriors)
+    assert tight["log_noise_variance"] == LogNormalPrior(-2.0, 0.1)
+    assert tight["log_rbf_variance"] == priors["log_rbf_variance"]  # the others are untouched
+    expected = scipy.stats.norm.logpdf(-2.0, -2.0, 0.1)
+    np.testing.assert_allclose(float(log_prior(theta, tight)), expected, rtol=1e-12)
+    assert float(log_prior(theta, tight)) != pytest.approx(float(log_prior(theta, priors)))
+    # a plain dict of priors works the same way
+    np.testing.assert_allclose(
+        float(log_prior(theta, {"log_noise_variance": LogNormalPrior(-2.0, 0.1)})), expected
+    )
+    with pytest.raises(KeyError):
+        priors.replace(log_period=LogNormalPrior(0.0, 1.0))
+
+
+@pytest.mark.parametrize("mean, sd", [(0.0, 0.0), (0.0, -1.0), (np.nan, 1.0), (0.0, np.inf)])
+def test_invalid_priors_are_rejected(mean, sd):
+    with pytest.raises(ValueError):
+        LogNormalPrior(mean, sd)
+
+
+def test_prior_predictive_rollouts_are_finite_with_the_right_shape(data, priors):
+    X, Y = data
+    out = prior_predictive_rollouts(priors, jax.random.key(0), X, Y, X[0], 16, 30)
+    out = np.asarray(out)
+    assert out.shape == (16, 30, 2)
+    assert np.all(np.isfinite(out))
+    np.testing.assert_array_equal(out[:, 0], np.broadcast_to(X[0], (16, 2)))  # start at z0
+    # the draws differ (the prior spreads the dynamics), and stay within a sane range here
+    assert np.ptp(out[:, -1], axis=0).max() > 1e-3
+    assert np.abs(out).max() < 1e3
+
+
+def _numpy_mean_rollout(theta, X, Y, z0, num_steps, jitter=1e-8):
+    """``z_{t+1} = k(z_t, X) K⁻¹ Y`` written out in numpy (the GPDM kernel by hand)."""
+    a_rbf, ell, a_lin, noise = (np.exp(float(theta[n])) for n in GPDM_PARAMS)
+
+    def k(A, B):
+        sq = np.sum((A[:, None, :] - B[None, :, :]) ** 2, axis=-1)
+        return a_rbf * np.exp(-0.5 * sq / ell**2) + a_lin * A @ B.T
+
+    alpha = np.linalg.solve(k(X, X) + (noise + jitter) * np.eye(len(X)), Y)
+    zs = [np.asarray(z0)]
+    for _ in range(num_steps - 1):
+        zs.append((k(zs[-1][None], X) @ alpha)[0])
+    return np.stack(zs)
+
+
+def test_prior_predictive_with_a_tight_prior_reproduces_the_fixed_kernel(data):
+    """A prior with tiny spreads collapses the prior predictive onto one kernel's rollout."""
+    X, Y = data
+    centre = initial_gpdm_theta(X, Y)
+    point = GPDMPriors(**{n: LogNormalPrior(float(centre[n]), 1e-9) for n in GPDM_PARAMS})
+    out = prior_predictive_rollouts(point, jax.random.key(1), X, Y, X[0], 16, 30)
+    ref = _numpy_mean_rollout(centre, X, Y, X[0], 30)
+    np.testing.assert_allclose(np.asarray(out), np.broadcast_to(ref, (16, 30, 2)), atol=1e-6)
