@@ -225,6 +225,7 @@ def cmd_compare(args) -> int:
         settings,
         heldout=heldout,
         heldout_labels=heldout_labels,
+        plot=args.plot,
     )
     if args.json:
         print(json.dumps(r, indent=2))

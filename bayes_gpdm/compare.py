@@ -289,8 +289,11 @@ def compare(
     *,
     heldout: Motion | None = None,
     heldout_labels: ContactLabels | None = None,
+    plot: str | None = None,
 ) -> dict:
     """Fit both models, roll them out and measure them; a JSON-ready dict.
+
+    With ``plot``, also save the latent trajectory coloured by state with both mean rollouts.
 
     Keys: ``clip``, ``settings``, ``latent`` (energy captured), two references -- ``training``
     (the clip itself) and ``reconstruction`` (the clip through f and f⁻¹, which bounds what any
@@ -335,4 +338,16 @@ def compare(
         out["switched"]["classifier_heldout_accuracy"] = classifier_heldout_accuracy(
             fm, heldout, heldout_labels
         )
+    if plot:
+        from .report.latent_plot import plot_latent_states
+
+        plot_latent_states(
+            fm.latents,
+            labels.states,
+            labels.alphabet,
+            plot,
+            rollouts=rollouts,
+            title=f"{motion.name}: latent trajectory by contact state",
+        )
+        out["plot"] = str(plot)
     return out

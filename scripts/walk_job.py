@@ -1,10 +1,14 @@
-"""The main job on the bundled walk, as far as the pipeline goes today.
+"""The main job on the bundled walk, as far as the pipeline goes today (the report issue will
+replace this with ``bayes-gpdm report``).
 
 Loads the clip, labels foot contacts, encodes pose features and checks their exact inverse
-through kinematics, and writes into ``--out`` (atomically: a temporary folder, then a rename):
-``summary.json`` (clip facts, stance fractions, states, round-trip errors), ``labels.csv`` (the
-contact states, editable by hand), ``features.npz`` (q_t with column names and origin) and
-``walk.bvh`` (the clip for any mocap viewer).
+through kinematics, fits unswitched and switched GP dynamics and compares their 1,000-step
+rollouts, and writes into ``--out`` (atomically: a temporary folder, then a rename):
+``summary.json`` (clip facts, stance fractions, states, round-trip errors), ``compare.json``
+(every metric of both models, as ``bayes-gpdm compare --json``), ``figure1.json`` (energy and
+foot error against latent dimension), ``latent.png`` (latent trajectory coloured by state, with
+both rollouts), ``labels.csv`` (the contact states, editable by hand), ``features.npz`` (q_t with
+column names and origin) and ``walk.bvh`` (the clip for any mocap viewer).
 """
 
 import argparse
@@ -17,10 +21,12 @@ from pathlib import Path
 import numpy as np
 
 import bayes_gpdm  # noqa: F401
-from bayes_gpdm.cli import inspect_summary
+from bayes_gpdm.cli import DEFAULT_HELDOUT, inspect_summary
+from bayes_gpdm.compare import CompareSettings, compare
 from bayes_gpdm.contacts import label_contacts, write_labels_csv
 from bayes_gpdm.features import decode, encode
 from bayes_gpdm.kinematics import motion_positions
+from bayes_gpdm.latent import foot_error_by_dimension
 from bayes_gpdm.motion.bvh import write_bvh
 from bayes_gpdm.motion.io import load_motion
 
@@ -57,6 +63,19 @@ def main():
             frame_time=m.frame_time,
         )
         write_bvh(m, tmp / f"{Path(m.name).name}.bvh", scale=100.0)
+        (tmp / "figure1.json").write_text(json.dumps(foot_error_by_dimension([f]), indent=2))
+        heldout = DEFAULT_HELDOUT.get(args.clip)
+        h = load_motion(heldout) if heldout else None
+        result = compare(
+            m,
+            labels,
+            CompareSettings(),
+            heldout=h,
+            heldout_labels=label_contacts(h) if h is not None else None,
+            plot=str(tmp / "latent.png"),
+        )
+        result["plot"] = "latent.png"
+        (tmp / "compare.json").write_text(json.dumps(result, indent=2))
         if out.exists():
             shutil.rmtree(out)
         os.replace(tmp, out)
