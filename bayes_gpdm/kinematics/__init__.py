@@ -1,5 +1,5 @@
 """Forward kinematics in JAX (float64, jit-compiled, vmappable over posterior draws)."""
 
-from .fk import forward_kinematics, forward_kinematics_matrices, motion_positions, point_index
+from .fk import forward_kinematics, motion_positions, point_index
 
-__all__ = ["forward_kinematics", "forward_kinematics_matrices", "motion_positions", "point_index"]
+__all__ = ["forward_kinematics", "motion_positions", "point_index"]

@@ -83,21 +83,6 @@ def forward_kinematics(skeleton: Skeleton):
     return fk
 
 
-@lru_cache(maxsize=64)
-def forward_kinematics_matrices(skeleton: Skeleton):
-    """Like :func:`forward_kinematics` but taking local rotation matrices ``(..., J, 3, 3)``."""
-    require_float64()
-    chain = _chain(skeleton)
-    rest = jnp.asarray(skeleton.offsets)
-
-    @jax.jit
-    def fk(root_translation, local_rotmats, offsets=None):
-        off = rest if offsets is None else offsets
-        return chain(root_translation, local_rotmats, off)
-
-    return fk
-
-
 def motion_positions(motion: Motion) -> np.ndarray:
     """World positions ``(num_frames, num_joints + num_effectors, 3)`` of a motion (JAX FK)."""
     fk = forward_kinematics(motion.skeleton)
