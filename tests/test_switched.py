@@ -133,3 +133,13 @@ def test_rollouts_of_1000_steps_are_finite(walk_switched, walk_latents):
         jnp.asarray(segs[0][1:]),
     )
     assert np.all(np.isfinite(np.asarray(rollout(post, z0, 1000))))
+
+
+def test_scg_and_lbfgs_reach_the_same_optimum_on_the_walk(walk_latents):
+    segs, _, _ = walk_latents
+    X, Y = stack_transitions(segs)
+    scg = fit_dynamics(X, Y, method="scg")
+    lbfgs = fit_dynamics(X, Y, method="lbfgs")
+    assert scg.log_likelihood == pytest.approx(lbfgs.log_likelihood, abs=1e-6)
+    for k in scg.theta:
+        assert scg.theta[k] == pytest.approx(lbfgs.theta[k], abs=1e-3)
