@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -148,9 +149,8 @@ def generate(fm: FittedModels, model: str, num_steps: int | None = None) -> Roll
 def _switched_predict(sw: SwitchedDynamics, difference: bool):
     def predict_fn(X):
         X = jnp.asarray(X)
-        s = np.asarray(
-            jnp.argmax(jnp.stack([state_logits_mean(sw.classifier.params, x) for x in X]), axis=1)
-        )
+        logits = jax.vmap(state_logits_mean, in_axes=(None, 0))(sw.classifier.params, X)
+        s = np.asarray(jnp.argmax(logits, axis=1))
         mean = np.zeros(X.shape)
         var = np.zeros(X.shape[0])
         for k, post in enumerate(sw.posteriors):
