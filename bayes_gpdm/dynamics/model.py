@@ -16,7 +16,7 @@ import numpy as np
 
 from ..errors import BayesGPDMError
 from ..optim.fit import fit_gpdm
-from .gp import DEFAULT_JITTER, GPPosterior, condition, log_marginal_likelihood
+from .gp import DEFAULT_JITTER, GPPosterior, condition, log_marginal_likelihood, transitions
 from .kernels import gpdm_kernel
 
 
@@ -31,17 +31,13 @@ def close_cycles(segments: Sequence, cyclic: Sequence[bool] | bool = False) -> l
 
 
 def stack_transitions(segments: Sequence, *, difference: bool = False):
-    """Inputs and targets ``(X, Y)`` of transitions within each segment, stacked (numpy)."""
-    xs, ys = [], []
-    for s in segments:
-        s = np.asarray(s, dtype=np.float64)
-        if s.shape[0] < 2:
-            continue
-        xs.append(s[:-1])
-        ys.append(s[1:] - s[:-1] if difference else s[1:])
-    if not xs:
+    """:func:`~bayes_gpdm.dynamics.gp.transitions` as numpy arrays, skipping one-frame segments."""
+    segs = [np.asarray(s, dtype=np.float64) for s in segments]
+    segs = [s for s in segs if s.shape[0] >= 2]
+    if not segs:
         raise BayesGPDMError("no transitions: every segment has fewer than two frames")
-    return np.concatenate(xs), np.concatenate(ys)
+    X, Y = transitions(segs, difference=difference)
+    return np.asarray(X), np.asarray(Y)
 
 
 @dataclass(frozen=True)
