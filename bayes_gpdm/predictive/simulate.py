@@ -1,0 +1,529 @@
+r"""Posterior predictive trajectories: mean rollouts and function-consistent GP simulation.
+
+For one hyperparameter draw θ (one per state in the switched model) the dynamics are a GP
+``f ~ GP(0, k_θ)`` conditioned on the training transitions ``(Z₋, Z₊)``, and a trajectory is
+``z_{t+1} = f_{s_t}(z_t) + ε_t`` (``+ z_t`` with difference targets), ``ε_t ~ N(0, σ²_{s_t} I)``,
+where ``s_t`` is the state of ``z_t`` (always 0 unswitched; the classifier's argmax of its mean
+logits, switched). Two kinds of trajectory per draw:
+
+* **mean rollout** -- ``z_{t+1} = μ(z_t)``, the paper's generator, under that draw's θ;
+* **stochastic simulation** -- a draw of the *function* ``f`` along the path, consistent with
+  itself: the value ``f(z_t)`` is drawn from the GP conditioned on the training transitions
+  **and on every value** ``f(z_1) .. f(z_{t-1})`` **already drawn on this path**, then the
+  process noise ``ε_t`` is added. A path that comes back near a point it visited gets (nearly)
+  the same ``f`` there, as a single sampled function would give; drawing ``f(z_t)`` from the
+  one-step marginal at every step instead (independent noise per step) would forget the path
+  and make spread grow like a random walk.
+
+The switched model is one GP over state-augmented inputs ``(z, s)`` with the kernel
+``k((z, s), (z', s')) = δ_{ss'} k_{θ_s}(z, z')``: the states' functions are independent, each
+conditioned on its own training transitions (block-diagonal Gram matrix) and on the values
+drawn in that state. The unswitched model is the case of one state.
+
+Algorithm (exact sequential conditioning). With ``K`` the Gram matrix of all conditioning
+points (training transitions with their noise ``σ²_s + jitter`` on the diagonal, then the drawn
+path points with a small nugget ``ν_t``) and ``L`` its Cholesky factor, the carry holds
+``L⁻¹`` and ``w = L⁻¹ y`` in a buffer of ``num_transitions + num_steps`` rows (unused rows are
+identity / zero). For a new input ``z`` with ``k = k((z, s), ·)``::
+
+    v = L⁻¹ k,   μ = vᵀ w,   σ² = k((z, s), (z, s)) - vᵀ v,   l = √(σ² + ν)
+    f = μ + l ξ,  ξ ~ N(0, I_d)                     (one ξ per output column)
+    append:  L⁻¹ ← [[L⁻¹, 0], [-(vᵀ L⁻¹)/l, 1/l]],   w ← [w; ξ]
+
+which is the Cholesky factorisation of the joint GP posterior of ``f(z_1..z_T)`` built one row
+at a time: for a fixed input path the drawn values are exactly ``m + chol(Σ + diag ν) ξ_{1:T}``
+with ``m, Σ`` the dense joint posterior mean and covariance (the test of this module). The
+nugget ``ν_t = nugget · k((z_t, s), (z_t, s))`` (relative, default 1e-8) keeps ``L`` well
+conditioned when the path revisits a point. Each step costs two matrix-vector products with
+the ``(num_transitions + num_steps)²`` buffer; draws are vmapped in chunks.
+
+Shapes use ``num_draws``, ``num_steps``, ``latent_dim`` (= ``d``, the output columns),
+``num_states``, ``num_transitions``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from functools import partial
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.scipy.linalg import solve_triangular
+
+from ..config import require_float64
+from ..dynamics.gp import DEFAULT_JITTER
+from ..dynamics.kernels import GPDM_PARAMS, gpdm_kernel
+from ..errors import BayesGPDMError
+
+#: Default relative nugget on drawn function values (``ν_t = NUGGET · k(z_t, z_t)``).
+NUGGET = 1e-8
+#: Draws per compiled batch (bounds the memory of the ``(num_draws, B, B)`` buffers).
+CHUNK = 16
+
+
+class TransitionSet(NamedTuple):
+    """Training transitions of the (state-augmented) dynamics GP.
+
+    Attributes:
+        X: sources ``Z₋`` ``(num_transitions, latent_dim)``.
+        Y: targets ``Z₊`` (or differences) ``(num_transitions, latent_dim)``.
+        states: state of each source ``(num_transitions,)`` (all 0 unswitched).
+        num_states: states of the model.
+    """
+
+    X: jax.Array
+    Y: jax.Array
+    states: jax.Array
+    num_states: int
+
+
+def transition_set(per_state: Sequence[tuple[Any, Any]]) -> TransitionSet:
+    """Stack per-state transition sets ``[(X_s, Y_s), ...]`` into one :class:`TransitionSet`.
+
+    One pair is the unswitched model. States with no transitions are allowed (their GP is the
+    prior).
+    """
+    if not per_state:
+        raise BayesGPDMError("no transition sets given")
+    Xs, Ys, ss = [], [], []
+    for s, (X, Y) in enumerate(per_state):
+        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        Y = np.asarray(Y, dtype=np.float64).reshape(X.shape[0], -1)
+        Xs.append(X)
+        Ys.append(Y)
+        ss.append(np.full(X.shape[0], s, dtype=np.int32))
+    X, Y = np.concatenate(Xs), np.concatenate(Ys)
+    if Y.shape[1] != X.shape[1]:
+        raise BayesGPDMError(
+            f"targets have {Y.shape[1]} columns for {X.shape[1]}-dimensional latents; rollouts "
+            "need Z₊ in the latent space"
+        )
+    return TransitionSet(jnp.asarray(X), jnp.asarray(Y), jnp.asarray(np.concatenate(ss)), len(Xs))
+
+
+def theta_by_state(theta: Mapping[str, Any], num_states: int) -> dict[str, jax.Array]:
+    """One θ as per-state arrays: scalar leaves are broadcast to ``(num_states,)``."""
+    missing = [k for k in GPDM_PARAMS if k not in theta]
+    if missing:
+        raise BayesGPDMError(f"theta lacks {missing}")
+    out = {}
+    for k in GPDM_PARAMS:
+        v = jnp.asarray(theta[k], dtype=jnp.float64)
+        if v.shape not in ((), (num_states,)):
+            raise BayesGPDMError(
+                f"theta[{k!r}] has shape {v.shape}; expected () or ({num_states},)"
+            )
+        out[k] = jnp.broadcast_to(v, (num_states,))
+    return out
+
+
+def _draws_by_state(theta_draws: Mapping[str, Any], num_states: int) -> dict[str, jax.Array]:
+    """Draws as ``(num_draws, num_states)`` leaves (``(num_draws,)`` leaves are shared)."""
+    missing = [k for k in GPDM_PARAMS if k not in theta_draws]
+    if missing:
+        raise BayesGPDMError(f"theta draws lack {missing}")
+    out = {}
+    for k in GPDM_PARAMS:
+        v = jnp.asarray(theta_draws[k], dtype=jnp.float64)
+        if v.ndim == 1:
+            v = jnp.broadcast_to(v[:, None], (v.shape[0], num_states))
+        if v.ndim != 2 or v.shape[1] != num_states:
+            raise BayesGPDMError(
+                f"theta draws[{k!r}] have shape {v.shape}; expected (num_draws,) or "
+                f"(num_draws, {num_states})"
+            )
+        out[k] = v
+    return out
+
+
+# ----------------------------------------------------------------------------- kernel pieces
+
+
+def _state_kernel(theta_s: Mapping[str, jax.Array], s):
+    """The GPDM kernel of state ``s`` from per-state θ (leaves ``(num_states,)``)."""
+    return gpdm_kernel({k: v[s] for k, v in theta_s.items()})
+
+
+def _cross(theta_s, z, s, P, ps, mask):
+    """``δ(s, p_j) k_{θ_s}(z, P_j)`` masked, ``(len(P),)``."""
+    kern = _state_kernel(theta_s, s)
+    return jnp.where((ps == s) & mask, kern(z[None], P)[0], 0.0)
+
+
+def training_gram(theta_s, data: TransitionSet, jitter) -> jax.Array:
+    """Block-diagonal training Gram matrix (one block per state).
+
+    ``K_ij = δ_{s_i s_j} k_{θ_{s_i}}(x_i, x_j) + (σ²_{s_i} + jitter) δ_ij``.
+    """
+    X, _, st, _ = data
+    n = X.shape[0]
+
+    def row(x, s):
+        return _cross(theta_s, x, s, X, st, jnp.ones(n, bool))
+
+    K = jax.vmap(row)(X, st)
+    noise = jnp.exp(theta_s["log_noise_variance"])[st]
+    return K + jnp.diag(noise + jitter)
+
+
+def _alpha(theta_s, data, jitter):
+    K = training_gram(theta_s, data, jitter)
+    L = jnp.linalg.cholesky(K)
+    return jax.scipy.linalg.cho_solve((L, True), data.Y), L
+
+
+def _next(z, f, difference):
+    return z + f if difference else f
+
+
+# ----------------------------------------------------------------------------- mean rollouts
+
+
+def _state_of(classify, params, z, num_states):
+    if classify is None or num_states == 1:
+        return jnp.zeros((), jnp.int32)
+    return jnp.argmax(classify(params, z)).astype(jnp.int32)
+
+
+def mean_rollout(
+    theta_s,
+    data: TransitionSet,
+    z0,
+    num_steps: int,
+    *,
+    classify: Callable | None = None,
+    classifier_params: Any = None,
+    difference: bool = False,
+    jitter: float = DEFAULT_JITTER,
+) -> tuple[jax.Array, jax.Array]:
+    """Mean rollout ``z_{t+1} = μ_{s_t}(z_t)`` under one θ (pure; vmap it over draws).
+
+    Args:
+        theta_s: log hyperparameters per state (leaves ``(num_states,)``, see
+            :func:`theta_by_state`).
+        data: the training transitions.
+        z0: start ``(latent_dim,)``.
+        num_steps: points of the rollout, ``z0`` first.
+        classify: ``(params, z) -> (num_states,)`` scores (switched), e.g.
+            :func:`~bayes_gpdm.switching.classifier.state_logits_mean`.
+        classifier_params: its parameters.
+        difference: the GPs predict ``z_{t+1} - z_t``.
+        jitter: training jitter.
+
+    Returns:
+        ``(latents (num_steps, latent_dim), states (num_steps,))``.
+    """
+    alpha, _ = _alpha(theta_s, data, jitter)
+    n = data.X.shape[0]
+    mask = jnp.ones(n, bool)
+
+    def step(z, _):
+        s = _state_of(classify, classifier_params, z, data.num_states)
+        k = _cross(theta_s, z, s, data.X, data.states, mask)
+        nxt = _next(z, k @ alpha, difference)
+        return nxt, (nxt, s)
+
+    z0 = jnp.asarray(z0, jnp.float64)
+    zl, (zs, ss) = jax.lax.scan(step, z0, None, length=num_steps - 1)
+    last = _state_of(classify, classifier_params, zl, data.num_states)
+    return jnp.concatenate([z0[None], zs]), jnp.concatenate([ss, last[None]])
+
+
+# ------------------------------------------------------------------- function-consistent draws
+
+
+class _Buffer(NamedTuple):
+    Linv: jax.Array  # (B, B) inverse Cholesky factor of all conditioning points
+    w: jax.Array  # (B, d) L⁻¹ y
+    P: jax.Array  # (B, latent_dim) conditioning inputs
+    ps: jax.Array  # (B,) their states
+    n: jax.Array  # rows in use
+
+
+def _initial_buffer(theta_s, data: TransitionSet, num_steps: int, jitter) -> _Buffer:
+    n, dim = data.X.shape
+    B = n + num_steps
+    _, L = _alpha(theta_s, data, jitter)
+    Linv_train = solve_triangular(L, jnp.eye(n), lower=True)
+    Linv = jnp.eye(B).at[:n, :n].set(Linv_train)
+    w = jnp.zeros((B, data.Y.shape[1])).at[:n].set(Linv_train @ data.Y)
+    P = jnp.zeros((B, dim)).at[:n].set(data.X)
+    ps = jnp.full((B,), -1, jnp.int32).at[:n].set(data.states)
+    return _Buffer(Linv, w, P, ps, jnp.asarray(n))
+
+
+def _draw_value(theta_s, buf: _Buffer, z, s, xi, nugget):
+    """Draw ``f_s(z)`` given every conditioning point and append it (see the module docstring)."""
+    B = buf.P.shape[0]
+    k = _cross(theta_s, z, s, buf.P, buf.ps, jnp.arange(B) < buf.n)
+    v = buf.Linv @ k
+    mean = v @ buf.w
+    prior = _state_kernel(theta_s, s).diag(z[None])[0]
+    var = jnp.maximum(prior - v @ v, 0.0)
+    ell = jnp.sqrt(var + nugget * prior + 1e-300)
+    f = mean + ell * xi
+    row = (-(v @ buf.Linv) / ell).at[buf.n].set(1.0 / ell)
+    new = _Buffer(
+        buf.Linv.at[buf.n].set(row),
+        buf.w.at[buf.n].set(xi),
+        buf.P.at[buf.n].set(z),
+        buf.ps.at[buf.n].set(s),
+        buf.n + 1,
+    )
+    return f, new
+
+
+def draw_along_path(
+    key,
+    theta_s,
+    data: TransitionSet,
+    path,
+    path_states,
+    *,
+    nugget: float = NUGGET,
+    jitter: float = DEFAULT_JITTER,
+) -> jax.Array:
+    """Jointly draw ``f_{s_t}(z_t)`` along a *given* input path (no feedback), ``(T, d)``.
+
+    The same sequential conditioning as :func:`simulate`, exposed for fixed inputs: the result
+    is a draw from the joint GP posterior of the function values at ``path``.
+    """
+    path = jnp.asarray(path, jnp.float64)
+    T = path.shape[0]
+    buf = _initial_buffer(theta_s, data, T, jitter)
+    xis = jax.random.normal(key, (T, data.Y.shape[1]))
+
+    def step(buf, inp):
+        z, s, xi = inp
+        f, buf = _draw_value(theta_s, buf, z, s, xi, nugget)
+        return buf, f
+
+    _, fs = jax.lax.scan(step, buf, (path, jnp.asarray(path_states, jnp.int32), xis))
+    return fs
+
+
+def simulate(
+    key,
+    theta_s,
+    data: TransitionSet,
+    z0,
+    num_steps: int,
+    *,
+    classify: Callable | None = None,
+    classifier_params: Any = None,
+    difference: bool = False,
+    process_noise: bool = True,
+    nugget: float = NUGGET,
+    jitter: float = DEFAULT_JITTER,
+) -> tuple[jax.Array, jax.Array]:
+    """One function-consistent stochastic trajectory under one θ (pure; vmap over draws).
+
+    ``z_{t+1} = f_{s_t}(z_t) + ε_t`` with ``f`` drawn consistently along the path (module
+    docstring) and ``ε_t ~ N(0, σ²_{s_t} I)`` (``process_noise=False`` leaves it out: a path of
+    the sampled function alone).
+
+    Args:
+        key: PRNG key of this trajectory.
+        theta_s: per-state log hyperparameters (:func:`theta_by_state`).
+        data: training transitions.
+        z0: start ``(latent_dim,)``.
+        num_steps: points, ``z0`` first.
+        classify: state scores ``(params, z) -> (num_states,)`` (switched).
+        classifier_params: its parameters.
+        difference: difference targets.
+        process_noise: add ``ε_t``.
+        nugget: relative nugget of drawn values.
+        jitter: training jitter.
+
+    Returns:
+        ``(latents (num_steps, latent_dim), states (num_steps,))``.
+    """
+    buf = _initial_buffer(theta_s, data, num_steps - 1, jitter)
+    dim = data.Y.shape[1]
+    k_f, k_e = jax.random.split(key)
+    xis = jax.random.normal(k_f, (num_steps - 1, dim))
+    etas = jax.random.normal(k_e, (num_steps - 1, dim))
+    sd = jnp.exp(0.5 * theta_s["log_noise_variance"])
+
+    def step(carry, inp):
+        z, buf = carry
+        xi, eta = inp
+        s = _state_of(classify, classifier_params, z, data.num_states)
+        f, buf = _draw_value(theta_s, buf, z, s, xi, nugget)
+        nxt = _next(z, f, difference)
+        if process_noise:
+            nxt = nxt + sd[s] * eta
+        return (nxt, buf), (nxt, s)
+
+    z0 = jnp.asarray(z0, jnp.float64)
+    (zl, _), (zs, ss) = jax.lax.scan(step, (z0, buf), (xis, etas))
+    last = _state_of(classify, classifier_params, zl, data.num_states)
+    return jnp.concatenate([z0[None], zs]), jnp.concatenate([ss, last[None]])
+
+
+# ----------------------------------------------------------------------------- over draws
+
+
+@partial(
+    jax.jit,
+    static_argnames=("num_steps", "classify", "batched_classifier", "difference", "kind", "opts"),
+)
+def _batch(
+    keys,
+    theta_draws,
+    data,
+    z0,
+    classifier_params,
+    *,
+    num_steps,
+    classify,
+    batched_classifier,
+    difference,
+    kind,
+    opts,
+):
+    cp_axis = 0 if batched_classifier else None
+
+    def one(key, th, cp):
+        if kind == "mean":
+            return mean_rollout(
+                th,
+                data,
+                z0,
+                num_steps,
+                classify=classify,
+                classifier_params=cp,
+                difference=difference,
+                jitter=opts[2],
+            )
+        return simulate(
+            key,
+            th,
+            data,
+            z0,
+            num_steps,
+            classify=classify,
+            classifier_params=cp,
+            difference=difference,
+            process_noise=opts[0],
+            nugget=opts[1],
+            jitter=opts[2],
+        )
+
+    return jax.vmap(one, in_axes=(0, 0, cp_axis))(keys, theta_draws, classifier_params)
+
+
+class PredictiveDraws(NamedTuple):
+    """Trajectories under posterior draws.
+
+    Attributes:
+        latents: ``(num_draws, num_steps, latent_dim)``.
+        states: ``(num_draws, num_steps)`` model state of each point (0 unswitched).
+    """
+
+    latents: np.ndarray
+    states: np.ndarray
+
+
+def rollouts_over_draws(
+    theta_draws: Mapping[str, Any],
+    data: TransitionSet,
+    z0,
+    num_steps: int,
+    *,
+    kind: str,
+    key: jax.Array | None = None,
+    classify: Callable | None = None,
+    classifier_params: Any = None,
+    batched_classifier: bool = False,
+    difference: bool = False,
+    process_noise: bool = True,
+    nugget: float = NUGGET,
+    jitter: float = DEFAULT_JITTER,
+    chunk: int = CHUNK,
+    progress: bool = False,
+    desc: str | None = None,
+) -> PredictiveDraws:
+    """Mean rollouts (``kind="mean"``) or stochastic simulations (``"simulate"``) per draw.
+
+    Args:
+        theta_draws: log hyperparameters with a leading ``num_draws`` axis: leaves
+            ``(num_draws,)`` (shared by the states) or ``(num_draws, num_states)``.
+        data: training transitions (:func:`transition_set`).
+        z0: common start ``(latent_dim,)``.
+        num_steps: points per trajectory.
+        kind: ``"mean"`` or ``"simulate"``.
+        key: PRNG key (required for ``"simulate"``); draw ``m`` uses ``fold_in(key, m)``, so a
+            draw's trajectory does not depend on the chunking or on the number of draws.
+        classify: state scores for the switched model.
+        classifier_params: one parameter pytree, or one per draw (``batched_classifier``).
+        batched_classifier: ``classifier_params`` leaves have a leading ``num_draws`` axis.
+        difference: difference targets.
+        process_noise: add the GP noise at every step (simulate only).
+        nugget: relative nugget (simulate only).
+        jitter: training jitter.
+        chunk: draws per compiled batch.
+        progress: a tqdm bar over chunks.
+        desc: the bar's label.
+
+    Returns:
+        :class:`PredictiveDraws`.
+    """
+    require_float64()
+    if kind not in ("mean", "simulate"):
+        raise BayesGPDMError(f"kind must be 'mean' or 'simulate', got {kind!r}")
+    if kind == "simulate" and key is None:
+        raise BayesGPDMError("a PRNG key is required for stochastic simulation")
+    if data.num_states > 1 and classify is None:
+        raise BayesGPDMError("a switched model needs a classifier (classify=...)")
+    theta = _draws_by_state(theta_draws, data.num_states)
+    M = int(theta[GPDM_PARAMS[0]].shape[0])
+    # mean rollouts use no randomness: any fixed key stands in for the unused argument
+    base = key if key is not None else jax.random.key(0)
+    keys = jax.vmap(lambda m: jax.random.fold_in(base, m))(jnp.arange(M))
+    opts = (bool(process_noise), float(nugget), float(jitter))
+    from tqdm.auto import tqdm
+
+    lat, sts = [], []
+    chunk = max(1, int(chunk))
+    for a in tqdm(range(0, M, chunk), disable=not progress, desc=desc):
+        b = min(M, a + chunk)
+        idx = np.arange(a, b)
+        pad = np.concatenate([idx, np.full(chunk - idx.size, idx[-1])])  # one compiled shape
+        th = {k: v[pad] for k, v in theta.items()}
+        cp = classifier_params
+        if batched_classifier:
+            cp = jax.tree_util.tree_map(lambda x, p=pad: x[p], classifier_params)
+        zs, ss = _batch(
+            keys[pad],
+            th,
+            data,
+            jnp.asarray(z0, jnp.float64),
+            cp,
+            num_steps=int(num_steps),
+            classify=classify,
+            batched_classifier=bool(batched_classifier),
+            difference=bool(difference),
+            kind=kind,
+            opts=opts,
+        )
+        lat.append(np.asarray(zs)[: idx.size])
+        sts.append(np.asarray(ss)[: idx.size])
+    return PredictiveDraws(np.concatenate(lat), np.concatenate(sts))
+
+
+__all__ = [
+    "CHUNK",
+    "NUGGET",
+    "PredictiveDraws",
+    "TransitionSet",
+    "draw_along_path",
+    "mean_rollout",
+    "rollouts_over_draws",
+    "simulate",
+    "theta_by_state",
+    "training_gram",
+    "transition_set",
+]
