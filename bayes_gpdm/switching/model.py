@@ -45,6 +45,9 @@ class SwitchedDynamics:
         classifier: maps latent points to model states.
         dropped: state names of the labels too rare to model.
         train_accuracy: classifier accuracy on the training frames.
+        transitions: the training transitions ``(X_s, Y_s)`` of each model state.
+        frame_states: the model state of every frame, one array per segment (rare states
+            absorbed).
     """
 
     alphabet: tuple[str, ...]
@@ -52,6 +55,8 @@ class SwitchedDynamics:
     classifier: GPClassifier
     dropped: tuple[str, ...]
     train_accuracy: float
+    transitions: tuple[tuple[np.ndarray, np.ndarray], ...] = ()
+    frame_states: tuple[np.ndarray, ...] = ()
 
     @property
     def num_states(self) -> int:
@@ -205,4 +210,6 @@ def fit_switched(
         classifier=clf,
         dropped=tuple(alphabet[i] for i in range(len(alphabet)) if i not in keep and counts[i]),
         train_accuracy=acc,
+        transitions=tuple((np.asarray(X), np.asarray(Y)) for X, Y in per_state),
+        frame_states=tuple(np.asarray(s) for s in model_states),
     )
