@@ -1,0 +1,794 @@
+"""Check a generated HTML report in headless Chromium: content, loaded images, no network.
+
+A report is *self-contained* when it opens from disk, offline, and looks right. This module opens
+the page in a real browser (headless Chromium) and checks, from the DOM and from a full-page
+screenshot, that
+
+* the page has content (body text, or images / SVG / video),
+* every ``<img>`` loaded (``complete`` and a non-zero natural size),
+* nothing requests the network: every requested URL has scheme ``file:``, ``data:``, ``blob:`` or
+  ``about:``; and no ``file:`` URL points outside the report's folder,
+* no script error or error-level console message was logged,
+* the screenshot is not blank (the fraction of pixels that differ from the modal, background
+  colour is at least a threshold).
+
+Network requests are *recorded* (``Network.requestWillBeSent``) and also *blocked*
+(``Network.setBlockedURLs`` for ``http``/``https``/``ws``/``wss``/``ftp``, and a host-resolver rule
+that resolves no name), so the check is hermetic and quick: a page that needs the internet shows up
+as a listed request and a broken image, never as a slow or flaky download.
+
+The browser is driven over the Chrome DevTools Protocol (CDP) through ``--remote-debugging-pipe``:
+JSON messages separated by NUL bytes on file descriptors 3 (to the browser) and 4 (from it). That
+needs only the standard library, no TCP port (no other local process can drive the browser, and
+nothing to parse from stderr), and the pipe's end is the browser's end: a dead browser is an EOF,
+not a hang. Every wait has a deadline; the browser runs in its own process group, which is killed
+and its temporary profile removed in every case.
+
+Usage from a test::
+
+    check = check_page(out / "index.html", screenshot_path=tmp_path / "page.png")
+    assert not check.problems(), check.problems()
+
+or from a shell: ``python -m bayes_gpdm.report.browser reports/walk/index.html --screenshot a.png``
+(exit status 1 when there are problems).
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import dataclasses
+import fcntl
+import io
+import json
+import os
+import select
+import shutil
+import signal
+import struct
+import sys
+import tempfile
+import time
+import urllib.parse
+import urllib.request
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from bayes_gpdm.errors import BayesGPDMError
+
+#: URL schemes that do not leave the machine.
+LOCAL_SCHEMES = frozenset({"file", "data", "blob", "about"})
+#: Names tried on ``PATH`` when ``$BAYES_GPDM_CHROMIUM`` is not set.
+CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")
+#: Environment variable naming the browser executable.
+CHROMIUM_ENV = "BAYES_GPDM_CHROMIUM"
+#: URL patterns blocked in the page (recorded first, then failed with ERR_BLOCKED_BY_CLIENT).
+BLOCKED_URL_PATTERNS = ("http://*", "https://*", "ws://*", "wss://*", "ftp://*")
+#: Tallest screenshot taken, in CSS pixels (Chromium's own limit is near 2**15).
+MAX_SCREENSHOT_HEIGHT = 16384
+#: Characters of a ``data:`` image source kept in :attr:`PageCheck.images`.
+SRC_PREFIX = 60
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+class BrowserError(BayesGPDMError, RuntimeError):
+    """Chromium is missing, failed to start, timed out, or answered a command with an error."""
+
+
+# --------------------------------------------------------------------------------------------
+# The result
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PageCheck:
+    """What headless Chromium saw on one page.
+
+    Attributes:
+        url: the ``file://`` URL that was opened.
+        images: one dict per ``<img>`` in document order: ``src`` (``data:`` URIs cut to
+            :data:`SRC_PREFIX` characters, other URLs in full), ``complete``, ``natural_width``,
+            ``natural_height``.
+        broken_images: the ``src`` of every image that is not ``complete`` or has a zero natural
+            size.
+        requests: every URL the page requested (``Network.requestWillBeSent``), in order, once.
+        network_requests: those whose scheme is not in :data:`LOCAL_SCHEMES`.
+        outside_requests: local paths of ``file:`` requests outside the report folder.
+        text_length: characters of ``document.body.innerText``, whitespace stripped at both ends.
+        num_headings, num_tables, num_figures, num_svg, num_video: element counts
+            (``h1``-``h6``, ``table``, ``figure``, ``svg``, ``video``).
+        page_width, page_height: the document's scroll size in CSS pixels.
+        console_errors: script exceptions, ``console.error``/``console.assert`` messages and
+            error-level browser log entries (e.g. a failed resource load), as text.
+        screenshot_path: where the full-page PNG was saved (``None`` if not asked for).
+        screenshot_size: ``(width, height)`` of the screenshot, read from its PNG header.
+        nonblank_fraction: fraction of screenshot pixels whose colour differs from the modal
+            (background) colour.
+    """
+
+    url: str
+    images: tuple[dict, ...]
+    broken_images: tuple[str, ...]
+    requests: tuple[str, ...]
+    network_requests: tuple[str, ...]
+    outside_requests: tuple[str, ...]
+    text_length: int
+    num_headings: int
+    num_tables: int
+    num_figures: int
+    num_svg: int
+    num_video: int
+    page_width: int
+    page_height: int
+    console_errors: tuple[str, ...]
+    screenshot_path: Path | None
+    screenshot_size: tuple[int, int]
+    nonblank_fraction: float
+
+    def problems(
+        self, *, min_text_length: int = 1, min_nonblank_fraction: float = 1e-4
+    ) -> list[str]:
+        """Every failed expectation, one readable line each; empty for a good page.
+
+        Args:
+            min_text_length: a page with less body text than this and no image, SVG or video has
+                no content.
+            min_nonblank_fraction: a screenshot with a smaller fraction of non-background pixels
+                is blank.
+        """
+        out = []
+        media = len(self.images) + self.num_svg + self.num_video
+        if self.text_length < min_text_length and media == 0:
+            out.append(
+                f"no content: body text is {self.text_length} characters (expected at least "
+                f"{min_text_length}) and there is no image, svg or video"
+            )
+        out += [f"broken image: {src}" for src in self.broken_images]
+        out += [f"network request: {url}" for url in self.network_requests]
+        out += [f"file outside the report folder: {path}" for path in self.outside_requests]
+        out += [f"console error: {text}" for text in self.console_errors]
+        if self.nonblank_fraction < min_nonblank_fraction:
+            out.append(
+                f"blank screenshot: {self.nonblank_fraction:.2e} of the pixels differ from the "
+                f"background (expected at least {min_nonblank_fraction:.0e})"
+            )
+        return out
+
+    def to_dict(self) -> dict:
+        """A JSON-ready dict of every field (paths as strings)."""
+        d = dataclasses.asdict(self)
+        d["screenshot_path"] = None if self.screenshot_path is None else str(self.screenshot_path)
+        return d
+
+
+# --------------------------------------------------------------------------------------------
+# Pure helpers
+# --------------------------------------------------------------------------------------------
+
+
+def classify_requests(
+    urls: Iterable[str], report_dir: str | Path
+) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Split requested URLs into network requests and local files outside ``report_dir``.
+
+    A URL is a network request when its scheme is not in :data:`LOCAL_SCHEMES`; a ``file:`` URL
+    is *outside* when its resolved path is not ``report_dir`` or below it (symbolic links
+    resolved on both sides).
+
+    Returns:
+        ``(network_requests, outside_paths)``, each in first-seen order without repeats.
+    """
+    root = Path(report_dir).resolve()
+    network, outside = [], []
+    for url in dict.fromkeys(urls):
+        parts = urllib.parse.urlsplit(url)
+        scheme = parts.scheme.lower()
+        if scheme not in LOCAL_SCHEMES:
+            network.append(url)
+        elif scheme == "file":
+            path = Path(urllib.request.url2pathname(parts.path)).resolve()
+            if not path.is_relative_to(root):
+                outside.append(str(path))
+    return tuple(network), tuple(dict.fromkeys(outside))
+
+
+def png_size(data: bytes) -> tuple[int, int]:
+    """``(width, height)`` from a PNG's IHDR chunk (bytes 16-24, big-endian)."""
+    if len(data) < 24 or data[:8] != _PNG_SIGNATURE or data[12:16] != b"IHDR":
+        raise BrowserError(
+            f"the screenshot is not a PNG (first bytes {data[:16]!r}; expected the PNG "
+            "signature followed by an IHDR chunk)"
+        )
+    width, height = struct.unpack(">II", data[16:24])
+    return int(width), int(height)
+
+
+def nonblank_fraction(rgb: np.ndarray) -> float:
+    r"""Fraction of pixels whose colour differs from the modal colour (the background).
+
+    .. math:: \frac{1}{N}\sum_{i=1}^{N} [c_i \ne \operatorname{mode}(c)]
+
+    Args:
+        rgb: ``(height, width, channels)`` integer image.
+    """
+    rgb = np.asarray(rgb)
+    if rgb.ndim != 3 or rgb.size == 0:
+        raise BrowserError(f"expected a non-empty (height, width, channels) image, got {rgb.shape}")
+    flat = rgb.reshape(-1, rgb.shape[-1]).astype(np.uint64)
+    packed = np.zeros(flat.shape[0], dtype=np.uint64)
+    for c in range(flat.shape[1]):
+        packed = (packed << np.uint64(8)) | flat[:, c]
+    values, counts = np.unique(packed, return_counts=True)
+    background = values[np.argmax(counts)]
+    return float(np.mean(packed != background))
+
+
+def _decode_png(data: bytes) -> np.ndarray:
+    from PIL import Image  # pillow is a dependency of matplotlib
+
+    with Image.open(io.BytesIO(data)) as img:
+        return np.asarray(img.convert("RGB"))
+
+
+def find_chromium() -> str:
+    """Absolute path of the headless browser to use.
+
+    ``$BAYES_GPDM_CHROMIUM`` if set (a path or a name on ``PATH``), else the first of
+    :data:`CHROMIUM_NAMES` found on ``PATH``.
+
+    Raises:
+        BrowserError: nothing usable found; the message says how to install it.
+    """
+    wanted = os.environ.get(CHROMIUM_ENV)
+    if wanted:
+        found = shutil.which(wanted)
+        if found is None:
+            raise BrowserError(
+                f"${CHROMIUM_ENV}={wanted!r} is not an executable file or a command on PATH"
+            )
+        return os.path.abspath(found)
+    for name in CHROMIUM_NAMES:
+        found = shutil.which(name)
+        if found:
+            return os.path.abspath(found)
+    raise BrowserError(
+        f"no headless browser found: none of {', '.join(CHROMIUM_NAMES)} is on PATH and "
+        f"${CHROMIUM_ENV} is not set. Install Debian's package (`apt-get install -y "
+        f"--no-install-recommends chromium`, as .ci/run does) or point ${CHROMIUM_ENV} at a "
+        "Chromium/Chrome executable"
+    )
+
+
+def chromium_args(executable: str, profile_dir: str | Path, *, width: int, height: int) -> list:
+    """Command line of a headless Chromium driven over ``--remote-debugging-pipe``."""
+    return [
+        executable,
+        "--headless=new",
+        "--remote-debugging-pipe",
+        f"--user-data-dir={profile_dir}",
+        "--no-sandbox",  # we may run as root in CI containers
+        "--disable-gpu",
+        "--disable-dev-shm-usage",  # small /dev/shm in containers
+        "--no-first-run",
+        "--no-default-browser-check",
+        "--disable-extensions",
+        "--disable-default-apps",
+        "--disable-sync",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--host-resolver-rules=MAP * ~NOTFOUND",  # no name resolves: a second guard
+        "--mute-audio",
+        "--hide-scrollbars",
+        "--force-color-profile=srgb",
+        f"--window-size={width},{height}",
+        "about:blank",
+    ]
+
+
+# --------------------------------------------------------------------------------------------
+# CDP over a pipe
+# --------------------------------------------------------------------------------------------
+
+
+def _high_fd(fd: int) -> int:
+    """A close-on-exec duplicate of ``fd`` numbered 10 or more (so it cannot be 3 or 4)."""
+    new = fcntl.fcntl(fd, fcntl.F_DUPFD_CLOEXEC, 10)
+    os.close(fd)
+    return new
+
+
+class _Pipe:
+    """CDP messages over Chromium's fds 3 (commands in) and 4 (replies and events out)."""
+
+    def __init__(self, write_fd: int, read_fd: int, describe_exit):
+        self._write_fd = write_fd
+        self._read_fd = read_fd
+        self._buffer = bytearray()
+        self._scanned = 0
+        self._next_id = 0
+        self._describe_exit = describe_exit
+        self.events: list[dict] = []
+
+    def close(self) -> None:
+        for fd in (self._write_fd, self._read_fd):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+    def send(self, method: str, params: dict | None = None, session_id: str | None = None) -> int:
+        self._next_id += 1
+        message = {"id": self._next_id, "method": method, "params": params or {}}
+        if session_id is not None:
+            message["sessionId"] = session_id
+        data = json.dumps(message).encode() + b"\0"
+        try:
+            while data:
+                data = data[os.write(self._write_fd, data) :]
+        except BrokenPipeError:
+            raise BrowserError(
+                f"Chromium closed its pipe before {method}: {self._describe_exit()}"
+            ) from None
+        return self._next_id
+
+    def _receive(self, deadline: float, waiting_for: str) -> dict:
+        """Block until one whole message arrived (or the deadline passed)."""
+        while True:
+            end = self._buffer.find(b"\0", self._scanned)
+            if end >= 0:
+                raw = bytes(self._buffer[:end])
+                del self._buffer[: end + 1]
+                self._scanned = 0
+                return json.loads(raw)
+            self._scanned = len(self._buffer)
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise BrowserError(f"timed out waiting for {waiting_for}")
+            ready, _, _ = select.select([self._read_fd], [], [], remaining)
+            if ready:
+                chunk = os.read(self._read_fd, 1 << 20)
+                if not chunk:
+                    raise BrowserError(
+                        f"Chromium exited while we waited for {waiting_for}: "
+                        f"{self._describe_exit()}"
+                    )
+                self._buffer += chunk
+
+    def call(
+        self,
+        method: str,
+        params: dict | None = None,
+        *,
+        deadline: float,
+        session_id: str | None = None,
+    ) -> dict:
+        """Send a command and return its ``result``; events that arrive meanwhile are kept."""
+        wanted = self.send(method, params, session_id)
+        while True:
+            message = self._receive(deadline, f"the reply to {method}")
+            if message.get("id") == wanted:
+                if "error" in message:
+                    raise BrowserError(f"{method} failed: {message['error']}")
+                return message.get("result", {})
+            if "method" in message:
+                self.events.append(message)
+
+    def wait_event(self, method: str, session_id: str, *, start: int, deadline: float) -> int:
+        """Index in :attr:`events` of the first ``method`` event of the session at or after
+        ``start``, reading more messages until it arrives.
+        """
+        index = start
+        while True:
+            while index < len(self.events):
+                event = self.events[index]
+                if event.get("method") == method and event.get("sessionId") == session_id:
+                    return index
+                index += 1
+            message = self._receive(deadline, method)
+            if "method" in message:
+                self.events.append(message)
+
+    def drain(self, seconds: float) -> None:
+        """Collect events for ``seconds`` (a short settle after the load event)."""
+        deadline = time.monotonic() + seconds
+        try:
+            while True:
+                message = self._receive(deadline, "events")
+                if "method" in message:
+                    self.events.append(message)
+        except BrowserError as err:
+            if "timed out" not in str(err):
+                raise
+
+
+# The script run in the page once it has loaded: waits (bounded) for every image to finish,
+# lazy ones switched to eager so a long page is checked whole, then reads what PageCheck needs.
+_PAGE_SCRIPT = """
+(async (waitMs, srcPrefix) => {
+  const images = Array.from(document.images);
+  for (const im of images) { if (im.loading === 'lazy') im.loading = 'eager'; }
+  const settled = im => im.complete ? Promise.resolve() : new Promise(resolve => {
+    im.addEventListener('load', resolve, {once: true});
+    im.addEventListener('error', resolve, {once: true});
+  });
+  await Promise.race([Promise.all(images.map(settled)),
+                      new Promise(resolve => setTimeout(resolve, waitMs))]);
+  const body = document.body, root = document.documentElement;
+  const count = selector => document.querySelectorAll(selector).length;
+  return {
+    readyState: document.readyState,
+    images: images.map(im => {
+      const src = im.currentSrc || im.src || im.getAttribute('src') || '';
+      return {src: src.startsWith('data:') ? src.slice(0, srcPrefix) : src,
+              complete: im.complete, natural_width: im.naturalWidth,
+              natural_height: im.naturalHeight};
+    }),
+    textLength: body ? body.innerText.trim().length : 0,
+    numHeadings: count('h1, h2, h3, h4, h5, h6'),
+    numTables: count('table'),
+    numFigures: count('figure'),
+    numSvg: count('svg'),
+    numVideo: count('video'),
+    width: Math.max(root.scrollWidth, body ? body.scrollWidth : 0),
+    height: Math.max(root.scrollHeight, body ? body.scrollHeight : 0),
+  };
+})
+"""
+
+
+def _remote_text(obj: dict) -> str:
+    if "value" in obj:
+        return str(obj["value"])
+    return str(obj.get("description") or obj.get("unserializableValue") or obj.get("type", ""))
+
+
+def _console_errors(events: Sequence[dict]) -> list[str]:
+    out = []
+    for event in events:
+        method, params = event.get("method"), event.get("params", {})
+        if method == "Runtime.exceptionThrown":
+            details = params.get("exceptionDetails", {})
+            exc = details.get("exception") or {}
+            text = exc.get("description") or details.get("text", "exception")
+            where = details.get("url", "")
+            out.append(f"{text.splitlines()[0]} ({where}:{details.get('lineNumber', 0) + 1})")
+        elif method == "Runtime.consoleAPICalled" and params.get("type") in ("error", "assert"):
+            text = " ".join(_remote_text(a) for a in params.get("args", []))
+            out.append(f"console.{params['type']}: {text}")
+        elif method == "Log.entryAdded" and params.get("entry", {}).get("level") == "error":
+            entry = params["entry"]
+            url = f" ({entry['url']})" if entry.get("url") else ""
+            out.append(f"{entry.get('source', 'log')}: {entry.get('text', '')}{url}")
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# The browser
+# --------------------------------------------------------------------------------------------
+
+
+class Chromium:
+    """A headless Chromium process; :meth:`check` opens pages in fresh, isolated contexts.
+
+    Use as a context manager (``with Chromium() as browser: browser.check(path)``) to reuse one
+    browser for several pages; :func:`check_page` launches one for a single page. The process
+    runs in its own process group; :meth:`close` ends the group and removes the temporary
+    profile.
+
+    Args:
+        executable: browser to run (default :func:`find_chromium`).
+        timeout_s: limit on the start-up.
+        width, height: window size in CSS pixels (pages are laid out at this viewport).
+    """
+
+    def __init__(
+        self,
+        executable: str | None = None,
+        *,
+        timeout_s: float = 60.0,
+        width: int = 1280,
+        height: int = 800,
+    ):
+        self.executable = executable or find_chromium()
+        self._tmp = Path(tempfile.mkdtemp(prefix="bayes_gpdm_chromium_"))
+        self._log = self._tmp / "stderr.log"
+        self._pid: int | None = None
+        self._pipe: _Pipe | None = None
+        try:
+            self._start(timeout_s, width, height)
+        except BaseException:
+            self.close()
+            raise
+
+    def _start(self, timeout_s: float, width: int, height: int) -> None:
+        to_browser_r, to_browser_w = map(_high_fd, os.pipe())
+        from_browser_r, from_browser_w = map(_high_fd, os.pipe())
+        args = chromium_args(self.executable, self._tmp / "profile", width=width, height=height)
+        actions = [
+            (os.POSIX_SPAWN_OPEN, 0, os.devnull, os.O_RDONLY, 0),
+            (os.POSIX_SPAWN_OPEN, 1, os.devnull, os.O_WRONLY, 0),
+            (os.POSIX_SPAWN_OPEN, 2, str(self._log), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600),
+            (os.POSIX_SPAWN_DUP2, to_browser_r, 3),  # dup2 clears close-on-exec on 3 and 4
+            (os.POSIX_SPAWN_DUP2, from_browser_w, 4),
+        ]
+        try:
+            self._pid = os.posix_spawn(
+                self.executable, args, os.environ, file_actions=actions, setpgroup=0
+            )
+        except OSError as err:
+            for fd in (to_browser_r, to_browser_w, from_browser_r, from_browser_w):
+                os.close(fd)
+            raise BrowserError(f"could not start {self.executable}: {err}") from err
+        os.close(to_browser_r)
+        os.close(from_browser_w)
+        self._pipe = _Pipe(to_browser_w, from_browser_r, self._describe_exit)
+        self.version = self._pipe.call(
+            "Browser.getVersion", deadline=time.monotonic() + timeout_s
+        ).get("product", "")
+
+    @property
+    def pid(self) -> int | None:
+        """Process id (and process-group id) of the browser; ``None`` once closed."""
+        return self._pid
+
+    @property
+    def temp_dir(self) -> Path:
+        """Temporary folder of the profile and the browser's stderr log (removed on close)."""
+        return self._tmp
+
+    def _describe_exit(self) -> str:
+        try:
+            tail = self._log.read_text(errors="replace").strip().splitlines()[-10:]
+        except OSError:
+            tail = []
+        return "stderr ends:\n" + "\n".join(tail) if tail else "(no stderr)"
+
+    def close(self, grace_s: float = 5.0) -> None:
+        """Ask the browser to quit, then kill its process group and delete the profile."""
+        if self._pipe is not None:
+            try:
+                self._pipe.send("Browser.close")
+            except BrowserError:
+                pass
+        if self._pid is not None:
+            deadline = time.monotonic() + grace_s
+            # WNOWAIT: look without reaping, so the group id stays ours until the killpg below
+            while time.monotonic() < deadline:
+                if os.waitid(os.P_PID, self._pid, os.WEXITED | os.WNOHANG | os.WNOWAIT):
+                    break
+                time.sleep(0.02)
+            try:
+                os.killpg(self._pid, signal.SIGKILL)  # stragglers (renderers, zygote)
+            except (ProcessLookupError, PermissionError):
+                pass
+            os.waitpid(self._pid, 0)
+            # the killed children are zombies until init reaps them; wait (briefly) for that
+            gone_by = time.monotonic() + 2.0
+            while time.monotonic() < gone_by:
+                try:
+                    os.killpg(self._pid, 0)
+                except (ProcessLookupError, PermissionError):
+                    break
+                time.sleep(0.02)
+            self._pid = None
+        if self._pipe is not None:
+            self._pipe.close()
+            self._pipe = None
+        shutil.rmtree(self._tmp, ignore_errors=True)
+
+    def __enter__(self) -> Chromium:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def check(
+        self,
+        html_path: str | Path,
+        *,
+        screenshot_path: str | Path | None = None,
+        width: int = 1280,
+        timeout_s: float = 60.0,
+        report_dir: str | Path | None = None,
+        settle_s: float = 0.25,
+    ) -> PageCheck:
+        """Open ``html_path`` in a fresh browser context and check it (see :class:`PageCheck`).
+
+        Args:
+            html_path: the page, opened as a ``file://`` URL.
+            screenshot_path: where to save the full-page PNG (not saved if ``None``; it is
+                taken and measured in any case).
+            width: viewport width in CSS pixels.
+            timeout_s: limit on the whole check.
+            report_dir: folder the page's local files must stay in (default: the page's).
+            settle_s: events are still collected this long after the load event.
+
+        Raises:
+            BrowserError: the page does not exist, failed to load, or the browser timed out.
+        """
+        if self._pipe is None:
+            raise BrowserError("this Chromium was closed; start a new one")
+        html_path = Path(html_path).resolve()
+        if not html_path.is_file():
+            raise BrowserError(f"no page to check at {html_path} (expected an HTML file)")
+        report_dir = html_path.parent if report_dir is None else Path(report_dir)
+        deadline = time.monotonic() + timeout_s
+        pipe = self._pipe
+        pipe.events.clear()
+
+        context = pipe.call("Target.createBrowserContext", deadline=deadline)["browserContextId"]
+        try:
+            target = pipe.call(
+                "Target.createTarget",
+                {"url": "about:blank", "browserContextId": context},
+                deadline=deadline,
+            )["targetId"]
+            session = pipe.call(
+                "Target.attachToTarget", {"targetId": target, "flatten": True}, deadline=deadline
+            )["sessionId"]
+            return self._check_in(
+                pipe, session, html_path, report_dir, screenshot_path, width, deadline, settle_s
+            )
+        finally:
+            try:  # best effort: an error here must not hide the one that got us here
+                pipe.call(
+                    "Target.disposeBrowserContext",
+                    {"browserContextId": context},
+                    deadline=max(deadline, time.monotonic() + 5.0),
+                )
+            except BrowserError:
+                pass
+
+    def _check_in(
+        self, pipe, session, html_path, report_dir, screenshot_path, width, deadline, settle_s
+    ) -> PageCheck:
+        def call(method, params=None):
+            return pipe.call(method, params, deadline=deadline, session_id=session)
+
+        for domain in ("Network", "Page", "Runtime", "Log"):
+            call(f"{domain}.enable")
+        call("Network.setBlockedURLs", {"urls": list(BLOCKED_URL_PATTERNS)})
+        call(
+            "Emulation.setDeviceMetricsOverride",
+            {"width": width, "height": 800, "deviceScaleFactor": 1, "mobile": False},
+        )
+        url = html_path.as_uri()
+        start = len(pipe.events)
+        nav = call("Page.navigate", {"url": url})
+        if nav.get("errorText"):
+            raise BrowserError(f"{url} did not load: {nav['errorText']}")
+        pipe.wait_event("Page.loadEventFired", session, start=start, deadline=deadline)
+        pipe.drain(min(settle_s, max(0.0, deadline - time.monotonic())))
+
+        wait_ms = int(1000 * max(0.0, min(10.0, deadline - time.monotonic() - 1.0)))
+        while True:
+            result = call(
+                "Runtime.evaluate",
+                {
+                    "expression": f"{_PAGE_SCRIPT}({wait_ms}, {SRC_PREFIX})",
+                    "awaitPromise": True,
+                    "returnByValue": True,
+                },
+            )
+            if "exceptionDetails" in result:
+                raise BrowserError(f"the page check script failed: {result['exceptionDetails']}")
+            dom = result["result"]["value"]
+            if dom["readyState"] == "complete":
+                break
+            pipe.drain(min(0.1, max(0.0, deadline - time.monotonic())))
+            wait_ms = 0
+
+        shot_height = max(1, min(int(dom["height"]), MAX_SCREENSHOT_HEIGHT))
+        shot_width = max(width, int(dom["width"]))
+        png = base64.b64decode(
+            call(
+                "Page.captureScreenshot",
+                {
+                    "format": "png",
+                    "captureBeyondViewport": True,
+                    "clip": {
+                        "x": 0,
+                        "y": 0,
+                        "width": shot_width,
+                        "height": shot_height,
+                        "scale": 1,
+                    },
+                },
+            )["data"]
+        )
+        if screenshot_path is not None:
+            screenshot_path = Path(screenshot_path)
+            screenshot_path.parent.mkdir(parents=True, exist_ok=True)
+            screenshot_path.write_bytes(png)
+
+        events = [e for e in pipe.events if e.get("sessionId") == session]
+        requests = tuple(
+            dict.fromkeys(
+                e["params"]["request"]["url"]
+                for e in events
+                if e.get("method") == "Network.requestWillBeSent"
+            )
+        )
+        network, outside = classify_requests(requests, report_dir)
+        images = tuple(dom["images"])
+        broken = tuple(
+            im["src"]
+            for im in images
+            if not im["complete"] or im["natural_width"] == 0 or im["natural_height"] == 0
+        )
+        return PageCheck(
+            url=url,
+            images=images,
+            broken_images=broken,
+            requests=requests,
+            network_requests=network,
+            outside_requests=outside,
+            text_length=int(dom["textLength"]),
+            num_headings=int(dom["numHeadings"]),
+            num_tables=int(dom["numTables"]),
+            num_figures=int(dom["numFigures"]),
+            num_svg=int(dom["numSvg"]),
+            num_video=int(dom["numVideo"]),
+            page_width=int(dom["width"]),
+            page_height=int(dom["height"]),
+            console_errors=tuple(_console_errors(events)),
+            screenshot_path=screenshot_path,
+            screenshot_size=png_size(png),
+            nonblank_fraction=nonblank_fraction(_decode_png(png)),
+        )
+
+
+def check_page(
+    html_path: str | Path,
+    *,
+    screenshot_path: str | Path | None = None,
+    width: int = 1280,
+    timeout_s: float = 60.0,
+    executable: str | None = None,
+) -> PageCheck:
+    """Open one page in a fresh headless Chromium and check it; see :class:`PageCheck`.
+
+    ``timeout_s`` bounds the start-up and the check (closing has its own few seconds of grace).
+    """
+    deadline = time.monotonic() + timeout_s
+    with Chromium(executable, timeout_s=timeout_s, width=width) as browser:
+        return browser.check(
+            html_path,
+            screenshot_path=screenshot_path,
+            width=width,
+            timeout_s=max(1.0, deadline - time.monotonic()),
+        )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line: check pages, print what was seen as JSON, exit 1 if any has problems."""
+    parser = argparse.ArgumentParser(
+        prog="python -m bayes_gpdm.report.browser", description=main.__doc__
+    )
+    parser.add_argument("pages", nargs="+", type=Path, help="HTML files to check")
+    parser.add_argument(
+        "--screenshot", type=Path, help="PNG path (one page) or folder for NN_<name>.png (several)"
+    )
+    parser.add_argument("--width", type=int, default=1280)
+    parser.add_argument("--timeout", type=float, default=60.0)
+    args = parser.parse_args(argv)
+    failed = False
+    with Chromium(timeout_s=args.timeout, width=args.width) as browser:
+        for number, page in enumerate(args.pages):
+            shot = args.screenshot
+            if shot is not None and len(args.pages) > 1:
+                shot = shot / f"{number:02d}_{page.stem}.png"
+            check = browser.check(
+                page, screenshot_path=shot, width=args.width, timeout_s=args.timeout
+            )
+            problems = check.problems()
+            failed |= bool(problems)
+            print(json.dumps({**check.to_dict(), "problems": problems}, indent=2))
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
