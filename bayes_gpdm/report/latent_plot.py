@@ -12,6 +12,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .palette import model_colours, neutral_colour, state_colours  # noqa: E402
+
+#: Line colour of a rollout whose name is not one of the two models.
+OTHER_ROLLOUT_COLOUR = "#333333"
+
 
 def plot_latent_states(
     latents: np.ndarray,
@@ -30,17 +35,23 @@ def plot_latent_states(
         states: state index per frame.
         alphabet: state names.
         path: output image (written atomically).
-        rollouts: optional ``{name: (num_steps, latent_dim)}`` mean rollouts drawn as lines.
-        colors: one colour per state (default: matplotlib's qualitative cycle).
+        rollouts: optional ``{name: (num_steps, latent_dim)}`` mean rollouts drawn as lines, in
+            :func:`~bayes_gpdm.report.palette.model_colours` for ``"unswitched"`` and
+            ``"switched"`` (``OTHER_ROLLOUT_COLOUR`` otherwise) and a line style per rollout.
+        colors: one colour per state (default: :func:`~bayes_gpdm.report.palette.state_colours`,
+            the same colour for a state in every figure).
         title: figure title.
     """
     path = Path(path)
-    colors = colors or [f"C{i}" for i in range(len(alphabet))]
+    if colors is None:
+        by_state = state_colours(tuple(alphabet))
+        colors = [by_state[name] for name in alphabet]
+    line_colours = model_colours()
     d = latents.shape[1]
     pairs = [(0, 1), (0, 2), (1, 2)] if d >= 3 else [(0, 1)] if d == 2 else [(0, 0)]
     fig, axes = plt.subplots(1, len(pairs), figsize=(4.2 * len(pairs), 4), squeeze=False)
     for ax, (i, j) in zip(axes[0], pairs, strict=True):
-        ax.plot(latents[:, i], latents[:, j], color="0.75", lw=1, zorder=1)
+        ax.plot(latents[:, i], latents[:, j], color=neutral_colour(), lw=1, zorder=1)
         for k, name in enumerate(alphabet):
             sel = states == k
             if sel.any():
@@ -51,10 +62,10 @@ def plot_latent_states(
             ax.plot(
                 z[:, i],
                 z[:, j],
-                lw=0.8,
+                lw=1.0,
                 ls=["-", "--", ":"][n % 3],
-                color="k",
-                alpha=0.7,
+                color=line_colours.get(name, OTHER_ROLLOUT_COLOUR),
+                alpha=0.9,
                 label=f"{name} rollout",
                 zorder=2,
             )
