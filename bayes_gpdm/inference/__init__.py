@@ -3,9 +3,22 @@
 * :mod:`.priors`: log-normal priors on the GPDM log hyperparameters, prior predictive rollouts;
 * :mod:`.ensemble`: the hyperparameter posterior with independent emcee ensembles (HDF5
   resuming, arviz output);
+* :mod:`.classifier_posterior`: the GP classifier's hyperparameter posterior (Laplace marginal,
+  emcee); given the labels it factorises from the per-state dynamics posteriors;
+* :mod:`.nuts`: the same hyperparameter posterior with NUTS (a check on the ensembles);
+* :mod:`.latent`: the latent-trajectory posterior with NUTS;
+* :mod:`.comparison`: exact GP leave-one-out and held-out pointwise densities, PSIS-LOO, elpd;
 * :mod:`.diagnostics`: R-hat, ESS, τ, acceptance, E-BFMI and divergence checks for any sampler.
 """
 
+from .classifier_posterior import (
+    CLASSIFIER_LENGTHSCALE_SD,
+    CLASSIFIER_VARIANCE_SD,
+    classifier_log_posterior,
+    classifier_params_for_draws,
+    classifier_priors,
+    sample_classifier_hyperparameters,
+)
 from .diagnostics import (
     ConvergenceWarning,
     Summary,
@@ -32,6 +45,12 @@ from .priors import (
 )
 
 __all__ = [
+    "CLASSIFIER_LENGTHSCALE_SD",
+    "CLASSIFIER_VARIANCE_SD",
+    "classifier_log_posterior",
+    "classifier_params_for_draws",
+    "classifier_priors",
+    "sample_classifier_hyperparameters",
     "ConvergenceWarning",
     "EnsembleResult",
     "GPDMPriors",
