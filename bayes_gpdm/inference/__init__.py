@@ -19,6 +19,18 @@ from .classifier_posterior import (
     classifier_priors,
     sample_classifier_hyperparameters,
 )
+from .comparison import (
+    compare_models,
+    elpd_heldout,
+    from_state_major,
+    heldout_pointwise,
+    heldout_pointwise_switched,
+    loo_pointwise,
+    loo_pointwise_switched,
+    pointwise_over_draws,
+    psis_loo,
+    state_major_order,
+)
 from .diagnostics import (
     ConvergenceWarning,
     Summary,
@@ -45,6 +57,16 @@ from .priors import (
 )
 
 __all__ = [
+    "compare_models",
+    "elpd_heldout",
+    "from_state_major",
+    "heldout_pointwise",
+    "heldout_pointwise_switched",
+    "loo_pointwise",
+    "loo_pointwise_switched",
+    "pointwise_over_draws",
+    "psis_loo",
+    "state_major_order",
     "CLASSIFIER_LENGTHSCALE_SD",
     "CLASSIFIER_VARIANCE_SD",
     "classifier_log_posterior",

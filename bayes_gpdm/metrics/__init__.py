@@ -24,8 +24,28 @@ from .latent import (
     point_to_segments_distance,
 )
 from .predictive import gaussian_log_density, one_step_log_density
+from .scoring import (
+    DEFAULT_LEVELS,
+    central_interval,
+    coverage,
+    coverage_tolerance,
+    crps_ensemble,
+    crps_gaussian,
+    nlpd_gaussian,
+    nlpd_mixture,
+    sharpness,
+)
 
 __all__ = [
+    "DEFAULT_LEVELS",
+    "central_interval",
+    "coverage",
+    "coverage_tolerance",
+    "crps_ensemble",
+    "crps_gaussian",
+    "nlpd_gaussian",
+    "nlpd_mixture",
+    "sharpness",
     "SIDES",
     "cycle_persistence",
     "distance_to_training_curve",
