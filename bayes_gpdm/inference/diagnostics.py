@@ -28,6 +28,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from ..serialize import to_jsonable
+
 RHAT_MAX = 1.01
 ESS_MIN = 400.0
 TAU_FACTOR = 50.0
@@ -60,25 +62,11 @@ class Summary(NamedTuple):
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready ``{"table", "stats", "warnings", "ok"}`` (numpy scalars as floats)."""
         return {
-            "table": _jsonable(self.table),
-            "stats": _jsonable(self.stats),
+            "table": to_jsonable(self.table),
+            "stats": to_jsonable(self.stats),
             "warnings": list(self.warnings),
             "ok": not self.warnings,
         }
-
-
-def _jsonable(x):
-    if isinstance(x, Mapping):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (np.floating, float)):
-        return float(x)
-    return x
 
 
 def diagnostic_warnings(
