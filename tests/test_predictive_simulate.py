@@ -183,3 +183,29 @@ def test_draws_do_not_depend_on_chunking_and_mean_needs_no_key():
     assert np.isfinite(m.latents).all()
     with pytest.raises(bayes_gpdm.errors.BayesGPDMError, match="key"):
         rollouts_over_draws(draws, data, Z[0], 15, kind="simulate")
+
+
+def test_switched_rollouts_over_draws_match_one_draw_at_a_time():
+    """The jitted, vmapped path over draws (static num_states) equals single-draw rollouts."""
+    Z = _circle(30, 0.01, 0)
+    X, Y = Z[:-1], Z[1:]
+    s = (X[:, 1] > 0).astype(int)
+    per_state = [(X[s == 0], Y[s == 0]), (X[s == 1], Y[s == 1])]
+    clf = fit_classifier(X, s, 2)
+    data = transition_set(per_state)
+    draws = {
+        k: np.array([[THETA[k], THETA2[k]], [THETA2[k], THETA[k]], [THETA[k], THETA[k]]])
+        for k in THETA
+    }
+    kw = dict(classify=state_logits_mean, classifier_params=clf.params)
+    out = rollouts_over_draws(draws, data, Z[0], 25, kind="mean", chunk=2, **kw)
+    sim = rollouts_over_draws(
+        draws, data, Z[0], 25, kind="simulate", key=jax.random.key(0), chunk=2, **kw
+    )
+    assert np.isfinite(sim.latents).all() and set(np.unique(sim.states)) <= {0, 1}
+    for m in range(3):
+        zs, ss = mean_rollout(
+            {k: jnp.asarray(v[m]) for k, v in draws.items()}, data, Z[0], 25, **kw
+        )
+        np.testing.assert_allclose(out.latents[m], np.asarray(zs), atol=1e-9)
+        np.testing.assert_array_equal(out.states[m], np.asarray(ss))

@@ -44,6 +44,7 @@ Shapes use ``num_draws``, ``num_steps``, ``latent_dim`` (= ``d``, the output col
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from functools import partial
 from typing import Any, NamedTuple
 
@@ -63,8 +64,15 @@ NUGGET = 1e-8
 CHUNK = 16
 
 
-class TransitionSet(NamedTuple):
-    """Training transitions of the (state-augmented) dynamics GP.
+@partial(
+    jax.tree_util.register_dataclass,
+    data_fields=["X", "Y", "states"],
+    meta_fields=["num_states"],
+)
+@dataclass(frozen=True)
+class TransitionSet:
+    """Training transitions of the (state-augmented) dynamics GP (a pytree; ``num_states`` is
+    static).
 
     Attributes:
         X: sources ``Z₋`` ``(num_transitions, latent_dim)``.
@@ -157,7 +165,7 @@ def training_gram(theta_s, data: TransitionSet, jitter) -> jax.Array:
 
     ``K_ij = δ_{s_i s_j} k_{θ_{s_i}}(x_i, x_j) + (σ²_{s_i} + jitter) δ_ij``.
     """
-    X, _, st, _ = data
+    X, st = data.X, data.states
     n = X.shape[0]
 
     def row(x, s):
