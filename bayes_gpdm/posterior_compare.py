@@ -53,6 +53,9 @@ from .serialize import to_jsonable
 from .switching.classifier import state_logits_mean
 
 MODELS = ("unswitched", "switched")
+#: A trajectory has diverged when a latent coordinate is this many training radii from the
+#: training centre (the fraction of diverged draws is the ``diverged`` metric's mean).
+DIVERGED_FACTOR = 10.0
 
 
 @dataclass(frozen=True)
@@ -159,6 +162,8 @@ def _metric_row(metrics: dict) -> dict[str, float]:
 
 
 def _metrics_over_draws(fm: FittedModels, latents, states, positions, switched) -> dict:
+    centre = fm.latents.mean(axis=0)
+    radius = float(np.max(np.abs(fm.latents - centre)))
     rows = []
     for m in range(latents.shape[0]):
         values = np.asarray(reconstruct(fm.latent_map, jnp.asarray(latents[m])))
@@ -168,7 +173,11 @@ def _metrics_over_draws(fm: FittedModels, latents, states, positions, switched) 
             PoseFeatures(values, fm.features.origin, fm.features.layout),
             positions[m],
         )
-        rows.append(_metric_row(rollout_metrics(fm, ro)))
+        row = _metric_row(rollout_metrics(fm, ro))
+        # a trajectory that leaves the training region for good (the linear kernel part
+        # extrapolates): its latents exceed DIVERGED_FACTOR x the training amplitude
+        row["diverged"] = float(np.max(np.abs(latents[m] - centre)) > DIVERGED_FACTOR * radius)
+        rows.append(row)
     return {k: np.array([r.get(k, np.nan) for r in rows]) for k in rows[0]}
 
 
