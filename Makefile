@@ -6,8 +6,10 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= reports/walk
+# one OpenBLAS thread for JAX CPU LAPACK calls on small matrices (see bayes_gpdm/__init__.py)
+export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: env test report lint bench-fk stance clean
+.PHONY: env test report report-quick lint bench-fk bench-speed bench-uncertainty stance clean
 
 env: $(STAMP)
 
@@ -22,7 +24,16 @@ test: $(STAMP)
 	$(BIN)/python -m pytest
 
 report: $(STAMP)
-	$(BIN)/python scripts/walk_job.py --out $(OUT)
+	$(BIN)/bayes-gpdm report walk --out $(OUT)
+
+report-quick: $(STAMP)
+	$(BIN)/bayes-gpdm report walk --quick --out $(OUT)
+
+bench-speed: $(STAMP)
+	$(BIN)/bayes-gpdm bench speed
+
+bench-uncertainty: $(STAMP)
+	$(BIN)/bayes-gpdm bench uncertainty
 
 lint: $(STAMP)
 	$(BIN)/ruff check bayes_gpdm tests scripts

@@ -16,6 +16,13 @@ _FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler"
 if _FLAG not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" {_FLAG}=false").strip()
 
+# JAX's CPU Cholesky and triangular solves call LAPACK through scipy's OpenBLAS, once per small
+# matrix (a batch of posterior draws is a loop of such calls). OpenBLAS's own threads make these
+# tiny calls slow, catastrophically so on a busy machine (a batch of eight 229 x 229 Cholesky
+# factorisations: 5.4 s with 2 threads, 3.7 ms with one, measured on the 2-core dev machine).
+# One OpenBLAS thread unless the user chose; effective only if numpy/scipy are not yet loaded.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)

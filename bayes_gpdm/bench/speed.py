@@ -1,0 +1,1013 @@
+"""Sampler speed: effective samples per second against a plain numpy/scipy + emcee baseline.
+
+``bayes-gpdm bench speed [--quick] [--json] [--out FILE] [--seed N]``.
+
+Measures, at three data sizes (:data:`SIZES`: the walk; the six bundled walks; all bundled clips,
+each clip its own segment, cyclic clips closed with the wrap transition, one PCA with
+``latent_dim = 3`` fitted on the pooled pose features of the size's clips):
+
+* **Hyperparameter posterior** ``p(θ | Z)`` (the latents ``Z`` fixed at the PCA projection):
+  :func:`~bayes_gpdm.inference.sample_gpdm` (emcee, one jitted ``vmap`` call per
+  half-ensemble) against :class:`~bayes_gpdm.bench.baseline.NumpyGPDMPosterior` driving
+  ``emcee.EnsembleSampler(vectorize=False)``, one walker per call. Both run the **same fixed
+  number of steps** (no τ stopping rule), the same walkers, :data:`NUM_ENSEMBLES` independent
+  ensembles, the same starting balls about the same MAP and the same emcee random states, so
+  both draw (up to rounding) the same chains and the ESS ratio is a ratio of speeds. Both get
+  the same burn-in and thinning (``burn = 2 max τ``, ``thin = min τ / 2``, τ pooled over
+  ensembles, the rule of :mod:`bayes_gpdm.inference.ensemble`).
+* **Latent posterior** ``p(X, θ, log σ_q² | Q)`` (all latent coordinates sampled):
+  BlackJAX NUTS (:func:`~bayes_gpdm.inference.latent.sample_latent_posterior`) where it fits
+  the time budget, emcee with the JAX log density on the walk (a negative example: emcee's
+  stretch move does not mix in 100+ dimensions), and at every size the cost of one jitted
+  ``value_and_grad``.
+* **Scaling**: the time of one evaluation against the number of transitions ``N`` and the
+  log-log slope ``d log t / d log N`` (least squares over the sizes, and between the two
+  largest), next to the Cholesky factorisation's nominal 3.
+
+Definitions::
+
+    ESS/s = min_j ESS_bulk(θ_j) / wall time of sampling (compilation excluded, reported apart)
+    ratio = ESS/s (JAX) / ESS/s (numpy baseline)
+
+``ESS_bulk`` is arviz's rank-normalised bulk ESS over the independent chains (ensembles for
+emcee: the walkers of one ensemble are interleaved into one chain), R-hat arviz's rank-normalised
+split R-hat (the maximum over parameters is reported). An ESS below :data:`ESS_RELIABLE` is
+flagged ``ess_reliable: false``: the estimate itself is then too noisy to trust.
+
+Threads. Both log densities reach the same OpenBLAS LAPACK (JAX's CPU Cholesky calls scipy's).
+On a small shared machine OpenBLAS's own threads make small factorisations orders of magnitude
+slower (threads spin-waiting for a busy core), so the benchmark limits BLAS to
+:data:`BLAS_THREADS` thread(s) for both sides with ``threadpoolctl`` when it is installed, and
+records the limit and the load average in ``machine``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any, NamedTuple
+
+import emcee
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+
+from ..config import require_float64
+from ..dynamics.gp import DEFAULT_JITTER, log_marginal_likelihood
+from ..dynamics.kernels import gpdm_kernel
+from ..dynamics.model import close_cycles, stack_transitions
+from ..errors import BayesGPDMError
+from ..inference.ensemble import INIT_SCALE, _burn_thin
+from ..inference.latent import (
+    LOG_BOUND,
+    latent_map_point,
+    log_initial,
+    log_observation,
+    sample_latent_posterior,
+)
+from ..inference.priors import LogNormalPrior, default_priors, log_prior
+from ..latent.pca import LatentMap, fit_pca, project
+from .baseline import NumpyGPDMPosterior
+
+#: The six bundled walking clips.
+WALKS = (
+    "walk",
+    "walker/0walk_forward",
+    "walker/turn_left0",
+    "walker/turn_left1",
+    "walker/turn_right0",
+    "walker/turn_right1",
+)
+#: Data sizes: name -> clip names (``None``: every bundled clip).
+SIZES: dict[str, tuple[str, ...] | None] = {
+    "walk": ("walk",),
+    "six_walks": WALKS,
+    "all_clips": None,
+}
+#: Independent emcee ensembles (chains of R-hat) for both samplers.
+NUM_ENSEMBLES = 4
+#: NUTS chains.
+NUM_CHAINS = 4
+#: PCA components.
+LATENT_DIM = 3
+#: Smallest bulk ESS taken as a trustworthy estimate.
+ESS_RELIABLE = 100.0
+#: Target of the issue: at least this ESS/s ratio to the numpy baseline on the walk.
+TARGET_WALK_RATIO = 20.0
+#: Nominal exponent of the Cholesky factorisation's cost, ``O(N³)``.
+CHOLESKY_EXPONENT = 3.0
+#: BLAS threads during the benchmark (both samplers); ``None`` leaves BLAS as it is.
+BLAS_THREADS: int | None = 1
+#: Default ``--seed`` of the command line.
+DEFAULT_SEED = 0
+#: Log-normal prior sd of ``log σ_q²`` in the latent posterior (centred on the PCA residual).
+OBS_NOISE_SD = 2.0
+
+
+@dataclass(frozen=True)
+class SizeSettings:
+    """What is run at one data size (``None``: that part is not run).
+
+    Attributes:
+        hyper_steps: emcee steps per ensemble, the same for both samplers.
+        map_max_iter: L-BFGS iterations of the hyperparameter MAP (the start of both samplers).
+        nuts_warmup: NUTS adaptation steps per chain.
+        nuts_samples: NUTS draws per chain.
+        latent_emcee_steps: steps of emcee on the latent posterior (JAX log density).
+        latent_map_max_iter: L-BFGS iterations of the latent MAP (start of NUTS and emcee).
+        eval_min_time_s: each per-evaluation timing repeats calls for at least this long.
+    """
+
+    hyper_steps: int
+    map_max_iter: int = 2000
+    nuts_warmup: int | None = None
+    nuts_samples: int | None = None
+    latent_emcee_steps: int | None = None
+    latent_map_max_iter: int = 500
+    eval_min_time_s: float = 0.5
+
+
+#: Settings of the full benchmark (about 15 minutes on 2 cores).
+#: NUTS runs only on the walk: on 2 cores one six-walk gradient costs milliseconds and NUTS
+#: needs ~100 of them per draw and chain, so even a short run takes many minutes; all_clips
+#: (1806 transitions) is out of reach. Their cost per gradient is measured instead.
+FULL_SETTINGS: dict[str, SizeSettings] = {
+    "walk": SizeSettings(
+        hyper_steps=2000, nuts_warmup=200, nuts_samples=300, latent_emcee_steps=500
+    ),
+    "six_walks": SizeSettings(hyper_steps=400),
+    "all_clips": SizeSettings(hyper_steps=4, map_max_iter=10, eval_min_time_s=0.0),
+}
+#: Settings of ``--quick``: the walk only, the hyperparameter samplers and the cost per latent
+#: gradient (no NUTS: its compilation alone takes about a minute on 2 cores).
+QUICK_SETTINGS: dict[str, SizeSettings] = {
+    "walk": SizeSettings(hyper_steps=500, eval_min_time_s=0.2),
+}
+
+
+# ----------------------------------------------------------------------------------------------
+# data
+# ----------------------------------------------------------------------------------------------
+
+
+class Problem(NamedTuple):
+    """The data of one size.
+
+    Attributes:
+        clips: clip names.
+        poses: pose features per clip, each ``(num_frames_i, pose_dim)``.
+        cyclic: per clip, whether it loops (adds the wrap transition).
+        lmap: the PCA fitted on the pooled poses.
+        X: inputs ``Z₋``, ``(N, latent_dim)``, stacked over clips (no cross-clip transitions).
+        Y: targets ``Z₊``, ``(N, latent_dim)``.
+    """
+
+    clips: tuple[str, ...]
+    poses: tuple[np.ndarray, ...]
+    cyclic: tuple[bool, ...]
+    lmap: LatentMap
+    X: np.ndarray
+    Y: np.ndarray
+
+    @property
+    def num_transitions(self) -> int:
+        return int(self.X.shape[0])
+
+    @property
+    def num_frames(self) -> int:
+        return int(sum(q.shape[0] for q in self.poses))
+
+
+def load_problem(clips: Sequence[str], latent_dim: int = LATENT_DIM) -> Problem:
+    """Pose features of bundled clips, one PCA on the pooled frames, stacked transitions.
+
+    ``Z_i = f(Q_i)`` per clip; cyclic clips get ``z_N -> z_1`` (:func:`close_cycles`);
+    ``(X, Y) = stack_transitions(...)``.
+    """
+    from ..features.pose import encode
+    from ..motion.deepmimic import load_clip
+
+    if not clips:
+        raise BayesGPDMError("a benchmark size needs at least one clip")
+    motions = [load_clip(c) for c in clips]
+    poses = tuple(np.asarray(encode(m).values, dtype=np.float64) for m in motions)
+    cyclic = tuple(bool(m.loop) for m in motions)
+    lmap = fit_pca(list(poses), latent_dim)
+    latents = [np.asarray(project(lmap, q)) for q in poses]
+    X, Y = stack_transitions(close_cycles(latents, list(cyclic)))
+    return Problem(tuple(clips), poses, cyclic, lmap, X, Y)
+
+
+def size_clips(size: str) -> tuple[str, ...]:
+    """Clip names of a size of :data:`SIZES`."""
+    from ..motion.deepmimic import list_clips
+
+    if size not in SIZES:
+        raise BayesGPDMError(f"unknown benchmark size {size!r}; expected one of {list(SIZES)}")
+    clips = SIZES[size]
+    return tuple(list_clips()) if clips is None else clips
+
+
+# ----------------------------------------------------------------------------------------------
+# the latent posterior over several clips
+# ----------------------------------------------------------------------------------------------
+
+
+def pooled_latent_logdensity(
+    poses: Sequence[np.ndarray],
+    lmap: LatentMap,
+    cyclic: Sequence[bool],
+    *,
+    x1_scale: float = 1.0,
+    obs_noise_sd: float = OBS_NOISE_SD,
+    jitter: float = DEFAULT_JITTER,
+) -> tuple[Callable[[dict], jax.Array], dict]:
+    """Joint log posterior of ``(X, θ, log σ_q²)`` of several clips with one dynamics GP.
+
+    The model of :mod:`bayes_gpdm.inference.latent` with clips ``c`` stacked (frames
+    ``X = [X_1; ...; X_C]``) and one θ and one ``σ_q²`` shared::
+
+        log p = Σ_t log N(q_t; f⁻¹(x_t), σ_q² diag(c²)) + Σ_c log N(x_{c,1}; 0, s₁² I)
+                + log p(X₊ | X₋, θ) + log p(θ) + log N(log σ_q²; l₀, obs_noise_sd²)
+
+    where ``X₋ -> X₊`` are the transitions within each clip (plus ``x_{c,N} -> x_{c,1}`` for a
+    cyclic clip), all in one GP likelihood; ``p(θ)`` is :func:`~bayes_gpdm.inference.
+    default_priors` of the PCA transitions and ``l₀`` the log mean squared scaled PCA
+    residual. With one clip this is :func:`~bayes_gpdm.inference.latent.make_latent_logdensity`
+    with those priors. ``-inf`` for a non-finite leaf, a log-scale value outside
+    ``[-LOG_BOUND, LOG_BOUND]`` or a failed Cholesky (a rejected position is evaluated at the
+    initial one, so gradients stay finite).
+
+    Returns:
+        ``(logdensity_fn, initial_position)``, the position ``{"X", "theta", "log_obs_noise"}``
+        starting at the PCA latents, ``θ`` at the data-driven start, ``l₀``.
+    """
+    require_float64()
+    Qs = [jnp.asarray(q, dtype=jnp.float64) for q in poses]
+    Q = jnp.concatenate(Qs, axis=0)
+    starts = np.cumsum([0] + [q.shape[0] for q in Qs])
+    src, tgt = [], []
+    for c, loop in enumerate(cyclic):
+        s, e = int(starts[c]), int(starts[c + 1])
+        src.append(np.arange(s, e - 1 + int(loop)))
+        tgt.append(np.append(np.arange(s + 1, e), [s] if loop else []).astype(int))
+    src, tgt = np.concatenate(src), np.concatenate(tgt)
+    first = starts[:-1]
+
+    X0 = project(lmap, Q)
+    priors = default_priors(np.asarray(X0)[src], np.asarray(X0)[tgt])
+    Z = (Q - lmap.mean) / lmap.scale
+    resid = float(jnp.mean((Z - X0 @ lmap.components) ** 2))
+    l0 = float(np.log(max(resid, 1e-6 * max(float(jnp.mean(Z**2)), 1e-12))))
+    noise_prior = LogNormalPrior(l0, obs_noise_sd)
+    initial = {
+        "X": X0,
+        "theta": {k: jnp.asarray(p.mean, dtype=jnp.float64) for k, p in priors.items()},
+        "log_obs_noise": jnp.asarray(l0, dtype=jnp.float64),
+    }
+
+    def logdensity_fn(position):
+        leaves = jax.tree_util.tree_leaves(position)
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+        logs = [*position["theta"].values(), position["log_obs_noise"]]
+        bounded = jnp.all(jnp.stack([jnp.abs(v) <= LOG_BOUND for v in logs]))
+        ok = finite & bounded
+        safe = jax.tree_util.tree_map(lambda x, r: jnp.where(ok, x, r), position, initial)
+        X, theta, l_obs = safe["X"], safe["theta"], safe["log_obs_noise"]
+        value = (
+            log_observation(X, l_obs, Q, lmap)  # Σ_t log N(q_t; f⁻¹(x_t), σ_q² diag(c²))
+            + sum(log_initial(X[i:], x1_scale) for i in first)  # Σ_c log p(x_{c,1})
+            + log_marginal_likelihood(gpdm_kernel(theta), X[src], X[tgt], jitter=jitter)
+            + log_prior(theta, priors)
+            + noise_prior.log_prob(l_obs)
+        )
+        return jnp.where(ok & jnp.isfinite(value), value, -jnp.inf)
+
+    return logdensity_fn, initial
+
+
+# ----------------------------------------------------------------------------------------------
+# measurements
+# ----------------------------------------------------------------------------------------------
+
+
+def time_per_call(fn: Callable[[], Any], *, min_time_s: float, min_repeats: int = 3) -> float:
+    """Median seconds per call of ``fn()`` after one warm-up call.
+
+    Over at least ``min_repeats`` calls and at least ``min_time_s`` seconds in all.
+    """
+    fn()
+    times = []
+    start = time.perf_counter()
+    while len(times) < min_repeats or time.perf_counter() - start < min_time_s:
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def chain_diagnostics(chains: np.ndarray, names: Sequence[str]) -> dict[str, Any]:
+    """Minimum bulk ESS and maximum rank-normalised split R-hat over coordinates (arviz).
+
+    Args:
+        chains: ``(num_chains, num_draws, dim)`` draws (independent chains or ensembles).
+        names: one name per coordinate.
+    """
+    import arviz as az
+
+    idata = az.from_dict(posterior={"x": chains})  # one variable with a coordinate axis
+    ess = np.asarray(az.ess(idata, method="bulk")["x"].values, dtype=float)
+    rhat = np.asarray(az.rhat(idata, method="rank")["x"].values, dtype=float)
+    j = int(np.nanargmin(ess))
+    return {
+        "min_bulk_ess": float(ess[j]),
+        "min_ess_parameter": names[j],
+        "max_rhat": float(np.nanmax(rhat)),
+        "posterior_mean": {n: float(np.mean(chains[..., k])) for k, n in enumerate(names)},
+        "posterior_sd": {n: float(np.std(chains[..., k], ddof=1)) for k, n in enumerate(names)},
+    }
+
+
+def _idata_diagnostics(idata) -> dict[str, Any]:
+    """Minimum bulk ESS and maximum R-hat over every coordinate of every posterior variable."""
+    import arviz as az
+
+    ess = az.ess(idata, method="bulk")
+    rhat = az.rhat(idata, method="rank")
+    ess_min, where = np.inf, None
+    for name in ess.data_vars:
+        values = np.asarray(ess[name].values, dtype=float)
+        if np.nanmin(values) < ess_min:
+            ess_min, where = float(np.nanmin(values)), name
+    rhat_max = max(float(np.nanmax(np.asarray(rhat[n].values))) for n in rhat.data_vars)
+    return {"min_bulk_ess": ess_min, "min_ess_variable": where, "max_rhat": rhat_max}
+
+
+def _rate(diag: dict, wall_s: float, ess_tau: float | None = None) -> dict:
+    """ESS/s and whether the ESS can be trusted.
+
+    Trusted: the bulk ESS (and, for emcee, the τ-based ESS, which is 0 when the run is too short
+    to estimate τ) is at least :data:`ESS_RELIABLE`.
+    """
+    ess = diag["min_bulk_ess"]
+    reliable = np.isfinite(ess) and ess >= ESS_RELIABLE
+    if ess_tau is not None:
+        reliable = reliable and np.isfinite(ess_tau) and ess_tau >= ESS_RELIABLE
+    return {"ess_per_s": ess / wall_s if wall_s > 0 else None, "ess_reliable": bool(reliable)}
+
+
+def _seed_sequence(seed: int, k: int) -> np.random.SeedSequence:
+    """The seeding of :func:`~bayes_gpdm.inference.sample_hyperparameters`: ``[seed, k]``."""
+    return np.random.SeedSequence([int(seed), k])
+
+
+def run_numpy_emcee(
+    log_prob: Callable[[np.ndarray], float],
+    x_map: np.ndarray,
+    *,
+    num_walkers: int,
+    num_steps: int,
+    seed: int,
+    num_ensembles: int = NUM_ENSEMBLES,
+    init_scale: float = INIT_SCALE,
+) -> dict[str, Any]:
+    """Plain emcee, one walker per call, started as :func:`~bayes_gpdm.inference.sample_gpdm`.
+
+    Ensemble ``k``: walkers ``x_map + init_scale ε`` (``ε`` from ``SeedSequence([seed, k])``,
+    non-finite ones redrawn) and emcee's random state from that sequence's first child, as
+    :func:`~bayes_gpdm.inference.sample_hyperparameters` does; ``num_steps`` steps.
+
+    Returns:
+        ``{"chains": (num_ensembles, num_steps, num_walkers, dim), "acceptance":
+        (num_ensembles, num_walkers), "wall_s": seconds}``.
+    """
+    dim = x_map.size
+    t0 = time.perf_counter()
+    chains, acceptance = [], []
+    for k in range(num_ensembles):
+        rng = np.random.default_rng(_seed_sequence(seed, k))
+        x = x_map + init_scale * rng.standard_normal((num_walkers, dim))
+        for _ in range(100):
+            bad = ~np.isfinite([log_prob(row) for row in x])
+            if not bad.any():
+                break
+            x[bad] = x_map + init_scale * rng.standard_normal((int(bad.sum()), dim))
+        sampler = emcee.EnsembleSampler(num_walkers, dim, log_prob, vectorize=False)
+        sampler.random_state = np.random.RandomState(
+            np.random.MT19937(_seed_sequence(seed, k).spawn(1)[0])
+        ).get_state()
+        sampler.run_mcmc(x, num_steps)
+        chains.append(sampler.get_chain())
+        acceptance.append(sampler.acceptance_fraction)
+    return {
+        "chains": np.stack(chains),
+        "acceptance": np.stack(acceptance),
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def _burned(chains: np.ndarray) -> tuple[np.ndarray, int, int, np.ndarray]:
+    """Burn-in and thinning of full ``(E, steps, W, dim)`` chains by the ensemble module's rule.
+
+    Returns ``(draws (E, kept · W, dim), burn, thin, τ pooled over ensembles)``; draws are
+    step-major, walker-minor as in :class:`~bayes_gpdm.inference.EnsembleResult`.
+    """
+    E, steps, W, dim = chains.shape
+    pooled = np.concatenate(list(chains), axis=1)  # (steps, E · W, dim)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tau = emcee.autocorr.integrated_time(pooled, tol=0)
+    tau = np.where(np.isfinite(tau), tau, np.inf)
+    burn, thin = _burn_thin(tau, steps)
+    kept = chains[:, burn + thin - 1 :: thin]  # emcee's get_chain(discard=burn, thin=thin)
+    return kept.reshape(E, -1, dim), burn, thin, tau
+
+
+def hyperparameter_benchmark(
+    problem: Problem, settings: SizeSettings, *, seed: int, log: Callable[[str], None]
+) -> dict[str, Any]:
+    """JAX emcee against numpy emcee on ``p(θ | Z)``, and per-evaluation times of both."""
+    from ..inference import map_hyperparameters, sample_gpdm
+
+    X, Y = problem.X, problem.Y
+    priors = default_priors(X, Y)
+    log("hyperparameter MAP")
+    theta_map = map_hyperparameters([(X, Y)], priors, max_iter=settings.map_max_iter)
+    steps = settings.hyper_steps
+
+    log(f"hyperparameters: JAX emcee, {steps} steps x {NUM_ENSEMBLES} ensembles")
+
+    def jax_run(num_steps, num_ensembles=NUM_ENSEMBLES):
+        return sample_gpdm(
+            [(X, Y)],
+            seed=seed,
+            priors=priors,
+            theta_map=theta_map,
+            max_steps=num_steps,
+            check_every=num_steps,  # one chunk of exactly num_steps: the τ rule never stops it
+            num_ensembles=num_ensembles,
+            warn=False,
+        )
+
+    # compile (one ensemble, one step); the timed run below reuses the cached executables
+    compile_s = jax_run(1, num_ensembles=1).compile_time
+    cpu0 = time.process_time()
+    res = jax_run(steps)
+    jax_cpu = time.process_time() - cpu0
+    names = res.names
+    walkers = res.num_walkers
+    jax_diag = chain_diagnostics(res.chains, names)
+    jax_row = {
+        **_rate(jax_diag, res.wall_time, float(np.min(res.ess_tau))),
+        **jax_diag,
+        "min_ess_tau": float(np.min(res.ess_tau)),
+        "cpu_s": jax_cpu,
+        "ess_per_cpu_s": jax_diag["min_bulk_ess"] / jax_cpu,
+        "wall_s": res.wall_time,
+        "compile_s": compile_s,
+        "steps": res.num_steps,
+        "walkers": walkers,
+        "ensembles": NUM_ENSEMBLES,
+        "burn": res.burn,
+        "thin": res.thin,
+        "acceptance": float(np.mean(res.acceptance)),
+        "s_per_walker_step": res.wall_time / (steps * NUM_ENSEMBLES * walkers),
+    }
+
+    baseline = NumpyGPDMPosterior(X, Y, priors, names=names)
+    x_map = np.array([float(theta_map[n]) for n in names])
+    log(f"hyperparameters: numpy emcee, {steps} steps x {NUM_ENSEMBLES} ensembles")
+    cpu0 = time.process_time()
+    run = run_numpy_emcee(baseline, x_map, num_walkers=walkers, num_steps=steps, seed=seed)
+    np_cpu = time.process_time() - cpu0
+    draws, burn, thin, tau = _burned(run["chains"])
+    np_diag = chain_diagnostics(draws, names)
+    np_ess_tau = float(np.min(NUM_ENSEMBLES * walkers * (steps - burn) / tau))
+    np_row = {
+        **_rate(np_diag, run["wall_s"], np_ess_tau),
+        **np_diag,
+        "min_ess_tau": np_ess_tau,
+        "cpu_s": np_cpu,
+        "ess_per_cpu_s": np_diag["min_bulk_ess"] / np_cpu,
+        "wall_s": run["wall_s"],
+        "compile_s": 0.0,
+        "steps": steps,
+        "walkers": walkers,
+        "ensembles": NUM_ENSEMBLES,
+        "burn": burn,
+        "thin": thin,
+        "acceptance": float(np.mean(run["acceptance"])),
+        "s_per_walker_step": run["wall_s"] / (steps * NUM_ENSEMBLES * walkers),
+    }
+    sd = np.array([np_diag["posterior_sd"][n] for n in names])
+    diff = np.array([jax_diag["posterior_mean"][n] - np_diag["posterior_mean"][n] for n in names])
+
+    # per-evaluation cost, outside the samplers
+    from ..inference import gpdm_log_posterior
+
+    _, unravel = ravel_pytree({n: jnp.zeros(()) for n in names})
+    args = (((jnp.asarray(X), jnp.asarray(Y)),), priors, {}, float(DEFAULT_JITTER))
+
+    def flat(x, args):
+        return gpdm_log_posterior(unravel(x), *args)
+
+    batched = jax.jit(jax.vmap(flat, in_axes=(0, None)))  # what emcee calls per half-ensemble
+    batch = np.tile(x_map, (walkers // 2, 1))
+    log("per-evaluation timings (hyperparameters)")
+    t_batch = time_per_call(
+        lambda: np.asarray(batched(batch, args)), min_time_s=settings.eval_min_time_s
+    )
+    t_numpy = time_per_call(lambda: baseline(x_map), min_time_s=settings.eval_min_time_s)
+    ratio = (
+        jax_row["ess_per_s"] / np_row["ess_per_s"]
+        if jax_row["ess_per_s"] and np_row["ess_per_s"]
+        else None
+    )
+    return {
+        "jax_emcee": jax_row,
+        "numpy_emcee": np_row,
+        "ratio_to_baseline": ratio,
+        "wall_ratio": run["wall_s"] / res.wall_time,
+        "cpu_ratio": np_cpu / jax_cpu,
+        "max_mean_difference_in_sd": float(np.max(np.abs(diff) / sd)),
+        "theta_map": {n: float(theta_map[n]) for n in names},
+        "per_eval_s": {
+            "jax_batch_call": t_batch,
+            "jax_batch_size": int(batch.shape[0]),
+            "jax_per_walker": t_batch / batch.shape[0],
+            "numpy_per_walker": t_numpy,
+        },
+    }
+
+
+def latent_benchmark(
+    problem: Problem, settings: SizeSettings, *, seed: int, log: Callable[[str], None]
+) -> dict[str, Any]:
+    """Cost of ``value_and_grad`` of the latent posterior; NUTS and emcee where configured."""
+    ld, p0 = pooled_latent_logdensity(problem.poses, problem.lmap, problem.cyclic)
+    x0, unravel = ravel_pytree(p0)
+    dim = int(x0.size)
+    value_and_grad = jax.jit(jax.value_and_grad(lambda x: ld(unravel(x))))
+    log(f"latent: value_and_grad timing (dim {dim})")
+    tc = time.perf_counter()
+    jax.block_until_ready(value_and_grad(x0))
+    compile_s = time.perf_counter() - tc
+    t_vg = time_per_call(
+        lambda: jax.block_until_ready(value_and_grad(x0)), min_time_s=settings.eval_min_time_s
+    )
+    out: dict[str, Any] = {
+        "dim": dim,
+        "value_and_grad_s": t_vg,
+        "value_and_grad_compile_s": compile_s,
+    }
+    needs_start = settings.nuts_warmup is not None or settings.latent_emcee_steps is not None
+    start = p0
+    if needs_start:
+        log("latent MAP (start of the samplers)")
+        mp = latent_map_point(ld, p0, max_iter=settings.latent_map_max_iter)
+        start = mp.position
+        out["map"] = {"log_density": mp.log_density, "nit": mp.nit, "success": mp.success}
+
+    if settings.nuts_warmup is not None:
+        warmup, samples = settings.nuts_warmup, settings.nuts_samples
+        log(f"latent: NUTS, {NUM_CHAINS} chains x ({warmup} warmup + {samples} draws)")
+        post = sample_latent_posterior(
+            ld,
+            start,
+            key=jax.random.key(seed),
+            num_chains=NUM_CHAINS,
+            num_warmup=warmup,
+            num_samples=samples,
+        )
+        wall = post.wall_time_s - post.compile_time_s
+        diag = _idata_diagnostics(post.to_inference_data())
+        out["nuts"] = {
+            "run": True,
+            **_rate(diag, wall),
+            **diag,
+            "wall_s": wall,
+            "compile_s": post.compile_time_s,
+            "chains": NUM_CHAINS,
+            "warmup": warmup,
+            "samples": samples,
+            "mean_leapfrog_steps": float(np.mean(post.stats.mean_num_steps)),
+            "divergences": int(np.sum(post.stats.num_divergent)),
+            "note": "wall time covers warmup and sampling (compilation excluded)",
+        }
+    else:
+        out["nuts"] = {"run": False, "note": "too expensive here: the cost per gradient only"}
+
+    if settings.latent_emcee_steps is not None:
+        from ..inference import sample_hyperparameters
+
+        steps = settings.latent_emcee_steps
+        walkers = 2 * dim + (2 * dim) % 2
+        log(f"latent: emcee with the JAX log density, {walkers} walkers x {steps} steps")
+        res = sample_hyperparameters(
+            _position_logdensity(ld),
+            theta_map=start,
+            seed=seed,
+            num_walkers=walkers,
+            num_ensembles=NUM_ENSEMBLES,
+            max_steps=steps,
+            check_every=steps,
+            warn=False,
+        )
+        diag = chain_diagnostics(res.chains, res.names)
+        diag.pop("posterior_mean"), diag.pop("posterior_sd")
+        out["emcee_jax"] = {
+            "run": True,
+            **_rate(diag, res.wall_time, float(np.min(res.ess_tau))),
+            **diag,
+            "wall_s": res.wall_time,
+            "compile_s": res.compile_time,
+            "steps": steps,
+            "walkers": walkers,
+            "ensembles": NUM_ENSEMBLES,
+            "acceptance": float(np.mean(res.acceptance)),
+        }
+    else:
+        out["emcee_jax"] = {"run": False}
+    return out
+
+
+def _position_logdensity(ld):
+    """``(position) -> ld(position)`` as a module-level-like function object for emcee's cache."""
+
+    def fn(position):
+        return ld(position)
+
+    return fn
+
+
+def log_log_slope(n: Sequence[float], t: Sequence[float]) -> float | None:
+    """Least-squares slope of ``log t`` against ``log n`` (``None`` with fewer than 2 points)."""
+    n, t = np.asarray(n, dtype=float), np.asarray(t, dtype=float)
+    ok = np.isfinite(n) & np.isfinite(t) & (n > 0) & (t > 0)
+    if ok.sum() < 2:
+        return None
+    return float(np.polyfit(np.log(n[ok]), np.log(t[ok]), 1)[0])
+
+
+def _scaling(sizes: Mapping[str, dict]) -> dict[str, Any]:
+    names = list(sizes)
+    n = [sizes[s]["num_transitions"] for s in names]
+    series = {
+        key: [sizes[s]["per_eval_s"].get(key) for s in names]
+        for key in ("jax_per_walker", "numpy_per_walker", "latent_value_and_grad")
+    }
+    slopes = {k: log_log_slope(n, v) for k, v in series.items()}
+    order = np.argsort(n)[-2:]
+    last_two = {
+        k: log_log_slope([n[i] for i in order], [v[i] for i in order]) for k, v in series.items()
+    }
+    finite = [s for s in last_two.values() if s is not None]
+    return {
+        "sizes": names,
+        "num_transitions": n,
+        "per_eval_s": series,
+        "slope_all_sizes": slopes,
+        "slope_two_largest": last_two,
+        "cholesky_nominal": CHOLESKY_EXPONENT,
+        "no_faster_than_cholesky": (
+            bool(all(s <= CHOLESKY_EXPONENT + 0.25 for s in finite)) if finite else None
+        ),
+        "note": "slope of log(time per evaluation) against log N; small sizes are dominated "
+        "by per-call overhead, so the slope between the two largest sizes is the closer "
+        "estimate of the asymptotic exponent (0.25 allowed for timing noise)",
+    }
+
+
+# ----------------------------------------------------------------------------------------------
+# the benchmark
+# ----------------------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def _blas_limit(threads: int | None):
+    """Limit BLAS threads with threadpoolctl (if installed); yields what was applied."""
+    if threads is None:
+        yield None
+        return
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - optional dependency
+        yield "threadpoolctl not installed: BLAS threads not limited"
+        return
+    with threadpool_limits(limits=threads):
+        yield threads
+
+
+def _machine() -> dict[str, Any]:
+    import scipy
+
+    try:
+        affinity = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        affinity = None
+    model = None
+    with contextlib.suppress(OSError):
+        with open("/proc/cpuinfo") as f:
+            model = next((ln.split(":", 1)[1].strip() for ln in f if "model name" in ln), None)
+    versions = {"python": platform.python_version(), "numpy": np.__version__}
+    versions |= {"scipy": scipy.__version__, "jax": jax.__version__, "emcee": emcee.__version__}
+    for mod in ("jaxlib", "blackjax", "arviz"):
+        with contextlib.suppress(Exception):
+            versions[mod] = __import__(mod).__version__
+    return {
+        "cpu_count": os.cpu_count(),
+        "cpus_available": affinity,
+        "cpu_model": model,
+        "platform": platform.platform(),
+        "jax_backend": jax.default_backend(),
+        "jax_devices": [str(d) for d in jax.devices()],
+        "versions": versions,
+        "load_average_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+    }
+
+
+def run_speed_benchmark(
+    *,
+    quick: bool,
+    seed: int,
+    progress: bool,
+    _sizes: Sequence[str] | None = None,
+    _settings: Mapping[str, SizeSettings] | None = None,
+    _blas_threads: int | None = BLAS_THREADS,
+) -> dict[str, Any]:
+    """Run the speed benchmark (see the module docstring); a JSON-ready dict.
+
+    Args:
+        quick: the walk only, shorter runs (:data:`QUICK_SETTINGS`) instead of
+            :data:`FULL_SETTINGS`.
+        seed: seed of every sampler (emcee ensembles ``[seed, k]``, NUTS ``key(seed)``).
+        progress: one line per stage on stderr.
+        _sizes: sizes to run (testing knob; default all of the chosen settings).
+        _settings: settings per size (testing knob).
+        _blas_threads: BLAS thread limit (testing knob; default :data:`BLAS_THREADS`).
+
+    Returns:
+        ``{"machine", "settings", "sizes": {size: {"num_transitions", "num_frames",
+        "num_clips", "hyperparameters": {"jax_emcee", "numpy_emcee", "ratio_to_baseline",
+        ...}, "latent": {...}, "per_eval_s": {...}}}, "scaling", "target"}``; non-finite
+        numbers are ``None``.
+    """
+    require_float64()
+    table = dict(_settings or (QUICK_SETTINGS if quick else FULL_SETTINGS))
+    sizes = list(_sizes or table)
+    unknown = [s for s in sizes if s not in SIZES or s not in table]
+    if unknown:
+        raise BayesGPDMError(f"unknown or unconfigured sizes {unknown}; expected {list(table)}")
+    t_start = time.perf_counter()
+
+    def log(message: str) -> None:
+        if progress:
+            print(f"[bench speed {time.perf_counter() - t_start:7.1f}s] {message}", file=sys.stderr)
+
+    machine = _machine()
+    out_sizes: dict[str, Any] = {}
+    with _blas_limit(_blas_threads) as applied:
+        machine["blas_threads"] = applied
+        for size in sizes:
+            settings = table[size]
+            log(f"== {size}: loading clips")
+            load = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+            problem = load_problem(size_clips(size))
+            hyper = hyperparameter_benchmark(problem, settings, seed=seed, log=log)
+            latent = latent_benchmark(problem, settings, seed=seed, log=log)
+            per_eval = hyper.pop("per_eval_s")
+            per_eval["latent_value_and_grad"] = latent["value_and_grad_s"]
+            out_sizes[size] = {
+                "num_transitions": problem.num_transitions,
+                "num_frames": problem.num_frames,
+                "num_clips": len(problem.clips),
+                "load_average_start": load,
+                "hyperparameters": hyper,
+                "latent": latent,
+                "per_eval_s": per_eval,
+            }
+            log(f"{size}: ratio to baseline {_fmt(hyper['ratio_to_baseline'])}")
+    machine["load_average_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+    walk_ratio = out_sizes.get("walk", {}).get("hyperparameters", {}).get("ratio_to_baseline")
+    result = {
+        "machine": machine,
+        "settings": {
+            "quick": bool(quick),
+            "seed": int(seed),
+            "num_ensembles": NUM_ENSEMBLES,
+            "nuts_chains": NUM_CHAINS,
+            "latent_dim": LATENT_DIM,
+            "ess_reliable_at_least": ESS_RELIABLE,
+            "sizes": {s: asdict(table[s]) for s in sizes},
+            "total_wall_s": time.perf_counter() - t_start,
+        },
+        "sizes": out_sizes,
+        "scaling": _scaling(out_sizes),
+        "target": {
+            "walk_ratio_at_least": TARGET_WALK_RATIO,
+            "walk_ratio": walk_ratio,
+            "met": bool(walk_ratio is not None and walk_ratio >= TARGET_WALK_RATIO),
+        },
+    }
+    return _jsonable(result)
+
+
+def _jsonable(obj):
+    """Plain Python types; non-finite floats become ``None`` (strict JSON)."""
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, bool | np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        return float(obj) if np.isfinite(obj) else None
+    return obj
+
+
+# ----------------------------------------------------------------------------------------------
+# output
+# ----------------------------------------------------------------------------------------------
+
+
+def _fmt(v, spec: str = ".3g") -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:{spec}}"
+    return str(v)
+
+
+def format_table(result: Mapping[str, Any]) -> str:
+    """A plain-text report of :func:`run_speed_benchmark`'s result: one row per size and sampler."""
+    lines = []
+    m = result.get("machine", {})
+    lines.append(
+        f"machine: {m.get('cpus_available')} CPUs ({m.get('cpu_model')}), jax "
+        f"{m.get('versions', {}).get('jax')} on {m.get('jax_backend')}, BLAS threads "
+        f"{m.get('blas_threads')}, load {_fmt((m.get('load_average_start') or [None])[0])}"
+    )
+    lines.append("")
+    lines.append("hyperparameter posterior p(θ | Z), emcee, same steps / walkers / seeds")
+    head = (
+        f"{'size':<10} {'N':>5} {'sampler':<12} {'steps':>6} {'walk.':>5} {'min ESS':>8} "
+        f"{'R-hat':>6} {'wall s':>8} {'comp. s':>7} {'ESS/s':>9} {'ratio':>7}"
+    )
+    lines += [head, "-" * len(head)]
+    for size, r in result["sizes"].items():
+        h = r["hyperparameters"]
+        for key, label in (("jax_emcee", "jax"), ("numpy_emcee", "numpy")):
+            row = h[key]
+            flag = "" if row.get("ess_reliable") else "*"
+            ratio = _fmt(h.get("ratio_to_baseline"), ".1f") + "x" if key == "jax_emcee" else ""
+            lines.append(
+                f"{size if key == 'jax_emcee' else '':<10} "
+                f"{r['num_transitions'] if key == 'jax_emcee' else '':>5} {label:<12} "
+                f"{row['steps']:>6} {row['walkers']:>5} "
+                f"{_fmt(row['min_bulk_ess'], '.0f') + flag:>8} "
+                f"{_fmt(row['max_rhat'], '.3f'):>6} {_fmt(row['wall_s'], '.2f'):>8} "
+                f"{_fmt(row['compile_s'], '.1f'):>7} {_fmt(row['ess_per_s'], '.4g'):>9} {ratio:>7}"
+            )
+    lines.append(f"  * ESS < {ESS_RELIABLE:.0f}: not a trustworthy estimate")
+    lines.append("")
+    lines.append("latent posterior p(X, θ, log σ_q² | Q)")
+    head = (
+        f"{'size':<10} {'dim':>6} {'v&g ms':>9} {'sampler':<10} {'min ESS':>8} {'R-hat':>7} "
+        f"{'wall s':>8} {'comp. s':>7} {'ESS/s':>9}"
+    )
+    lines += [head, "-" * len(head)]
+    for size, r in result["sizes"].items():
+        lat = r["latent"]
+        first = True
+        for key in ("nuts", "emcee_jax"):
+            row = lat.get(key, {})
+            if not row.get("run"):
+                if key == "nuts":
+                    lines.append(
+                        f"{size:<10} {lat['dim']:>6} "
+                        f"{_fmt(lat['value_and_grad_s'] * 1e3, '.3g'):>9} "
+                        f"{'nuts':<10} {'not run':>8}"
+                    )
+                    first = False
+                continue
+            flag = "" if row.get("ess_reliable") else "*"
+            lines.append(
+                f"{size if first else '':<10} {lat['dim'] if first else '':>6} "
+                f"{_fmt(lat['value_and_grad_s'] * 1e3, '.3g') if first else '':>9} "
+                f"{key.replace('_jax', '(jax)'):<10} {_fmt(row['min_bulk_ess'], '.0f') + flag:>8} "
+                f"{_fmt(row['max_rhat'], '.3f'):>7} {_fmt(row['wall_s'], '.2f'):>8} "
+                f"{_fmt(row['compile_s'], '.1f'):>7} {_fmt(row['ess_per_s'], '.4g'):>9}"
+            )
+            first = False
+    lines.append("")
+    lines.append("cost per evaluation (s) against N transitions")
+    head = f"{'size':<10} {'N':>5} {'jax/walker':>11} {'numpy/walker':>13} {'latent v&g':>11}"
+    lines += [head, "-" * len(head)]
+    for size, r in result["sizes"].items():
+        p = r["per_eval_s"]
+        lines.append(
+            f"{size:<10} {r['num_transitions']:>5} {_fmt(p.get('jax_per_walker')):>11} "
+            f"{_fmt(p.get('numpy_per_walker')):>13} {_fmt(p.get('latent_value_and_grad')):>11}"
+        )
+    sc = result.get("scaling", {})
+    for key in ("slope_all_sizes", "slope_two_largest"):
+        s = sc.get(key, {})
+        lines.append(
+            f"log-log slope ({key.removeprefix('slope_').replace('_', ' ')}): "
+            + ", ".join(f"{k} {_fmt(v, '.2f')}" for k, v in s.items())
+            + f"  (Cholesky: {_fmt(sc.get('cholesky_nominal'), '.0f')})"
+        )
+    t = result.get("target", {})
+    lines.append(
+        f"target: ratio on the walk >= {_fmt(t.get('walk_ratio_at_least'), '.0f')}x: "
+        f"{_fmt(t.get('walk_ratio'), '.1f')}x, met {_fmt(t.get('met'))}"
+    )
+    return "\n".join(lines)
+
+
+def write_json_atomic(result: Mapping[str, Any], path: str | os.PathLike) -> None:
+    """Write ``result`` as JSON: a temporary file in the same folder, then :func:`os.replace`."""
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".json")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(result, f, indent=2, allow_nan=False)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def cmd_speed(args) -> int:
+    """Handler of ``bayes-gpdm bench speed``."""
+    result = run_speed_benchmark(quick=args.quick, seed=args.seed, progress=not args.no_progress)
+    if args.out:
+        write_json_atomic(result, args.out)
+    if args.json:
+        print(json.dumps(result, indent=2, allow_nan=False))
+    else:
+        print(format_table(result))
+    return 0
+
+
+def add_parser(subparsers):
+    """Register ``speed`` on the ``bench`` subparsers.
+
+    Options ``--quick``, ``--json``, ``--out FILE``, ``--seed N`` and ``--no-progress``; sets
+    ``func`` to :func:`cmd_speed`.
+    """
+    p = subparsers.add_parser(
+        "speed",
+        help="ESS per second of the samplers against a numpy/scipy + emcee baseline",
+        description=(__doc__ or "").split("\n\n")[0],
+    )
+    p.add_argument("--quick", action="store_true", help="the walk only, short runs (~1 min)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
+    p.add_argument("--out", metavar="FILE", help="also write the JSON to FILE (atomically)")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=DEFAULT_SEED,
+        help=f"seed of every sampler (default {DEFAULT_SEED})",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no stage lines on stderr")
+    p.set_defaults(func=cmd_speed)
+    return p
+
+
+__all__ = [
+    "FULL_SETTINGS",
+    "QUICK_SETTINGS",
+    "SIZES",
+    "Problem",
+    "SizeSettings",
+    "add_parser",
+    "chain_diagnostics",
+    "format_table",
+    "hyperparameter_benchmark",
+    "latent_benchmark",
+    "load_problem",
+    "log_log_slope",
+    "pooled_latent_logdensity",
+    "run_numpy_emcee",
+    "run_speed_benchmark",
+    "size_clips",
+    "time_per_call",
+    "write_json_atomic",
+]
