@@ -33,7 +33,7 @@ bench-speed: $(STAMP)
 	$(BIN)/bayes-gpdm bench speed
 
 bench-uncertainty: $(STAMP)
-	$(BIN)/bayes-gpdm bench uncertainty
+	$(BIN)/bayes-gpdm bench uncertainty --quick --history benchmarks/uncertainty_history.jsonl
 
 lint: $(STAMP)
 	$(BIN)/ruff check bayes_gpdm tests scripts
