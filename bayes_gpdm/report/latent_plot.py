@@ -43,35 +43,10 @@ def plot_latent_states(
         title: figure title.
     """
     path = Path(path)
-    if colors is None:
-        by_state = state_colours(tuple(alphabet))
-        colors = [by_state[name] for name in alphabet]
-    line_colours = model_colours()
     d = latents.shape[1]
-    pairs = [(0, 1), (0, 2), (1, 2)] if d >= 3 else [(0, 1)] if d == 2 else [(0, 0)]
-    fig, axes = plt.subplots(1, len(pairs), figsize=(4.2 * len(pairs), 4), squeeze=False)
-    for ax, (i, j) in zip(axes[0], pairs, strict=True):
-        ax.plot(latents[:, i], latents[:, j], color=neutral_colour(), lw=1, zorder=1)
-        for k, name in enumerate(alphabet):
-            sel = states == k
-            if sel.any():
-                ax.scatter(
-                    latents[sel, i], latents[sel, j], s=18, color=colors[k], label=name, zorder=3
-                )
-        for n, (name, z) in enumerate((rollouts or {}).items()):
-            ax.plot(
-                z[:, i],
-                z[:, j],
-                lw=1.0,
-                ls=["-", "--", ":"][n % 3],
-                color=line_colours.get(name, OTHER_ROLLOUT_COLOUR),
-                alpha=0.9,
-                label=f"{name} rollout",
-                zorder=2,
-            )
-        ax.set_xlabel(f"latent z{i + 1} (PCA units)")
-        ax.set_ylabel(f"latent z{j + 1} (PCA units)")
-    axes[0][0].legend(fontsize=8, loc="best")
+    num_pairs = len(latent_pairs(d))
+    fig, axes = plt.subplots(1, num_pairs, figsize=(4.2 * num_pairs, 4), squeeze=False)
+    draw_latent_states(axes[0], latents, states, alphabet, rollouts=rollouts, colors=colors)
     if title:
         fig.suptitle(title)
     fig.tight_layout()
@@ -86,3 +61,67 @@ def plot_latent_states(
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path
+
+
+def latent_pairs(latent_dim: int) -> list[tuple[int, int]]:
+    """The coordinate pairs drawn: (1,2), (1,3), (2,3) for three or more latent dimensions."""
+    if latent_dim >= 3:
+        return [(0, 1), (0, 2), (1, 2)]
+    return [(0, 1)] if latent_dim == 2 else [(0, 0)]
+
+
+def draw_latent_states(
+    axes,
+    latents: np.ndarray,
+    states: np.ndarray,
+    alphabet,
+    *,
+    rollouts: dict[str, np.ndarray] | None = None,
+    colors=None,
+    legend: bool = True,
+) -> None:
+    """Draw latent projections into ``axes`` (one per pair of :func:`latent_pairs`).
+
+    Training points are coloured by state (one scatter collection per state present, in
+    ``alphabet`` order), joined by a neutral line; rollouts are lines in the model colours.
+
+    Args:
+        axes: matplotlib axes, at least ``len(latent_pairs(latent_dim))``.
+        latents: ``(num_frames, latent_dim)``.
+        states: state index per frame into ``alphabet``.
+        alphabet: state names.
+        rollouts: ``{name: (num_steps, latent_dim)}`` lines.
+        colors: one colour per state of ``alphabet`` (default :func:`state_colours`).
+        legend: draw a legend on the first axis.
+    """
+    if colors is None:
+        by_state = state_colours(tuple(alphabet))
+        colors = [by_state[name] for name in alphabet]
+    line_colours = model_colours()
+    latents = np.asarray(latents)
+    states = np.asarray(states)
+    pairs = latent_pairs(latents.shape[1])
+    for ax, (i, j) in zip(axes, pairs, strict=False):
+        ax.plot(latents[:, i], latents[:, j], color=neutral_colour(), lw=1, zorder=1)
+        for k, name in enumerate(alphabet):
+            sel = states == k
+            if sel.any():
+                ax.scatter(
+                    latents[sel, i], latents[sel, j], s=18, color=colors[k], label=name, zorder=3
+                )
+        for n, (name, z) in enumerate((rollouts or {}).items()):
+            z = np.asarray(z)
+            ax.plot(
+                z[:, i],
+                z[:, j],
+                lw=1.0,
+                ls=["-", "--", ":"][n % 3],
+                color=line_colours.get(name, OTHER_ROLLOUT_COLOUR),
+                alpha=0.9,
+                label=f"{name} rollout",
+                zorder=2,
+            )
+        ax.set_xlabel(f"latent z{i + 1} (PCA units)")
+        ax.set_ylabel(f"latent z{j + 1} (PCA units)")
+    if legend and len(axes):
+        axes[0].legend(fontsize=8, loc="best")

@@ -1,0 +1,261 @@
+"""A side-by-side stick-figure animation (GIF) of generated motions.
+
+Each model's world points ``(num_steps, num_points, 3)`` (joints in skeleton order, then end
+effectors, as :func:`~bayes_gpdm.kinematics.fk.forward_kinematics` returns them; y up) are drawn
+in a side view: the vertical axis is height ``y``; the horizontal axis is the position along the
+motion's main direction of travel ``u = (x, z) · d̂``, with ``d̂`` the first principal axis of the
+root's horizontal path (the x axis when the root hardly moves). The view follows the root:
+frame ``t`` shows ``u ∈ [u_root(t) - w/2, u_root(t) + w/2]``, with ground ticks every 0.5 m so
+that forward travel is visible. Bones join each point to its parent (:func:`point_parents`).
+
+Frames are subsampled to at most ``max_frames`` (every ``k``-th step, ``k = ⌈T / max_frames⌉``)
+and played at ``fps / k`` frames per second, so the GIF runs in real time. The file is written by
+matplotlib's :class:`~matplotlib.animation.PillowWriter` (one shared palette,
+:class:`SharedPaletteWriter`) into a temporary file beside ``path``, then renamed.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import numpy as np  # noqa: E402
+from matplotlib.animation import PillowWriter  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from ..errors import BayesGPDMError  # noqa: E402
+from .palette import model_colours, neutral_colour, sequential_ramp  # noqa: E402
+
+#: Spacing of the moving ground ticks, metres.
+GROUND_TICK_M = 0.5
+#: Resolution of the frames (pixels per inch).
+ANIMATION_DPI = 100
+#: Colours of the GIF's one shared palette.
+PALETTE_SIZE = 64
+#: Palette entries with every channel at least this are drawn pure white (the background).
+WHITE_FROM = 245
+
+
+class SharedPaletteWriter(PillowWriter):
+    """matplotlib's :class:`PillowWriter` with one palette for all frames and no dithering.
+
+    The default per-frame quantisation dithers the anti-aliased lines, so consecutive frames
+    differ everywhere and the GIF barely compresses; with one median-cut palette (fitted on a
+    few frames spread over the animation) and nearest-colour mapping, unchanged pixels stay
+    equal and Pillow stores only each frame's changed region.
+    """
+
+    def finish(self):
+        from PIL import Image
+
+        rgb = [f.convert("RGB") for f in self._frames]
+        picks = sorted({0, len(rgb) // 3, (2 * len(rgb)) // 3, len(rgb) - 1})
+        w, h = rgb[0].size
+        sheet = Image.new("RGB", (w, h * len(picks)))
+        for k, i in enumerate(picks):
+            sheet.paste(rgb[i], (0, k * h))
+        pal = sheet.quantize(
+            colors=PALETTE_SIZE, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE
+        )
+        # near-white entries (the background, split by median cut) become exactly white; the
+        # nearest-colour lookup is approximate, so every such entry must be white
+        colours = np.asarray(pal.getpalette()[: 3 * PALETTE_SIZE]).reshape(-1, 3)
+        colours[np.all(colours >= WHITE_FROM, axis=1)] = 255
+        pal = Image.new("P", (1, 1))
+        pal.putpalette(colours.astype(np.uint8).ravel().tolist())
+        frames = [f.quantize(palette=pal, dither=Image.Dither.NONE) for f in rgb]
+        frames[0].save(
+            self.outfile,
+            save_all=True,
+            append_images=frames[1:],
+            duration=int(round(1000 / self.fps)),
+            loop=0,
+        )
+
+
+def point_parents(skeleton) -> np.ndarray:
+    """Parent point of every row of the kinematics output: joints' parents, then each end
+    effector's joint (``-1`` for the root).
+    """
+    parents = [int(p) for p in skeleton.parents]
+    parents += [int(e.joint) for e in skeleton.end_effectors]
+    return np.asarray(parents, dtype=np.int64)
+
+
+def travel_direction(root_xz: np.ndarray) -> np.ndarray:
+    """Unit ``(2,)`` first principal axis of a horizontal path ``(T, 2)``, pointing forward."""
+    p = np.asarray(root_xz, float)
+    c = p - p.mean(axis=0)
+    if p.shape[0] < 2 or not np.any(np.abs(c) > 1e-6):
+        return np.array([1.0, 0.0])
+    _, _, vt = np.linalg.svd(c, full_matrices=False)
+    d = vt[0]
+    if np.dot(p[-1] - p[0], d) < 0:
+        d = -d
+    return d / np.linalg.norm(d)
+
+
+def frame_indices(num_steps: int, max_frames: int) -> np.ndarray:
+    """Every ``k``-th step, ``k = ⌈num_steps / max_frames⌉``: at most ``max_frames`` indices."""
+    if num_steps < 1 or max_frames < 1:
+        raise BayesGPDMError(
+            f"need num_steps >= 1 and max_frames >= 1, got {num_steps}, {max_frames}"
+        )
+    k = math.ceil(num_steps / max_frames)
+    return np.arange(0, num_steps, k)
+
+
+def _check(positions_by_model, parents) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    if not isinstance(positions_by_model, Mapping) or not positions_by_model:
+        raise BayesGPDMError("positions_by_model must be a non-empty {name: (T, P, 3)} mapping")
+    out = {}
+    for name, p in positions_by_model.items():
+        p = np.asarray(p, dtype=np.float64)
+        if p.ndim != 3 or p.shape[2] != 3:
+            raise BayesGPDMError(f"positions of {name!r} must be (num_steps, num_points, 3)")
+        if not np.all(np.isfinite(p)):
+            raise BayesGPDMError(f"positions of {name!r} hold NaN or inf")
+        out[name] = p
+    shapes = {p.shape[:2] for p in out.values()}
+    if len(shapes) != 1:
+        raise BayesGPDMError(f"all models need the same (num_steps, num_points); got {shapes}")
+    parents = np.asarray(parents, dtype=np.int64)
+    P = next(iter(out.values())).shape[1]
+    if parents.shape != (P,) or np.any(parents >= np.arange(P)) or np.any(parents < -1):
+        raise BayesGPDMError(
+            f"parents must be ({P},) with -1 <= parents[i] < i (see point_parents), "
+            f"got shape {parents.shape}"
+        )
+    return out, parents
+
+
+def skeleton_gif(
+    positions_by_model: Mapping[str, np.ndarray],
+    parents: Sequence[int],
+    path: str | os.PathLike,
+    *,
+    fps: float,
+    max_frames: int = 300,
+    width_px: int = 800,
+    height_px: int = 320,
+    view_width_m: float = 2.4,
+    foot_points: Mapping[str, int] | None = None,
+    contact_heights: Mapping[str, float] | None = None,
+) -> Path:
+    """Write a GIF of the models' stick figures side by side; returns ``path``.
+
+    Args:
+        positions_by_model: ``{name: (num_steps, num_points, 3)}`` world points (y up), e.g.
+            ``pc.models[m].median_positions``; all of one shape.
+        parents: parent point of every point (``-1`` for the root), see :func:`point_parents`.
+        path: output ``.gif``.
+        fps: frame rate of the motion (steps per second).
+        max_frames: most frames in the GIF.
+        width_px: GIF width in pixels.
+        height_px: GIF height in pixels.
+        view_width_m: horizontal extent of each view, metres.
+        foot_points: ``{foot: point index}`` drawn as dots.
+        contact_heights: ``{foot: height (m)}`` below which a foot dot is drawn dark (in
+            contact); light otherwise. Without it every foot dot is dark.
+
+    Raises:
+        BayesGPDMError: bad shapes, non-finite points, ``fps <= 0``, tiny sizes.
+    """
+    pos, parents = _check(positions_by_model, parents)
+    if not fps > 0:
+        raise BayesGPDMError(f"fps must be > 0, got {fps}")
+    if width_px < 100 or height_px < 80:
+        raise BayesGPDMError(f"GIF size {width_px}x{height_px} px is too small (min 100x80)")
+    path = Path(path)
+    if path.suffix.lower() != ".gif":
+        raise BayesGPDMError(f"path must end in .gif, got {path.name!r}")
+    names = list(pos)
+    T = next(iter(pos.values())).shape[0]
+    idx = frame_indices(T, int(max_frames))
+    step = int(idx[1] - idx[0]) if idx.size > 1 else 1
+    foot_points = dict(foot_points or {})
+    dark, light = sequential_ramp(2, lightness=(80.0, 30.0))[::-1]
+    colours = model_colours()
+    ground = neutral_colour()
+
+    # side-view coordinates: u along the travel direction, y up
+    views = {}
+    for n, p in pos.items():
+        d = travel_direction(p[:, 0, [0, 2]])
+        u = p[..., 0] * d[0] + p[..., 2] * d[1]
+        views[n] = (u, p[..., 1])
+    y_max = max(float(v[1].max()) for v in views.values())
+    y_min = min(0.0, min(float(v[1].min()) for v in views.values()))
+
+    fig = Figure(figsize=(width_px / ANIMATION_DPI, height_px / ANIMATION_DPI))
+    axes = np.atleast_1d(fig.subplots(1, len(names)))
+    fig.subplots_adjust(left=0.07, right=0.99, bottom=0.15, top=0.9, wspace=0.2)
+    artists = []
+    half = 0.5 * view_width_m
+    for ax, n in zip(axes, names, strict=True):
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_ylim(y_min - 0.05, y_max + 0.15)
+        ax.set_title(n, fontsize=10, color=colours.get(n, dark))
+        ax.set_xlabel("along travel (m)", fontsize=8)
+        ax.set_ylabel("height (m)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.axhline(0.0, color=ground, lw=1.5, zorder=0)
+        (ticks,) = ax.plot([], [], "|", color=ground, ms=8, zorder=0)
+        bones = [
+            ax.plot([], [], "-", color=colours.get(n, dark), lw=2, solid_capstyle="round")[0]
+            for i in range(parents.size)
+            if parents[i] >= 0
+        ]
+        dots = {f: ax.plot([], [], "o", ms=5, color=dark, zorder=3)[0] for f in foot_points}
+        text = ax.text(0.02, 0.95, "", transform=ax.transAxes, fontsize=8, va="top")
+        artists.append((ax, n, ticks, bones, dots, text))
+
+    children = [i for i in range(parents.size) if parents[i] >= 0]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".gif", dir=path.parent)
+    os.close(fd)
+    try:
+        writer = SharedPaletteWriter(fps=float(fps) / step)
+        with writer.saving(fig, tmp, dpi=ANIMATION_DPI):
+            for t in idx:
+                for ax, n, ticks, bones, dots, text in artists:
+                    u, y = views[n][0][t], views[n][1][t]
+                    c = float(u[0])
+                    ax.set_xlim(c - half, c + half)
+                    g = GROUND_TICK_M * np.arange(
+                        math.floor((c - half) / GROUND_TICK_M),
+                        math.ceil((c + half) / GROUND_TICK_M) + 1,
+                    )
+                    ticks.set_data(g, np.zeros(g.size))
+                    for line, i in zip(bones, children, strict=True):
+                        line.set_data([u[i], u[parents[i]]], [y[i], y[parents[i]]])
+                    for f, dot in dots.items():
+                        k = foot_points[f]
+                        on = contact_heights is None or y[k] <= contact_heights.get(f, np.inf)
+                        dot.set_data([u[k]], [y[k]])
+                        dot.set_color(dark if on else light)
+                    text.set_text(f"t = {t / fps:5.2f} s")
+                writer.grab_frame()
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+__all__ = [
+    "ANIMATION_DPI",
+    "GROUND_TICK_M",
+    "PALETTE_SIZE",
+    "SharedPaletteWriter",
+    "frame_indices",
+    "point_parents",
+    "skeleton_gif",
+    "travel_direction",
+]

@@ -1,0 +1,816 @@
+"""The report's figures, one function per figure, each a pure-ish function of the result.
+
+Every function takes a :class:`~bayes_gpdm.posterior_compare.PosteriorComparison` ``pc`` and
+returns a :class:`matplotlib.figure.Figure` built with the object-oriented API (``Figure()``, no
+pyplot state, safe under the Agg backend), sized for a 1000-pixel-wide page at 100 dpi. Every axis
+is labelled with its unit: seconds (s), metres (m), centimetres (cm), nats, PCA units for the
+latent coordinates, draws (count) for histograms; log hyperparameters in their log units.
+
+Colours all come from :mod:`bayes_gpdm.report.palette`: a state has the colour
+``state_colours(label alphabet)[state]`` in every figure, including states the switched model
+dropped (its own alphabet ``pc.fitted.switched.alphabet`` is mapped to the label alphabet by
+name); the two models have :func:`~bayes_gpdm.report.palette.model_colours`; bands are the
+3-step sequential ramp of :func:`~bayes_gpdm.report.palette.quantile_band_colours` at each model's
+hue (5-95 %, 25-75 %, median: light to dark); chains of a trace plot are steps of
+:func:`~bayes_gpdm.report.palette.sequential_ramp`; reference lines (the training clip) are a dark
+neutral grey from a chroma-0 ramp.
+
+Shapes follow ``docs/notation.md``: quantile bands are ``(5, num_steps)`` at the percent levels
+``BAND_QUANTILES = (5, 25, 50, 75, 95)``; posterior variables of a per-state θ are named
+``name.s`` (``s`` the switched model's state index).
+"""
+
+from __future__ import annotations
+
+import io
+import re
+from collections.abc import Mapping, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from ..errors import BayesGPDMError  # noqa: E402
+from .latent_plot import draw_latent_states, latent_pairs  # noqa: E402
+from .palette import (  # noqa: E402
+    colour_hue,
+    model_colours,
+    neutral_colour,
+    quantile_band_colours,
+    sequential_ramp,
+    state_colours,
+)
+
+#: The two models, left column unswitched, right column switched.
+MODELS = ("unswitched", "switched")
+#: Figure width in inches (1000 px at :data:`DPI`).
+WIDTH_IN = 10.0
+#: Resolution of :func:`figure_png`.
+DPI = 100
+#: Units of the GPDM log hyperparameters (latent coordinates are in PCA units).
+THETA_UNITS = {
+    "log_rbf_variance": "log PCA units²",
+    "log_lengthscale": "log PCA units",
+    "log_linear_variance": "log units",
+    "log_noise_variance": "log PCA units²",
+}
+#: Short symbols of the GPDM log hyperparameters on axes (the captions name them in full).
+THETA_SYMBOLS = {
+    "log_rbf_variance": "log σ²_rbf",
+    "log_lengthscale": "log ℓ",
+    "log_linear_variance": "log σ²_lin",
+    "log_noise_variance": "log σ²_noise",
+}
+#: Units of the per-draw metrics of :func:`metric_posteriors`, by name prefix.
+METRIC_UNITS = {
+    "foot_skating_ratio": ("foot-skating ratio", "fraction of transitions"),
+    "contact_duration_mean_s": ("mean contact duration", "s"),
+    "cycle_persistence": ("cycle persistence", "amplitude ratio"),
+    "mean_contact_speed_m_s": ("mean contact speed", "m/s"),
+    "distance_to_training_curve": ("distance to training curve", "PCA units"),
+    "contact_state_fraction": ("state fraction", "fraction of frames"),
+}
+#: Largest number of points of one model drawn in a corner-plot scatter.
+MAX_CORNER_POINTS = 1500
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def reference_colour() -> str:
+    """Dark neutral grey of reference lines (the training clip): a chroma-0 ramp's dark end."""
+    return sequential_ramp(2, chroma=0.0, lightness=(84.0, 25.0))[1]
+
+
+def band_colours(model: str) -> dict[str, str]:
+    """The 3-step band ramp at the hue of ``model``'s colour (light 5-95, mid 25-75, dark 50)."""
+    return quantile_band_colours(hue=colour_hue(model_colours()[model]))
+
+
+def label_colours(pc) -> dict[str, str]:
+    """``{state: hex}`` over the *label* alphabet, so a dropped state keeps its colour."""
+    return state_colours(tuple(pc.fitted.labels.alphabet))
+
+
+def switched_state_colours(pc) -> list[str]:
+    """One colour per switched-model state index, looked up by name in the label alphabet."""
+    by_name = label_colours(pc)
+    return [by_name.get(name, neutral_colour()) for name in pc.fitted.switched.alphabet]
+
+
+def frame_time(pc) -> float:
+    """Seconds per frame of the clip (and of every rollout step)."""
+    return float(pc.fitted.features.layout.frame_time)
+
+
+def new_figure(height_in: float, width_in: float = WIDTH_IN) -> Figure:
+    """An Agg-safe :class:`Figure` (no pyplot) with constrained layout."""
+    return Figure(figsize=(width_in, height_in), layout="constrained")
+
+
+def figure_png(fig: Figure, *, dpi: int = DPI, close: bool = True) -> bytes:
+    """PNG bytes of ``fig`` (``savefig`` into memory at ``dpi``).
+
+    With ``close`` the figure is cleared afterwards, releasing its artists (an OO figure is
+    not registered with pyplot, so there is nothing else to close).
+    """
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    if close:
+        fig.clf()
+    return buf.getvalue()
+
+
+def feet(pc, feet: Sequence[str] | None = None) -> tuple[str, ...]:
+    """The effectors drawn as feet: given, else those named ``*_foot``, else all of them."""
+    effectors = tuple(pc.fitted.effectors)
+    if feet is not None:
+        unknown = [f for f in feet if f not in effectors]
+        if unknown:
+            raise BayesGPDMError(f"unknown feet {unknown}; the clip's effectors are {effectors}")
+        return tuple(feet)
+    named = tuple(e for e in effectors if e.endswith("_foot"))
+    return named or effectors
+
+
+def training_positions(pc) -> np.ndarray:
+    """World points ``(num_frames, num_points, 3)`` of the clip decoded from its features.
+
+    The same decoder as the rollouts (features -> integrated root -> kinematics), so training
+    and generated feet share one frame.
+    """
+    import jax.numpy as jnp
+
+    from ..features.pose import feature_kinematics
+
+    f = pc.fitted.features
+    pos = feature_kinematics(f.layout)(jnp.asarray(f.values), jnp.asarray(f.origin))
+    return np.asarray(pos)
+
+
+def _point(pc, name: str) -> int:
+    from ..kinematics.fk import point_index
+
+    return point_index(pc.fitted.features.layout.skeleton, name)
+
+
+def training_metrics(pc) -> dict[str, float]:
+    """The clip's own metrics, flattened as the per-draw metrics (``metric_draws`` keys).
+
+    As :func:`bayes_gpdm.compare.compare` computes its ``"training"`` reference: the clip's
+    latents and features as a :class:`~bayes_gpdm.compare.Rollout`.
+    """
+    from ..compare import Rollout, rollout_metrics
+    from ..posterior_compare import _metric_row
+
+    fm = pc.fitted
+    ro = Rollout(fm.latents, None, fm.features, training_positions(pc))
+    return _metric_row(rollout_metrics(fm, ro))
+
+
+def _spans(states: np.ndarray) -> list[tuple[int, int, int]]:
+    """Runs ``(state, start, length)`` of an integer sequence."""
+    states = np.asarray(states)
+    out = []
+    start = 0
+    for t in range(1, states.size + 1):
+        if t == states.size or states[t] != states[start]:
+            out.append((int(states[start]), start, t - start))
+            start = t
+    return out
+
+
+def draw_state_strip(
+    ax, states, colours: Sequence[str], dt: float, *, y=(0.0, 1.0), names=(), transform=None
+):
+    """One ``broken_barh`` per state (facecolour = that state's colour) over time in seconds.
+
+    Args:
+        ax: axis; ``y`` is in its data coordinates unless the caller passes a blended transform.
+        states: state index per frame/step.
+        colours: colour per state index.
+        dt: seconds per frame.
+        y: ``(bottom, height)`` of the strip.
+        names: state names, for legend labels.
+        transform: e.g. ``ax.get_xaxis_transform()`` for ``y`` in axes fractions.
+    """
+    extra = {} if transform is None else {"transform": transform}
+    runs = _spans(states)
+    by_state: dict[int, list] = {}
+    for s, start, length in runs:
+        by_state.setdefault(s, []).append((start * dt, length * dt))
+    for s in sorted(by_state):
+        ax.broken_barh(
+            by_state[s],
+            y,
+            facecolors=colours[s],
+            edgecolor="none",
+            label=names[s] if s < len(names) else None,
+            **extra,
+        )
+
+
+def _count_axis(ax) -> None:
+    """Integer ticks, none below zero (room under a histogram holds its interval bars)."""
+    from matplotlib.ticker import FixedLocator, MaxNLocator
+
+    lo, hi = ax.get_ylim()
+    ticks = MaxNLocator(nbins=5, integer=True).tick_values(0, hi)
+    ax.yaxis.set_major_locator(FixedLocator([t for t in ticks if 0 <= t <= hi]))
+
+
+def robust_limits(core: Sequence[np.ndarray], full: Sequence[np.ndarray], *, factor: float = 3.0):
+    """y-limits ``(lo, hi)`` and whether they clip: the range of ``full`` when it is at most
+    ``factor`` times the range of ``core``, else ``core``'s range widened by half its span.
+
+    Keeps a few exploding draws (5-95 % bands of tens of metres) from flattening every panel.
+    """
+    c = np.concatenate([np.ravel(a) for a in core])
+    f = np.concatenate([np.ravel(a) for a in full] + [c])
+    c, f = c[np.isfinite(c)], f[np.isfinite(f)]
+    if not c.size:
+        return (-1.0, 1.0), False
+    clo, chi = float(c.min()), float(c.max())
+    span = max(chi - clo, 1e-3)
+    flo, fhi = float(f.min()), float(f.max())
+    if fhi - flo <= factor * span:
+        pad = 0.05 * (fhi - flo + 1e-9)
+        return (flo - pad, fhi + pad), False
+    return (clo - 0.5 * span, chi + 0.5 * span), True
+
+
+def _set_labels(ax, xlabel: str, ylabel: str, title: str | None = None) -> None:
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title, fontsize=10)
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def contact_timeline(pc) -> Figure:
+    """Foot heights of the clip over time (top) and its contact states per frame (bottom).
+
+    The bottom panel has one row per tracked end effector (in contact: dark grey) under the
+    state row, whose bars take the state colours of the label alphabet.
+    """
+    fm = pc.fitted
+    dt = frame_time(pc)
+    labels = fm.labels
+    alphabet = tuple(labels.alphabet)
+    colours = label_colours(pc)
+    pos = training_positions(pc)
+    t = np.arange(labels.num_frames) * dt
+    fig = new_figure(4.6)
+    top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=[2.0, 1.4])
+    ramp = sequential_ramp(max(len(fm.effectors), 2), lightness=(75.0, 30.0))
+    for k, e in enumerate(fm.effectors):
+        ls = "--" if e.startswith("right") else "-"
+        top.plot(t, pos[:, _point(pc, e), 1], color=ramp[k], lw=1.4, ls=ls, label=e)
+    top.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    _set_labels(top, "time (s)", "height (m)", f"{fm.motion.name}: foot heights and contacts")
+    top.xaxis.label.set_visible(False)
+    rows = list(labels.end_effectors)
+    for r, _e in enumerate(rows):
+        on = labels.in_contact[:, r].astype(int)
+        runs = [(start * dt, n * dt) for s, start, n in _spans(on) if s == 1]
+        if runs:
+            bottom.broken_barh(runs, (r + 1.1, 0.8), facecolors=reference_colour())
+    draw_state_strip(
+        bottom,
+        labels.states,
+        [colours[s] for s in alphabet],
+        dt,
+        y=(0.0, 1.0),
+        names=alphabet,
+    )
+    bottom.set_yticks(np.arange(len(rows) + 1) + 0.5, ["state", *rows], fontsize=8)
+    bottom.set_ylim(0, len(rows) + 1)
+    bottom.set_xlim(0, labels.num_frames * dt)
+    bottom.invert_yaxis()
+    bottom.legend(
+        fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, title="state"
+    )
+    _set_labels(bottom, "time (s)", "state / contact (per frame)")
+    return fig
+
+
+def figure1(pc, data: Mapping | None = None) -> Figure:
+    """The paper's Figure 1: energy captured and foot error against latent dimension.
+
+    Args:
+        pc: the comparison (its clip and chosen ``latent_dim``).
+        data: :func:`~bayes_gpdm.latent.foot_error_by_dimension` output (``dims``, ``energy``,
+            ``mean_cm``, ``two_sd_cm``); computed from the clip's features when ``None``.
+    """
+    if data is None:
+        from ..latent import foot_error_by_dimension
+
+        eff = [e for e in pc.fitted.effectors if e.endswith("_foot")] or list(pc.fitted.effectors)
+        data = foot_error_by_dimension([pc.fitted.features], effectors=tuple(eff))
+    d = np.asarray(data["dims"])
+    chosen = int(pc.fitted.settings.latent_dim)
+    dark = sequential_ramp(3)[2]
+    fig = new_figure(3.4)
+    a, b = fig.subplots(1, 2)
+    a.plot(d, data["energy"], "o-", color=dark, lw=1.5, ms=4)
+    b.errorbar(
+        d, data["mean_cm"], yerr=data["two_sd_cm"], fmt="o-", color=dark, ms=4, capsize=3, lw=1.5
+    )
+    for ax in (a, b):
+        ax.axvline(chosen, color=reference_colour(), ls="--", lw=1, label=f"chosen d = {chosen}")
+        ax.set_xticks(d)
+        ax.legend(fontsize=8, loc="center right")
+    _set_labels(a, "latent dimension d (count)", "energy captured (fraction)", "PCA energy")
+    _set_labels(
+        b, "latent dimension d (count)", "foot error (cm)", "foot error, mean ± 2 sd over frames"
+    )
+    a.set_ylim(min(0.0, float(np.min(data["energy"]))), 1.02)
+    b.set_ylim(bottom=0)
+    return fig
+
+
+def latent_trajectory(pc) -> Figure:
+    """Latent projections of the clip coloured by state, with both models' median-θ rollouts."""
+    fm = pc.fitted
+    d = fm.latents.shape[1]
+    n = len(latent_pairs(d))
+    fig = new_figure(3.8)
+    axes = np.atleast_1d(fig.subplots(1, n))
+    rollouts = {m: pc.models[m].median_latents for m in MODELS if m in pc.models}
+    draw_latent_states(
+        axes, fm.latents, fm.labels.states, fm.labels.alphabet, rollouts=rollouts, legend=False
+    )
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=8)
+    fig.suptitle(f"{fm.motion.name}: latent trajectory by state, mean rollouts at median θ")
+    return fig
+
+
+def mean_rollouts(pc, *, max_dims: int = 3) -> Figure:
+    """Mean rollouts over time: median-θ rollout and the spread of per-draw mean rollouts.
+
+    One row per latent coordinate (up to ``max_dims``), unswitched left and switched right with
+    shared y-limits; bands are the 5-95 % and 25-75 % of the per-draw mean rollouts, the line is
+    the mean rollout at the posterior median θ, the dark grey line the clip itself; a strip at
+    the foot of the switched panels shows the median rollout's model state in state colours.
+    """
+    fm = pc.fitted
+    dt = frame_time(pc)
+    d = min(fm.latents.shape[1], max_dims)
+    fig = new_figure(1.9 * d + 0.8)
+    axes = np.asarray(fig.subplots(d, 2, sharex=True, sharey="row", squeeze=False))
+    sw_colours = switched_state_colours(pc)
+    for c, m in enumerate(MODELS):
+        mp = pc.models[m]
+        lat = np.asarray(mp.mean_latents)
+        T = lat.shape[1]
+        t = np.arange(T) * dt
+        q = np.percentile(lat, [5, 25, 50, 75, 95], axis=0)
+        bc = band_colours(m)
+        for i in range(d):
+            ax = axes[i, c]
+            ax.fill_between(t, q[0, :, i], q[4, :, i], color=bc["q05_q95"], lw=0, label="5–95 %")
+            ax.fill_between(t, q[1, :, i], q[3, :, i], color=bc["q25_q75"], lw=0, label="25–75 %")
+            ax.plot(
+                t,
+                mp.median_latents[:, i],
+                color=model_colours()[m],
+                lw=1.2,
+                label="mean rollout at median θ",
+            )
+            n = fm.latents.shape[0]
+            ax.plot(
+                np.arange(n) * dt, fm.latents[:, i], color=reference_colour(), lw=1.0, ls="--",
+                label="training clip",
+            )  # fmt: skip
+            _set_labels(ax, "time (s)" if i == d - 1 else "", f"z{i + 1} (PCA units)")
+            if i == 0:
+                ax.set_title(f"{m}: per-draw mean rollouts", fontsize=10)
+        if m == "switched":
+            for i in range(d):
+                ax = axes[i, c]
+                draw_state_strip(
+                    ax,
+                    mp.median_states,
+                    sw_colours,
+                    dt,
+                    y=(0.0, 0.05),
+                    names=tuple(fm.switched.alphabet),
+                    transform=ax.get_xaxis_transform(),
+                )
+    for ax in axes[-1]:
+        ax.set_xlabel("time (s)")
+    for ax in axes[:-1].ravel():
+        ax.set_xlabel("time (s)")
+        ax.xaxis.label.set_visible(False)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    states = [h for h in axes[0, 1].collections if h.get_label() in fm.switched.alphabet]
+    handles += states
+    labels += [f"model state: {h.get_label()}" for h in states]
+    fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 4), fontsize=8)
+    return fig
+
+
+def foot_bands(
+    pc,
+    *,
+    kind: str = "simulations",
+    feet_names: Sequence[str] | None = None,
+    horizontal: Sequence[str] = ("x",),
+    max_seconds: float | None = None,
+) -> Figure:
+    """Posterior predictive bands of foot height and horizontal position over time.
+
+    For each foot, one row per quantity (height, then each of ``horizontal``), unswitched left
+    and switched right with the same y-limits; bands 5-95 % and 25-75 %, the median line, and
+    the training clip's own values over its duration (dark grey). A row's y-limits come from
+    :func:`robust_limits`: when a few draws explode, the 5-95 % band is clipped (and the panel
+    says so) rather than flattening the 25-75 % band and the training curve.
+
+    Args:
+        pc: the comparison.
+        kind: ``"simulations"`` (function-consistent GP simulations) or ``"mean_rollouts"``.
+        feet_names: effectors drawn (default :func:`feet`).
+        horizontal: horizontal coordinates drawn, of ``"x"`` and ``"z"``.
+        max_seconds: crop the time axis (``None``: the whole rollout).
+    """
+    if kind not in ("simulations", "mean_rollouts"):
+        raise BayesGPDMError(f"kind must be 'simulations' or 'mean_rollouts', got {kind!r}")
+    bad = [h for h in horizontal if h not in ("x", "z")]
+    if bad:
+        raise BayesGPDMError(f"horizontal coordinates must be 'x' or 'z', got {bad}")
+    names = feet(pc, feet_names)
+    quantities = [("height", "height (m)")] + [(h, f"{h} position (m)") for h in horizontal]
+    dt = frame_time(pc)
+    pos = training_positions(pc)
+    rows = [(f, q, lab) for f in names for q, lab in quantities]
+    fig = new_figure(1.6 * len(rows) + 0.8)
+    axes = np.asarray(fig.subplots(len(rows), 2, sharex=True, sharey="row", squeeze=False))
+    axis_of = {"height": 1, "x": 0, "z": 2}
+    for c, m in enumerate(MODELS):
+        bands = pc.models[m].bands[kind]
+        bc = band_colours(m)
+        for r, (f, q, lab) in enumerate(rows):
+            ax = axes[r, c]
+            b = np.asarray(bands[f][q])
+            t = np.arange(b.shape[1]) * dt
+            ax.fill_between(t, b[0], b[4], color=bc["q05_q95"], lw=0, label="5–95 %")
+            ax.fill_between(t, b[1], b[3], color=bc["q25_q75"], lw=0, label="25–75 %")
+            ax.plot(t, b[2], color=bc["median"], lw=1.0, label="median")
+            tr = pos[:, _point(pc, f), axis_of[q]]
+            ax.plot(
+                np.arange(tr.size) * dt, tr, color=reference_colour(), lw=1.0, ls="--",
+                label="training clip",
+            )  # fmt: skip
+            _set_labels(ax, "time (s)", f"{f}\n{lab}")
+            if r == 0:
+                ax.set_title(f"{m}: {kind.replace('_', ' ')}", fontsize=10)
+            if max_seconds is not None:
+                ax.set_xlim(0, max_seconds)
+    for r, (f, q, _) in enumerate(rows):
+        tr = pos[:, _point(pc, f), axis_of[q]]
+        b = [np.asarray(pc.models[m].bands[kind][f][q]) for m in MODELS]
+        (lo, hi), clipped = robust_limits([x[1:4] for x in b] + [tr], [x[[0, 4]] for x in b])
+        for c in range(2):
+            axes[r, c].set_ylim(lo, hi)
+            if clipped:
+                axes[r, c].text(
+                    0.01, 0.04, "5–95 % band clipped", transform=axes[r, c].transAxes,
+                    fontsize=7, va="bottom",
+                )  # fmt: skip
+    for ax in axes[:-1].ravel():
+        ax.xaxis.label.set_visible(False)
+    fig.legend(
+        *axes[0, 0].get_legend_handles_labels(), loc="outside upper center", ncol=4, fontsize=8
+    )
+    return fig
+
+
+def _metric_label(name: str) -> str:
+    base, _, state = name.partition(".")
+    text, unit = METRIC_UNITS.get(base, (base.replace("_", " "), "units of the metric"))
+    return f"{text}{' (' + state + ')' if state else ''} ({unit})"
+
+
+def metric_names(pc, kind: str = "simulations") -> list[str]:
+    """The metrics :func:`metric_posteriors` draws: foot-skating ratio, each label state's
+    mean contact duration (present in either model), cycle persistence.
+    """
+    keys = set()
+    for m in MODELS:
+        keys |= set(pc.models[m].metric_draws[kind])
+    out = ["foot_skating_ratio"] if "foot_skating_ratio" in keys else []
+    out += [
+        f"contact_duration_mean_s.{s}"
+        for s in pc.fitted.labels.alphabet
+        if f"contact_duration_mean_s.{s}" in keys
+    ]
+    out += ["cycle_persistence"] if "cycle_persistence" in keys else []
+    return out
+
+
+def metric_posteriors(
+    pc, *, kind: str = "simulations", reference: Mapping[str, float] | None = None
+) -> Figure:
+    """Posterior distributions of per-draw metrics, both models overlaid, 90 % CIs marked.
+
+    Histograms of the finite draws of each metric of :func:`metric_names` in the model colours;
+    the 90 % central interval of each model is a bar under the histogram; the training clip's
+    value (``reference``, default :func:`training_metrics`) a dashed dark-grey line.
+    """
+    names = metric_names(pc, kind)
+    if not names:
+        raise BayesGPDMError(f"no metrics to draw in metric_draws[{kind!r}]")
+    ref = training_metrics(pc) if reference is None else reference
+    ncol = 3
+    nrow = -(-len(names) // ncol)
+    fig = new_figure(2.6 * nrow + 0.3)
+    axes = np.asarray(fig.subplots(nrow, ncol, squeeze=False)).ravel()
+    colours = model_colours()
+    for ax, name in zip(axes, names, strict=False):
+        vals = {m: np.asarray(pc.models[m].metric_draws[kind].get(name, []), float) for m in MODELS}
+        finite = {m: v[np.isfinite(v)] for m, v in vals.items()}
+        pooled = np.concatenate([v for v in finite.values()] + [np.zeros(0)])
+        r = ref.get(name)
+        outside = 0
+        if pooled.size:
+            core = [np.quantile(pooled, [0.1, 0.9])]
+            if r is not None and np.isfinite(r):
+                core.append(np.array([r]))
+            (lo, hi), clipped = robust_limits(core, [pooled], factor=5.0)
+            if clipped:  # a few exploding draws: histogram the bulk, count the rest
+                lo, hi = max(lo, float(pooled.min())), min(hi, float(pooled.max()))
+                if r is not None and np.isfinite(r):
+                    lo, hi = min(lo, r), max(hi, r)
+                outside = int(np.sum((pooled < lo) | (pooled > hi)))
+            if hi - lo < 1e-9:
+                lo, hi = lo - 0.5 * max(abs(lo), 1e-3), hi + 0.5 * max(abs(hi), 1e-3)
+            bins = np.linspace(lo, hi, 21)
+        ymax = 1.0
+        for m in MODELS:
+            v = finite[m]
+            if outside:
+                v = v[(v >= bins[0]) & (v <= bins[-1])]
+            if not v.size:
+                continue
+            counts, _, _ = ax.hist(
+                v, bins=bins, color=colours[m], alpha=0.45, label=m, histtype="stepfilled"
+            )
+            ax.hist(v, bins=bins, color=colours[m], histtype="step", lw=1.2)
+            ymax = max(ymax, float(counts.max()))
+        for k, m in enumerate(MODELS):
+            v = finite[m]
+            if v.size:
+                lo90, hi90 = np.quantile(v, [0.05, 0.95])
+                yy = -0.08 * ymax * (k + 1)
+                ax.plot([lo90, hi90], [yy, yy], color=colours[m], lw=3, solid_capstyle="butt")
+                ax.plot([np.median(v)], [yy], "o", color=colours[m], ms=4)
+        if r is not None and np.isfinite(r):
+            ax.axvline(r, color=reference_colour(), ls="--", lw=1.2, label="training clip")
+        missing = {m: int(vals[m].size - finite[m].size) for m in MODELS}
+        note = ", ".join(f"{m}: {n} draws without a value" for m, n in missing.items() if n)
+        if outside:
+            note = ", ".join(x for x in (note, f"{outside} draws beyond the axis") if x)
+        if note:
+            ax.text(0.98, 0.97, note, transform=ax.transAxes, fontsize=7, va="top", ha="right")
+        if not pooled.size:
+            ax.text(0.5, 0.5, "no finite draws", transform=ax.transAxes, ha="center")
+        ax.set_ylim(-0.08 * ymax * 2.8, ymax * 1.15)
+        if pooled.size:  # interval bars of exploding draws must not stretch the axis
+            pad = 0.03 * (bins[-1] - bins[0])
+            ax.set_xlim(bins[0] - pad, bins[-1] + pad)
+        _count_axis(ax)
+        _set_labels(ax, _metric_label(name), "draws (count)")
+    for ax in axes[len(names) :]:
+        ax.set_visible(False)
+    handles, labels = [], []
+    for ax in axes[: len(names)]:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=8)
+    fig.suptitle(
+        f"posterior of per-draw metrics ({kind.replace('_', ' ')}); bars under each histogram: "
+        "90 % CI, dot: median",
+        fontsize=10,
+    )
+    return fig
+
+
+def _posterior_arrays(idata) -> dict[str, np.ndarray]:
+    """``{variable: (num_chains, num_draws)}`` of a posterior group."""
+    post = idata.posterior
+    return {k: np.asarray(v.values) for k, v in post.data_vars.items()}
+
+
+def _split_state(name: str) -> tuple[str, int | None]:
+    m = re.fullmatch(r"(.+)\.(\d+)", name)
+    return (m.group(1), int(m.group(2))) if m else (name, None)
+
+
+def theta_groups(pc) -> list[tuple[str, str, str, dict[str, np.ndarray]]]:
+    """``(model, group label, colour, {base name: flat draws})`` of every θ posterior.
+
+    A shared θ is one group in the model's colour; a per-state θ (variables ``name.s``) is one
+    group per state in that state's colour.
+    """
+    out = []
+    sw_colours = switched_state_colours(pc)
+    for m in MODELS:
+        idata = pc.models[m].idata
+        if idata is None or "posterior" not in idata.groups():
+            continue
+        arrays = _posterior_arrays(idata)
+        by_state: dict[int | None, dict[str, np.ndarray]] = {}
+        for k, v in arrays.items():
+            base, s = _split_state(k)
+            by_state.setdefault(s, {})[base] = v.reshape(-1)
+        for s, group in sorted(by_state.items(), key=lambda kv: -1 if kv[0] is None else kv[0]):
+            if s is None:
+                out.append((m, m, model_colours()[m], group))
+            else:
+                name = pc.fitted.switched.alphabet[s]
+                out.append((m, f"{m}: {name}", sw_colours[s], group))
+    return out
+
+
+def _theta_label(name: str) -> str:
+    return f"{THETA_SYMBOLS.get(name, name)} ({THETA_UNITS.get(name, 'log units')})"
+
+
+def corner(pc, *, seed: int, max_points: int = MAX_CORNER_POINTS) -> Figure:
+    """Corner plot of the hyperparameter posteriors, both models (and per-state θ) overlaid.
+
+    Diagonal: histograms of each log hyperparameter; below: pairwise scatter of (a random
+    subset, ``max_points`` per group, chosen with ``seed``) of the draws.
+    """
+    groups = theta_groups(pc)
+    if not groups:
+        raise BayesGPDMError("no hyperparameter posterior in pc.models[*].idata")
+    names = []
+    for _, _, _, g in groups:
+        names += [n for n in g if n not in names]
+    k = len(names)
+    rng = np.random.default_rng(seed)
+    fig = new_figure(min(WIDTH_IN, 2.3 * k + 0.6), min(WIDTH_IN, 2.3 * k + 0.6))
+    axes = np.asarray(fig.subplots(k, k, squeeze=False))
+    lims = {}
+    for n in names:
+        v = np.concatenate([g[n] for *_, g in groups if n in g])
+        lo, hi = np.quantile(v, [0.001, 0.999])
+        pad = 0.05 * (hi - lo + 1e-9)
+        lims[n] = (lo - pad, hi + pad)
+    for i, ni in enumerate(names):
+        for j, nj in enumerate(names):
+            ax = axes[i, j]
+            if j > i:
+                ax.set_visible(False)
+                continue
+            for _, label, colour, g in groups:
+                if ni not in g or nj not in g:
+                    continue
+                if i == j:
+                    ax.hist(
+                        g[ni], bins=30, range=lims[ni], color=colour, alpha=0.5, label=label,
+                        histtype="stepfilled",
+                    )  # fmt: skip
+                else:
+                    sel = rng.choice(g[ni].size, size=min(max_points, g[ni].size), replace=False)
+                    ax.scatter(g[nj][sel], g[ni][sel], s=2, color=colour, alpha=0.35, lw=0)
+            ax.set_xlim(lims[nj])
+            if i != j:
+                ax.set_ylim(lims[ni])
+            ax.set_xlabel(_theta_label(nj), fontsize=7)
+            ax.set_ylabel("draws (count)" if i == j else _theta_label(ni), fontsize=7)
+            ax.tick_params(labelsize=6)
+    axes[0, 0].legend(
+        fontsize=7, loc="upper left", bbox_to_anchor=(1.05, 1.0), frameon=False
+    )  # in the empty upper triangle
+    fig.suptitle("hyperparameter posterior (all chains pooled)", fontsize=10)
+    return fig
+
+
+def traces(pc, model: str) -> Figure:
+    """Trace plots of each θ coordinate of ``model``: one line per chain (ensemble), ramp colours.
+
+    Rows are the log hyperparameters; a per-state θ has one column per state. The draw index
+    is the stored draw order (emcee: kept step × walkers + walker, so one ensemble's walkers
+    are interleaved).
+    """
+    if model not in pc.models:
+        raise BayesGPDMError(f"unknown model {model!r}; expected one of {tuple(pc.models)}")
+    idata = pc.models[model].idata
+    if idata is None or "posterior" not in idata.groups():
+        raise BayesGPDMError(f"model {model!r} has no posterior draws (idata is None)")
+    arrays = _posterior_arrays(idata)
+    bases: list[str] = []
+    states: list[int | None] = []
+    for key in arrays:
+        b, s = _split_state(key)
+        if b not in bases:
+            bases.append(b)
+        if s not in states:
+            states.append(s)
+    ncol = len(states)
+    fig = new_figure(1.5 * len(bases) + 0.6)
+    axes = np.asarray(fig.subplots(len(bases), ncol, sharex=True, squeeze=False))
+    num_chains = next(iter(arrays.values())).shape[0]
+    ramp = sequential_ramp(max(num_chains, 2), lightness=(78.0, 30.0))
+    for c, s in enumerate(states):
+        for r, b in enumerate(bases):
+            ax = axes[r, c]
+            key = b if s is None else f"{b}.{s}"
+            if key not in arrays:
+                ax.set_visible(False)
+                continue
+            v = arrays[key]
+            for ch in range(v.shape[0]):
+                ax.plot(v[ch], color=ramp[ch], lw=0.4, alpha=0.8, label=f"chain {ch}")
+            ax.set_ylabel(_theta_label(b), fontsize=8)
+            ax.set_xlabel("draw (index)", fontsize=8)
+            ax.tick_params(labelsize=7)
+            if r == 0:
+                where = model if s is None else f"{model}: {pc.fitted.switched.alphabet[s]}"
+                ax.set_title(where, fontsize=9)
+    for ax in axes[:-1].ravel():
+        ax.xaxis.label.set_visible(False)
+    fig.legend(
+        *axes[0, 0].get_legend_handles_labels(), loc="outside upper right", ncol=num_chains,
+        fontsize=7,
+    )  # fmt: skip
+    for line in fig.legends[0].get_lines():
+        line.set_linewidth(2.0)
+    return fig
+
+
+def heldout(pc) -> Figure:
+    """Per-draw held-out mean log density per transition (nats), both models overlaid."""
+    fig = new_figure(3.0)
+    ax = fig.subplots()
+    colours = model_colours()
+    draws = {
+        m: np.asarray(pc.models[m].heldout_pointwise).mean(axis=1)
+        for m in MODELS
+        if pc.models[m].heldout_pointwise is not None
+    }
+    draws = {m: v[np.isfinite(v)] for m, v in draws.items()}
+    draws = {m: v for m, v in draws.items() if v.size}
+    if draws:
+        pooled = np.concatenate(list(draws.values()))
+        lo, hi = float(pooled.min()), float(pooled.max())
+        if hi - lo < 1e-9:
+            lo, hi = lo - 0.5, hi + 0.5
+        bins = np.linspace(lo, hi, 31)
+        for m, v in draws.items():
+            ax.hist(v, bins=bins, color=colours[m], alpha=0.5, label=m, histtype="stepfilled")
+            ax.axvline(np.median(v), color=colours[m], lw=1.2, label=f"{m} median")
+        ax.legend(fontsize=8)
+        _count_axis(ax)
+    else:
+        ax.text(
+            0.5, 0.5, "no held-out clip was scored", transform=ax.transAxes, ha="center",
+            va="center",
+        )  # fmt: skip
+    clip = pc.summary.get("heldout_clip") if isinstance(pc.summary, Mapping) else None
+    _set_labels(
+        ax,
+        "held-out mean log density per transition (nats)",
+        "draws (count)",
+        f"held-out one-step log density{' on ' + clip if clip else ''} per posterior draw",
+    )
+    return fig
+
+
+__all__ = [
+    "DPI",
+    "METRIC_UNITS",
+    "MODELS",
+    "THETA_UNITS",
+    "WIDTH_IN",
+    "band_colours",
+    "contact_timeline",
+    "corner",
+    "draw_state_strip",
+    "feet",
+    "figure1",
+    "figure_png",
+    "foot_bands",
+    "heldout",
+    "label_colours",
+    "latent_trajectory",
+    "mean_rollouts",
+    "metric_names",
+    "metric_posteriors",
+    "new_figure",
+    "reference_colour",
+    "switched_state_colours",
+    "theta_groups",
+    "traces",
+    "training_metrics",
+    "training_positions",
+]

@@ -1,0 +1,586 @@
+"""The report page: one self-contained HTML5 document (inline CSS, images as data URIs).
+
+:func:`render_page` turns a :class:`~bayes_gpdm.posterior_compare.PosteriorComparison` and its
+rendered figures into a complete page with the sections of the report issue, in its order
+(:data:`SECTIONS`): data overview, Figure 1, latent trajectory, mean rollouts, foot bands, metric
+posteriors, hyperparameter posterior, diagnostics, model comparison, verdict, animation,
+downloads and a colour-accessibility note. Nothing is fetched: no scripts, fonts or style
+sheets; figures are ``data:image/png;base64,`` URIs; the animation is embedded too unless it is
+larger than ``embed_limit`` bytes, in which case it is linked by its bare file name (to be
+copied beside ``index.html``). Every text from the data is HTML-escaped.
+
+Diagnostics cells fail, and are flagged with ``class="fail"`` and a visible ``⚠``, by the
+thresholds of :mod:`bayes_gpdm.inference.diagnostics`: ``R-hat > RHAT_MAX``, bulk ESS or ESS
+from τ ``< ESS_MIN``, chain length ``≤ TAU_FACTOR · τ``, acceptance outside
+``ACCEPTANCE_BAND``, any divergence; PSIS-LOO is flagged when some Pareto ``k`` exceeds ArviZ's
+``good_k``.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import BayesGPDMError
+from ..inference.diagnostics import ACCEPTANCE_BAND, ESS_MIN, RHAT_MAX, TAU_FACTOR
+from .palette import (
+    VISIONS,
+    cvd_report,
+    model_colours,
+    neutral_colour,
+    sequential_ramp,
+    state_colours,
+)
+from .verdict import MODELS, verdict
+
+#: ``(id, heading, figure-key prefixes)`` of the page's sections, in order.
+SECTIONS = (
+    ("overview", "Data overview", ("contact_timeline",)),
+    ("figure1", "Figure 1: latent dimension", ("figure1",)),
+    ("latent", "Latent trajectory", ("latent_trajectory",)),
+    ("rollouts", "Mean rollouts", ("mean_rollouts",)),
+    ("foot-bands", "Posterior predictive foot bands", ("foot_bands",)),
+    ("metrics", "Metric posteriors", ("metric_posteriors",)),
+    ("hyperparameters", "Hyperparameter posterior", ("corner", "traces")),
+    ("diagnostics", "Sampler diagnostics", ()),
+    ("comparison", "Model comparison", ("heldout",)),
+    ("verdict", "Verdict", ()),
+    ("animation", "Animation", ()),
+    ("downloads", "Downloads", ()),
+    ("accessibility", "Colour accessibility", ()),
+)
+#: Largest animation embedded as a data URI (bytes); larger ones are linked by file name.
+EMBED_LIMIT = 4_000_000
+#: Marker of a failed check.
+FLAG = "⚠"
+
+
+# --------------------------------------------------------------------------- formatting
+
+
+def esc(x) -> str:
+    """HTML-escaped text of anything."""
+    return html.escape(str(x), quote=True)
+
+
+def num(x, digits: int = 3) -> str:
+    """A number for a table: ``digits`` significant figures, ``n/a`` for missing or non-finite."""
+    if x is None:
+        return "n/a"
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return esc(x)
+    if not math.isfinite(v):
+        return "n/a" if math.isnan(v) else ("∞" if v > 0 else "−∞")
+    if v == 0:
+        return "0"
+    mag = math.floor(math.log10(abs(v)))
+    if mag >= 5 or mag < -3:
+        s = f"{v:.{max(digits - 1, 0)}e}"
+    else:
+        s = f"{v:.{max(digits - 1 - mag, 0)}f}"
+    return s.replace("-", "−")
+
+
+def _interval(ci, digits: int = 3) -> str:
+    if ci is None:
+        return "n/a"
+    return f"[{num(ci[0], digits)}, {num(ci[1], digits)}]"
+
+
+def _cell(text: str, fail: bool = False, *, title: str = "", rowspan: int = 1) -> str:
+    t = f' title="{esc(title)}"' if title else ""
+    if rowspan > 1:
+        t += f' rowspan="{rowspan}"'
+
+    if fail:
+        return f'<td class="fail"{t}>{FLAG} {text}</td>'
+    return f"<td{t}>{text}</td>"
+
+
+def _table(header: Sequence[str], rows: Sequence[str], cls: str = "") -> str:
+    c = f' class="{cls}"' if cls else ""
+    head = "".join(f"<th>{h}</th>" for h in header)
+    return f"<table{c}><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
+
+
+def _data_uri(data: bytes, mime: str) -> str:
+    return f"data:{mime};base64,{base64.b64encode(data).decode('ascii')}"
+
+
+def _image_bytes(image) -> bytes:
+    if isinstance(image, bytes | bytearray):
+        return bytes(image)
+    p = Path(image)
+    if not p.is_file():
+        raise BayesGPDMError(f"figure image {p} does not exist (expected PNG bytes or a file)")
+    return p.read_bytes()
+
+
+def _mime(data: bytes) -> str:
+    if data.startswith(b"\x89PNG"):
+        return "image/png"
+    if data[:6] in (b"GIF87a", b"GIF89a"):
+        return "image/gif"
+    if data[:3] == b"\xff\xd8\xff":
+        return "image/jpeg"
+    if data.lstrip().startswith(b"<svg") or b"<svg" in data[:200]:
+        return "image/svg+xml"
+    raise BayesGPDMError("figure image is not PNG, GIF, JPEG or SVG")
+
+
+def _check_relative(name: str) -> str:
+    n = str(name)
+    if (
+        not n
+        or "://" in n
+        or n.startswith(("/", "\\"))
+        or ".." in Path(n).parts
+        or os.path.isabs(n)
+        or n.lower().startswith(("javascript:", "data:", "file:"))
+    ):
+        raise BayesGPDMError(
+            f"download {name!r} must be a relative file name beside index.html (no URL, no "
+            "absolute path, no '..')"
+        )
+    return n
+
+
+# --------------------------------------------------------------------------- sections
+
+
+def _figures_html(figures: Mapping, prefixes: Sequence[str], used: set) -> str:
+    out = []
+    for key, value in figures.items():
+        if key in used or not any(key.startswith(p) for p in prefixes):
+            continue
+        used.add(key)
+        image, caption = value
+        data = _image_bytes(image)
+        out.append(
+            f'<figure id="fig-{esc(key)}"><img src="{_data_uri(data, _mime(data))}" '
+            f'alt="{esc(caption)}"><figcaption>{esc(caption)}</figcaption></figure>'
+        )
+    return "".join(out)
+
+
+def _swatch(colour: str) -> str:
+    return f'<span class="swatch" style="background:{esc(colour)}"></span>'
+
+
+def _overview(pc) -> str:
+    fm = pc.fitted
+    s = pc.summary
+    labels = fm.labels
+    d = int(fm.settings.latent_dim)
+    energy = float(np.asarray(fm.latent_map.energy)[d - 1])
+    frames = int(s.get("frames", fm.motion.num_frames))
+    rate = float(s.get("frame_rate", fm.motion.frame_rate))
+    colours = state_colours(tuple(labels.alphabet))
+    states = "".join(
+        f"<li>{_swatch(colours[n])}{esc(n)}: {100 * np.mean(labels.states == k):.0f} % of frames"
+        "</li>"
+        for k, n in enumerate(labels.alphabet)
+    )
+    sw = fm.switched
+    dropped = f" (dropped as too rare: {esc(', '.join(sw.dropped))})" if sw.dropped else ""
+    st = s.get("settings", {})
+    rows = [
+        ("clip", esc(s.get("clip", fm.motion.name))),
+        ("frames", f"{frames}"),
+        ("frame rate", f"{num(rate)} frames/s"),
+        ("duration", f"{num(frames / rate)} s"),
+        ("cyclic", "yes" if fm.cyclic else "no"),
+        ("latent dimension", f"{d}"),
+        ("energy captured", f"{100 * energy:.1f} %"),
+        ("states (labels)", f'<ul class="states">{states}</ul>'),
+        ("switched model states", esc(", ".join(sw.alphabet)) + dropped),
+        ("held-out clip", esc(s.get("heldout_clip") or "none")),
+        ("posterior draws (predictive)", esc(st.get("num_draws", "n/a"))),
+        ("rollout steps", esc(st.get("num_steps", "n/a"))),
+        ("seed", esc(s.get("seed", "n/a"))),
+    ]
+    body = "".join(f"<tr><th>{k}</th><td>{v}</td></tr>" for k, v in rows)
+    return f'<table class="facts"><tbody>{body}</tbody></table>'
+
+
+def _metrics_table(summary: Mapping, kind: str, reference: Mapping | None) -> str:
+    names: list[str] = []
+    for m in MODELS:
+        for k in summary.get(m, {}).get("metrics", {}).get(kind) or {}:
+            if k not in names:
+                names.append(k)
+    rows = []
+    for name in names:
+        for i, m in enumerate(MODELS):
+            r = (summary.get(m, {}).get("metrics", {}).get(kind) or {}).get(name)
+            if r is None:
+                continue
+            first = f'<th rowspan="2">{esc(name)}</th>' if i == 0 else ""
+            ref = reference.get(name) if reference else None
+            ref_cell = f'<td rowspan="2">{num(ref)}</td>' if i == 0 and reference else ""
+            miss = r.get("num_missing", 0)
+            rows.append(
+                f'<tr>{first}<td class="model">{_swatch(model_colours()[m])}{m}</td>'
+                f"<td>{num(r.get('mean'))}"
+                f"</td><td>{num(r.get('median'))}</td>"
+                f'<td class="model">{_interval(r.get("ci90"))}</td>'
+                f"<td>{num(r.get('sd'))}</td><td>{miss}</td>{ref_cell}</tr>"
+            )
+    header = ["metric", "model", "mean", "median", "90 % CI", "sd", "draws without value"]
+    if reference:
+        header.append("training clip")
+    return _table(header, rows, "metrics")
+
+
+def _diag_entries(summary: Mapping, pc=None) -> list[tuple[str, Mapping]]:
+    out = []
+    for m in MODELS:
+        d = summary.get(m, {}).get("diagnostics")
+        if isinstance(d, Mapping):
+            out.append((m, d))
+        elif isinstance(d, Sequence):
+            names = list(pc.fitted.switched.alphabet) if pc is not None else []
+            for s, ds in enumerate(d):
+                label = names[s] if s < len(names) else f"state {s}"
+                out.append((f"{m}: {label}", ds))
+    c = summary.get("switched", {}).get("classifier_diagnostics")
+    if isinstance(c, Mapping):
+        out.append(("classifier", c))
+    return out
+
+
+def diagnostics_html(summary: Mapping, pc=None) -> str:
+    """The diagnostics table (one row per sampler and parameter) and the list of warnings."""
+    rows = []
+    warnings = []
+    for label, d in _diag_entries(summary, pc):
+        table = d.get("table", {})
+        stats = d.get("stats", {})
+        length = stats.get("chain_length")
+        acc = stats.get("acceptance")
+        acc = None if acc is None else np.atleast_1d(np.asarray(acc, float))
+        lo, hi = ACCEPTANCE_BAND
+        acc_fail = acc is not None and bool(np.any((acc < lo) | (acc > hi)))
+        acc_txt = "n/a" if acc is None else f"{num(acc.min(), 2)}–{num(acc.max(), 2)}"
+        div = stats.get("divergences")
+        div_fail = div is not None and int(div) > 0
+        div_txt = "n/a" if div is None else str(int(div))
+        for i, (p, row) in enumerate(table.items()):
+            rh, eb, et = row.get("r_hat"), row.get("ess_bulk"), row.get("ess_tail")
+            tau, etau = row.get("tau"), row.get("ess_tau")
+            tau_fail = tau is not None and length is not None and not length > TAU_FACTOR * tau
+            n = len(table)
+            head = f'<th rowspan="{n}">{esc(label)}</th>' if i == 0 else ""
+            tail = (
+                _cell(acc_txt, acc_fail, title=f"band {lo}–{hi}", rowspan=n)
+                + _cell(div_txt, div_fail, rowspan=n)
+                if i == 0
+                else ""
+            )
+            rows.append(
+                f"<tr>{head}<td>{esc(p)}</td>"
+                + _cell(num(rh, 4), rh is None or not rh <= RHAT_MAX, title=f"≤ {RHAT_MAX}")
+                + _cell(num(eb), eb is None or not eb >= ESS_MIN, title=f"≥ {ESS_MIN:g}")
+                + _cell(num(et), et is not None and not et >= ESS_MIN, title=f"≥ {ESS_MIN:g}")
+                + _cell(num(tau), tau_fail, title=f"chain > {TAU_FACTOR:g} τ")
+                + _cell(num(etau), etau is not None and not etau >= ESS_MIN)
+                + tail
+                + "</tr>"
+            )
+        warnings += [(label, w) for w in d.get("warnings", [])]
+    header = [
+        "sampler",
+        "parameter",
+        "R-hat",
+        "bulk ESS",
+        "tail ESS",
+        "τ (steps)",
+        "ESS from τ",
+        "acceptance",
+        "divergences",
+    ]
+    out = _table(header, rows, "diagnostics")
+    out += (
+        f'<p class="note">Fails: R-hat &gt; {RHAT_MAX}, ESS &lt; {ESS_MIN:g}, chain length ≤ '
+        f"{TAU_FACTOR:g} τ, acceptance outside {ACCEPTANCE_BAND[0]}–{ACCEPTANCE_BAND[1]}, any "
+        "divergence. Chains are independent emcee ensembles (R-hat across ensembles).</p>"
+    )
+    if warnings:
+        items = "".join(f"<li>{FLAG} <b>{esc(m)}</b>: {esc(w)}</li>" for m, w in warnings)
+        out += f'<ul class="warnings">{items}</ul>'
+    else:
+        out += '<p class="ok">Every convergence check passed.</p>'
+    return out
+
+
+def comparison_html(summary: Mapping) -> str:
+    """The model-comparison table: held-out elpd with MC error, PSIS-LOO with Pareto k."""
+    rows = []
+    for m in MODELS:
+        r = summary.get(m, {})
+        h = r.get("heldout")
+        if h is not None:
+            n = h.get("num_transitions") or 1
+            held = (
+                f"<td>{num(h['elpd'])} ± {num(h.get('mc_se'))}</td>"
+                f"<td>{num(h['elpd'] / n)} ± {num(h.get('mc_se', float('nan')) / n)}</td>"
+                f"<td>{num(h.get('se_points'))}</td><td>{int(n)}</td>"
+            )
+        else:
+            held = '<td colspan="4">no held-out clip</td>'
+        lo = r.get("loo")
+        if lo is not None:
+            ok = bool(lo.get("reliable", True))
+            loo = (
+                f"<td>{num(lo['elpd'])} ± {num(lo.get('se'))}</td><td>{num(lo.get('p_loo'))}</td>"
+                + _cell(num(lo.get("max_k")), not ok, title=f"good_k {num(lo.get('good_k'))}")
+                + _cell(str(lo.get("num_k_above_0_7", "n/a")), lo.get("num_k_above_0_7", 0) > 0)
+                + _cell("yes" if ok else "no", not ok)
+            )
+        else:
+            loo = '<td colspan="5">n/a</td>'
+        rows.append(f'<tr><th class="model">{_swatch(model_colours()[m])}{m}</th>{held}{loo}</tr>')
+    header = [
+        "model",
+        "held-out elpd ± MC error (nats)",
+        "per transition (nats)",
+        "se over transitions (nats)",
+        "held-out transitions",
+        "PSIS-LOO elpd ± se (nats)",
+        "p_loo",
+        "max Pareto k",
+        "k &gt; 0.7",
+        "reliable",
+    ]
+    note = (
+        '<p class="note">Held-out: log mean over posterior draws of the one-step predictive '
+        "density of each held-out transition, summed; the ± is the Monte-Carlo error from the "
+        "finite number of draws. PSIS-LOO: Pareto-smoothed importance-sampling leave-one-out "
+        "on the exact GP leave-one-out densities of the training transitions.</p>"
+    )
+    return _table(header, rows, "comparison") + note
+
+
+def accessibility_html(alphabet: Sequence[str]) -> str:
+    """Worst pairwise ΔE (CAM16-UCS) of the state and model colours under each vision."""
+    sets = {
+        "states": state_colours(tuple(alphabet)),
+        "models": model_colours(),
+    }
+    rows = []
+    for name, cols in sets.items():
+        rep = cvd_report(cols)
+        sw = "".join(_swatch(c) for c in cols.values())
+        rows.append(
+            f"<tr><th>{sw}{esc(name)}: {esc(', '.join(cols))}</th>"
+            + "".join(f"<td>{num(rep[v], 3)}</td>" for v in VISIONS)
+            + "</tr>"
+        )
+    return _table(["colours"] + [f"min ΔE, {v}" for v in VISIONS], rows, "cvd") + (
+        '<p class="note">Smallest pairwise colour difference ΔE in CAM16-UCS (≈ 1 is one just '
+        "noticeable difference) of the colours as drawn, for normal vision and simulated "
+        "protanopia, deuteranopia and tritanopia (Machado et al. 2009, full severity). A state "
+        "has the same colour in every figure; bands use a light-to-dark ramp of one hue.</p>"
+    )
+
+
+def _animation_html(animation_path, embed_limit: int) -> str:
+    if animation_path is None:
+        return "<p>No animation was rendered.</p>"
+    p = Path(animation_path)
+    if not p.is_file():
+        raise BayesGPDMError(f"animation {p} does not exist")
+    alt = "stick figures of both models' mean rollouts at the posterior median θ, side by side"
+    if p.stat().st_size <= embed_limit:
+        data = p.read_bytes()
+        src = _data_uri(data, _mime(data))
+    else:
+        src = esc(_check_relative(p.name))
+    return (
+        f'<figure><img class="anim" src="{src}" alt="{esc(alt)}"><figcaption>{esc(alt)}; side '
+        "view along the direction of travel, following the root; foot dots dark when within "
+        "the contact height of the floor.</figcaption></figure>"
+    )
+
+
+def _downloads_html(extra_files) -> str:
+    items = []
+    for f in extra_files:
+        name, desc = (f, "") if isinstance(f, str | os.PathLike) else (f[0], f[1])
+        n = _check_relative(os.fspath(name))
+        d = f" — {esc(desc)}" if desc else ""
+        items.append(f'<li><a href="{esc(n)}">{esc(n)}</a>{d}</li>')
+    if not items:
+        return "<p>No files.</p>"
+    return f"<ul>{''.join(items)}</ul>"
+
+
+def _css() -> str:
+    head_bg = neutral_colour()
+    fail_bg = sequential_ramp(3, hue=30.0)[0]
+    fail_fg = sequential_ramp(3, hue=30.0, lightness=(92.0, 30.0))[2]
+    link = sequential_ramp(3)[2]
+    return f"""
+body {{ font-family: system-ui, -apple-system, "Segoe UI", Helvetica, Arial, sans-serif;
+  max-width: 1040px; margin: 0 auto; padding: 0 16px 48px; line-height: 1.45; color: #1a1a1a; }}
+h1 {{ font-size: 1.6em; margin-top: 0.8em; }}
+h2 {{ font-size: 1.25em; border-bottom: 1px solid {head_bg}; padding-bottom: 4px;
+  margin-top: 2em; }}
+nav {{ font-size: 0.9em; }}
+nav a {{ margin-right: 0.9em; color: {link}; }}
+a {{ color: {link}; }}
+figure {{ margin: 1em 0; }}
+figure img {{ max-width: 100%; height: auto; display: block; }}
+img.anim {{ max-width: 100%; }}
+figcaption {{ font-size: 0.9em; color: #444; margin-top: 4px; }}
+table {{ border-collapse: collapse; margin: 0.8em 0; font-size: 0.88em; }}
+th, td {{ border: 1px solid {head_bg}; padding: 3px 7px; text-align: left;
+  vertical-align: top; }}
+thead th {{ background: {head_bg}; }}
+table.facts th {{ background: {head_bg}; width: 14em; }}
+.model {{ white-space: nowrap; }}
+td.fail {{ background: {fail_bg}; color: {fail_fg}; font-weight: 600; }}
+ul.states {{ list-style: none; padding: 0; margin: 0; }}
+.swatch {{ display: inline-block; width: 0.9em; height: 0.9em; margin-right: 0.4em;
+  border-radius: 2px; vertical-align: -0.1em; }}
+ul.warnings li {{ color: {fail_fg}; }}
+p.note {{ font-size: 0.85em; color: #444; }}
+p.ok {{ font-weight: 600; }}
+ol.verdict li {{ margin-bottom: 0.4em; }}
+"""
+
+
+# --------------------------------------------------------------------------- page
+
+
+def render_page(
+    pc,
+    figures: Mapping[str, tuple[bytes | str | os.PathLike, str]],
+    *,
+    animation_path: str | os.PathLike | None = None,
+    extra_files: Sequence = (),
+    title: str | None = None,
+    reference_metrics: Mapping[str, float] | None = None,
+    embed_limit: int = EMBED_LIMIT,
+) -> str:
+    """A complete, self-contained HTML5 page of the comparison.
+
+    Args:
+        pc: the :class:`~bayes_gpdm.posterior_compare.PosteriorComparison`.
+        figures: ``{key: (png bytes or image path, caption)}``; a figure goes into the first
+            section of :data:`SECTIONS` with a prefix of its key (e.g. ``"traces_switched"`` into
+            the hyperparameter section); keys matching none go into a last "More figures".
+        animation_path: a GIF (embedded up to ``embed_limit`` bytes, else linked by file name).
+        extra_files: downloads beside ``index.html``: names, or ``(name, description)`` pairs.
+        title: page title (default from the clip).
+        reference_metrics: the training clip's metric values for the metrics table.
+        embed_limit: largest embedded animation, bytes.
+
+    Raises:
+        BayesGPDMError: a figure is neither image bytes nor an existing file, a download name is
+            not a plain relative file name, the animation is missing.
+    """
+    summary = pc.summary
+    clip = summary.get("clip", pc.fitted.motion.name)
+    title = title or f"Switched vs unswitched GPDM on {clip}"
+    used: set = set()
+    body = {}
+    for sid, _, prefixes in SECTIONS:
+        body[sid] = _figures_html(figures, prefixes, used) if prefixes else ""
+    body["overview"] = _overview(pc) + body["overview"]
+    body["metrics"] = (
+        _metrics_table(summary, "simulations", reference_metrics)
+        + '<p class="note">Per-draw metrics of the function-consistent simulations (one '
+        "simulated rollout per posterior draw).</p>" + body["metrics"]
+    )
+    body["diagnostics"] = diagnostics_html(summary, pc)
+    body["comparison"] = comparison_html(summary) + body["comparison"]
+    body["verdict"] = (
+        '<ol class="verdict">' + "".join(f"<li>{esc(s)}</li>" for s in verdict(summary)) + "</ol>"
+    )
+    body["animation"] = _animation_html(animation_path, embed_limit)
+    body["downloads"] = _downloads_html(extra_files)
+    body["accessibility"] = accessibility_html(pc.fitted.labels.alphabet)
+    rest = {k: v for k, v in figures.items() if k not in used}
+    sections = [(sid, heading) for sid, heading, _ in SECTIONS]
+    if rest:
+        body["more-figures"] = _figures_html(rest, tuple(rest), used)
+        sections.insert(len(sections) - 3, ("more-figures", "More figures"))
+    nav = "".join(f'<a href="#{sid}">{esc(h)}</a>' for sid, h in sections)
+    parts = [
+        f'<section id="{sid}"><h2>{esc(heading)}</h2>{body[sid]}</section>'
+        for sid, heading in sections
+    ]
+    return (
+        "<!DOCTYPE html>\n"
+        '<html lang="en"><head><meta charset="utf-8">'
+        '<meta name="viewport" content="width=device-width, initial-scale=1">'
+        f"<title>{esc(title)}</title><style>{_css()}</style></head><body>"
+        f"<h1>{esc(title)}</h1><nav>{nav}</nav>" + "".join(parts) + "</body></html>\n"
+    )
+
+
+def default_figures(pc, *, seed: int, figure1_data: Mapping | None = None) -> dict:
+    """Render every figure of :mod:`~bayes_gpdm.report.figures` to ``{key: (png, caption)}``.
+
+    Args:
+        pc: the comparison.
+        seed: seed of the corner plot's point subsample.
+        figure1_data: :func:`~bayes_gpdm.latent.foot_error_by_dimension` output (computed when
+            ``None``).
+    """
+    from . import figures as F
+
+    name = pc.fitted.motion.name
+    T = pc.models["unswitched"].mean_latents.shape[1]
+    todo = [
+        ("contact_timeline", lambda: F.contact_timeline(pc),
+         f"{name}: foot heights above the floor and the contact state of every frame."),
+        ("figure1", lambda: F.figure1(pc, figure1_data),
+         "Energy captured by the PCA latent space and foot reconstruction error against latent "
+         "dimension (the paper's Figure 1); the dashed line marks the dimension used."),
+        ("latent_trajectory", lambda: F.latent_trajectory(pc),
+         "Training latents coloured by contact state, with both models' mean rollouts at the "
+         "posterior median θ."),
+        ("mean_rollouts", lambda: F.mean_rollouts(pc),
+         f"Mean rollouts of {T} steps: the spread over posterior draws (bands) and the rollout "
+         "at the median θ (line); dashed: the training clip; strip: switched model state."),
+        ("foot_bands", lambda: F.foot_bands(pc),
+         "Posterior predictive bands (5-95 %, 25-75 %, median) of foot height and forward "
+         "position over simulated rollouts; dashed: the training clip."),
+        ("metric_posteriors", lambda: F.metric_posteriors(pc, reference=None),
+         "Posterior distributions of the per-draw metrics with 90 % credible intervals; "
+         "dashed: the training clip's value."),
+        ("corner", lambda: F.corner(pc, seed=seed),
+         "Corner plot of the hyperparameter posterior of both models (per-state θ in state "
+         "colours)."),
+        ("traces_unswitched", lambda: F.traces(pc, "unswitched"),
+         "Trace plots of the unswitched model's hyperparameters, one line per ensemble."),
+        ("traces_switched", lambda: F.traces(pc, "switched"),
+         "Trace plots of the switched model's hyperparameters, one line per ensemble."),
+        ("heldout", lambda: F.heldout(pc),
+         "Held-out one-step log density per transition, per posterior draw."),
+    ]  # fmt: skip
+    return {key: (F.figure_png(make()), caption) for key, make, caption in todo}
+
+
+__all__ = [
+    "EMBED_LIMIT",
+    "FLAG",
+    "SECTIONS",
+    "accessibility_html",
+    "comparison_html",
+    "default_figures",
+    "diagnostics_html",
+    "esc",
+    "num",
+    "render_page",
+]

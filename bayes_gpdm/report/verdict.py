@@ -1,0 +1,241 @@
+"""A short verdict in words, generated from the numbers of a posterior comparison's summary.
+
+Every sentence takes its direction from the numbers it quotes, never from an expectation:
+
+* **metrics** (foot-skating ratio, cycle persistence): the posterior medians with their 90 %
+  central credible intervals ``[q₀.₀₅, q₀.₉₅]`` over draws; when the two intervals overlap, the
+  sentence says the data do not distinguish the models on that metric;
+* **held-out log density** (nats per transition): ``elpd / n`` of each model with its Monte-Carlo
+  error ``mc_se / n``; the difference ``Δ = (elpd_s - elpd_u) / n`` is called decisive when
+  ``|Δ| > 2 σ_Δ`` with ``σ_Δ² = dse² + mc_se_u² + mc_se_s²`` (all per transition), ``dse`` the
+  paired between-transition standard error ``√n · sd_j(ℓ_s,j - ℓ_u,j) / n`` when both pointwise
+  vectors are present (else the unpaired ``√(se_u² + se_s²) / n``);
+* **PSIS-LOO**: ``elpd_loo`` of each model with its standard error; the models are ranked only
+  when ``|Δ| > 2 √(se_u² + se_s²)`` (unpaired: the two models' transitions are not in the same
+  order), and the sentence says whether every Pareto ``k`` is below ArviZ's threshold;
+* **diagnostics**: every failed convergence check is named.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from ..errors import BayesGPDMError
+
+#: The two models, in the order the sentences name them.
+MODELS = ("unswitched", "switched")
+#: Multiple of the standard error beyond which a difference is called decisive.
+DECISIVE_SE = 2.0
+
+
+def fmt(x, digits: int = 2, *, signed: bool = False) -> str:
+    """A number for prose: ``digits`` decimals, a true minus sign, ``"n/a"`` when missing."""
+    if x is None or not np.isfinite(float(x)):
+        return "n/a"
+    x = float(x)
+    ax = abs(x)
+    if ax != 0 and (ax >= 1e4 or ax < 10 ** (-digits)):
+        s = f"{x:.{max(digits - 1, 1)}e}"
+    else:
+        s = f"{x:.{digits}f}"
+    if signed and x >= 0:
+        s = "+" + s
+    return s.replace("-", "−")
+
+
+def _interval(ci) -> str:
+    if ci is None or len(ci) != 2:
+        return "n/a"
+    return f"{fmt(ci[0])}–{fmt(ci[1])}"
+
+
+def _metric(summary: Mapping, model: str, name: str, kind: str = "simulations"):
+    try:
+        m = summary[model]["metrics"][kind][name]
+    except (KeyError, TypeError):
+        return None
+    if m is None or m.get("median") is None or m.get("ci90") is None:
+        return None
+    return m
+
+
+def _overlap(a: Sequence[float], b: Sequence[float]) -> bool:
+    return max(a[0], b[0]) <= min(a[1], b[1])
+
+
+def _metric_sentence(summary: Mapping, name: str, label: str, better: str) -> str | None:
+    """One sentence comparing a metric's posterior between the models.
+
+    Args:
+        summary: the comparison summary.
+        name: metric key in ``summary[model]["metrics"]["simulations"]``.
+        label: the metric's name in prose.
+        better: ``"lower"`` (smaller is better) or ``"one"`` (closer to 1 is better).
+    """
+    u, s = (_metric(summary, m, name) for m in MODELS)
+    if u is None or s is None:
+        return None
+    mu, ms = u["median"], s["median"]
+    quote = (
+        f"from {fmt(mu)} [90 % CI {_interval(u['ci90'])}] (unswitched) "
+        f"to {fmt(ms)} [{_interval(s['ci90'])}] (switched)"
+    )
+    if ms == mu:
+        head = f"Switching leaves the {label} unchanged, {quote}"
+    else:
+        verb = "lowers" if ms < mu else "raises"
+        head = f"Switching {verb} the {label} {quote}"
+    if _overlap(u["ci90"], s["ci90"]):
+        tail = "; the 90 % intervals overlap, so the data do not distinguish the models on it."
+    else:
+        if better == "lower":
+            good = "switched" if ms < mu else "unswitched"
+        else:
+            good = "switched" if abs(ms - 1) < abs(mu - 1) else "unswitched"
+        aim = "lower is better" if better == "lower" else "1 means the training amplitude"
+        tail = f"; the intervals do not overlap, in favour of the {good} model ({aim})."
+    return head + tail
+
+
+def _per_transition(res: Mapping):
+    n = res.get("num_transitions")
+    if not n:
+        return None
+    return float(res["elpd"]) / n, float(res.get("mc_se", float("nan"))) / n, int(n)
+
+
+def _paired_se(res_u: Mapping, res_s: Mapping) -> float | None:
+    a, b = res_u.get("per_transition"), res_s.get("per_transition")
+    if a is None or b is None:
+        return None
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if a.shape != b.shape or a.ndim != 1 or not a.size:
+        return None
+    d = b - a
+    return float(np.sqrt(d.size * np.var(d)))
+
+
+def _heldout_sentence(summary: Mapping) -> str:
+    res = {m: (summary.get(m) or {}).get("heldout") for m in MODELS}
+    if any(r is None for r in res.values()):
+        return "No held-out clip was scored, so the held-out log density is not available."
+    (pu, mcu, n), (ps, mcs, ns) = (_per_transition(res[m]) for m in MODELS)
+    clip = summary.get("heldout_clip")
+    where = f" on {clip}" if clip else ""
+    dse = _paired_se(res["unswitched"], res["switched"])
+    how = "paired"
+    if dse is None or n != ns:
+        dse = math.hypot(
+            float(res["unswitched"].get("se_points", 0.0)),
+            float(res["switched"].get("se_points", 0.0)),
+        )
+        how = "unpaired"
+    diff = ps - pu
+    sigma = math.sqrt((dse / n) ** 2 + mcu**2 + mcs**2)
+    quote = (
+        f"Held-out log density{where}: unswitched {fmt(pu, signed=True)} ± {fmt(mcu, 3)} vs "
+        f"switched {fmt(ps, signed=True)} ± {fmt(mcs, 3)} nats per transition (± Monte-Carlo "
+        f"error); the difference switched − unswitched is {fmt(diff, signed=True)} ± "
+        f"{fmt(sigma, 3)} ({how} between-transition and Monte-Carlo error)"
+    )
+    if abs(diff) > DECISIVE_SE * sigma:
+        best = "switched" if diff > 0 else "unswitched"
+        return quote + f", so the held-out transitions favour the {best} model."
+    return quote + ", within its error: the held-out data do not distinguish the models."
+
+
+def _loo_sentence(summary: Mapping) -> str | None:
+    res = {m: (summary.get(m) or {}).get("loo") for m in MODELS}
+    if any(r is None for r in res.values()):
+        return None
+    u, s = res["unswitched"], res["switched"]
+    diff = float(s["elpd"]) - float(u["elpd"])
+    se = math.hypot(float(u["se"]), float(s["se"]))
+    quote = (
+        f"elpd_loo {fmt(u['elpd'], 1)} ± {fmt(u['se'], 1)} (unswitched) vs "
+        f"{fmt(s['elpd'], 1)} ± {fmt(s['se'], 1)} (switched), difference "
+        f"{fmt(diff, 1, signed=True)} ± {fmt(se, 1)}"
+    )
+    if abs(diff) > DECISIVE_SE * se:
+        head = f"PSIS-LOO favours the {'switched' if diff > 0 else 'unswitched'} model ({quote})"
+    else:
+        head = f"PSIS-LOO does not distinguish the models ({quote})"
+    maxk = max(float(u["max_k"]), float(s["max_k"]))
+    bad = [m for m in MODELS if not res[m].get("reliable", True)]
+    if bad:
+        tail = (
+            f"; the estimate is unreliable for the {' and '.join(bad)} model"
+            f"{'s' if len(bad) > 1 else ''} (max Pareto k {fmt(maxk)}, above the threshold "
+            f"{fmt(min(float(res[m]['good_k']) for m in bad))})."
+        )
+    else:
+        tail = f"; every Pareto k is below the threshold (max {fmt(maxk)}), so it is reliable."
+    return head + tail
+
+
+def _warnings(entry) -> list[str]:
+    if entry is None:
+        return []
+    if isinstance(entry, Mapping):
+        return list(entry.get("warnings", []))
+    return [w for e in entry for w in _warnings(e)]
+
+
+def diagnostic_failures(summary: Mapping) -> dict[str, list[str]]:
+    """``{"unswitched" | "switched" | "classifier": [warning, ...]}`` of every failed check."""
+    out = {}
+    for m in MODELS:
+        res = summary.get(m) or {}
+        out[m] = _warnings(res.get("diagnostics"))
+    clf = (summary.get("switched") or {}).get("classifier_diagnostics")
+    if clf is not None:
+        out["classifier"] = _warnings(clf)
+    return out
+
+
+def _diagnostics_sentence(summary: Mapping) -> str:
+    fails = {k: v for k, v in diagnostic_failures(summary).items() if v}
+    if not fails:
+        return (
+            "Every sampler passed its convergence checks (R-hat, ESS, run length against τ and "
+            "acceptance), so the posterior summaries above can be trusted."
+        )
+    parts = [f"{k} ({len(v)} failed check{'s' if len(v) > 1 else ''})" for k, v in fails.items()]
+    # "<what failed> (<values>): <advice>": quote what failed
+    first = re.split(r" \(|: ", next(iter(fails.values()))[0], maxsplit=1)[0]
+    return (
+        f"Convergence checks failed for the {', '.join(parts)} posterior, e.g. “{first}”: treat "
+        "the affected numbers as provisional and rerun with more steps."
+    )
+
+
+def verdict(summary: Mapping) -> list[str]:
+    """3-6 plain sentences quoting the summary's numbers and their uncertainty.
+
+    Args:
+        summary: :attr:`~bayes_gpdm.posterior_compare.PosteriorComparison.summary` (or the same
+            dict read back from ``summary.json``).
+
+    Raises:
+        BayesGPDMError: the summary lacks a model.
+    """
+    if not isinstance(summary, Mapping) or any(m not in summary for m in MODELS):
+        raise BayesGPDMError(
+            f"verdict needs a summary with {MODELS} entries; got "
+            f"{sorted(summary) if isinstance(summary, Mapping) else type(summary).__name__}"
+        )
+    out = [
+        _metric_sentence(summary, "foot_skating_ratio", "foot-skating ratio", "lower"),
+        _metric_sentence(summary, "cycle_persistence", "cycle persistence", "one"),
+        _heldout_sentence(summary),
+        _loo_sentence(summary),
+        _diagnostics_sentence(summary),
+    ]
+    return [s for s in out if s]
+
+
+__all__ = ["DECISIVE_SE", "diagnostic_failures", "fmt", "verdict"]

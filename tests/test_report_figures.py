@@ -1,0 +1,626 @@
+"""Report presentation layer: figures, animation, page and verdict.
+
+One small real :class:`PosteriorComparison` (the bundled walk, tiny sampler settings) is built
+once per module; figure functions are checked for labelled axes with units and for the palette's
+state colours (read back from the drawn artists), the page is parsed with ``html.parser`` and
+checked for sections, embedded images and no network references, the verdict is checked to
+follow the numbers in both directions on synthetic summaries, and the GIF is read back with PIL.
+"""
+
+import bayes_gpdm  # noqa: F401, I001
+
+import copy
+import dataclasses
+import re
+import time
+from html.parser import HTMLParser
+
+import numpy as np
+import pytest
+from matplotlib.colors import to_rgba
+from matplotlib.figure import Figure
+from PIL import Image
+
+from bayes_gpdm.errors import BayesGPDMError
+from bayes_gpdm.report import animation, figures, page, palette, verdict
+
+UNIT = re.compile(r"\(.+\)|\[.+\]")
+ALPHABET = ("left", "right", "both", "none")
+
+
+# --------------------------------------------------------------------------- fixtures
+
+
+class _Chains:
+    """Stands in for an EnsembleResult: ``to_inference_data()`` of fixed draws."""
+
+    def __init__(self, idata):
+        self.idata = idata
+
+    def to_inference_data(self):
+        return self.idata
+
+
+def _chains(rng, centre, *, num_chains=4, num_draws=200, num_walkers=8):
+    import arviz as az
+
+    post = {k: v + 0.1 * rng.standard_normal((num_chains, num_draws)) for k, v in centre.items()}
+    idata = az.from_dict(
+        posterior=post,
+        sample_stats={
+            "lp": rng.standard_normal((num_chains, num_draws)),
+            "acceptance": np.full((num_chains, num_draws), 0.55),
+        },
+    )
+    kept = num_draws // num_walkers
+    idata.sample_stats.attrs.update(
+        num_steps=2 * kept, burn=kept, thin=1, num_walkers=num_walkers, converged=0
+    )
+    for k in centre:
+        idata.sample_stats.attrs[f"tau_{k}"] = 3.0
+    return _Chains(idata)
+
+
+@pytest.fixture(scope="module")
+def pc():
+    """A shape-faithful PosteriorComparison of the bundled walk, built in seconds.
+
+    The real pieces: clip, contact labels, pose features, PCA latent map and latents, decoding
+    of latent draws to world feet, quantile bands, per-draw metrics, the summary (diagnostics
+    by ``summarize``, PSIS-LOO, held-out ELPD) and InferenceData, all through
+    ``posterior_compare``'s own code. Stand-ins: the posterior draws (normal around fixed θ),
+    the latent "rollouts" (the clip's latents repeated, with per-draw noise), the pointwise
+    log densities, and the switched model has no fitted GPs (the figures never need them).
+    Running ``posterior_compare`` itself with tiny settings takes minutes on two cores.
+    """
+    import jax.numpy as jnp
+
+    from bayes_gpdm import posterior_compare as P
+    from bayes_gpdm.compare import CompareSettings, FittedModels
+    from bayes_gpdm.contacts import contact_effectors, contact_signals, label_contacts
+    from bayes_gpdm.dynamics.model import close_cycles, stack_transitions
+    from bayes_gpdm.features.pose import encode
+    from bayes_gpdm.inference.comparison import elpd_heldout, psis_loo
+    from bayes_gpdm.kinematics.fk import point_index
+    from bayes_gpdm.latent.pca import fit_pca, project
+    from bayes_gpdm.motion.deepmimic import load_clip
+    from bayes_gpdm.predictive.feet import decode_latents, foot_bands
+    from bayes_gpdm.switching.model import SwitchedDynamics
+
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(7)
+    motion = load_clip("walk")
+    labels = label_contacts(motion)
+    motion = motion.with_contacts(labels)
+    settings = P.PosteriorSettings(num_draws=8, num_steps=60, fit=CompareSettings(num_steps=60))
+    feats = encode(motion)
+    lmap = fit_pca(feats.values, 3)
+    Z = np.asarray(project(lmap, jnp.asarray(feats.values)))
+    eff = contact_effectors(motion)
+    y, _ = contact_signals(motion, eff)
+    rest = np.percentile(y, settings.fit.thresholds.rest_percentile, axis=0)
+    # the switched model uses three of the four label states ("none" dropped)
+    used = [a for a in labels.alphabet if a != "none"]
+    sw = SwitchedDynamics(tuple(used), (), None, ("none",), 1.0)
+    fm = FittedModels(motion, labels, feats, lmap, Z, True, None, sw, eff, rest, settings.fit)
+    X, Y = stack_transitions(close_cycles([Z], True))
+    idx_feet = {e: point_index(feats.layout.skeleton, e) for e in eff}
+    M, T = settings.num_draws, settings.num_steps
+    loop = Z[np.arange(T) % Z.shape[0]]
+    theta = {
+        "log_lengthscale": -1.0,
+        "log_linear_variance": -2.0,
+        "log_noise_variance": -4.5,
+        "log_rbf_variance": -1.0,
+    }
+    models = {}
+    for k, name in enumerate(P.MODELS):
+        switched = name == "switched"
+        noise = 0.02 * (k + 1) * np.cumsum(rng.standard_normal((2, M, T, 3)), axis=2) / 5
+        mean, sim = loop[None] + noise[0], loop[None] + 2 * noise[1]
+        states = np.where(
+            np.isin(labels.states, [labels.alphabet.index(a) for a in used]),
+            labels.states,
+            0,
+        )[np.arange(T) % Z.shape[0]]
+        st = np.broadcast_to(states, (M, T)).copy() if switched else np.zeros((M, T), int)
+        mpos = decode_latents(lmap, feats.layout, feats.origin, mean)
+        spos = decode_latents(lmap, feats.layout, feats.origin, sim)
+        ens = _chains(rng, {n: v + 0.2 * k for n, v in theta.items()})
+        models[name] = P.ModelPosterior(
+            name=name,
+            ensemble=ens,
+            theta_draws={n: v + 0.1 * rng.standard_normal(M) for n, v in theta.items()},
+            mean_latents=mean,
+            mean_states=st,
+            sim_latents=sim,
+            sim_states=st,
+            mean_positions=mpos,
+            sim_positions=spos,
+            median_theta=dict(theta),
+            median_latents=loop + noise[0, 0],
+            median_states=st[0],
+            median_positions=mpos[0],
+            bands={
+                "mean_rollouts": foot_bands(mpos, idx_feet),
+                "simulations": foot_bands(spos, idx_feet),
+            },
+            metric_draws={
+                "mean_rollouts": P._metrics_over_draws(fm, mean, st, mpos, switched),
+                "simulations": P._metrics_over_draws(fm, sim, st, spos, switched),
+            },
+            loo_pointwise=-1.0 + 0.3 * rng.standard_normal((4, 200, X.shape[0])) - 0.1 * k,
+            heldout_pointwise=0.1 * k - 0.5 + 0.2 * rng.standard_normal((M, 30)),
+            classifier=_chains(rng, {"log_rbf_variance": 0.0, "log_lengthscale": 0.0})
+            if switched
+            else None,
+        )
+    heldout = type("Clip", (), {"name": "walker/0walk_forward"})()
+    summary = P._summary(fm, settings, models, heldout, 0, elpd_heldout, psis_loo)
+    for name, mp in models.items():
+        mp.summary = summary[name]
+        mp.idata = P._inference_data(fm, mp, X, Y, idx_feet)
+    print(f"stand-in PosteriorComparison built in {time.perf_counter() - t0:.1f} s")
+    return P.PosteriorComparison(fm, settings, models, summary, None)
+
+
+@pytest.fixture(scope="module")
+def fig1_data(pc):
+    from bayes_gpdm.latent import foot_error_by_dimension
+
+    return foot_error_by_dimension([pc.fitted.features], dims=range(1, 5))
+
+
+@pytest.fixture(scope="module")
+def reference(pc):
+    return figures.training_metrics(pc)
+
+
+@pytest.fixture(scope="module")
+def all_figures(pc, fig1_data, reference):
+    return {
+        "contact_timeline": figures.contact_timeline(pc),
+        "figure1": figures.figure1(pc, fig1_data),
+        "latent_trajectory": figures.latent_trajectory(pc),
+        "mean_rollouts": figures.mean_rollouts(pc),
+        "foot_bands": figures.foot_bands(pc),
+        "metric_posteriors": figures.metric_posteriors(pc, reference=reference),
+        "corner": figures.corner(pc, seed=1),
+        "traces_unswitched": figures.traces(pc, "unswitched"),
+        "traces_switched": figures.traces(pc, "switched"),
+        "heldout": figures.heldout(pc),
+    }
+
+
+def _relabelled(pc, names):
+    """The same result with the label alphabet renamed (and the switched one accordingly)."""
+    fm = pc.fitted
+    rename = dict(zip(fm.labels.alphabet, names, strict=True))
+    labels = dataclasses.replace(fm.labels, alphabet=tuple(names))
+    sw = dataclasses.replace(
+        fm.switched,
+        alphabet=tuple(rename[a] for a in fm.switched.alphabet),
+        dropped=tuple(rename[a] for a in fm.switched.dropped),
+    )
+    return dataclasses.replace(pc, fitted=dataclasses.replace(fm, labels=labels, switched=sw))
+
+
+def _per_state_theta(pc):
+    """The switched model with one θ per state (variables ``name.s``), from the shared draws."""
+    import arviz as az
+
+    mp = pc.models["switched"]
+    post = mp.idata.posterior
+    S = pc.fitted.switched.num_states
+    draws = {
+        f"{k}.{s}": np.asarray(v.values) + 0.1 * s
+        for k, v in post.data_vars.items()
+        for s in range(S)
+    }
+    idata = az.from_dict(posterior=draws)
+    models = dict(pc.models, switched=dataclasses.replace(mp, idata=idata))
+    return dataclasses.replace(pc, models=models)
+
+
+def _labels_of(fig):
+    for ax in fig.axes:
+        if not ax.get_visible():
+            continue
+        yield ax, ax.get_xlabel(), ax.get_ylabel()
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def test_every_figure_is_an_oo_figure_with_labelled_axes_and_units(all_figures):
+    for name, fig in all_figures.items():
+        assert isinstance(fig, Figure), name
+        assert fig.axes, name
+        for ax, xl, yl in _labels_of(fig):
+            assert xl.strip() and yl.strip(), (name, ax.get_title(), xl, yl)
+            assert UNIT.search(xl), (name, "x", xl)
+            assert UNIT.search(yl), (name, "y", yl)
+
+
+def test_state_colours_of_timeline_and_latent_plot_are_the_palette(pc, all_figures):
+    want = palette.state_colours(pc.fitted.labels.alphabet)
+    bottom = all_figures["contact_timeline"].axes[1]
+    bars = {c.get_label(): c.get_facecolor()[0] for c in bottom.collections}
+    present = {pc.fitted.labels.alphabet[s] for s in np.unique(pc.fitted.labels.states)}
+    assert present <= set(bars)
+    for s in present:
+        assert tuple(bars[s]) == to_rgba(want[s]), s
+    for ax in all_figures["latent_trajectory"].axes:
+        pts = {c.get_label(): c.get_facecolor()[0] for c in ax.collections}
+        assert set(pts) == present
+        for s in present:
+            assert tuple(pts[s]) == to_rgba(want[s]), s
+        lines = {ln.get_label(): ln.get_color() for ln in ax.lines}
+        for m in figures.MODELS:
+            assert lines[f"{m} rollout"] == palette.model_colours()[m]
+
+
+def test_band_colours_come_from_the_sequential_ramp_at_the_model_hue(pc, all_figures):
+    for c, m in enumerate(figures.MODELS):
+        ax = all_figures["foot_bands"].axes[c]  # row 0: subplots are row-major
+        want = figures.band_colours(m)
+        fills = [tuple(p.get_facecolor()[0][:3]) for p in ax.collections]
+        assert fills[:2] == [to_rgba(want["q05_q95"])[:3], to_rgba(want["q25_q75"])[:3]]
+        light, mid, dark = (palette.hex_to_jab([want[k]])[0][0] for k in want)
+        assert light > mid > dark  # lightness falls: a sequential ramp
+
+
+def test_foot_bands_share_y_limits_across_models(all_figures):
+    fig = all_figures["foot_bands"]
+    axes = np.asarray(fig.axes).reshape(-1, 2)
+    for left, right in axes:
+        assert left.get_ylim() == right.get_ylim()
+
+
+def test_switched_states_keep_the_label_colours_when_states_are_dropped():
+    from types import SimpleNamespace
+
+    pc = SimpleNamespace(
+        fitted=SimpleNamespace(
+            labels=SimpleNamespace(alphabet=ALPHABET),
+            switched=SimpleNamespace(alphabet=("right", "left")),
+        )
+    )
+    want = palette.state_colours(ALPHABET)
+    assert figures.switched_state_colours(pc) == [want["right"], want["left"]]
+
+
+def test_figures_work_for_another_alphabet_one_foot_and_per_state_theta(pc, reference):
+    other = _relabelled(pc, ("push", "pull", "pause", "rest"))
+    fig = figures.contact_timeline(other)
+    want = palette.state_colours(("push", "pull", "pause", "rest"))
+    bars = {c.get_label(): c.get_facecolor()[0] for c in fig.axes[1].collections}
+    for s, colour in bars.items():
+        if s in want:
+            assert tuple(colour) == to_rgba(want[s])
+    assert set(bars) & set(want)
+    figures.latent_trajectory(other)
+    figures.mean_rollouts(other)
+    figures.metric_posteriors(other, reference=reference)
+
+    one = figures.foot_bands(pc, feet_names=("left_foot",), horizontal=("x", "z"))
+    assert len(one.axes) == 3 * 2
+    with pytest.raises(BayesGPDMError, match="unknown feet"):
+        figures.foot_bands(pc, feet_names=("tail",))
+
+    per = _per_state_theta(pc)
+    S = pc.fitted.switched.num_states
+    tr = figures.traces(per, "switched")
+    assert len([a for a in tr.axes if a.get_visible()]) == 4 * S
+    groups = figures.theta_groups(per)
+    colours = {label: c for _, label, c, _ in groups}
+    sw_col = figures.switched_state_colours(per)
+    for s, name in enumerate(pc.fitted.switched.alphabet):
+        assert colours[f"switched: {name}"] == sw_col[s]
+    corner = figures.corner(per, seed=0, max_points=50)
+    for _, xl, yl in _labels_of(corner):
+        assert UNIT.search(xl) and UNIT.search(yl)
+
+
+def test_missing_heldout_still_gives_labelled_figure_and_page(pc, tmp_path):
+    models = {k: dataclasses.replace(v, heldout_pointwise=None) for k, v in pc.models.items()}
+    summary = copy.deepcopy(pc.summary)
+    for m in figures.MODELS:
+        summary[m].pop("heldout", None)
+    summary["heldout_clip"] = None
+    bare = dataclasses.replace(pc, models=models, summary=summary)
+    fig = figures.heldout(bare)
+    ax = fig.axes[0]
+    assert UNIT.search(ax.get_xlabel()) and ax.get_ylabel()
+    assert any("no held-out" in t.get_text() for t in ax.texts)
+    doc = page.render_page(bare, {})
+    assert "no held-out clip" in doc
+    assert any("No held-out clip" in s for s in verdict.verdict(summary))
+
+
+def test_figure_png_gives_png_bytes():
+    fig = figures.new_figure(2.0)
+    ax = fig.subplots()
+    ax.plot([0, 1], [0, 1])
+    data = figures.figure_png(fig)
+    assert data.startswith(b"\x89PNG\r\n\x1a\n")
+    assert Image.open(__import__("io").BytesIO(data)).size == (1000, 200)
+
+
+# --------------------------------------------------------------------------- page
+
+
+class _Collect(HTMLParser):
+    VOID = {"meta", "img", "br", "hr", "link", "input", "source", "col", "area", "base", "wbr"}
+
+    def __init__(self):
+        super().__init__()
+        self.stack, self.problems, self.ids, self.imgs, self.refs = [], [], set(), [], []
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if "id" in a:
+            self.ids.add(a["id"])
+        if tag == "img":
+            self.imgs.append(a.get("src", ""))
+        for k in ("src", "href"):
+            if k in a:
+                self.refs.append(a[k])
+        if tag not in self.VOID:
+            self.stack.append(tag)
+
+    def handle_endtag(self, tag):
+        if tag in self.VOID:
+            return
+        if not self.stack or self.stack[-1] != tag:
+            self.problems.append(f"unbalanced </{tag}> (open: {self.stack[-3:]})")
+            return
+        self.stack.pop()
+
+
+def _parse(doc):
+    p = _Collect()
+    p.feed(doc)
+    p.close()
+    return p
+
+
+@pytest.fixture(scope="module")
+def rendered(pc, all_figures, reference, tmp_path_factory):
+    out = tmp_path_factory.mktemp("page")
+    pngs = {
+        k: (figures.figure_png(f, close=False), f"caption of {k}") for k, f in all_figures.items()
+    }
+    # one figure given as a file beside the page
+    (out / "latent.png").write_bytes(pngs["latent_trajectory"][0])
+    pngs["latent_trajectory"] = (out / "latent.png", "latent from a file")
+    positions = {m: pc.models[m].median_positions for m in figures.MODELS}
+    gif = animation.skeleton_gif(
+        positions,
+        animation.point_parents(pc.fitted.features.layout.skeleton),
+        out / "animation.gif",
+        fps=pc.fitted.motion.frame_rate,
+        max_frames=20,
+        width_px=400,
+        height_px=200,
+    )
+    doc = page.render_page(
+        pc,
+        pngs,
+        animation_path=gif,
+        extra_files=["summary.json", ("unswitched.nc", "posterior"), "walk_switched.bvh"],
+        reference_metrics=reference,
+    )
+    (out / "index.html").write_text(doc, encoding="utf-8")
+    return out, doc
+
+
+def test_page_parses_has_every_section_and_only_local_images(rendered):
+    out, doc = rendered
+    assert doc.startswith("<!DOCTYPE html>")
+    p = _parse(doc)
+    assert not p.problems, p.problems
+    assert not p.stack, p.stack
+    assert {sid for sid, _, _ in page.SECTIONS} <= p.ids
+    assert len(p.imgs) >= 11  # ten figures and the animation
+    for src in p.imgs:
+        assert src.startswith("data:image/") or (out / src).exists(), src[:60]
+    for ref in p.refs:
+        assert not ref.lower().startswith(("http://", "https://", "//")), ref
+    assert "http://" not in doc and "https://" not in doc
+    assert "<script" not in doc.lower() and "<link" not in doc.lower()
+    order = [doc.index(f'<section id="{sid}"') for sid, _, _ in page.SECTIONS]
+    assert order == sorted(order)
+
+
+def test_page_quotes_the_verdict_and_the_palette(pc, rendered):
+    _, doc = rendered
+    for sentence in verdict.verdict(pc.summary):
+        assert page.esc(sentence) in doc
+    for colour in palette.state_colours(pc.fitted.labels.alphabet).values():
+        assert colour in doc  # swatches of the states
+    for vision in palette.VISIONS:
+        assert f"min ΔE, {vision}" in doc
+
+
+def _section(doc, sid):
+    a = doc.index(f'<section id="{sid}"')
+    return doc[a : doc.index("</section>", a)]
+
+
+def _clean(summary):
+    s = copy.deepcopy(summary)
+    for m in figures.MODELS:
+        entries = s[m]["diagnostics"]
+        entries = entries if isinstance(entries, list) else [entries]
+        if "classifier_diagnostics" in s[m]:
+            entries = entries + [s[m]["classifier_diagnostics"]]
+        for d in entries:
+            d["warnings"] = []
+            d["stats"]["acceptance"] = [0.5] * len(d["stats"].get("acceptance", [0.5]))
+            d["stats"]["chain_length"] = 10**6
+            for row in d["table"].values():
+                row.update(r_hat=1.0, ess_bulk=1e4, ess_tail=1e4)
+                if "tau" in row:
+                    row.update(tau=10.0, ess_tau=1e4)
+    return s
+
+
+def test_diagnostics_failures_are_flagged_and_clean_runs_are_not(pc):
+    clean = _clean(pc.summary)
+    ok = dataclasses.replace(pc, summary=clean)
+    sec = _section(page.render_page(ok, {}), "diagnostics")
+    assert 'class="fail"' not in sec and page.FLAG not in sec
+    assert "Every convergence check passed" in sec
+
+    bad = copy.deepcopy(clean)
+    bad["switched"]["diagnostics"]["warnings"] = ["R-hat > 1.01 for log_lengthscale (1.2): fake"]
+    first = next(iter(bad["switched"]["diagnostics"]["table"]))
+    bad["switched"]["diagnostics"]["table"][first]["r_hat"] = 1.2
+    sec = _section(page.render_page(dataclasses.replace(pc, summary=bad), {}), "diagnostics")
+    assert sec.count('class="fail"') == 1
+    assert f"{page.FLAG} 1.200" in sec
+    assert "R-hat &gt; 1.01 for log_lengthscale (1.2): fake" in sec
+    assert any("switched (1 failed check)" in s for s in verdict.verdict(bad))
+
+
+def test_page_rejects_network_downloads_and_missing_images(pc):
+    with pytest.raises(BayesGPDMError, match="relative file name"):
+        page.render_page(pc, {}, extra_files=["https://example.org/x.json"])
+    with pytest.raises(BayesGPDMError, match="relative file name"):
+        page.render_page(pc, {}, extra_files=["../secret.txt"])
+    with pytest.raises(BayesGPDMError, match="does not exist"):
+        page.render_page(pc, {"corner": ("/nonexistent/c.png", "x")})
+
+
+def test_page_opens_offline_in_headless_chromium(rendered, tmp_path):
+    from bayes_gpdm.report import browser
+
+    try:
+        browser.find_chromium()
+    except BayesGPDMError as e:
+        pytest.skip(f"no Chromium: {e}")
+    out, _ = rendered
+    check = browser.check_page(out / "index.html", screenshot_path=tmp_path / "page.png")
+    assert not check.problems(), check.problems()
+
+
+# --------------------------------------------------------------------------- verdict
+
+
+def _post(median, lo, hi):
+    return {"mean": median, "median": median, "sd": (hi - lo) / 3.3, "ci90": [lo, hi]}
+
+
+def _summary(*, skate, persist, held, loo, warn=()):
+    """Synthetic summary: ``skate``/``persist`` (u, s) medians with ±0.02 intervals, held-out
+    per-transition (u, s), LOO elpd (u, s)."""
+    n = 40
+    s = {"clip": "walk", "heldout_clip": "walker/0walk_forward"}
+    for k, m in enumerate(figures.MODELS):
+        s[m] = {
+            "metrics": {
+                "simulations": {
+                    "foot_skating_ratio": _post(skate[k], skate[k] - 0.02, skate[k] + 0.02),
+                    "cycle_persistence": _post(persist[k], persist[k] - 0.02, persist[k] + 0.02),
+                }
+            },
+            "heldout": {
+                "elpd": held[k] * n,
+                "mc_se": 0.01 * n,
+                "num_transitions": n,
+                "se_points": 0.05 * np.sqrt(n),
+                "per_transition": np.full(n, held[k]) + 0.01 * np.sin(np.arange(n)),
+            },
+            "loo": {
+                "elpd": loo[k],
+                "se": 2.0,
+                "p_loo": 3.0,
+                "max_k": 0.3,
+                "good_k": 0.7,
+                "reliable": True,
+                "num_k_above_0_7": 0,
+            },  # fmt: skip
+            "diagnostics": {"warnings": list(warn) if m == "switched" else [], "table": {}},
+        }
+    return s
+
+
+def test_verdict_follows_the_numbers_in_both_directions():
+    a = verdict.verdict(
+        _summary(skate=(0.98, 0.90), persist=(0.5, 0.95), held=(-0.3, 0.2), loo=(10.0, 30.0))
+    )
+    b = verdict.verdict(
+        _summary(skate=(0.90, 0.98), persist=(0.95, 0.5), held=(0.2, -0.3), loo=(30.0, 10.0))
+    )
+    assert 3 <= len(a) <= 6 and 3 <= len(b) <= 6
+    assert a[0].startswith("Switching lowers the foot-skating ratio from 0.98")
+    assert "0.96–1.00" in a[0] and "0.88–0.92" in a[0]
+    assert "in favour of the switched model" in a[0]
+    assert b[0].startswith("Switching raises the foot-skating ratio from 0.90")
+    assert "in favour of the unswitched model" in b[0]
+    assert "in favour of the switched model" in a[1] and "unswitched model" in b[1]
+    assert "favour the switched model" in a[2] and "favour the unswitched model" in b[2]
+    assert "−0.30" in a[2] and "+0.20" in a[2]
+    assert a[3].startswith("PSIS-LOO favours the switched")
+    assert b[3].startswith("PSIS-LOO favours the unswitched")
+    assert "passed" in a[-1] and "passed" in b[-1]
+
+
+def test_verdict_says_when_the_data_do_not_distinguish_the_models():
+    s = _summary(skate=(0.95, 0.94), persist=(0.9, 0.91), held=(0.10, 0.1001), loo=(20.0, 21.0))
+    v = verdict.verdict(s)
+    assert "do not distinguish" in v[0] and "do not distinguish" in v[1]
+    assert "do not distinguish" in v[2]
+    assert v[3].startswith("PSIS-LOO does not distinguish")
+    s["switched"]["loo"].update(reliable=False, max_k=1.3)
+    s["switched"]["diagnostics"]["warnings"] = ["R-hat > 1.01 for x (1.1): the chains disagree"]
+    v = verdict.verdict(s)
+    assert "unreliable for the switched model" in v[3] and "1.30" in v[3]
+    assert "Convergence checks failed for the switched" in v[-1] and "R-hat > 1.01" in v[-1]
+    with pytest.raises(BayesGPDMError, match="unswitched"):
+        verdict.verdict({"switched": {}})
+
+
+# --------------------------------------------------------------------------- animation
+
+
+def test_skeleton_gif_has_the_requested_frames_and_size(tmp_path):
+    T = 50
+    t = np.arange(T) / 30.0
+    base = np.array([[0, 1.0, 0], [0, 0.5, 0], [0.1, 0.05, 0], [0, 1.5, 0]])
+    walk = base[None] + np.stack([t, 0 * t, 0 * t], -1)[:, None] * 1.2
+    positions = {"unswitched": walk, "switched": walk + 0.05}
+    parents = [-1, 0, 1, 0]
+    path = animation.skeleton_gif(
+        positions, parents, tmp_path / "a.gif", fps=30, max_frames=20, width_px=320, height_px=160
+    )
+    want = animation.frame_indices(T, 20)
+    assert want.size == 17  # every 3rd of 50 steps
+    with Image.open(path) as im:
+        assert im.format == "GIF"
+        assert im.size == (320, 160)
+        assert im.n_frames == want.size
+        assert im.info["duration"] == pytest.approx(1000 * 3 / 30, abs=10)
+        im.seek(5)
+        assert im.convert("RGB").getpixel((1, 1)) == (255, 255, 255)  # background stays white
+    assert not list(tmp_path.glob(".a.*"))  # the temporary file was renamed
+    with pytest.raises(BayesGPDMError, match="parents"):
+        animation.skeleton_gif(positions, [0, 0, 1, 0], tmp_path / "b.gif", fps=30)
+    with pytest.raises(BayesGPDMError, match="same"):
+        animation.skeleton_gif({"a": walk, "b": walk[:10]}, parents, tmp_path / "b.gif", fps=30)
+
+
+def test_point_parents_join_effectors_to_their_joints(pc, rendered):
+    sk = pc.fitted.features.layout.skeleton
+    par = animation.point_parents(sk)
+    assert par.shape == (sk.num_joints + len(sk.end_effectors),)
+    assert list(par[: sk.num_joints]) == list(sk.parents)
+    from bayes_gpdm.kinematics.fk import point_index
+
+    for e in sk.end_effectors:
+        assert par[point_index(sk, e.name)] == e.joint
+    out, _ = rendered
+    with Image.open(out / "animation.gif") as im:
+        assert im.size == (400, 200) and im.n_frames == animation.frame_indices(60, 20).size
+    assert (out / "animation.gif").stat().st_size < 3_000_000
