@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 
 from .errors import BayesGPDMError
 
@@ -135,7 +136,14 @@ def cmd_inspect(args) -> int:
 
 
 #: Held-out clips used by default for bundled clips (train on one walk, test on another).
-DEFAULT_HELDOUT = {"walk": "walker/0walk_forward", "walker/0walk_forward": "walk"}
+#: Held-out clip per bundled walk: another bundled walk of the same skeleton.
+DEFAULT_HELDOUT = {
+    "walk": "walker/0walk_forward",
+    **{
+        f"walker/{w}": "walk"
+        for w in ("0walk_forward", "turn_left0", "turn_left1", "turn_right0", "turn_right1")
+    },
+}
 
 
 def _fmt(v):
@@ -234,6 +242,67 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def _heldout_motion(args):
+    from .motion.io import load_motion
+    from .motion.resample import resample
+
+    name = args.heldout or DEFAULT_HELDOUT.get(args.source)
+    if not name or name == "none":
+        return None
+    h = load_motion(name)
+    return resample(h, args.fps) if args.fps else h
+
+
+def cmd_report(args) -> int:
+    from .compare import CompareSettings
+    from .contacts import rename_states
+    from .posterior_compare import QUICK, PosteriorSettings
+    from .report.build import build_report, check_labels_fit, clip_slug
+
+    motion, _ = load_source(args)
+    labels = motion.contacts
+    check_labels_fit(motion, labels, args.labels)
+    if args.rename:
+        labels = rename_states(labels, _end_effector_map(args.rename))
+    base = QUICK if args.quick else PosteriorSettings()
+    fit = CompareSettings(
+        latent_dim=args.latent_dim,
+        num_steps=args.steps or base.num_steps,
+        share_hyperparameters=not args.independent_states,
+        difference=args.difference,
+    )
+    settings = replace(
+        base,
+        fit=fit,
+        num_draws=args.draws or base.num_draws,
+        num_steps=args.steps or base.num_steps,
+    )
+    heldout = _heldout_motion(args)
+    out = args.out or f"reports/{clip_slug(motion.name)}"
+    index = build_report(
+        motion.with_contacts(labels),
+        labels,
+        out,
+        seed=args.seed,
+        settings=settings,
+        heldout=heldout,
+        preset="quick" if args.quick else "default",
+        progress=not args.no_progress,
+    )
+    summary = json.loads((index.parent / "summary.json").read_text())
+    sk = {
+        m: summary[m]["metrics"]["simulations"]["foot_skating_ratio"]["median"]
+        for m in ("unswitched", "switched")
+    }
+    print(
+        f"report written to {index} ({summary['overview']['frames']} frames, "
+        f"{settings.num_draws} draws x {settings.num_steps} steps; foot skating median "
+        f"unswitched {sk['unswitched']:.2f}, switched {sk['switched']:.2f}; "
+        f"{summary['report']['wall_time_s']:.0f} s)"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="bayes-gpdm", description="Bayesian GP dynamical models of human motion with contact"
@@ -264,6 +333,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="PNG", help="save the latent trajectory coloured by state")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_compare)
+    p = sub.add_parser(
+        "report",
+        help="fit both models with MCMC and write an HTML report with posterior spread",
+    )
+    _add_source_args(p)
+    p.add_argument("--quick", action="store_true", help="small preset for CI and smoke runs")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default reports/<clip>/)")
+    p.add_argument("--latent-dim", type=int, default=3, help="PCA components (default 3)")
+    p.add_argument("--draws", type=int, help="posterior predictive draws (default 200; quick 40)")
+    p.add_argument("--steps", type=int, help="rollout length (default 1000; quick 300)")
+    p.add_argument("--difference", action="store_true", help="GPs predict z_{t+1} - z_t")
+    p.add_argument(
+        "--independent-states",
+        action="store_true",
+        help="one θ per state (default: shared by the states)",
+    )
+    p.add_argument("--heldout", help="clip or file for held-out scores ('none' to skip)")
+    p.add_argument("--rename", action="append", metavar="OLD=NEW", help="rename or merge states")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_report)
+    from .bench import add_bench_parser
+
+    add_bench_parser(sub)
     return parser
 
 

@@ -1,0 +1,244 @@
+"""The report: fit both models to a clip, sample their posteriors and write the answer to a folder.
+
+``build_report`` runs :func:`~bayes_gpdm.posterior_compare.posterior_compare`, draws the figures
+(:mod:`.figures`), the animation (:mod:`.animation`) and the page (:mod:`.page`), and writes::
+
+    index.html            self-contained page (figures embedded; no network needed)
+    summary.json          every number the page shows; per model under "unswitched"/"switched"
+    unswitched.nc         arviz InferenceData (posterior, sample_stats, observed_data,
+    switched.nc             log_likelihood, posterior_predictive), NetCDF
+    switched_classifier.nc  the classifier's hyperparameter posterior (when sampled)
+    <clip>_unswitched.bvh  mean rollouts at the posterior median of θ, for any mocap viewer
+    <clip>_switched.bvh
+    animation.gif         both rollouts side by side
+    labels.csv            the state labels used (editable, reusable with --labels)
+
+Atomicity and resuming. Everything is written into a temporary sibling folder that is renamed
+over ``out`` only when complete, so a crash leaves no half-written report (the previous report,
+if any, stays until the new one replaces it). The emcee chains go to an HDF5 file in a hidden
+work folder keyed by the run's inputs (``.<out>.work-<hash>``): rerunning the same command
+after an interruption resumes the chains where they stopped; the folder is removed once the
+report is written. The same seed gives the same numbers.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..contacts import write_labels_csv
+from ..contacts.labels import atomic_write_text
+from ..errors import BayesGPDMError
+from ..features.pose import PoseFeatures, decode
+from ..kinematics.fk import point_index
+from ..latent.figure1 import foot_error_by_dimension
+from ..latent.pca import reconstruct
+from ..motion.bvh import write_bvh
+from ..motion.motion import ContactLabels, Motion
+from ..posterior_compare import MODELS, PosteriorComparison, PosteriorSettings, posterior_compare
+from ..serialize import to_jsonable
+
+
+def clip_slug(name: str) -> str:
+    """A file-system-safe folder name for a clip: ``walker/turn_left0`` -> ``walker_turn_left0``."""
+    stem = Path(name).stem if Path(name).suffix.lower() in (".bvh", ".amc") else name
+    slug = "".join(c if c.isalnum() or c in "-_." else "_" for c in stem).strip("._")
+    return slug or "clip"
+
+
+def _run_key(motion: Motion, labels: ContactLabels, settings, seed, heldout) -> str:
+    """Hash of everything that determines the chains (for the resumable work folder)."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(motion.rotations, dtype=np.float64).data)
+    h.update(np.ascontiguousarray(motion.root_translation, dtype=np.float64).data)
+    h.update(np.ascontiguousarray(labels.states).data)
+    h.update(
+        json.dumps(
+            {
+                "name": motion.name,
+                "frames": motion.num_frames,
+                "alphabet": list(labels.alphabet),
+                "settings": to_jsonable(asdict(settings)),
+                "seed": seed,
+                "heldout": None if heldout is None else heldout.name,
+            },
+            sort_keys=True,
+            default=str,
+        ).encode()
+    )
+    return h.hexdigest()[:12]
+
+
+def rollout_motion(pc: PosteriorComparison, model: str) -> Motion:
+    """The mean rollout at the posterior median of θ as a :class:`Motion` (for BVH, viewers)."""
+    fm = pc.fitted
+    mp = pc.models[model]
+    values = np.asarray(reconstruct(fm.latent_map, jnp.asarray(mp.median_latents)))
+    feats = PoseFeatures(values, fm.features.origin, fm.features.layout)
+    return decode(feats, name=f"{fm.motion.name}_{model}")
+
+
+def overview(pc: PosteriorComparison) -> dict:
+    """Data overview: clip facts, states and their fractions, latent energy."""
+    fm = pc.fitted
+    lab = fm.labels
+    d = fm.settings.latent_dim
+    return {
+        "clip": fm.motion.name,
+        "frames": int(fm.motion.num_frames),
+        "frame_rate": float(fm.motion.frame_rate),
+        "duration_s": float(fm.motion.num_frames / fm.motion.frame_rate),
+        "cyclic": bool(fm.cyclic),
+        "states": list(lab.alphabet),
+        "state_fraction": {s: float(np.mean(lab.states == i)) for i, s in enumerate(lab.alphabet)},
+        "model_states": list(fm.switched.alphabet),
+        "dropped_states": list(fm.switched.dropped),
+        "end_effectors": list(fm.effectors),
+        "pose_dim": int(fm.features.layout.pose_dim),
+        "latent_dim": int(d),
+        "energy": float(fm.latent_map.energy[d - 1]),
+    }
+
+
+def build_report(
+    motion: Motion,
+    labels: ContactLabels,
+    out: str | os.PathLike,
+    *,
+    seed: int,
+    settings: PosteriorSettings | None = None,
+    heldout: Motion | None = None,
+    preset: str = "custom",
+    progress: bool = False,
+) -> Path:
+    """Fit, sample, draw and write the report folder ``out`` (see the module docstring).
+
+    Returns:
+        The path of ``index.html``.
+    """
+    from . import animation, figures, page, verdict
+
+    settings = settings or PosteriorSettings()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    key = _run_key(motion, labels, settings, seed, heldout)
+    work = out.parent / f".{out.name}.work-{key}"
+    work.mkdir(exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    t0 = time.perf_counter()
+    try:
+        pc = posterior_compare(
+            motion,
+            labels,
+            settings,
+            seed=seed,
+            heldout=heldout,
+            backend_path=work / "chains.h5",
+            progress=progress,
+        )
+        fm = pc.fitted
+        slug = clip_slug(motion.name)
+        files = {}
+        # --- data files ---
+        write_labels_csv(labels, tmp / "labels.csv")
+        files["labels"] = "labels.csv"
+        from ..inference.ensemble import save_netcdf
+
+        for m in MODELS:
+            save_netcdf(pc.models[m].idata, tmp / f"{m}.nc")
+            files[f"{m}_netcdf"] = f"{m}.nc"
+        clf = pc.models["switched"].classifier
+        if clf is not None:
+            save_netcdf(clf.to_inference_data(), tmp / "switched_classifier.nc")
+            files["classifier_netcdf"] = "switched_classifier.nc"
+        for m in MODELS:
+            name = f"{slug}_{m}.bvh"
+            write_bvh(rollout_motion(pc, m), tmp / name, scale=100.0)
+            files[f"{m}_bvh"] = name
+        # --- figures, animation, page ---
+        fig1 = foot_error_by_dimension([fm.features], effectors=tuple(fm.effectors))
+        reference = figures.training_metrics(pc)
+        figs = page.default_figures(pc, seed=seed, figure1_data=fig1)
+        sk = fm.features.layout.skeleton
+        foot_idx = {e: point_index(sk, e) for e in figures.feet(pc)}
+        rest = dict(zip(fm.effectors, fm.rest_heights.tolist(), strict=True))
+        gif = animation.skeleton_gif(
+            {m: pc.models[m].median_positions for m in MODELS},
+            animation.point_parents(sk),
+            tmp / "animation.gif",
+            fps=float(motion.frame_rate),
+            foot_points=foot_idx,
+            contact_heights={
+                f: rest[f] + fm.settings.thresholds.height_on for f in foot_idx if f in rest
+            },
+        )
+        files["animation"] = Path(gif).name
+        summary = {
+            "report": {"preset": preset, "seed": seed, "wall_time_s": None, "files": files},
+            "overview": overview(pc),
+            "figure1": fig1,
+            "training": reference,
+            **pc.summary,
+        }
+        summary["verdict"] = verdict.verdict(summary)
+        summary["report"]["wall_time_s"] = round(time.perf_counter() - t0, 1)
+        summary = to_jsonable(summary)
+        pc.summary = summary
+        atomic_write_text(tmp / "summary.json", json.dumps(summary, indent=2))
+        downloads = [
+            ("summary.json", "every number on this page"),
+            *[(files[f"{m}_netcdf"], f"InferenceData of the {m} model (NetCDF)") for m in MODELS],
+            *(
+                [(files["classifier_netcdf"], "the classifier's hyperparameter posterior")]
+                if "classifier_netcdf" in files
+                else []
+            ),
+            *[
+                (files[f"{m}_bvh"], f"the {m} mean rollout at the median θ (BVH, cm)")
+                for m in MODELS
+            ],
+            ("labels.csv", "the state labels used (frame,state)"),
+        ]
+        html = page.render_page(
+            pc, figs, animation_path=gif, extra_files=downloads, reference_metrics=reference
+        )
+        atomic_write_text(tmp / "index.html", html)
+        # --- swap in atomically ---
+        old = None
+        if out.exists():
+            old = out.parent / f".{out.name}.old-{key}"
+            if old.exists():
+                shutil.rmtree(old)
+            os.replace(out, old)
+        os.replace(tmp, out)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        shutil.rmtree(work, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if not (work / "chains.h5").exists():  # nothing to resume from
+            shutil.rmtree(work, ignore_errors=True)
+        raise
+    return out / "index.html"
+
+
+def check_labels_fit(motion: Motion, labels: ContactLabels, path: str | None) -> None:
+    """A label source must have one state per frame of the clip."""
+    if labels.num_frames != motion.num_frames:
+        where = f"{path}: " if path else ""
+        raise BayesGPDMError(
+            f"{where}{labels.num_frames} labels for {motion.num_frames} frames of "
+            f"{motion.name!r}: the label file must have one row per frame"
+        )
+
+
+__all__ = ["build_report", "check_labels_fit", "clip_slug", "overview", "rollout_motion"]

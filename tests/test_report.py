@@ -1,0 +1,167 @@
+"""The report end to end on the bundled walk (a tiny preset), seen in headless Chromium."""
+
+import json
+
+import arviz as az
+import numpy as np
+import pytest
+
+import bayes_gpdm  # noqa: F401
+from bayes_gpdm.cli import main
+from bayes_gpdm.compare import CompareSettings
+from bayes_gpdm.contacts import label_contacts, write_labels_csv
+from bayes_gpdm.motion.bvh import read_bvh, write_bvh
+from bayes_gpdm.motion.deepmimic import load_clip
+from bayes_gpdm.posterior_compare import PosteriorSettings
+from bayes_gpdm.report.browser import check_page
+from bayes_gpdm.report.build import build_report
+
+pytestmark = pytest.mark.slow
+
+TINY = PosteriorSettings(
+    fit=CompareSettings(num_steps=60),
+    num_draws=8,
+    num_steps=60,
+    max_steps=300,
+    check_every=100,
+    classifier_max_steps=200,
+)
+
+
+def _build(out):
+    walk = load_clip("walk")
+    labels = label_contacts(walk)
+    return build_report(
+        walk.with_contacts(labels),
+        labels,
+        out,
+        seed=3,
+        settings=TINY,
+        heldout=load_clip("walker/0walk_forward"),
+        preset="tiny",
+    )
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    root = tmp_path_factory.mktemp("reports")
+    index = _build(root / "walk")
+    return index
+
+
+def test_report_writes_every_file_and_nothing_else(report):
+    out = report.parent
+    names = {p.name for p in out.iterdir()}
+    for f in (
+        "index.html",
+        "summary.json",
+        "unswitched.nc",
+        "switched.nc",
+        "switched_classifier.nc",
+        "walk_unswitched.bvh",
+        "walk_switched.bvh",
+        "animation.gif",
+        "labels.csv",
+    ):
+        assert f in names, f
+    # no temporary or work folder left beside the report
+    assert [p.name for p in out.parent.iterdir()] == ["walk"]
+
+
+def test_summary_holds_both_models_and_matches_the_netcdf(report):
+    s = json.loads((report.parent / "summary.json").read_text())
+    for model in ("unswitched", "switched"):
+        r = s[model]
+        for key in ("diagnostics", "metrics", "loo", "heldout", "theta_posterior"):
+            assert key in r, (model, key)
+        sims = r["metrics"]["simulations"]
+        assert 0.0 <= sims["foot_skating_ratio"]["median"] <= 1.0
+        lo, hi = sims["cycle_persistence"]["ci90"]
+        assert lo <= sims["cycle_persistence"]["median"] <= hi
+        idata = az.from_netcdf(report.parent / f"{model}.nc")
+        for group in (
+            "posterior",
+            "sample_stats",
+            "observed_data",
+            "posterior_predictive",
+            "log_likelihood",
+        ):
+            assert group in idata.groups(), (model, group)
+        table = r["diagnostics"]["table"]
+        for name, row in table.items():
+            np.testing.assert_allclose(
+                row["mean"], float(idata.posterior[name].mean()), rtol=1e-10, atol=1e-12
+            )
+        pp = idata.posterior_predictive
+        assert pp["latents"].shape[1:] == (TINY.num_draws, TINY.num_steps, 3)
+    assert s["overview"]["frames"] == 39 and s["verdict"]
+
+
+def test_rollout_bvh_files_read_back(report):
+    for model in ("unswitched", "switched"):
+        m = read_bvh(report.parent / f"walk_{model}.bvh")
+        assert m.num_frames == TINY.num_steps
+        assert np.isfinite(m.root_translation).all()
+
+
+def test_page_renders_in_chromium_with_every_image_and_no_network(report, tmp_path):
+    shot = tmp_path / "report.png"
+    check = check_page(report, screenshot_path=shot)
+    assert not check.problems(), check.problems()
+    assert len(check.images) >= 8
+    assert check.num_tables >= 3
+    assert check.text_length > 2000
+
+
+def test_same_seed_gives_the_same_numbers(report, tmp_path):
+    again = _build(tmp_path / "walk")
+    a = json.loads((report.parent / "summary.json").read_text())
+    b = json.loads((again.parent / "summary.json").read_text())
+    a["report"].pop("wall_time_s")
+    b["report"].pop("wall_time_s")
+    assert a == b
+
+
+# ----------------------------------------------------------------------------- bad input
+
+
+def _fails(argv, capsys, out):
+    rc = main(["report", *argv, "--out", str(out), "--quick", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.startswith("error: ")
+    assert not out.exists()
+    assert not any(p.name.startswith(f".{out.name}") for p in out.parent.iterdir())
+    return err
+
+
+def test_missing_file_is_a_clear_error(tmp_path, capsys):
+    err = _fails([str(tmp_path / "nope.bvh")], capsys, tmp_path / "out")
+    assert "nope.bvh" in err
+
+
+def test_unknown_clip_is_a_clear_error(tmp_path, capsys):
+    err = _fails(["wakl"], capsys, tmp_path / "out")
+    assert "wakl" in err
+
+
+def test_labels_that_do_not_fit_the_clip(tmp_path, capsys):
+    run = load_clip("run")
+    csv = write_labels_csv(label_contacts(run), tmp_path / "run_labels.csv")
+    err = _fails(["walk", "--labels", str(csv)], capsys, tmp_path / "out")
+    assert "run_labels.csv" in err
+
+
+def test_a_clip_too_short_to_fit(tmp_path, capsys):
+    walk = load_clip("walk")
+    short = type(walk)(
+        walk.skeleton,
+        walk.frame_time,
+        walk.root_translation[:5],
+        walk.rotations[:5],
+        name="short",
+    )
+    path = tmp_path / "short.bvh"
+    write_bvh(short, path)
+    err = _fails([str(path)], capsys, tmp_path / "out")
+    assert "short" in err and "too short" in err
