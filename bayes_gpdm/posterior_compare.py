@@ -165,7 +165,11 @@ def _metrics_over_draws(fm: FittedModels, latents, states, positions, switched) 
     centre = fm.latents.mean(axis=0)
     radius = float(np.max(np.abs(fm.latents - centre)))
     rows = []
+    names = None
     for m in range(latents.shape[0]):
+        if not (np.isfinite(latents[m]).all() and np.isfinite(positions[m]).all()):
+            rows.append(None)  # overflowed: every metric is missing, and the draw diverged
+            continue
         values = np.asarray(reconstruct(fm.latent_map, jnp.asarray(latents[m])))
         ro = Rollout(
             latents[m],
@@ -178,7 +182,12 @@ def _metrics_over_draws(fm: FittedModels, latents, states, positions, switched) 
         # extrapolates): its latents exceed DIVERGED_FACTOR x the training amplitude
         row["diverged"] = float(np.max(np.abs(latents[m] - centre)) > DIVERGED_FACTOR * radius)
         rows.append(row)
-    return {k: np.array([r.get(k, np.nan) for r in rows]) for k in rows[0]}
+        names = names or list(row)
+    if names is None:
+        raise BayesGPDMError("every predictive trajectory overflowed: no metric can be computed")
+    nan_row = {k: np.nan for k in names} | {"diverged": 1.0}
+    rows = [nan_row if r is None else r for r in rows]
+    return {k: np.array([r.get(k, np.nan) for r in rows]) for k in names}
 
 
 def _heldout_latents(fm: FittedModels, heldout: Motion) -> np.ndarray:

@@ -10,6 +10,7 @@ intervals over draws).
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 
 import jax.numpy as jnp
@@ -53,8 +54,16 @@ def decode_latents(
 
 
 def quantile_bands(x, quantiles: Sequence[float] = BAND_QUANTILES) -> np.ndarray:
-    """Per-time quantiles over draws: ``x (num_draws, ...)`` -> ``(len(quantiles), ...)``."""
-    return np.percentile(np.asarray(x, dtype=np.float64), list(quantiles), axis=0)
+    """Per-time quantiles over draws: ``x (num_draws, ...)`` -> ``(len(quantiles), ...)``.
+
+    Non-finite values (an overflowed trajectory) are left out of the quantiles at that time;
+    the ``diverged`` metric of the report counts such draws.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    x = np.where(np.isfinite(x), x, np.nan)
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN slices give NaN
+        return np.nanpercentile(x, list(quantiles), axis=0)
 
 
 def foot_bands(
