@@ -492,11 +492,14 @@ def rollouts_over_draws(
     base = key if key is not None else jax.random.key(0)
     keys = jax.vmap(lambda m: jax.random.fold_in(base, m))(jnp.arange(M))
     opts = (bool(process_noise), float(nugget), float(jitter))
-    from tqdm.auto import tqdm
-
     lat, sts = [], []
     chunk = max(1, int(chunk))
-    for a in tqdm(range(0, M, chunk), disable=not progress, desc=desc):
+    starts = range(0, M, chunk)
+    if progress:
+        from tqdm.auto import tqdm
+
+        starts = tqdm(starts, desc=desc)
+    for a in starts:
         b = min(M, a + chunk)
         idx = np.arange(a, b)
         pad = np.concatenate([idx, np.full(chunk - idx.size, idx[-1])])  # one compiled shape

@@ -26,11 +26,8 @@ import io
 import re
 from collections.abc import Mapping, Sequence
 
-import matplotlib
-
-matplotlib.use("Agg")
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import numpy as np
+from matplotlib.figure import Figure
 
 from ..errors import BayesGPDMError  # noqa: E402
 from .latent_plot import draw_latent_states, latent_pairs  # noqa: E402

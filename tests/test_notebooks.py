@@ -1,0 +1,128 @@
+"""The researcher notebooks: paired with their jupytext sources, stored without outputs, and run.
+
+* sync: every ``notebooks/*.ipynb`` has the cells (type and source) of ``jupytext.read`` of its
+  percent-format ``.py`` twin, and the ``python3`` kernelspec;
+* stripped: no stored outputs or execution counts;
+* executed (marker ``notebooks``): each notebook runs end to end with nbclient under the ``ci``
+  preset (``BAYES_GPDM_NOTEBOOK_PRESET=ci``), in a fresh kernel of this interpreter, working
+  folder and temporary folder inside ``tmp_path``; no cell may fail, every notebook must draw
+  its figures (PNG outputs of the headless inline backend) and write its files (the NetCDF of
+  02, the report of 04).
+"""
+
+import os
+import sys
+import time
+from pathlib import Path
+
+import jupytext
+import nbformat
+import pytest
+
+import bayes_gpdm  # noqa: F401  (float64 and the XLA flag, as for every test)
+
+NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
+NAMES = (
+    "01_walk_switching",
+    "02_hyperparameter_posterior",
+    "03_latent_trajectory_posterior",
+    "04_your_own_data",
+)
+XLA_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
+#: Seconds any one cell may run under the ci preset (a loaded 2-core machine).
+CELL_TIMEOUT_S = 600
+#: Figures each notebook draws (PNG outputs), at least.
+MIN_FIGURES = {
+    "01_walk_switching": 5,
+    "02_hyperparameter_posterior": 4,
+    "03_latent_trajectory_posterior": 3,
+    "04_your_own_data": 1,  # and the report's animation (a GIF)
+}
+
+
+def _ipynb(name: str):
+    return nbformat.read(NOTEBOOKS / f"{name}.ipynb", as_version=4)
+
+
+def test_every_notebook_is_listed():
+    assert sorted(p.stem for p in NOTEBOOKS.glob("*.ipynb")) == sorted(NAMES)
+    assert sorted(p.stem for p in NOTEBOOKS.glob("*.py")) == sorted(NAMES)
+    readme = (NOTEBOOKS / "README.md").read_text()
+    for name in NAMES:
+        assert f"{name}.py" in readme and f"{name}.ipynb" in readme
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_ipynb_matches_its_py_source(name):
+    source = jupytext.read(NOTEBOOKS / f"{name}.py")
+    stored = _ipynb(name)
+    assert [(c.cell_type, c.source) for c in stored.cells] == [
+        (c.cell_type, c.source) for c in source.cells
+    ], f"{name}.ipynb is out of date: run jupytext --to ipynb notebooks/{name}.py"
+    assert stored.metadata["kernelspec"]["name"] == "python3"
+    assert source.metadata["kernelspec"]["name"] == "python3"
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_ipynb_is_stored_without_outputs(name):
+    for cell in _ipynb(name).cells:
+        if cell.cell_type == "code":
+            assert cell.outputs == [], f"{name}: a code cell has stored outputs"
+            assert cell.execution_count is None, f"{name}: a code cell has an execution count"
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_preset_is_read_once_in_a_visible_cell(name):
+    cells = [c for c in _ipynb(name).cells if c.cell_type == "code"]
+    reading = [i for i, c in enumerate(cells) if "BAYES_GPDM_NOTEBOOK_PRESET" in c.source]
+    assert reading == [0], f"{name}: the first code cell alone must read the preset"
+
+
+def _execute(name: str, tmp_path: Path):
+    from nbclient import NotebookClient
+
+    nb = _ipynb(name)
+    env = {
+        **os.environ,
+        "BAYES_GPDM_NOTEBOOK_PRESET": "ci",
+        # headless, and figures still land in the outputs (Agg would display nothing)
+        "MPLBACKEND": "module://matplotlib_inline.backend_inline",
+        "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {XLA_FLAG}".strip(),
+        "TMPDIR": str(tmp_path),
+        "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
+    }
+    client = NotebookClient(
+        nb,
+        timeout=CELL_TIMEOUT_S,
+        kernel_name="python3",  # its "python" is replaced by sys.executable: this venv's kernel
+        resources={"metadata": {"path": str(tmp_path)}},
+    )
+    t0 = time.perf_counter()
+    client.execute(env=env)
+    return nb, time.perf_counter() - t0
+
+
+def _outputs(nb):
+    return [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
+
+
+@pytest.mark.notebooks
+@pytest.mark.parametrize("name", NAMES)
+def test_notebook_runs_under_the_ci_preset(name, tmp_path):
+    nb, seconds = _execute(name, tmp_path)
+    outputs = _outputs(nb)
+    assert not [o for o in outputs if o.output_type == "error"]
+    text = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
+    assert "preset 'ci'" in text
+    figures = [o for o in outputs if "image/png" in o.get("data", {})]
+    assert len(figures) >= MIN_FIGURES[name], f"{name}: {len(figures)} figures"
+    if name == "02_hyperparameter_posterior":
+        assert list(tmp_path.glob("bayes_gpdm_02_*/walk_unswitched_theta.nc"))
+    if name == "04_your_own_data":
+        (index,) = tmp_path.glob("bayes_gpdm_04_*/report/index.html")
+        folder = index.parent
+        for f in ("summary.json", "unswitched.nc", "switched.nc", "animation.gif", "labels.csv"):
+            assert (folder / f).is_file(), f
+        assert "push" in (folder / "labels.csv").read_text()
+        assert any("image/gif" in o.get("data", {}) for o in outputs)
+    print(f"{name}: {seconds:.0f} s under the ci preset")
