@@ -75,6 +75,7 @@ from ..inference.latent import (
 )
 from ..inference.priors import LogNormalPrior, default_priors, log_prior
 from ..latent.pca import LatentMap, fit_pca, project
+from ..serialize import to_jsonable as _jsonable
 from .baseline import NumpyGPDMPosterior
 
 #: The six bundled walking clips.
@@ -817,23 +818,6 @@ def run_speed_benchmark(
         },
     }
     return _jsonable(result)
-
-
-def _jsonable(obj):
-    """Plain Python types; non-finite floats become ``None`` (strict JSON)."""
-    if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, bool | np.bool_):
-        return bool(obj)
-    if isinstance(obj, int | np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        return float(obj) if np.isfinite(obj) else None
-    return obj
 
 
 # ----------------------------------------------------------------------------------------------

@@ -128,6 +128,7 @@ from ..metrics.scoring import (
     sharpness,
 )
 from ..predictive.simulate import TransitionSet, simulate, theta_by_state, training_gram
+from ..serialize import to_jsonable as _jsonable
 
 #: Version of the record layout.
 VERSION = 1
@@ -1183,23 +1184,6 @@ def _commit() -> str | None:
     except (OSError, subprocess.SubprocessError):
         return None
     return r.stdout.strip() or None if r.returncode == 0 else None
-
-
-def _jsonable(obj):
-    """Plain Python types; non-finite floats become ``None`` (strict JSON)."""
-    if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, bool | np.bool_):
-        return bool(obj)
-    if isinstance(obj, int | np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        return float(obj) if np.isfinite(obj) else None
-    return obj
 
 
 def _drop_indicators(simulated: dict) -> dict:
