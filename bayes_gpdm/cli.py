@@ -257,11 +257,10 @@ def cmd_report(args) -> int:
     from .compare import CompareSettings
     from .contacts import rename_states
     from .posterior_compare import QUICK, PosteriorSettings
-    from .report.build import build_report, check_labels_fit, clip_slug
+    from .report.build import build_report, clip_slug
 
     motion, _ = load_source(args)
     labels = motion.contacts
-    check_labels_fit(motion, labels, args.labels)
     if args.rename:
         labels = rename_states(labels, _end_effector_map(args.rename))
     base = QUICK if args.quick else PosteriorSettings()

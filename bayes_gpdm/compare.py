@@ -224,15 +224,19 @@ def rollout_metrics(fm: FittedModels, ro: Rollout) -> dict:
     return out
 
 
-def heldout_metrics(fm: FittedModels, heldout: Motion, model: str) -> dict:
-    """One-step predictive log density (nats) of a held-out clip's latent transitions."""
+def heldout_latents(fm: FittedModels, heldout: Motion) -> np.ndarray:
+    """A held-out clip's latents ``f(q_t)`` under the fitted map ``(num_frames, latent_dim)``."""
     f = encode(heldout)
     if f.layout.columns != fm.features.layout.columns:
         raise BayesGPDMError(
             f"held-out clip {heldout.name!r} has another skeleton or feature layout"
         )
-    Z = np.asarray(project(fm.latent_map, jnp.asarray(f.values)))
-    res = one_step_log_density(_predict_fn(fm, model), [Z])
+    return np.asarray(project(fm.latent_map, jnp.asarray(f.values)))
+
+
+def heldout_metrics(fm: FittedModels, heldout: Motion, model: str) -> dict:
+    """One-step predictive log density (nats) of a held-out clip's latent transitions."""
+    res = one_step_log_density(_predict_fn(fm, model), [heldout_latents(fm, heldout)])
     return {
         "clip": heldout.name,
         "one_step_log_density_per_transition": float(res["mean_per_transition"]),
@@ -271,8 +275,7 @@ def model_summary(fm: FittedModels, model: str) -> dict:
 def classifier_heldout_accuracy(fm: FittedModels, heldout: Motion, labels: ContactLabels):
     """Classifier accuracy on a held-out clip's frames whose state the model knows."""
     sw = fm.switched
-    f = encode(heldout)
-    Z = np.asarray(project(fm.latent_map, jnp.asarray(f.values)))
+    Z = heldout_latents(fm, heldout)
     names = [labels.alphabet[s] for s in labels.states]
     keep = np.array([n in sw.alphabet for n in names])
     if not keep.any():

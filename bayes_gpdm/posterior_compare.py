@@ -25,7 +25,7 @@ Every number of :attr:`PosteriorComparison.summary` is JSON-ready.
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import jax
@@ -37,15 +37,16 @@ from .compare import (
     FittedModels,
     Rollout,
     fit_models,
+    heldout_latents,
     rollout_metrics,
 )
 from .dynamics.model import close_cycles, stack_transitions
 from .errors import BayesGPDMError
-from .features.pose import PoseFeatures, encode
+from .features.pose import PoseFeatures
 from .inference import default_priors, sample_gpdm, sample_switched, summarize
 from .inference.ensemble import EnsembleResult
 from .kinematics.fk import point_index
-from .latent.pca import project, reconstruct
+from .latent.pca import reconstruct
 from .motion.motion import ContactLabels, Motion
 from .predictive import rollouts_over_draws, transition_set
 from .predictive.feet import decode_latents, foot_bands, posterior_summary
@@ -129,19 +130,17 @@ class PosteriorComparison:
 # ------------------------------------------------------------------------------- helpers
 
 
-def _pick(total: int, num: int, rng: np.random.Generator) -> np.ndarray:
-    """``num`` indices of ``total`` posterior draws (without replacement when possible)."""
-    return np.sort(rng.choice(total, size=num, replace=num > total))
-
-
 def _flat_draws(result: EnsembleResult) -> dict[str, np.ndarray]:
+    """All draws of an ensemble run, ``{name: (num_ensembles * num_draws, ...)}``."""
     th = result.theta_draws()
     return {k: np.asarray(v).reshape(-1, *np.shape(v)[2:]) for k, v in th.items()}
 
 
-def _per_state_flat(results: list[EnsembleResult], idx) -> dict[str, np.ndarray]:
-    per = [_flat_draws(r) for r in results]
-    return {k: np.stack([p[k][i] for p, i in zip(per, idx, strict=True)], 1) for k in per[0]}
+def _pick_draws(flat: dict[str, np.ndarray], num: int, rng: np.random.Generator) -> dict:
+    """``num`` of the draws (without replacement when there are enough), in draw order."""
+    total = len(next(iter(flat.values())))
+    idx = np.sort(rng.choice(total, size=num, replace=num > total))
+    return {k: v[idx] for k, v in flat.items()}
 
 
 def _metric_row(metrics: dict) -> dict[str, float]:
@@ -188,13 +187,6 @@ def _metrics_over_draws(fm: FittedModels, latents, states, positions, switched) 
     nan_row = {k: np.nan for k in names} | {"diverged": 1.0}
     rows = [nan_row if r is None else r for r in rows]
     return {k: np.array([r.get(k, np.nan) for r in rows]) for k in names}
-
-
-def _heldout_latents(fm: FittedModels, heldout: Motion) -> np.ndarray:
-    f = encode(heldout)
-    if f.layout.columns != fm.features.layout.columns:
-        raise BayesGPDMError(f"held-out clip {heldout.name!r} has another skeleton or layout")
-    return np.asarray(project(fm.latent_map, jnp.asarray(f.values)))
 
 
 # ------------------------------------------------------------------------------- main
@@ -254,7 +246,7 @@ def posterior_compare(
     M, T = settings.num_draws, settings.num_steps
     z0 = fm.latents[0]
     key = jax.random.fold_in(jax.random.key(seed), 3)  # the same key for both models
-    Zh = _heldout_latents(fm, heldout) if heldout is not None else None
+    Zh = heldout_latents(fm, heldout) if heldout is not None else None
     if Zh is not None:
         Xh, Yh = stack_transitions([Zh], difference=diff)
 
@@ -283,38 +275,30 @@ def posterior_compare(
                 "backend_prefix": "classifier/",
             },
         )
-        flat = _flat_draws(clf_res)
-        idx = _pick(len(next(iter(flat.values()))), M, rng)
         clf_params = classifier_params_for_draws(
-            Zc, Sc, sw.num_states, {k: v[idx] for k, v in flat.items()}
+            Zc, Sc, sw.num_states, _pick_draws(_flat_draws(clf_res), M, rng)
         )
         batched = True
 
-    # --- pick the predictive draws ---
+    # --- pick the predictive draws (and the posterior medians) ---
     flat_u = _flat_draws(ens_u)
-    n_u = len(next(iter(flat_u.values())))
-    th_u = {k: v[_pick(n_u, M, np.random.default_rng([seed, 5]))] for k, v in flat_u.items()}
-    if isinstance(ens_s, list):
-        idx = [
-            _pick(len(next(iter(_flat_draws(r).values()))), M, np.random.default_rng([seed, 6, s]))
-            for s, r in enumerate(ens_s)
+    th_u = _pick_draws(flat_u, M, np.random.default_rng([seed, 5]))
+    if isinstance(ens_s, list):  # one θ_s per state: pick from each state's own posterior
+        flat_states = [_flat_draws(r) for r in ens_s]
+        picked = [
+            _pick_draws(f, M, np.random.default_rng([seed, 6, s]))
+            for s, f in enumerate(flat_states)
         ]
-        th_s = _per_state_flat(ens_s, idx)
+        th_s = {k: np.stack([p[k] for p in picked], axis=1) for k in picked[0]}
+        # each state's own posterior median, as one (1, num_states) draw
+        median_s = {k: np.stack([np.median(f[k]) for f in flat_states])[None] for k in th_s}
     else:
         flat_s = _flat_draws(ens_s)
-        n_s = len(next(iter(flat_s.values())))
-        th_s = {k: v[_pick(n_s, M, np.random.default_rng([seed, 6]))] for k, v in flat_s.items()}
+        th_s = _pick_draws(flat_s, M, np.random.default_rng([seed, 6]))
+        median_s = flat_s
 
     data = {"unswitched": transition_set([(X, Y)]), "switched": transition_set(per_state)}
-    medians_from = {
-        "unswitched": flat_u,
-        "switched": {  # per-state θ: each state's own posterior median, as one (1, S) draw
-            k: np.stack([np.median(_flat_draws(r)[k]) for r in ens_s])[None]
-            for k in _flat_draws(ens_s[0])
-        }
-        if isinstance(ens_s, list)
-        else _flat_draws(ens_s),
-    }
+    medians_from = {"unswitched": flat_u, "switched": median_s}
     thetas = {"unswitched": th_u, "switched": th_s}
     clf_kw = {
         "unswitched": {},
@@ -451,19 +435,12 @@ def _switched_loo(ens_s, per_state, loo_sw, over_draws):
 
 def _switched_heldout(th_s, per_state, Xh, Yh, clf_params, batched, diff, held_sw):
     """Held-out log densities per draw; each source's state from that draw's classifier."""
-    logits = jax.vmap(
-        lambda p: jax.vmap(state_logits_mean, in_axes=(None, 0))(p, jnp.asarray(Xh)),
-        in_axes=(0 if batched else None,),
-    )
-    if batched:
-        states = np.asarray(jnp.argmax(logits(clf_params), axis=-1))
-    else:
-        s = np.asarray(
-            jnp.argmax(
-                jax.vmap(state_logits_mean, in_axes=(None, 0))(clf_params, jnp.asarray(Xh)), axis=-1
-            )
-        )
-        states = np.broadcast_to(s, (len(next(iter(th_s.values()))), s.size))
+    logits = jax.vmap(state_logits_mean, in_axes=(None, 0))  # (params, (n, d)) -> (n, S)
+    if batched:  # one classifier per draw
+        logits = jax.vmap(logits, in_axes=(0, None))
+    states = np.asarray(jnp.argmax(logits(clf_params, jnp.asarray(Xh)), axis=-1))
+    num_draws = len(next(iter(th_s.values())))
+    states = np.broadcast_to(states, (num_draws, len(Xh)))
     data = [(jnp.asarray(Xs), jnp.asarray(Ys)) for Xs, Ys in per_state]
     rows = []
     for m in range(states.shape[0]):
@@ -532,7 +509,7 @@ def _theta_summary(draws: dict) -> dict:
 
 
 def _settings_dict(settings: PosteriorSettings) -> dict:
-    d = asdict(replace(settings))
+    d = asdict(settings)
     d["fit"].pop("thresholds", None)
     return d
 

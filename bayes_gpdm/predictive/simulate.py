@@ -177,9 +177,9 @@ def training_gram(theta_s, data: TransitionSet, jitter) -> jax.Array:
 
 
 def _alpha(theta_s, data, jitter):
-    K = training_gram(theta_s, data, jitter)
-    L = jnp.linalg.cholesky(K)
-    return jax.scipy.linalg.cho_solve((L, True), data.Y), L
+    """``K⁻¹ Y`` of the training transitions."""
+    L = jnp.linalg.cholesky(training_gram(theta_s, data, jitter))
+    return jax.scipy.linalg.cho_solve((L, True), data.Y)
 
 
 def _next(z, f, difference):
@@ -223,7 +223,7 @@ def mean_rollout(
     Returns:
         ``(latents (num_steps, latent_dim), states (num_steps,))``.
     """
-    alpha, _ = _alpha(theta_s, data, jitter)
+    alpha = _alpha(theta_s, data, jitter)
     n = data.X.shape[0]
     mask = jnp.ones(n, bool)
 
@@ -253,7 +253,7 @@ class _Buffer(NamedTuple):
 def _initial_buffer(theta_s, data: TransitionSet, num_steps: int, jitter) -> _Buffer:
     n, dim = data.X.shape
     B = n + num_steps
-    _, L = _alpha(theta_s, data, jitter)
+    L = jnp.linalg.cholesky(training_gram(theta_s, data, jitter))
     Linv_train = solve_triangular(L, jnp.eye(n), lower=True)
     Linv = jnp.eye(B).at[:n, :n].set(Linv_train)
     w = jnp.zeros((B, data.Y.shape[1])).at[:n].set(Linv_train @ data.Y)

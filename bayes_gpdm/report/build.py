@@ -37,7 +37,6 @@ import numpy as np
 
 from ..contacts import write_labels_csv
 from ..contacts.labels import atomic_write_text
-from ..errors import BayesGPDMError
 from ..features.pose import PoseFeatures, decode
 from ..kinematics.fk import point_index
 from ..latent.figure1 import foot_error_by_dimension
@@ -231,14 +230,4 @@ def build_report(
     return out / "index.html"
 
 
-def check_labels_fit(motion: Motion, labels: ContactLabels, path: str | None) -> None:
-    """A label source must have one state per frame of the clip."""
-    if labels.num_frames != motion.num_frames:
-        where = f"{path}: " if path else ""
-        raise BayesGPDMError(
-            f"{where}{labels.num_frames} labels for {motion.num_frames} frames of "
-            f"{motion.name!r}: the label file must have one row per frame"
-        )
-
-
-__all__ = ["build_report", "check_labels_fit", "clip_slug", "overview", "rollout_motion"]
+__all__ = ["build_report", "clip_slug", "overview", "rollout_motion"]
