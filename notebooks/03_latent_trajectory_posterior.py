@@ -98,7 +98,8 @@ from bayes_gpdm.kinematics.fk import point_index
 from bayes_gpdm.latent.pca import fit_pca, project, reconstruct
 from bayes_gpdm.metrics import foot_skating
 from bayes_gpdm.motion.deepmimic import load_clip
-from bayes_gpdm.predictive import mean_rollout, rollouts_over_draws, theta_by_state, transition_set
+from bayes_gpdm.dynamics.theta import by_state
+from bayes_gpdm.predictive import mean_rollout, rollouts_over_draws, transition_set
 from bayes_gpdm.predictive.feet import decode_latents, foot_bands, posterior_summary
 from bayes_gpdm.report.palette import (
     model_colours,
@@ -317,7 +318,7 @@ starts = jnp.asarray(X_draws[pick, 0])
 @jax.jit
 def joint_rollouts(theta, data, z0):
     def one(th, d, z):
-        return mean_rollout(theta_by_state(th, 1), d, z, P["num_steps"])[0]
+        return mean_rollout(by_state(th, 1), d, z, P["num_steps"])[0]
 
     return jax.vmap(one)(theta, data, z0)
 

@@ -14,6 +14,7 @@ import bayes_gpdm  # noqa: F401  (turns on float64)
 from bayes_gpdm import BayesGPDMError
 from bayes_gpdm.dynamics.kernels import GPDM_PARAMS
 from bayes_gpdm.dynamics.model import close_cycles, stack_transitions
+from bayes_gpdm.dynamics.theta import stack_states
 from bayes_gpdm.features.pose import encode
 from bayes_gpdm.inference.comparison import (
     compare_models,
@@ -180,7 +181,7 @@ def test_switched_loo_and_heldout_use_each_states_gp(switched_toy, shared):
     per_state, X, Y, source = switched_toy
     rng = np.random.default_rng(3)
     thetas = [_theta(rng)] * 3 if shared else [_theta(rng) for _ in range(3)]
-    arg = thetas[0] if shared else thetas
+    arg = thetas[0] if shared else stack_states(thetas)
     got = np.asarray(loo_pointwise_switched(arg, per_state))
     ref = np.concatenate(
         [_loo_brute(t, Xs, Ys) for t, (Xs, Ys) in zip(thetas, per_state, strict=True)]
@@ -200,8 +201,10 @@ def test_switched_loo_and_heldout_use_each_states_gp(switched_toy, shared):
 def test_switched_bad_inputs_raise(switched_toy):
     per_state, *_ = switched_toy
     rng = np.random.default_rng(4)
-    with pytest.raises(BayesGPDMError, match="one dict per state"):
-        loo_pointwise_switched([_theta(rng)] * 2, per_state)
+    with pytest.raises(BayesGPDMError, match="one mapping"):
+        loo_pointwise_switched([_theta(rng)] * 3, per_state)
+    with pytest.raises(BayesGPDMError, match=r"expected \(\) \(shared\) or \(3,\)"):
+        loo_pointwise_switched(stack_states([_theta(rng)] * 2), per_state)
     with pytest.raises(BayesGPDMError, match=r"lie in \[0, 3\)"):
         heldout_pointwise_switched(
             _theta(rng), per_state, np.zeros((2, 2)), np.zeros((2, 2)), [0, 3]
@@ -241,11 +244,13 @@ def test_pointwise_over_draws_equals_a_loop_and_compiles_once(toy, switched_toy)
     out2 = pointwise_over_draws(_counted_loo, again, X, Y + 0.5, batch_size=4, jitter=JITTER)
     assert len(_TRACES) == traced
     assert not np.allclose(out2, out)
-    # per-state θ (a list of dicts) over draws, and a static keyword option
+    # per-state θ over draws ((num_draws, num_states) leaves), and a static keyword option
     per_state, *_ = switched_toy
-    per_draws = [{k: jnp.asarray(0.2 * rng.normal(size=3)) for k in GPDM_PARAMS} for _ in range(3)]
-    got = pointwise_over_draws(loo_pointwise_switched, per_draws, per_state, batch_size=None)
-    one = [{k: v[1] for k, v in d.items()} for d in per_draws]
+    per_draws = {k: jnp.asarray(0.2 * rng.normal(size=(3, 3))) for k in GPDM_PARAMS}
+    got = pointwise_over_draws(
+        loo_pointwise_switched, per_draws, per_state, batch_size=None, draw_axes=1
+    )
+    one = {k: v[1] for k, v in per_draws.items()}
     np.testing.assert_allclose(got[1], loo_pointwise_switched(one, per_state), rtol=1e-12)
     with pytest.raises(BayesGPDMError, match="leading draw shape"):
         pointwise_over_draws(loo_pointwise, {"a": jnp.zeros(3), "b": jnp.zeros(4)}, X, Y)

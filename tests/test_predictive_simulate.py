@@ -10,11 +10,11 @@ import bayes_gpdm  # noqa: F401  (float64, XLA flags)
 from bayes_gpdm.dynamics.gp import DEFAULT_JITTER, condition
 from bayes_gpdm.dynamics.kernels import gpdm_kernel
 from bayes_gpdm.dynamics.rollout import rollout, rollout_switched
+from bayes_gpdm.dynamics.theta import by_state
 from bayes_gpdm.predictive import (
     draw_along_path,
     mean_rollout,
     rollouts_over_draws,
-    theta_by_state,
     transition_set,
 )
 from bayes_gpdm.predictive.simulate import NUGGET
@@ -77,7 +77,7 @@ def test_draw_along_path_is_the_dense_joint_posterior_draw():
     path = _circle(11, 0.05, 1)[:12]
     data = transition_set([(X, Y)])
     key = jax.random.key(3)
-    f = np.asarray(draw_along_path(key, theta_by_state(THETA, 1), data, path, np.zeros(12)))
+    f = np.asarray(draw_along_path(key, by_state(THETA, 1), data, path, np.zeros(12)))
     xi = np.asarray(jax.random.normal(key, (12, 3)))
     ref = _dense_joint_draw([THETA], [(X, Y)], path, np.zeros(12, int), xi)
     np.testing.assert_allclose(f, ref, atol=1e-7, rtol=1e-7)
@@ -105,7 +105,7 @@ def test_a_revisited_point_gets_the_same_function_value():
     a, b = np.array([1.6, 0.4, 0.2]), np.array([-1.5, 0.9, -0.3])  # far from the data
     path = np.stack([a, b, a])
     fs = np.asarray(
-        jax.vmap(lambda k: draw_along_path(k, theta_by_state(THETA, 1), data, path, np.zeros(3)))(
+        jax.vmap(lambda k: draw_along_path(k, by_state(THETA, 1), data, path, np.zeros(3)))(
             jax.random.split(jax.random.key(0), 50)
         )
     )
@@ -118,7 +118,7 @@ def test_mean_rollout_matches_the_tested_rollouts():
     Z = _circle(30, 0.01, 0)
     X, Y = Z[:-1], Z[1:]
     ref = rollout(condition(gpdm_kernel(THETA), X, Y), jnp.asarray(Z[0]), 60)
-    zs, ss = mean_rollout(theta_by_state(THETA, 1), transition_set([(X, Y)]), Z[0], 60)
+    zs, ss = mean_rollout(by_state(THETA, 1), transition_set([(X, Y)]), Z[0], 60)
     np.testing.assert_allclose(np.asarray(zs), np.asarray(ref), atol=1e-9)
     assert not np.any(np.asarray(ss))
 

@@ -7,13 +7,14 @@ from .gp import (
     log_marginal_likelihood,
     make_log_likelihood,
     predict,
-    safe_cholesky,
     training_covariance,
     transitions,
 )
 from .kernels import GPDM_PARAMS, RBF, Kernel, Linear, Sum, WhiteNoise, gpdm_kernel
+from .solver import CholeskySolver, factorize, safe_cholesky
 
 __all__ = [
+    "CholeskySolver",
     "DEFAULT_JITTER",
     "GPDM_PARAMS",
     "GPPosterior",
@@ -23,6 +24,7 @@ __all__ = [
     "Sum",
     "WhiteNoise",
     "condition",
+    "factorize",
     "gpdm_kernel",
     "log_marginal_likelihood",
     "make_log_likelihood",

@@ -14,7 +14,7 @@ kernel ``k`` shared by the ``latent_dim`` output columns:
 |---|---|
 | ``Z₋``, ``Z₊`` | ``X``, ``Y`` |
 | ``K`` | ``kernel.gram(X) + jitter * I`` |
-| ``L`` (``K = L Lᵀ``) | ``GPPosterior.cho_factor`` |
+| ``L`` (``K = L Lᵀ``) | ``GPPosterior.solver.L`` |
 | ``K⁻¹ Y`` | ``GPPosterior.alpha`` |
 | ``μ(z)``, ``σ²(z)`` | the two outputs of :func:`predict` |
 
@@ -36,17 +36,13 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
-from jax.scipy.linalg import cho_factor, cho_solve, solve_triangular
 
 from ..config import require_float64
 from .kernels import Kernel, gpdm_kernel
+from .solver import CholeskySolver, factorize
 
 #: Absolute jitter added to the diagonal of training Gram matrices (see the module docstring).
 DEFAULT_JITTER = 1e-8
-
-_LOG_2PI = float(np.log(2.0 * np.pi))
-
 
 def transitions(
     segments: Sequence[jax.Array] | jax.Array, *, difference: bool = False
@@ -109,42 +105,6 @@ def training_covariance(kernel: Kernel, X: jax.Array, jitter: float = DEFAULT_JI
     return K + jitter * jnp.eye(K.shape[0], dtype=K.dtype)
 
 
-@jax.custom_jvp
-def safe_cholesky(K: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Lower Cholesky factor of ``K`` that is always finite, and whether it succeeded.
-
-    ``K = L Lᵀ``. When the factorisation fails (``K`` not numerically positive definite, or not
-    finite) JAX returns NaNs; here ``L`` is replaced by the identity and ``ok`` is ``False``, so
-    that everything computed from ``L`` stays finite and the caller can select ``-inf`` with
-    :func:`jax.numpy.where` without NaN gradients leaking through the unselected branch.
-
-    The derivative is the usual one, ``dL = L Φ(L⁻¹ dK L⁻ᵀ)`` with ``Φ`` the lower triangle with
-    halved diagonal (the input is symmetrised, as :func:`jax.numpy.linalg.cholesky` does), and
-    zero where the factorisation failed.
-
-    Args:
-        K: symmetric ``(n, n)`` matrix.
-
-    Returns:
-        ``(L, ok)``: ``L (n, n)`` lower triangular, ``ok`` a boolean scalar.
-    """
-    L = jnp.linalg.cholesky(K)
-    ok = jnp.all(jnp.isfinite(L))
-    return jnp.where(ok, L, jnp.eye(K.shape[-1], dtype=L.dtype)), ok
-
-
-@safe_cholesky.defjvp
-def _safe_cholesky_jvp(primals, tangents):
-    (K,), (dK,) = primals, tangents
-    L, ok = safe_cholesky(K)
-    dK = 0.5 * (dK + dK.T)  # the primal factorises the symmetrised input
-    S = solve_triangular(L, dK, lower=True)  # L⁻¹ dK
-    S = solve_triangular(L, S.T, lower=True)  # L⁻¹ (L⁻¹ dK)ᵀ = L⁻¹ dK L⁻ᵀ (dK symmetric)
-    phi = jnp.tril(S) - 0.5 * jnp.diag(jnp.diag(S))  # Φ(S): L⁻¹ dL is lower triangular
-    dL = jnp.where(ok, L @ phi, 0.0)
-    return (L, ok), (dL, np.zeros((), dtype=jax.dtypes.float0))
-
-
 def log_marginal_likelihood(
     kernel: Kernel, X: jax.Array, Y: jax.Array, *, jitter: float = DEFAULT_JITTER
 ) -> jax.Array:
@@ -172,13 +132,7 @@ def log_marginal_likelihood(
         The scalar log-likelihood.
     """
     X, Y = _as_targets(X, Y)
-    N, d = Y.shape
-    L, ok = safe_cholesky(training_covariance(kernel, X, jitter))  # K = L Lᵀ
-    half_log_det = jnp.sum(jnp.log(jnp.diag(L)))  # ½ log|K|
-    A = solve_triangular(L, Y, lower=True)  # L⁻¹ Y
-    quad = jnp.sum(A * A)  # tr(K⁻¹ Y Yᵀ) = ||L⁻¹ Y||²_F
-    value = -d * half_log_det - 0.5 * quad - 0.5 * N * d * _LOG_2PI
-    return jnp.where(ok & jnp.isfinite(value), value, -jnp.inf)
+    return factorize(training_covariance(kernel, X, jitter)).log_normal(Y)
 
 
 def make_log_likelihood(
@@ -213,16 +167,23 @@ class GPPosterior(NamedTuple):
     Attributes:
         kernel: the kernel.
         X: training inputs ``(N, latent_dim)``.
-        cho_factor: lower Cholesky factor ``L`` of ``K = k(X, X) + (noise + jitter) I``.
+        solver: the factorised ``K = k(X, X) + (noise + jitter) I``
+            (:class:`~bayes_gpdm.dynamics.solver.CholeskySolver`; ``solver.ok`` is ``False``
+            when ``K`` is not positive definite, and :func:`predict` then returns NaN).
         alpha: ``K⁻¹ Y``, ``(N, d)``.
         jitter: the jitter used in ``K`` (added to the noise by ``predict(include_noise=True)``).
     """
 
     kernel: Kernel
     X: jax.Array
-    cho_factor: jax.Array
+    solver: CholeskySolver
     alpha: jax.Array
     jitter: jax.Array
+
+    @property
+    def ok(self) -> jax.Array:
+        """The training covariance factorised (the predictive is NaN otherwise)."""
+        return self.solver.ok
 
 
 def condition(
@@ -230,9 +191,9 @@ def condition(
 ) -> GPPosterior:
     """Condition the dynamics GP on transitions ``X -> Y``.
 
-    Computes ``K = L Lᵀ`` (the same ``K`` as :func:`log_marginal_likelihood`) and
-    ``alpha = K⁻¹ Y = L⁻ᵀ L⁻¹ Y``. Jittable. If ``K`` is not positive definite the factor is NaN
-    and so are the predictions (check the likelihood, which is ``-inf`` then).
+    Factorises ``K`` (the same ``K`` as :func:`log_marginal_likelihood`) once and computes
+    ``alpha = K⁻¹ Y``. Jittable. If ``K`` is not positive definite, ``posterior.ok`` is ``False``
+    and the predictions are NaN (the likelihood is ``-inf`` then): flagged, never a silent number.
 
     Args:
         kernel: covariance kernel (including its white noise).
@@ -248,9 +209,9 @@ def condition(
     """
     require_float64()
     X, Y = _as_targets(X, Y)
-    L, lower = cho_factor(training_covariance(kernel, X, jitter), lower=True)
-    alpha = cho_solve((L, lower), Y)  # K⁻¹ Y
-    return GPPosterior(kernel, X, L, alpha, jnp.asarray(jitter, dtype=L.dtype))
+    solver = factorize(training_covariance(kernel, X, jitter))
+    alpha = solver.solve(Y)  # K⁻¹ Y
+    return GPPosterior(kernel, X, solver, alpha, jnp.asarray(jitter, dtype=alpha.dtype))
 
 
 def predict(
@@ -279,11 +240,11 @@ def predict(
     Returns:
         ``(mean, var)``: ``mean (num_test, d)``, ``var (num_test,)``.
     """
-    kernel, X, L, alpha, jitter = posterior
+    kernel, X, solver, alpha, jitter = posterior
     Xstar = jnp.atleast_2d(jnp.asarray(Xstar))
     Ks = kernel(Xstar, X)  # k(z, X), (num_test, N); white noise does not enter
     mean = Ks @ alpha  # μ(z) = k(z, X) K⁻¹ Y
-    V = solve_triangular(L, Ks.T, lower=True)  # L⁻¹ k(X, z)
+    V = solver.whiten(Ks.T)  # L⁻¹ k(X, z)
     var = kernel.diag(Xstar) - jnp.sum(V * V, axis=0)  # k(z,z) - k(z,X) K⁻¹ k(X,z)
     var = jnp.maximum(var, 0.0)
     if include_noise:
@@ -295,4 +256,4 @@ def predict(
                 f"latent_dim={Xstar.shape[-1]}"
             )
         mean = Xstar + mean  # z_{t+1} = z_t + (z_{t+1} - z_t)
-    return mean, var
+    return jnp.where(solver.ok, mean, jnp.nan), jnp.where(solver.ok, var, jnp.nan)

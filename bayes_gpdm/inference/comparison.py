@@ -29,16 +29,14 @@ from collections.abc import Callable, Mapping
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.scipy.linalg import cho_solve, solve_triangular
 from scipy.special import logsumexp
 
 from ..config import require_float64
-from ..dynamics.gp import DEFAULT_JITTER, GPPosterior, predict, safe_cholesky, training_covariance
+from ..dynamics.gp import DEFAULT_JITTER, condition, predict, training_covariance
 from ..dynamics.kernels import gpdm_kernel
+from ..dynamics.solver import LOG_2PI, factorize
+from ..dynamics.theta import by_state, for_state
 from ..errors import BayesGPDMError
-
-_LOG_2PI = float(np.log(2.0 * np.pi))
-
 
 # --------------------------------------------------------------------------- checks
 
@@ -58,16 +56,13 @@ def _pairs(X, Y, what: str = "X, Y") -> tuple[jax.Array, jax.Array]:
 
 
 def _per_state_theta(theta, num_states: int) -> list:
-    """One θ per state: a mapping is shared, a sequence gives one per state."""
-    if isinstance(theta, Mapping):
-        return [theta] * num_states
-    theta = list(theta)
-    if len(theta) != num_states:
+    """One θ per state from the model's θ (leaves ``()`` shared or ``(num_states,)``)."""
+    if not isinstance(theta, Mapping):
         raise BayesGPDMError(
-            f"theta must be one dict (shared) or one dict per state: got {len(theta)} dicts "
-            f"for {num_states} states"
+            "theta must be one mapping whose leaves are () (shared) or (num_states,) (per state)"
         )
-    return theta
+    theta = by_state(theta, num_states)  # checks every leaf is () or (num_states,)
+    return [for_state(theta, s) for s in range(num_states)]
 
 
 def _finite_or_neg_inf(value: jax.Array, ok: jax.Array) -> jax.Array:
@@ -111,11 +106,12 @@ def loo_pointwise(theta, X, Y, *, jitter: float = DEFAULT_JITTER) -> jax.Array:
     N, d = Y.shape
     if N < 2:
         raise BayesGPDMError(f"leave-one-out needs at least 2 transitions, got {N}")
-    L, ok = safe_cholesky(training_covariance(gpdm_kernel(theta), X, jitter))  # K = L Lᵀ
-    alpha = cho_solve((L, True), Y)  # α = K⁻¹ Y
-    Linv = solve_triangular(L, jnp.eye(N, dtype=L.dtype), lower=True)  # L⁻¹
+    solver = factorize(training_covariance(gpdm_kernel(theta), X, jitter))  # K = L Lᵀ
+    ok = solver.ok
+    alpha = solver.solve(Y)  # α = K⁻¹ Y
+    Linv = solver.inverse_factor()  # L⁻¹
     c = jnp.sum(Linv * Linv, axis=0)  # [K⁻¹]_ii = Σ_k (L⁻¹)_ki²
-    value = -0.5 * d * _LOG_2PI + 0.5 * d * jnp.log(c) - 0.5 * jnp.sum(alpha**2, axis=1) / c
+    value = -0.5 * d * LOG_2PI + 0.5 * d * jnp.log(c) - 0.5 * jnp.sum(alpha**2, axis=1) / c
     return _finite_or_neg_inf(value, ok)
 
 
@@ -133,7 +129,8 @@ def loo_pointwise_switched(theta, per_state, *, jitter: float = DEFAULT_JITTER) 
     :func:`from_state_major` puts the values back in transition order.
 
     Args:
-        theta: one dict shared by the states, or a sequence of one dict per state.
+        theta: the model's θ (:mod:`bayes_gpdm.dynamics.theta`: leaves ``()`` shared by the
+            states or ``(num_states,)``).
         per_state: ``[(X_s, Y_s), ...]``, each state with at least 2 transitions.
         jitter: absolute diagonal jitter.
 
@@ -184,15 +181,12 @@ def from_state_major(values, states) -> np.ndarray:
 
 
 def _one_step_log_density(theta, X, Y, Xtest, Ytest, difference: bool, jitter: float):
-    kernel = gpdm_kernel(theta)
-    L, ok = safe_cholesky(training_covariance(kernel, X, jitter))
-    alpha = cho_solve((L, True), Y)  # K⁻¹ Y
-    post = GPPosterior(kernel, X, L, alpha, jnp.asarray(jitter, dtype=L.dtype))
+    post = condition(gpdm_kernel(theta), X, Y, jitter=jitter)
     mean, var = predict(post, Xtest, include_noise=True, difference=difference)
     d = Ytest.shape[1]
     r2 = jnp.sum((Ytest - mean) ** 2, axis=1)
-    value = -0.5 * (d * (_LOG_2PI + jnp.log(var)) + r2 / var)  # Σ_columns log N(y; μ, σ²)
-    return _finite_or_neg_inf(value, ok)
+    value = -0.5 * (d * (LOG_2PI + jnp.log(var)) + r2 / var)  # Σ_columns log N(y; μ, σ²)
+    return _finite_or_neg_inf(value, post.ok)
 
 
 @functools.partial(jax.jit, static_argnames=("difference", "jitter"))
@@ -249,7 +243,7 @@ def heldout_pointwise_switched(
     transition (``num_states`` predictive solves, jitted).
 
     Args:
-        theta: one dict shared by the states, or one dict per state.
+        theta: the model's θ (leaves ``()`` shared or ``(num_states,)``).
         per_state: ``[(X_s, Y_s), ...]`` training transitions per state.
         Xtest: test inputs ``(N_test, latent_dim)``.
         Ytest: test next points ``(N_test, d)``.
@@ -310,14 +304,19 @@ def _batched(fn: Callable, batch_size: int | None, static: tuple) -> Callable:
 
 
 def pointwise_over_draws(
-    fn: Callable, theta_draws, *args, batch_size: int | None = 256, **static
+    fn: Callable,
+    theta_draws,
+    *args,
+    batch_size: int | None = 256,
+    draw_axes: int | None = None,
+    **static,
 ) -> np.ndarray:
     """Evaluate a pointwise function at every posterior draw: ``out[..., m, :] = fn(θ_m, *args)``.
 
-    ``theta_draws`` is the ``θ`` pytree with leading draw axes on every (scalar-per-draw) leaf,
-    e.g. ``(num_draws,)`` or ``(num_chains, num_draws)`` from
-    :meth:`~bayes_gpdm.inference.ensemble.EnsembleResult.theta_draws`; a list of per-state dicts
-    works the same way. The draws are flattened, padded to a whole number of batches, mapped
+    ``theta_draws`` is the ``θ`` pytree with the same leading draw axes on every leaf, e.g.
+    ``(num_draws,)`` or ``(num_chains, num_draws)`` from
+    :meth:`~bayes_gpdm.inference.ensemble.EnsembleResult.theta_draws`, followed by the leaf's own
+    shape (``(num_states,)`` for a per-state θ, :mod:`bayes_gpdm.dynamics.theta`). The draws are flattened, padded to a whole number of batches, mapped
     with :func:`jax.lax.map` in vmapped batches of ``batch_size`` (bounding memory to
     ``batch_size`` Gram matrices; ``None`` vmaps all at once) and reshaped back.
 
@@ -327,9 +326,11 @@ def pointwise_over_draws(
 
     Args:
         fn: ``fn(theta, *args, **static) -> (n,)``, e.g. :func:`loo_pointwise`.
-        theta_draws: draws, leaves of shape ``lead_shape``.
+        theta_draws: draws, leaves of shape ``lead_shape + leaf_shape``.
         *args: the remaining arguments of ``fn`` (arrays or pytrees of arrays), shared by draws.
         batch_size: draws per vmapped batch.
+        draw_axes: how many leading axes are draw axes (default: every axis of the first leaf,
+            i.e. one scalar per draw).
         **static: keyword arguments of ``fn`` (hashable).
 
     Returns:
@@ -339,15 +340,20 @@ def pointwise_over_draws(
     leaves, treedef = jax.tree_util.tree_flatten(theta_draws)
     if not leaves:
         raise BayesGPDMError("theta_draws has no leaves")
-    lead = np.shape(leaves[0])
-    if any(np.shape(leaf) != lead for leaf in leaves) or len(lead) < 1:
+    n_lead = np.ndim(leaves[0]) if draw_axes is None else int(draw_axes)
+    lead = np.shape(leaves[0])[:n_lead]
+    if any(np.shape(leaf)[:n_lead] != lead for leaf in leaves) or len(lead) < 1:
         raise BayesGPDMError(
-            "every leaf of theta_draws must have the same leading draw shape (one scalar per "
-            f"draw); got shapes {[np.shape(leaf) for leaf in leaves]}"
+            "every leaf of theta_draws must have the same leading draw shape; got shapes "
+            f"{[np.shape(leaf) for leaf in leaves]}"
         )
     num = int(np.prod(lead))
     flat = jax.tree_util.tree_unflatten(
-        treedef, [jnp.reshape(jnp.asarray(leaf, dtype=jnp.float64), (num,)) for leaf in leaves]
+        treedef,
+        [
+            jnp.reshape(jnp.asarray(leaf, dtype=jnp.float64), (num, *np.shape(leaf)[n_lead:]))
+            for leaf in leaves
+        ],
     )
     if batch_size is not None:
         batch_size = max(1, min(int(batch_size), num))
@@ -357,7 +363,7 @@ def pointwise_over_draws(
         pad = -num % batch_size
         if pad:
             flat = jax.tree_util.tree_map(
-                lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad)]), flat
+                lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), flat
             )
     static_key = tuple(sorted(static.items()))
     out = _batched(fn, batch_size, static_key)(flat, tuple(args))

@@ -11,7 +11,6 @@ from .simulate import (
     mean_rollout,
     rollouts_over_draws,
     simulate,
-    theta_by_state,
     transition_set,
 )
 
@@ -22,6 +21,5 @@ __all__ = [
     "mean_rollout",
     "rollouts_over_draws",
     "simulate",
-    "theta_by_state",
     "transition_set",
 ]

@@ -51,11 +51,12 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.scipy.linalg import solve_triangular
 
 from ..config import require_float64
 from ..dynamics.gp import DEFAULT_JITTER
 from ..dynamics.kernels import GPDM_PARAMS, gpdm_kernel
+from ..dynamics.solver import factorize
+from ..dynamics.theta import by_state, for_state
 from ..errors import BayesGPDMError
 
 #: Default relative nugget on drawn function values (``ν_t = NUGGET · k(z_t, z_t)``).
@@ -111,39 +112,12 @@ def transition_set(per_state: Sequence[tuple[Any, Any]]) -> TransitionSet:
     return TransitionSet(jnp.asarray(X), jnp.asarray(Y), jnp.asarray(np.concatenate(ss)), len(Xs))
 
 
-def theta_by_state(theta: Mapping[str, Any], num_states: int) -> dict[str, jax.Array]:
-    """One θ as per-state arrays: scalar leaves are broadcast to ``(num_states,)``."""
-    missing = [k for k in GPDM_PARAMS if k not in theta]
-    if missing:
-        raise BayesGPDMError(f"theta lacks {missing}")
-    out = {}
-    for k in GPDM_PARAMS:
-        v = jnp.asarray(theta[k], dtype=jnp.float64)
-        if v.shape not in ((), (num_states,)):
-            raise BayesGPDMError(
-                f"theta[{k!r}] has shape {v.shape}; expected () or ({num_states},)"
-            )
-        out[k] = jnp.broadcast_to(v, (num_states,))
-    return out
-
-
 def _draws_by_state(theta_draws: Mapping[str, Any], num_states: int) -> dict[str, jax.Array]:
-    """Draws as ``(num_draws, num_states)`` leaves (``(num_draws,)`` leaves are shared)."""
+    """Draws as ``(num_draws, num_states)`` leaves (:mod:`bayes_gpdm.dynamics.theta`)."""
     missing = [k for k in GPDM_PARAMS if k not in theta_draws]
     if missing:
         raise BayesGPDMError(f"theta draws lack {missing}")
-    out = {}
-    for k in GPDM_PARAMS:
-        v = jnp.asarray(theta_draws[k], dtype=jnp.float64)
-        if v.ndim == 1:
-            v = jnp.broadcast_to(v[:, None], (v.shape[0], num_states))
-        if v.ndim != 2 or v.shape[1] != num_states:
-            raise BayesGPDMError(
-                f"theta draws[{k!r}] have shape {v.shape}; expected (num_draws,) or "
-                f"(num_draws, {num_states})"
-            )
-        out[k] = v
-    return out
+    return by_state({k: theta_draws[k] for k in GPDM_PARAMS}, num_states, draw_axes=1)
 
 
 # ----------------------------------------------------------------------------- kernel pieces
@@ -151,7 +125,7 @@ def _draws_by_state(theta_draws: Mapping[str, Any], num_states: int) -> dict[str
 
 def _state_kernel(theta_s: Mapping[str, jax.Array], s):
     """The GPDM kernel of state ``s`` from per-state θ (leaves ``(num_states,)``)."""
-    return gpdm_kernel({k: v[s] for k, v in theta_s.items()})
+    return gpdm_kernel(for_state(theta_s, s))
 
 
 def _cross(theta_s, z, s, P, ps, mask):
@@ -177,9 +151,9 @@ def training_gram(theta_s, data: TransitionSet, jitter) -> jax.Array:
 
 
 def _alpha(theta_s, data, jitter):
-    """``K⁻¹ Y`` of the training transitions."""
-    L = jnp.linalg.cholesky(training_gram(theta_s, data, jitter))
-    return jax.scipy.linalg.cho_solve((L, True), data.Y)
+    """``K⁻¹ Y`` of the training transitions, NaN where ``K`` does not factorise (flagged)."""
+    solver = factorize(training_gram(theta_s, data, jitter))
+    return jnp.where(solver.ok, solver.solve(data.Y), jnp.nan)
 
 
 def _next(z, f, difference):
@@ -210,7 +184,7 @@ def mean_rollout(
 
     Args:
         theta_s: log hyperparameters per state (leaves ``(num_states,)``, see
-            :func:`theta_by_state`).
+            :func:`~bayes_gpdm.dynamics.theta.by_state`).
         data: the training transitions.
         z0: start ``(latent_dim,)``.
         num_steps: points of the rollout, ``z0`` first.
@@ -253,8 +227,9 @@ class _Buffer(NamedTuple):
 def _initial_buffer(theta_s, data: TransitionSet, num_steps: int, jitter) -> _Buffer:
     n, dim = data.X.shape
     B = n + num_steps
-    L = jnp.linalg.cholesky(training_gram(theta_s, data, jitter))
-    Linv_train = solve_triangular(L, jnp.eye(n), lower=True)
+    solver = factorize(training_gram(theta_s, data, jitter))
+    # a training covariance that does not factorise makes the whole path NaN (flagged)
+    Linv_train = jnp.where(solver.ok, solver.inverse_factor(), jnp.nan)
     Linv = jnp.eye(B).at[:n, :n].set(Linv_train)
     w = jnp.zeros((B, data.Y.shape[1])).at[:n].set(Linv_train @ data.Y)
     P = jnp.zeros((B, dim)).at[:n].set(data.X)
@@ -334,7 +309,7 @@ def simulate(
 
     Args:
         key: PRNG key of this trajectory.
-        theta_s: per-state log hyperparameters (:func:`theta_by_state`).
+        theta_s: per-state log hyperparameters (:func:`~bayes_gpdm.dynamics.theta.by_state`).
         data: training transitions.
         z0: start ``(latent_dim,)``.
         num_steps: points, ``z0`` first.
@@ -534,7 +509,6 @@ __all__ = [
     "mean_rollout",
     "rollouts_over_draws",
     "simulate",
-    "theta_by_state",
     "training_gram",
     "transition_set",
 ]
