@@ -256,7 +256,7 @@ def _heldout_motion(args):
 def cmd_report(args) -> int:
     from .compare import CompareSettings
     from .contacts import rename_states
-    from .posterior_compare import QUICK, PosteriorSettings
+    from .experiment.sample import QUICK, PosteriorSettings
     from .report.build import build_report, clip_slug
 
     motion, _ = load_source(args)

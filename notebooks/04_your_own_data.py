@@ -48,7 +48,7 @@ import os
 import bayes_gpdm  # noqa: F401  (first: JAX float64 and the XLA flag the library needs)
 from bayes_gpdm.compare import CompareSettings
 from bayes_gpdm.errors import BayesGPDMError
-from bayes_gpdm.posterior_compare import PosteriorSettings
+from bayes_gpdm.experiment.sample import PosteriorSettings
 
 PRESET = os.environ.get("BAYES_GPDM_NOTEBOOK_PRESET", "").strip().lower() or "full"
 if PRESET == "full":
@@ -227,7 +227,7 @@ pd.DataFrame(rows).T
 # ## 4. The report
 #
 # `build_report` runs the Bayesian version of the comparison
-# (`bayes_gpdm.posterior_compare.posterior_compare`): emcee posteriors of both models'
+# (`bayes_gpdm.experiment.run.posterior_compare`): emcee posteriors of both models'
 # hyperparameters and of the classifier's, posterior predictive rollouts and simulations
 # decoded to foot bands, every metric as a posterior, held-out densities and PSIS-LOO, then
 # draws the figures and writes the folder:

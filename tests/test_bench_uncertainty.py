@@ -19,9 +19,10 @@ import scipy.stats
 import bayes_gpdm  # noqa: F401  (turns on float64)
 from bayes_gpdm.bench import uncertainty as U
 from bayes_gpdm.dynamics.kernels import GPDM_PARAMS, gpdm_kernel
+from bayes_gpdm.dynamics.theta import by_state
 from bayes_gpdm.errors import BayesGPDMError
 from bayes_gpdm.inference import LogNormalPrior, gpdm_log_posterior
-from bayes_gpdm.predictive.simulate import TransitionSet, theta_by_state
+from bayes_gpdm.predictive.simulate import TransitionSet
 
 THETA = {
     "log_rbf_variance": -0.3,
@@ -178,7 +179,7 @@ def _dense_conditional(X, Y, st, i, theta):
 def test_prequential_matches_dense_conditionals():
     rng = np.random.default_rng(6)
     X, Y, st = _rows(rng)
-    th = theta_by_state(THETA, 3)
+    th = by_state(THETA, 3)
     mean, var, ll = U.prequential(th, TransitionSet(*map(jnp.asarray, (X, Y, st)), 3), 1e-8)
     for i in range(len(X)):
         m, v = _dense_conditional(X, Y, st, i, THETA)
@@ -207,7 +208,7 @@ def test_one_step_component_ignores_parked_rows():
     parked = st.copy()
     parked[5:] = 1  # the model has 1 state: state 1 is the parking state
     z0, y = rng.normal(size=2), rng.normal(size=2)
-    th = theta_by_state(THETA, 2)
+    th = by_state(THETA, 2)
     kw = dict(horizon=1, num_states=1, classify=None, cparams=None)
     key = jax.random.key(0)
     m, v, _ = U.horizon_components(key, th, X, Y, parked, z0, y, **kw)

@@ -13,7 +13,8 @@ import pytest
 
 import bayes_gpdm  # noqa: F401  (turns on float64)
 from bayes_gpdm import BayesGPDMError
-from bayes_gpdm.dynamics import GPDM_PARAMS, gpdm_kernel, log_marginal_likelihood
+from bayes_gpdm.dynamics import DEFAULT_JITTER, GPDM_PARAMS, gpdm_kernel, log_marginal_likelihood
+from bayes_gpdm.dynamics.theta import stack_states
 from bayes_gpdm.inference import (
     ConvergenceWarning,
     default_priors,
@@ -337,13 +338,13 @@ def test_interrupted_run_resumes_from_the_backend_and_loses_nothing(gp_data, tmp
     np.testing.assert_array_equal(again.chains, resumed.chains)
 
 
-def test_independent_states_are_sampled_separately(gp_data, tmp_path):
+def test_independent_states_are_one_run_with_a_state_axis(gp_data, tmp_path):
     X, Y = gp_data
     path = tmp_path / "states.h5"
     states = [(X[:15], Y[:15]), (X[15:], Y[15:])]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
-        results = sample_switched(
+        res = sample_switched(
             states,
             seed=4,
             share_hyperparameters=False,
@@ -353,11 +354,22 @@ def test_independent_states_are_sampled_separately(gp_data, tmp_path):
             backend_path=path,
             warn=False,
         )
-    assert len(results) == 2 and all(r.num_steps == 60 for r in results)
-    assert not np.allclose(results[0].chains.mean(), results[1].chains.mean())
-    for s in range(2):
-        b = emcee.backends.HDFBackend(str(path), name=f"state_{s}/ensemble_0", read_only=True)
-        assert b.iteration == 60
+    draws = res.theta_draws()
+    assert res.num_steps == 60 and all(v.shape[2:] == (2,) for v in draws.values())
+    assert not np.allclose(draws["log_lengthscale"][..., 0], draws["log_lengthscale"][..., 1])
+    assert emcee.backends.HDFBackend(str(path), name="ensemble_0", read_only=True).iteration == 60
+    # the joint density is the sum of the states' own posteriors (it factorises)
+    priors = [default_priors(Xs, Ys) for Xs, Ys in states]
+    one = {k: v[0, 0] for k, v in draws.items()}
+    joint = gpdm_log_posterior(one, states, stack_states(priors), {}, DEFAULT_JITTER)
+    separate = sum(
+        gpdm_log_posterior({k: v[s] for k, v in one.items()}, [pair], p, {}, DEFAULT_JITTER)
+        for s, (pair, p) in enumerate(zip(states, priors, strict=True))
+    )
+    np.testing.assert_allclose(float(joint), float(separate), rtol=1e-12)
+    idata = res.to_inference_data(state_names=["left", "right"])
+    assert idata.posterior["log_lengthscale"].dims == ("chain", "draw", "state")
+    assert list(idata.posterior["state"].values) == ["left", "right"]
 
 
 # --------------------------------------------------------------------------- diagnostics

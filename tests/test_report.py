@@ -10,9 +10,9 @@ import bayes_gpdm  # noqa: F401
 from bayes_gpdm.cli import main
 from bayes_gpdm.compare import CompareSettings
 from bayes_gpdm.contacts import label_contacts, write_labels_csv
+from bayes_gpdm.experiment.sample import PosteriorSettings
 from bayes_gpdm.motion.bvh import read_bvh, write_bvh
 from bayes_gpdm.motion.deepmimic import load_clip
-from bayes_gpdm.posterior_compare import PosteriorSettings
 from bayes_gpdm.report.browser import check_page
 from bayes_gpdm.report.build import build_report
 

@@ -37,7 +37,7 @@ class _Chains:
     def __init__(self, idata):
         self.idata = idata
 
-    def to_inference_data(self):
+    def to_inference_data(self, state_names=None):
         return self.idata
 
 
@@ -75,12 +75,15 @@ def pc():
     """
     import jax.numpy as jnp
 
-    from bayes_gpdm import posterior_compare as P
     from bayes_gpdm.compare import CompareSettings, FittedModels
     from bayes_gpdm.contacts import contact_effectors, contact_signals, label_contacts
     from bayes_gpdm.dynamics.model import close_cycles, stack_transitions
+    from bayes_gpdm.experiment import MODELS
+    from bayes_gpdm.experiment import predict as P
+    from bayes_gpdm.experiment.run import assemble
+    from bayes_gpdm.experiment.sample import ModelDraws, ModelSpec, Posteriors, PosteriorSettings
+    from bayes_gpdm.experiment.score import ModelScores
     from bayes_gpdm.features.pose import encode
-    from bayes_gpdm.inference.comparison import elpd_heldout, psis_loo
     from bayes_gpdm.kinematics.fk import point_index
     from bayes_gpdm.latent.pca import fit_pca, project
     from bayes_gpdm.motion.deepmimic import load_clip
@@ -92,7 +95,7 @@ def pc():
     motion = load_clip("walk")
     labels = label_contacts(motion)
     motion = motion.with_contacts(labels)
-    settings = P.PosteriorSettings(num_draws=8, num_steps=60, fit=CompareSettings(num_steps=60))
+    settings = PosteriorSettings(num_draws=8, num_steps=60, fit=CompareSettings(num_steps=60))
     feats = encode(motion)
     lmap = fit_pca(feats.values, 3)
     Z = np.asarray(project(lmap, jnp.asarray(feats.values)))
@@ -113,8 +116,8 @@ def pc():
         "log_noise_variance": -4.5,
         "log_rbf_variance": -1.0,
     }
-    models = {}
-    for k, name in enumerate(P.MODELS):
+    draws, predictive, scores = {}, {}, {}
+    for k, name in enumerate(MODELS):
         switched = name == "switched"
         noise = 0.02 * (k + 1) * np.cumsum(rng.standard_normal((2, M, T, 3)), axis=2) / 5
         mean, sim = loop[None] + noise[0], loop[None] + 2 * noise[1]
@@ -127,41 +130,36 @@ def pc():
         mpos = decode_latents(lmap, feats.layout, feats.origin, mean)
         spos = decode_latents(lmap, feats.layout, feats.origin, sim)
         ens = _chains(rng, {n: v + 0.2 * k for n, v in theta.items()})
-        models[name] = P.ModelPosterior(
-            name=name,
-            ensemble=ens,
-            theta_draws={n: v + 0.1 * rng.standard_normal(M) for n, v in theta.items()},
-            mean_latents=mean,
-            mean_states=st,
-            sim_latents=sim,
-            sim_states=st,
-            mean_positions=mpos,
-            sim_positions=spos,
-            median_theta=dict(theta),
-            median_latents=loop + noise[0, 0],
-            median_states=st[0],
-            median_positions=mpos[0],
-            bands={
-                "mean_rollouts": foot_bands(mpos, idx_feet),
-                "simulations": foot_bands(spos, idx_feet),
-            },
+        spec = ModelSpec(name, ((X, Y),), tuple(used) if switched else ("all",), True, (X, Y))
+        draws[name] = ModelDraws(
+            spec,
+            ens,
+            {n: v + 0.1 * rng.standard_normal(M) for n, v in theta.items()},
+            dict(theta),
+            _chains(rng, {"log_rbf_variance": 0.0, "log_lengthscale": 0.0}) if switched else None,
+        )
+        traj = {
+            "mean_rollouts": P.Trajectories(mean, st, mpos),
+            "simulations": P.Trajectories(sim, st, spos),
+        }
+        predictive[name] = P.ModelPredictive(
+            mean=traj["mean_rollouts"],
+            sim=traj["simulations"],
+            median=P.Trajectories(loop + noise[0, 0], st[0], mpos[0]),
+            bands={kind: foot_bands(t.positions, idx_feet) for kind, t in traj.items()},
             metric_draws={
-                "mean_rollouts": P._metrics_over_draws(fm, mean, st, mpos, switched),
-                "simulations": P._metrics_over_draws(fm, sim, st, spos, switched),
+                kind: P.metrics_over_draws(fm, t.latents, t.states, t.positions, switched)
+                for kind, t in traj.items()
             },
-            loo_pointwise=-1.0 + 0.3 * rng.standard_normal((4, 200, X.shape[0])) - 0.1 * k,
-            heldout_pointwise=0.1 * k - 0.5 + 0.2 * rng.standard_normal((M, 30)),
-            classifier=_chains(rng, {"log_rbf_variance": 0.0, "log_lengthscale": 0.0})
-            if switched
-            else None,
+        )
+        scores[name] = ModelScores(
+            -1.0 + 0.3 * rng.standard_normal((4, 200, X.shape[0])) - 0.1 * k,
+            0.1 * k - 0.5 + 0.2 * rng.standard_normal((M, 30)),
         )
     heldout = type("Clip", (), {"name": "walker/0walk_forward"})()
-    summary = P._summary(fm, settings, models, heldout, 0, elpd_heldout, psis_loo)
-    for name, mp in models.items():
-        mp.summary = summary[name]
-        mp.idata = P._inference_data(fm, mp, X, Y, idx_feet)
+    pc = assemble(Posteriors(fm, settings, 0, draws), predictive, scores, heldout)
     print(f"stand-in PosteriorComparison built in {time.perf_counter() - t0:.1f} s")
-    return P.PosteriorComparison(fm, settings, models, summary, None)
+    return dataclasses.replace(pc, heldout=None)
 
 
 @pytest.fixture(scope="module")
@@ -206,18 +204,21 @@ def _relabelled(pc, names):
 
 
 def _per_state_theta(pc):
-    """The switched model with one θ per state (variables ``name.s``), from the shared draws."""
+    """The switched model with one θ per state (a ``state`` dimension), from the shared draws."""
     import arviz as az
 
     mp = pc.models["switched"]
     post = mp.idata.posterior
     S = pc.fitted.switched.num_states
     draws = {
-        f"{k}.{s}": np.asarray(v.values) + 0.1 * s
+        k: np.stack([np.asarray(v.values) + 0.1 * s for s in range(S)], axis=-1)
         for k, v in post.data_vars.items()
-        for s in range(S)
     }
-    idata = az.from_dict(posterior=draws)
+    idata = az.from_dict(
+        posterior=draws,
+        dims={k: ["state"] for k in draws},
+        coords={"state": list(pc.fitted.switched.alphabet)},
+    )
     models = dict(pc.models, switched=dataclasses.replace(mp, idata=idata))
     return dataclasses.replace(pc, models=models)
 
@@ -323,7 +324,10 @@ def test_figures_work_for_another_alphabet_one_foot_and_per_state_theta(pc, refe
 
 
 def test_missing_heldout_still_gives_labelled_figure_and_page(pc, tmp_path):
-    models = {k: dataclasses.replace(v, heldout_pointwise=None) for k, v in pc.models.items()}
+    models = {
+        k: dataclasses.replace(v, scores=dataclasses.replace(v.scores, heldout_pointwise=None))
+        for k, v in pc.models.items()
+    }
     summary = copy.deepcopy(pc.summary)
     for m in figures.MODELS:
         summary[m].pop("heldout", None)

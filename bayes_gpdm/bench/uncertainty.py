@@ -118,6 +118,7 @@ from scipy.special import logsumexp
 from ..config import require_float64
 from ..dynamics.gp import DEFAULT_JITTER
 from ..dynamics.kernels import GPDM_PARAMS, gpdm_kernel
+from ..dynamics.theta import by_state
 from ..errors import BayesGPDMError
 from ..inference.priors import LogNormalPrior, log_prior
 from ..metrics.scoring import (
@@ -127,7 +128,7 @@ from ..metrics.scoring import (
     crps_ensemble,
     sharpness,
 )
-from ..predictive.simulate import TransitionSet, simulate, theta_by_state, training_gram
+from ..predictive.simulate import TransitionSet, simulate, training_gram
 from ..serialize import to_jsonable as _jsonable
 
 #: Version of the record layout.
@@ -569,7 +570,7 @@ def block_log_posterior(theta, X, Y, states, priors, *, num_states: int):
     sets. The states are data (traced), so every split of a fixed number of rows shares one
     compilation. ``-inf`` where the Cholesky factorisation fails.
     """
-    th = theta_by_state(theta, num_states)
+    th = by_state(theta, num_states)
     _, _, ll = prequential(th, TransitionSet(X, Y, states, num_states))
     value = jnp.sum(ll) + log_prior(theta, priors)
     return jnp.where(jnp.isfinite(value), value, -jnp.inf)
@@ -833,7 +834,7 @@ def _simulate_dataset(walk: WalkModels, model: str, theta_star, key, z0, num_ste
     data = TransitionSet(jnp.asarray(X), jnp.asarray(Y), jnp.asarray(st), S)
     zs, ss = simulate(
         key,
-        theta_by_state(theta_star, S),
+        by_state(theta_star, S),
         data,
         jnp.asarray(z0),
         num_steps,

@@ -113,8 +113,25 @@ class CholeskySolver(NamedTuple):
 
 
 def factorize(K: jax.Array) -> CholeskySolver:
-    """Factorise a symmetric covariance ``K`` (see the module docstring for failures)."""
+    """Factorise a symmetric covariance ``K`` (see the module docstring for failures).
+
+    Its derivative is finite (zero) where the factorisation fails, so a sampler or optimiser
+    that differentiates a log density through it sees ``-inf`` and never a NaN gradient.
+    """
     return CholeskySolver(*safe_cholesky(K))
 
 
-__all__ = ["LOG_2PI", "CholeskySolver", "factorize", "safe_cholesky"]
+def factorize_definite(K: jax.Array) -> CholeskySolver:
+    """Factorise a matrix that is positive definite by construction, e.g. the Laplace
+    approximation's ``B = I + W^½ K W^½`` (eigenvalues ≥ 1).
+
+    The same failure flag as :func:`factorize`, with JAX's own Cholesky derivative (the one the
+    classifier's implicit gradients are tested with); a failure can only come from non-finite
+    input, and then the derivative is not guarded.
+    """
+    L = jnp.linalg.cholesky(K)
+    ok = jnp.all(jnp.isfinite(L))
+    return CholeskySolver(jnp.where(ok, L, jnp.eye(K.shape[-1], dtype=L.dtype)), ok)
+
+
+__all__ = ["LOG_2PI", "CholeskySolver", "factorize", "factorize_definite", "safe_cholesky"]

@@ -316,9 +316,10 @@ def pointwise_over_draws(
     ``theta_draws`` is the ``θ`` pytree with the same leading draw axes on every leaf, e.g.
     ``(num_draws,)`` or ``(num_chains, num_draws)`` from
     :meth:`~bayes_gpdm.inference.ensemble.EnsembleResult.theta_draws`, followed by the leaf's own
-    shape (``(num_states,)`` for a per-state θ, :mod:`bayes_gpdm.dynamics.theta`). The draws are flattened, padded to a whole number of batches, mapped
-    with :func:`jax.lax.map` in vmapped batches of ``batch_size`` (bounding memory to
-    ``batch_size`` Gram matrices; ``None`` vmaps all at once) and reshaped back.
+    shape (``(num_states,)`` for a per-state θ, :mod:`bayes_gpdm.dynamics.theta`). The draws
+    are flattened, padded to a whole number of batches, mapped with :func:`jax.lax.map` in
+    vmapped batches of ``batch_size`` (bounding memory to ``batch_size`` Gram matrices;
+    ``None`` vmaps all at once) and reshaped back.
 
     Compiled once per ``fn``, ``batch_size``, ``static`` keyword values and argument shapes:
     pass module-level functions (not a fresh ``lambda`` or ``partial`` per call) and keyword

@@ -55,6 +55,7 @@ from jax.flatten_util import ravel_pytree
 from ..config import require_float64
 from ..dynamics.gp import DEFAULT_JITTER, log_marginal_likelihood
 from ..dynamics.kernels import GPDM_PARAMS, gpdm_kernel
+from ..dynamics.theta import for_state, is_per_state, stack_states, state_dims
 from ..errors import BayesGPDMError
 from ..optim.fit import fit_hyperparameters, initial_gpdm_theta
 from .diagnostics import ConvergenceWarning, summarize
@@ -82,9 +83,11 @@ def gpdm_log_posterior(
 
     ``log p(θ | Z) = Σ_s log p(Y_s | X_s, θ) + log p(θ) + const``, the GPDM transition
     likelihood (:func:`~bayes_gpdm.dynamics.gp.log_marginal_likelihood`) of each pair
-    ``(X_s, Y_s)`` with one kernel, plus :func:`~bayes_gpdm.inference.priors.log_prior` of the
-    free entries. One pair is the unswitched model; one pair per state is the switched model with
-    shared hyperparameters. Pure and jittable; ``-inf`` where a Cholesky factorisation fails.
+    ``(X_s, Y_s)`` with state ``s``'s kernel, plus :func:`~bayes_gpdm.inference.priors.log_prior`
+    of the free entries. One pair is the unswitched model; one pair per state is the switched
+    model. θ follows :mod:`bayes_gpdm.dynamics.theta`: a leaf ``()`` is shared by the states, a
+    leaf ``(num_states,)`` is one value per state (its prior then has ``(num_states,)`` leaves
+    too). Pure and jittable; ``-inf`` where a Cholesky factorisation fails.
 
     Args:
         theta: the free log hyperparameters (a subset of ``GPDM_PARAMS``).
@@ -96,8 +99,15 @@ def gpdm_log_posterior(
     Returns:
         The scalar log posterior density (up to a constant).
     """
-    kernel = gpdm_kernel({**fixed, **theta})
-    value = sum(log_marginal_likelihood(kernel, X, Y, jitter=jitter) for X, Y in data)
+    full = {**fixed, **theta}
+    if is_per_state(full):
+        kernels = [gpdm_kernel(for_state(full, s)) for s in range(len(data))]
+    else:  # one kernel object: the same graph, so the same rounding, for any number of states
+        kernels = [gpdm_kernel(full)] * len(data)
+    value = sum(
+        log_marginal_likelihood(k, X, Y, jitter=jitter)
+        for k, (X, Y) in zip(kernels, data, strict=True)
+    )
     return value + log_prior(theta, priors)
 
 
@@ -213,10 +223,13 @@ class EnsembleResult:
         flat = jnp.asarray(self.chains)
         return jax.vmap(jax.vmap(self.unravel))(flat)
 
-    def to_inference_data(self):
+    def to_inference_data(self, state_names: Sequence[str] | None = None):
         """An :class:`arviz.InferenceData`: chains are ensembles, draws as described above.
 
-        ``posterior`` has one scalar variable per flat coordinate (:attr:`names`);
+        ``posterior`` has one variable per hyperparameter; a per-state one
+        (:mod:`bayes_gpdm.dynamics.theta`) has the dimension ``state`` with ``state_names`` as
+        coordinates. A θ that is not a mapping has one scalar variable per flat coordinate
+        (:attr:`names`);
         ``sample_stats`` has ``lp`` (the log density) and ``acceptance`` (the acceptance
         fraction of the walker that made the draw). ``sample_stats.attrs`` carry ``tau_<name>``
         (pooled), ``tau_ensembles_<name>`` (per ensemble), ``num_steps``, ``burn``, ``thin``,
@@ -240,9 +253,19 @@ class EnsembleResult:
         for j, n in enumerate(self.names):
             attrs[f"tau_{n}"] = float(self.tau[j])
             attrs[f"tau_ensembles_{n}"] = self.tau_ensembles[:, j].astype(np.float64)
+        draws = self.theta_draws()
+        if isinstance(draws, Mapping):
+            posterior = {k: np.asarray(v) for k, v in draws.items()}
+            dims = state_dims(draws, draw_axes=2)
+        else:
+            posterior = {n: self.chains[..., j] for j, n in enumerate(self.names)}
+            dims = {}
+        coords = {"state": list(state_names)} if state_names is not None else None
         idata = az.from_dict(
-            posterior={n: self.chains[..., j] for j, n in enumerate(self.names)},
+            posterior=posterior,
             sample_stats={"lp": self.log_prob, "acceptance": acc},
+            dims={k: v for k, v in dims.items() if v},
+            coords=coords,
         )
         idata.sample_stats.attrs.update(attrs)
         return idata
@@ -607,16 +630,16 @@ def sample_switched(
     share_hyperparameters: bool = True,
     priors: Mapping[str, LogNormalPrior] | Sequence[Mapping[str, LogNormalPrior]] | None = None,
     theta_map: Mapping[str, float] | Sequence[Mapping[str, float]] | None = None,
-    backend_path: str | os.PathLike | None = None,
     **kwargs,
-) -> EnsembleResult | list[EnsembleResult]:
+) -> EnsembleResult:
     """Hyperparameter posterior of the switched model given the state labels.
 
     * ``share_hyperparameters=True``: one θ for all states,
-      ``log p(θ | Z) = Σ_s log p(Z₊^s | Z₋^s, θ) + log p(θ)``; one :class:`EnsembleResult`.
-    * ``False``: one θ_s per state. Given the labels the posterior factorises,
-      ``p(θ_1..θ_S | Z) = Π_s p(θ_s | Z^s)``, so each state is sampled on its own (seed
-      ``(*seed, s)``, HDF5 groups ``state_{s}/ensemble_{k}``); a list of results, one per state.
+      ``log p(θ | Z) = Σ_s log p(Z₊^s | Z₋^s, θ) + log p(θ)``.
+    * ``False``: one θ_s per state, ``(num_states,)`` leaves (:mod:`bayes_gpdm.dynamics.theta`).
+      Given the labels the posterior factorises, ``p(θ_1..θ_S | Z) = Π_s p(θ_s | Z^s)``; it is
+      sampled as one run over every state's θ (so every state has the same draws, chains and
+      diagnostics), started at the per-state MAPs (the joint MAP, since the density separates).
 
     Args:
         per_state: transitions per state, e.g. from
@@ -625,36 +648,32 @@ def sample_switched(
         share_hyperparameters: one θ for all states, or one per state.
         priors: priors (one mapping, or one per state when not shared); default data-relative.
         theta_map: starting centre (one, or one per state); default the MAP.
-        backend_path: HDF5 file for the chains (see :func:`sample_hyperparameters`).
         **kwargs: passed to :func:`sample_gpdm`.
+
+    Returns:
+        One :class:`EnsembleResult` (per-state leaves when not shared).
     """
     if share_hyperparameters:
-        return sample_gpdm(
-            per_state,
-            seed=seed,
-            priors=priors,
-            theta_map=theta_map,
-            backend_path=backend_path,
-            **kwargs,
-        )
-    num = len(per_state)
+        return sample_gpdm(per_state, seed=seed, priors=priors, theta_map=theta_map, **kwargs)
+    data = _as_data(per_state)
 
     def per(x):
-        return list(x) if isinstance(x, Sequence) and not isinstance(x, Mapping) else [x] * num
-
-    seed_list = np.atleast_1d(np.asarray(seed, dtype=np.int64)).tolist()
-    return [
-        sample_gpdm(
-            [pair],
-            seed=[*seed_list, s],
-            priors=p,
-            theta_map=t,
-            backend_path=backend_path,
-            backend_prefix=f"state_{s}/",
-            **kwargs,
+        return (
+            list(x) if isinstance(x, Sequence) and not isinstance(x, Mapping) else [x] * len(data)
         )
-        for s, (pair, p, t) in enumerate(zip(per_state, per(priors), per(theta_map), strict=True))
+
+    state_priors = [
+        default_priors(X, Y) if p is None else p
+        for p, (X, Y) in zip(per(priors), data, strict=True)
     ]
+    jitter = kwargs.get("jitter", DEFAULT_JITTER)
+    maps = [
+        map_hyperparameters([pair], p, jitter=jitter) if t is None else t
+        for pair, p, t in zip(data, state_priors, per(theta_map), strict=True)
+    ]
+    return sample_gpdm(
+        data, seed=seed, priors=stack_states(state_priors), theta_map=stack_states(maps), **kwargs
+    )
 
 
 __all__ = [

@@ -1,6 +1,6 @@
 """The report: fit both models to a clip, sample their posteriors and write the answer to a folder.
 
-``build_report`` runs :func:`~bayes_gpdm.posterior_compare.posterior_compare`, draws the figures
+``build_report`` runs :func:`~bayes_gpdm.experiment.run.posterior_compare`, draws the figures
 (:mod:`.figures`), the animation (:mod:`.animation`) and the page (:mod:`.page`), and writes::
 
     index.html            self-contained page (figures embedded; no network needed)
@@ -23,6 +23,7 @@ report is written. The same seed gives the same numbers.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -37,13 +38,14 @@ import numpy as np
 
 from ..contacts import write_labels_csv
 from ..contacts.labels import atomic_write_text
+from ..experiment import MODELS
+from ..experiment.run import PosteriorComparison, posterior_compare
+from ..experiment.sample import PosteriorSettings
 from ..features.pose import PoseFeatures, decode
 from ..kinematics.fk import point_index
-from ..latent.figure1 import foot_error_by_dimension
 from ..latent.pca import reconstruct
 from ..motion.bvh import write_bvh
 from ..motion.motion import ContactLabels, Motion
-from ..posterior_compare import MODELS, PosteriorComparison, PosteriorSettings, posterior_compare
 from ..serialize import to_jsonable
 
 
@@ -84,28 +86,6 @@ def rollout_motion(pc: PosteriorComparison, model: str) -> Motion:
     values = np.asarray(reconstruct(fm.latent_map, jnp.asarray(mp.median_latents)))
     feats = PoseFeatures(values, fm.features.origin, fm.features.layout)
     return decode(feats, name=f"{fm.motion.name}_{model}")
-
-
-def overview(pc: PosteriorComparison) -> dict:
-    """Data overview: clip facts, states and their fractions, latent energy."""
-    fm = pc.fitted
-    lab = fm.labels
-    d = fm.settings.latent_dim
-    return {
-        "clip": fm.motion.name,
-        "frames": int(fm.motion.num_frames),
-        "frame_rate": float(fm.motion.frame_rate),
-        "duration_s": float(fm.motion.num_frames / fm.motion.frame_rate),
-        "cyclic": bool(fm.cyclic),
-        "states": list(lab.alphabet),
-        "state_fraction": {s: float(np.mean(lab.states == i)) for i, s in enumerate(lab.alphabet)},
-        "model_states": list(fm.switched.alphabet),
-        "dropped_states": list(fm.switched.dropped),
-        "end_effectors": list(fm.effectors),
-        "pose_dim": int(fm.features.layout.pose_dim),
-        "latent_dim": int(d),
-        "energy": float(fm.latent_map.energy[d - 1]),
-    }
 
 
 def build_report(
@@ -164,8 +144,7 @@ def build_report(
             write_bvh(rollout_motion(pc, m), tmp / name, scale=100.0)
             files[f"{m}_bvh"] = name
         # --- figures, animation, page ---
-        fig1 = foot_error_by_dimension([fm.features], effectors=tuple(fm.effectors))
-        reference = figures.training_metrics(pc)
+        fig1, reference = pc.references.figure1, pc.references.training
         figs = page.default_figures(pc, seed=seed, figure1_data=fig1)
         sk = fm.features.layout.skeleton
         foot_idx = {e: point_index(sk, e) for e in figures.feet(pc)}
@@ -183,7 +162,7 @@ def build_report(
         files["animation"] = Path(gif).name
         summary = {
             "report": {"preset": preset, "seed": seed, "wall_time_s": None, "files": files},
-            "overview": overview(pc),
+            "overview": pc.references.overview,
             "figure1": fig1,
             "training": reference,
             **pc.summary,
@@ -191,7 +170,7 @@ def build_report(
         summary["verdict"] = verdict.verdict(summary)
         summary["report"]["wall_time_s"] = round(time.perf_counter() - t0, 1)
         summary = to_jsonable(summary)
-        pc.summary = summary
+        pc = dataclasses.replace(pc, summary=summary)
         atomic_write_text(tmp / "summary.json", json.dumps(summary, indent=2))
         downloads = [
             ("summary.json", "every number on this page"),
@@ -230,4 +209,4 @@ def build_report(
     return out / "index.html"
 
 
-__all__ = ["build_report", "clip_slug", "overview", "rollout_motion"]
+__all__ = ["build_report", "clip_slug", "rollout_motion"]

@@ -1,6 +1,6 @@
 """The report's figures, one function per figure, each a pure-ish function of the result.
 
-Every function takes a :class:`~bayes_gpdm.posterior_compare.PosteriorComparison` ``pc`` and
+Every function takes a :class:`~bayes_gpdm.experiment.run.PosteriorComparison` ``pc`` and
 returns a :class:`matplotlib.figure.Figure` built with the object-oriented API (``Figure()``, no
 pyplot state, safe under the Agg backend), sized for a 1000-pixel-wide page at 100 dpi. Every axis
 is labelled with its unit: seconds (s), metres (m), centimetres (cm), nats, PCA units for the
@@ -23,13 +23,13 @@ Shapes follow ``docs/notation.md``: quantile bands are ``(5, num_steps)`` at the
 from __future__ import annotations
 
 import io
-import re
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 from matplotlib.figure import Figure
 
 from ..errors import BayesGPDMError  # noqa: E402
+from ..experiment import MODELS
 from .latent_plot import draw_latent_states, latent_pairs  # noqa: E402
 from .palette import (  # noqa: E402
     colour_hue,
@@ -40,8 +40,6 @@ from .palette import (  # noqa: E402
     state_colours,
 )
 
-#: The two models, left column unswitched, right column switched.
-MODELS = ("unswitched", "switched")
 #: Figure width in inches (1000 px at :data:`DPI`).
 WIDTH_IN = 10.0
 #: Resolution of :func:`figure_png`.
@@ -133,18 +131,12 @@ def feet(pc, feet: Sequence[str] | None = None) -> tuple[str, ...]:
 
 
 def training_positions(pc) -> np.ndarray:
-    """World points ``(num_frames, num_points, 3)`` of the clip decoded from its features.
-
-    The same decoder as the rollouts (features -> integrated root -> kinematics), so training
-    and generated feet share one frame.
+    """World points ``(num_frames, num_points, 3)`` of the clip decoded from its features
+    (:func:`bayes_gpdm.experiment.run.training_positions`: the rollouts' decoder).
     """
-    import jax.numpy as jnp
+    from ..experiment.run import training_positions as positions
 
-    from ..features.pose import feature_kinematics
-
-    f = pc.fitted.features
-    pos = feature_kinematics(f.layout)(jnp.asarray(f.values), jnp.asarray(f.origin))
-    return np.asarray(pos)
+    return positions(pc.fitted)
 
 
 def _point(pc, name: str) -> int:
@@ -154,17 +146,8 @@ def _point(pc, name: str) -> int:
 
 
 def training_metrics(pc) -> dict[str, float]:
-    """The clip's own metrics, flattened as the per-draw metrics (``metric_draws`` keys).
-
-    As :func:`bayes_gpdm.compare.compare` computes its ``"training"`` reference: the clip's
-    latents and features as a :class:`~bayes_gpdm.compare.Rollout`.
-    """
-    from ..compare import Rollout, rollout_metrics
-    from ..posterior_compare import _metric_row
-
-    fm = pc.fitted
-    ro = Rollout(fm.latents, None, fm.features, training_positions(pc))
-    return _metric_row(rollout_metrics(fm, ro))
+    """The clip's own metrics, flattened as the per-draw metrics (computed by the pipeline)."""
+    return pc.references.training
 
 
 def _spans(states: np.ndarray) -> list[tuple[int, int, int]]:
@@ -599,21 +582,28 @@ def metric_posteriors(
     return fig
 
 
-def _posterior_arrays(idata) -> dict[str, np.ndarray]:
-    """``{variable: (num_chains, num_draws)}`` of a posterior group."""
-    post = idata.posterior
-    return {k: np.asarray(v.values) for k, v in post.data_vars.items()}
+def _posterior_arrays(idata) -> dict[tuple[str, int | None], np.ndarray]:
+    """``{(variable, state or None): (num_chains, num_draws)}`` of a posterior group.
 
-
-def _split_state(name: str) -> tuple[str, int | None]:
-    m = re.fullmatch(r"(.+)\.(\d+)", name)
-    return (m.group(1), int(m.group(2))) if m else (name, None)
+    A per-state θ has the dimension ``state`` (:mod:`bayes_gpdm.dynamics.theta`): one entry per
+    state.
+    """
+    out = {}
+    for k, v in idata.posterior.data_vars.items():
+        a = np.asarray(v.values)
+        if "state" not in v.dims:
+            out[(k, None)] = a
+            continue
+        a = np.moveaxis(a, v.dims.index("state"), -1)
+        for s in range(a.shape[-1]):
+            out[(k, s)] = a[..., s]
+    return out
 
 
 def theta_groups(pc) -> list[tuple[str, str, str, dict[str, np.ndarray]]]:
     """``(model, group label, colour, {base name: flat draws})`` of every θ posterior.
 
-    A shared θ is one group in the model's colour; a per-state θ (variables ``name.s``) is one
+    A shared θ is one group in the model's colour; a per-state θ (a ``state`` dimension) is one
     group per state in that state's colour.
     """
     out = []
@@ -624,8 +614,7 @@ def theta_groups(pc) -> list[tuple[str, str, str, dict[str, np.ndarray]]]:
             continue
         arrays = _posterior_arrays(idata)
         by_state: dict[int | None, dict[str, np.ndarray]] = {}
-        for k, v in arrays.items():
-            base, s = _split_state(k)
+        for (base, s), v in arrays.items():
             by_state.setdefault(s, {})[base] = v.reshape(-1)
         for s, group in sorted(by_state.items(), key=lambda kv: -1 if kv[0] is None else kv[0]):
             if s is None:
@@ -707,8 +696,7 @@ def traces(pc, model: str) -> Figure:
     arrays = _posterior_arrays(idata)
     bases: list[str] = []
     states: list[int | None] = []
-    for key in arrays:
-        b, s = _split_state(key)
+    for b, s in arrays:
         if b not in bases:
             bases.append(b)
         if s not in states:
@@ -721,7 +709,7 @@ def traces(pc, model: str) -> Figure:
     for c, s in enumerate(states):
         for r, b in enumerate(bases):
             ax = axes[r, c]
-            key = b if s is None else f"{b}.{s}"
+            key = (b, s)
             if key not in arrays:
                 ax.set_visible(False)
                 continue

@@ -1,6 +1,6 @@
 """The report page: one self-contained HTML5 document (inline CSS, images as data URIs).
 
-:func:`render_page` turns a :class:`~bayes_gpdm.posterior_compare.PosteriorComparison` and its
+:func:`render_page` turns a :class:`~bayes_gpdm.experiment.run.PosteriorComparison` and its
 rendered figures into a complete page with the sections of the report issue, in its order
 (:data:`SECTIONS`): data overview, Figure 1, latent trajectory, mean rollouts, foot bands, metric
 posteriors, hyperparameter posterior, diagnostics, model comparison, verdict, animation,
@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import BayesGPDMError
+from ..experiment import MODELS
 from ..inference.diagnostics import ACCEPTANCE_BAND, ESS_MIN, RHAT_MAX, TAU_FACTOR
 from .palette import (
     VISIONS,
@@ -37,7 +38,7 @@ from .palette import (
     sequential_ramp,
     state_colours,
 )
-from .verdict import MODELS, verdict
+from .verdict import verdict
 
 #: ``(id, heading, figure-key prefixes)`` of the page's sections, in order.
 SECTIONS = (
@@ -474,7 +475,7 @@ def render_page(
     """A complete, self-contained HTML5 page of the comparison.
 
     Args:
-        pc: the :class:`~bayes_gpdm.posterior_compare.PosteriorComparison`.
+        pc: the :class:`~bayes_gpdm.experiment.run.PosteriorComparison`.
         figures: ``{key: (png bytes or image path, caption)}``; a figure goes into the first
             section of :data:`SECTIONS` with a prefix of its key (e.g. ``"traces_switched"`` into
             the hyperparameter section); keys matching none go into a last "More figures".

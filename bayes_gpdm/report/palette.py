@@ -62,6 +62,7 @@ import numpy as np
 
 from ..contacts.labels import FOOT_STATES
 from ..errors import BayesGPDMError
+from ..experiment import MODELS
 
 #: The visions a palette is checked under; the last three are severity-1.0 dichromacies.
 VISIONS = ("normal", "protanopia", "deuteranopia", "tritanopia")
@@ -83,8 +84,6 @@ STATE_LIGHTNESS = 65.0
 STATE_LIGHTNESS_SPREAD = 10.0
 #: Lightness J' of the two model colours (darker than the states: lines drawn over points).
 MODEL_LIGHTNESS = 42.0
-#: The two models, in the order of :func:`model_colours`.
-MODELS = ("unswitched", "switched")
 #: Lightness J' of the neutral grey.
 NEUTRAL_LIGHTNESS = 84.0
 #: Default hue (degrees, CAM16-UCS) of the sequential ramp: a blue.

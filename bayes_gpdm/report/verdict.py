@@ -25,9 +25,9 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from ..errors import BayesGPDMError
+from ..experiment import MODELS
+from ..experiment.summary import model_section
 
-#: The two models, in the order the sentences name them.
-MODELS = ("unswitched", "switched")
 #: Multiple of the standard error beyond which a difference is called decisive.
 DECISIVE_SE = 2.0
 
@@ -54,10 +54,7 @@ def _interval(ci) -> str:
 
 
 def _metric(summary: Mapping, model: str, name: str, kind: str = "simulations"):
-    try:
-        m = summary[model]["metrics"][kind][name]
-    except (KeyError, TypeError):
-        return None
+    m = model_section(summary, model, "metrics", kind, name)  # a missing key fails loudly
     if m is None or m.get("median") is None or m.get("ci90") is None:
         return None
     return m
@@ -149,9 +146,7 @@ def _heldout_sentence(summary: Mapping) -> str:
 
 
 def _loo_sentence(summary: Mapping) -> str | None:
-    res = {m: (summary.get(m) or {}).get("loo") for m in MODELS}
-    if any(r is None for r in res.values()):
-        return None
+    res = {m: model_section(summary, m, "loo") for m in MODELS}
     u, s = res["unswitched"], res["switched"]
     diff = float(s["elpd"]) - float(u["elpd"])
     se = math.hypot(float(u["se"]), float(s["se"]))
@@ -189,9 +184,8 @@ def diagnostic_failures(summary: Mapping) -> dict[str, list[str]]:
     """``{"unswitched" | "switched" | "classifier": [warning, ...]}`` of every failed check."""
     out = {}
     for m in MODELS:
-        res = summary.get(m) or {}
-        out[m] = _warnings(res.get("diagnostics"))
-    clf = (summary.get("switched") or {}).get("classifier_diagnostics")
+        out[m] = _warnings(model_section(summary, m, "diagnostics"))
+    clf = model_section(summary, "switched").get("classifier_diagnostics")  # only when sampled
     if clf is not None:
         out["classifier"] = _warnings(clf)
     return out
@@ -217,7 +211,7 @@ def verdict(summary: Mapping) -> list[str]:
     """3-6 plain sentences quoting the summary's numbers and their uncertainty.
 
     Args:
-        summary: :attr:`~bayes_gpdm.posterior_compare.PosteriorComparison.summary` (or the same
+        summary: :attr:`~bayes_gpdm.experiment.run.PosteriorComparison.summary` (or the same
             dict read back from ``summary.json``).
 
     Raises:

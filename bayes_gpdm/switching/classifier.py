@@ -74,7 +74,7 @@ from jax.scipy.linalg import cho_solve, solve_triangular
 
 from ..config import require_float64
 from ..dynamics.kernels import RBF
-from ..dynamics.solver import factorize
+from ..dynamics.solver import factorize_definite
 from ..errors import BayesGPDMError
 
 __all__ = [
@@ -184,7 +184,7 @@ class _Logistic:
         sqrt_w = jnp.sqrt(pi * (1.0 - pi))
         s = sqrt_w[0]
         B = jnp.eye(s.shape[0], dtype=f.dtype) + s[:, None] * K[0] * s[None, :]
-        solver = factorize(B)  # B = I + W^1/2 K W^1/2 is positive definite (eigenvalues >= 1)
+        solver = factorize_definite(B)  # B = I + W^1/2 K W^1/2: eigenvalues >= 1
         return _LogisticFactors(pi, sqrt_w, solver.L, solver.half_log_det())
 
     @staticmethod
@@ -229,10 +229,10 @@ class _Softmax:
         n = f.shape[1]
         eye = jnp.eye(n, dtype=f.dtype)
         B = eye + sd[:, :, None] * K * sd[:, None, :]  # (C, n, n); K broadcasts when shared
-        L = jax.vmap(factorize)(B).L
+        L = jax.vmap(factorize_definite)(B).L
         V = jax.vmap(lambda Lc, s: solve_triangular(Lc, jnp.diag(s), lower=True))(L, sd)
         E = jnp.einsum("cki,ckj->cij", V, V)  # D^1/2 L^-T L^-1 D^1/2
-        M = factorize(jnp.sum(E, axis=0)).L
+        M = factorize_definite(jnp.sum(E, axis=0)).L
         # log|I + W^1/2 K W^1/2| = sum_c log|B_c| + log|sum_c E_c|: with A = I + K D (block
         # diagonal), |A - K Pi Pi^T| = |A| |I - sum_c E_c K_c D_c| and E_c K_c D_c = D_c - E_c,
         # sum_c D_c = I.

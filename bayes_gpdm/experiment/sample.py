@@ -1,0 +1,234 @@
+"""Stage 2, sample: the hyperparameter posteriors of every model, and the draws the predictive uses.
+
+Both models are the switched GPDM (:mod:`bayes_gpdm.dynamics.theta`): the unswitched one has one
+state and a shared θ, the switched one a state per contact state with θ shared by the states or
+one per state (``share_hyperparameters``). For each, emcee samples
+``p(θ | Z, s) ∝ p(θ) Π_s p(Z₊^s | Z₋^s, θ_s)`` (:func:`~bayes_gpdm.inference.ensemble.
+sample_switched`); given the labels the classifier's θ_c is an independent problem,
+``p(θ_dyn, θ_c | Z, s) = p(θ_dyn | Z, s) p(θ_c | Z, s)``, so dynamics and classifier draws are
+paired independently. ``num_draws`` draws of each are picked (without replacement when there are
+enough) for the predictive, from named random streams (:mod:`bayes_gpdm.experiment.streams`).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..compare import CompareSettings, FittedModels
+from ..dynamics.model import close_cycles, stack_transitions
+from ..inference import default_priors, sample_switched
+from ..inference.ensemble import EnsembleResult
+from . import MODELS
+from .streams import Streams
+
+
+@dataclass(frozen=True)
+class PosteriorSettings:
+    """Settings of the Bayesian experiment (defaults: a real run; :data:`QUICK` for CI).
+
+    Attributes:
+        fit: the paper's settings (latent dimension, optimiser, thresholds...).
+        num_draws: posterior draws of the predictive (the issue's M).
+        num_steps: rollout length (the paper's 1,000).
+        num_ensembles: independent emcee ensembles (R-hat chains).
+        max_steps: most emcee steps per ensemble (the τ rule usually stops earlier).
+        check_every: emcee steps between τ checks.
+        sample_classifier: sample the classifier's hyperparameters (else the ML classifier).
+        process_noise: simulations add the GP noise at every step.
+        classifier_max_steps: most emcee steps of the classifier posterior.
+    """
+
+    fit: CompareSettings = field(default_factory=CompareSettings)
+    num_draws: int = 200
+    num_steps: int = 1000
+    num_ensembles: int = 4
+    max_steps: int = 20_000
+    check_every: int = 100
+    sample_classifier: bool = True
+    process_noise: bool = True
+    classifier_max_steps: int = 5_000
+
+
+#: The CI / smoke-test preset: a few minutes on two cores.
+QUICK = PosteriorSettings(
+    num_draws=40, num_steps=300, max_steps=2_000, check_every=100, classifier_max_steps=1_000
+)
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """One model of the experiment as the switched GPDM sees it.
+
+    Attributes:
+        name: a name of :data:`~bayes_gpdm.experiment.MODELS`.
+        per_state: the training transitions ``(X_s, Y_s)`` of each state.
+        state_names: one name per state.
+        shared: one θ for every state (else ``(num_states,)`` leaves).
+        pooled: all training transitions ``(X, Y)`` in clip order (a shared θ's prior is centred
+            on them).
+        classifier: the ML classifier choosing the state (``None`` with one state).
+    """
+
+    name: str
+    per_state: tuple[tuple[np.ndarray, np.ndarray], ...]
+    state_names: tuple[str, ...]
+    shared: bool
+    pooled: tuple[np.ndarray, np.ndarray]
+    classifier: Any = None
+
+    @property
+    def num_states(self) -> int:
+        return len(self.per_state)
+
+
+def model_specs(fm: FittedModels) -> dict[str, ModelSpec]:
+    """Both models of a fit, in :data:`~bayes_gpdm.experiment.MODELS` order."""
+    X, Y = stack_transitions(
+        close_cycles([fm.latents], fm.cyclic), difference=fm.settings.difference
+    )
+    sw = fm.switched
+    return {
+        "unswitched": ModelSpec("unswitched", ((X, Y),), ("all",), True, (X, Y)),
+        "switched": ModelSpec(
+            "switched",
+            tuple(sw.transitions),
+            tuple(sw.alphabet),
+            fm.settings.share_hyperparameters,
+            (X, Y),
+            sw.classifier,
+        ),
+    }
+
+
+@dataclass(frozen=True)
+class ModelDraws:
+    """One model's posterior and the draws of its predictive.
+
+    Attributes:
+        spec: the model.
+        ensemble: the emcee run of its dynamics hyperparameters.
+        theta_draws: ``num_draws`` picked draws, leaves ``(num_draws,)`` or
+            ``(num_draws, num_states)``.
+        median_theta: posterior median of each leaf over all draws (``()`` or ``(num_states,)``).
+        classifier: the emcee run of the classifier's hyperparameters (``None``: ML classifier).
+        classifier_params: the classifier parameters of the predictive, one per draw when
+            ``batched_classifier``.
+        batched_classifier: ``classifier_params`` has a leading ``num_draws`` axis.
+    """
+
+    spec: ModelSpec
+    ensemble: EnsembleResult
+    theta_draws: dict[str, np.ndarray]
+    median_theta: dict[str, np.ndarray]
+    classifier: EnsembleResult | None = None
+    classifier_params: Any = None
+    batched_classifier: bool = False
+
+
+@dataclass(frozen=True)
+class Posteriors:
+    """The result of :func:`sample`: every model's posterior, in ``MODELS`` order."""
+
+    fitted: FittedModels
+    settings: PosteriorSettings
+    seed: int
+    models: Mapping[str, ModelDraws]
+
+
+def flat_draws(result: EnsembleResult) -> dict[str, np.ndarray]:
+    """All draws of an ensemble run, leaves ``(num_ensembles * num_draws, ...)``."""
+    th = result.theta_draws()
+    return {k: np.asarray(v).reshape(-1, *np.shape(v)[2:]) for k, v in th.items()}
+
+
+def pick_draws(flat: dict[str, np.ndarray], num: int, rng: np.random.Generator) -> dict:
+    """``num`` of the draws (without replacement when there are enough), in draw order."""
+    total = len(next(iter(flat.values())))
+    idx = np.sort(rng.choice(total, size=num, replace=num > total))
+    return {k: v[idx] for k, v in flat.items()}
+
+
+def _sample_classifier(spec: ModelSpec, settings, streams: Streams, emcee_kw: dict):
+    from ..inference.classifier_posterior import (
+        classifier_params_for_draws,
+        sample_classifier_hyperparameters,
+    )
+
+    Zc, Sc = np.asarray(spec.classifier.Z), np.asarray(spec.classifier.states)
+    kw = {**emcee_kw, "max_steps": settings.classifier_max_steps, "backend_prefix": "classifier/"}
+    res = sample_classifier_hyperparameters(
+        Zc, Sc, spec.num_states, seed=streams.entropy("emcee/classifier"), **kw
+    )
+    picked = pick_draws(flat_draws(res), settings.num_draws, streams.rng("draws/classifier"))
+    return res, classifier_params_for_draws(Zc, Sc, spec.num_states, picked)
+
+
+def sample_model(
+    spec: ModelSpec, settings: PosteriorSettings, streams: Streams, emcee_kw: dict
+) -> ModelDraws:
+    """The posterior of one model (see the module docstring)."""
+    # a shared θ's prior is centred on all transitions, a per-state θ's on the state's own
+    priors = (
+        default_priors(*spec.pooled)
+        if spec.shared
+        else [default_priors(X, Y) for X, Y in spec.per_state]
+    )
+    ens = sample_switched(
+        list(spec.per_state),
+        seed=streams.entropy(f"emcee/{spec.name}"),
+        share_hyperparameters=spec.shared,
+        priors=priors,
+        backend_prefix=f"{spec.name}/",
+        **emcee_kw,
+    )
+    flat = flat_draws(ens)
+    picked = pick_draws(flat, settings.num_draws, streams.rng(f"draws/{spec.name}"))
+    median = {k: np.median(v, axis=0) for k, v in flat.items()}
+    if spec.classifier is None or spec.num_states == 1:
+        return ModelDraws(spec, ens, picked, median)
+    if not settings.sample_classifier:
+        return ModelDraws(spec, ens, picked, median, None, spec.classifier.params, False)
+    clf, params = _sample_classifier(spec, settings, streams, emcee_kw)
+    return ModelDraws(spec, ens, picked, median, clf, params, True)
+
+
+def sample(
+    fm: FittedModels,
+    settings: PosteriorSettings,
+    *,
+    seed: int,
+    backend_path: str | os.PathLike | None = None,
+    progress: bool = False,
+) -> Posteriors:
+    """Stage 2: sample every model's posterior (``backend_path``: HDF5 chains, resumable)."""
+    emcee_kw = dict(
+        num_ensembles=settings.num_ensembles,
+        max_steps=settings.max_steps,
+        check_every=settings.check_every,
+        progress=progress,
+        backend_path=backend_path,
+        warn=False,
+    )
+    streams = Streams(seed)
+    specs = model_specs(fm)
+    models = {m: sample_model(specs[m], settings, streams, emcee_kw) for m in MODELS}
+    return Posteriors(fm, settings, seed, models)
+
+
+__all__ = [
+    "QUICK",
+    "ModelDraws",
+    "ModelSpec",
+    "PosteriorSettings",
+    "Posteriors",
+    "flat_draws",
+    "model_specs",
+    "pick_draws",
+    "sample",
+    "sample_model",
+]

@@ -1,0 +1,166 @@
+"""Stage 5, summarise: every number of the experiment as one JSON-ready document, and one
+:class:`arviz.InferenceData` per model.
+
+Schema of the summary (``schema_version`` :data:`SCHEMA_VERSION`; ``summary.json`` of a report
+adds ``report``, ``overview``, ``figure1``, ``training`` and ``verdict``)::
+
+    schema_version   int
+    clip, frames, frame_rate, seed, heldout_clip, settings
+    <model>          for each name of MODELS:
+        diagnostics            summarize(ensemble).to_dict() (R-hat, ESS, τ, acceptance...)
+        classifier_diagnostics (switched, when its θ_c is sampled)
+        theta_posterior        {name: posterior_summary} (a list, one per state, when per state)
+        metrics                {kind: {metric: posterior_summary}}, kind in KINDS
+        loo                    psis_loo(...) of the LOO pointwise densities
+        heldout                elpd_heldout(...) + per_draw_mean_per_transition (with a clip)
+
+A ``posterior_summary`` is ``{mean, sd, median, q05, q95, ...}`` of the finite draws
+(:func:`~bayes_gpdm.predictive.feet.posterior_summary`). Readers use :func:`model_section`, which
+fails loudly on a missing key instead of reading around it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+
+import numpy as np
+
+from ..errors import BayesGPDMError
+from ..inference import summarize
+from ..inference.comparison import elpd_heldout, psis_loo
+from ..predictive.feet import posterior_summary
+from ..serialize import to_jsonable
+from .predict import ModelPredictive, foot_indices
+from .sample import ModelDraws, Posteriors
+from .score import ModelScores
+
+#: Version of the summary schema above; bump it with any change of keys.
+SCHEMA_VERSION = 1
+
+
+def theta_summary(draws: dict) -> dict:
+    """``{name: posterior_summary}``, a list over states for a per-state leaf."""
+    out = {}
+    for k, v in draws.items():
+        v = np.asarray(v)
+        out[k] = (
+            posterior_summary(v)
+            if v.ndim == 1
+            else [posterior_summary(v[:, j]) for j in range(v.shape[1])]
+        )
+    return out
+
+
+def settings_dict(settings) -> dict:
+    d = asdict(settings)
+    d["fit"].pop("thresholds", None)
+    return d
+
+
+def model_summary(draws: ModelDraws, pred: ModelPredictive, scores: ModelScores) -> dict:
+    """One model's section of the summary (see the module docstring)."""
+    res = {
+        "diagnostics": summarize(draws.ensemble).to_dict(),
+        "theta_posterior": theta_summary(draws.theta_draws),
+        "metrics": {
+            kind: {k: posterior_summary(v) for k, v in d.items()}
+            for kind, d in pred.metric_draws.items()
+        },
+        "loo": psis_loo(scores.loo_pointwise),
+    }
+    if draws.classifier is not None:
+        res["classifier_diagnostics"] = summarize(draws.classifier).to_dict()
+    if scores.heldout_pointwise is not None:
+        res["heldout"] = elpd_heldout(scores.heldout_pointwise)
+        res["heldout"].pop("draw_weights", None)  # one weight per draw: in the arrays
+        res["heldout"]["per_draw_mean_per_transition"] = posterior_summary(
+            scores.heldout_pointwise.mean(axis=1)
+        )
+    return res
+
+
+def summarise(post: Posteriors, predictive: dict, scores: dict, heldout=None) -> dict:
+    """Stage 5: the JSON-ready summary of the experiment (schema in the module docstring)."""
+    fm = post.fitted
+    s = {
+        "schema_version": SCHEMA_VERSION,
+        "clip": fm.motion.name,
+        "frames": fm.motion.num_frames,
+        "frame_rate": fm.motion.frame_rate,
+        "seed": post.seed,
+        "settings": settings_dict(post.settings),
+        "heldout_clip": None if heldout is None else heldout.name,
+    }
+    for name, draws in post.models.items():
+        s[name] = model_summary(draws, predictive[name], scores[name])
+    return to_jsonable(s)
+
+
+def model_section(summary: dict, model: str, *path: str):
+    """``summary[model][path...]``, with an error naming the missing key (never a silent gap)."""
+    node = summary[model] if model in summary else None
+    where = [model]
+    for key in path:
+        if not isinstance(node, dict) or key not in node:
+            raise BayesGPDMError(
+                f"summary has no {'/'.join([*where, key])} (schema {SCHEMA_VERSION})"
+            )
+        node = node[key]
+        where.append(key)
+    if node is None:
+        raise BayesGPDMError(f"summary has no {model!r} section")
+    return node
+
+
+def inference_data(post: Posteriors, name: str, pred: ModelPredictive, scores: ModelScores):
+    """Posterior (a ``state`` dim for per-state θ), sample_stats, observed_data, log_likelihood
+    and posterior_predictive of one model.
+    """
+    import arviz as az
+
+    fm, draws = post.fitted, post.models[name]
+    X, Y = draws.spec.pooled
+    idata = draws.ensemble.to_inference_data(state_names=draws.spec.state_names)
+    feet = foot_indices(fm)
+    ii = list(feet.values())
+    sim, mean = pred.sim, pred.mean
+    pp = {
+        "latents": sim.latents[None],
+        "foot_height": sim.positions[None][..., ii, 1],
+        "foot_x": sim.positions[None][..., ii, 0],
+        "foot_z": sim.positions[None][..., ii, 2],
+        "mean_rollout_latents": mean.latents[None],
+        "mean_rollout_foot_height": mean.positions[None][..., ii, 1],
+    }
+    dims = {
+        "latents": ["step", "latent"],
+        "mean_rollout_latents": ["step", "latent"],
+        **{k: ["step", "foot"] for k in pp if "foot" in k},
+        "transition_source": ["transition", "latent"],
+        "transition_target": ["transition", "latent"],
+    }
+    idata.extend(
+        az.from_dict(
+            posterior_predictive=pp,
+            observed_data={"latents": fm.latents, "transition_source": X, "transition_target": Y},
+            dims=dims,
+            coords={"foot": list(feet)},
+        )
+    )
+    loo = scores.loo_pointwise
+    if loo.shape[:2] == (idata.posterior.sizes["chain"], idata.posterior.sizes["draw"]):
+        idata.add_groups(
+            log_likelihood={"transition": loo}, dims={"transition": ["transition_index"]}
+        )
+    return idata
+
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "inference_data",
+    "model_section",
+    "model_summary",
+    "settings_dict",
+    "summarise",
+    "theta_summary",
+]
