@@ -19,12 +19,9 @@ matplotlib.use("Agg")
 import matplotlib.image as mpimg  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import page_check as browser  # noqa: E402
 import pytest  # noqa: E402
-from PIL import Image  # noqa: E402
-
-from bayes_gpdm.errors import BayesGPDMError  # noqa: E402
-from bayes_gpdm.report import browser  # noqa: E402
-from bayes_gpdm.report.browser import (  # noqa: E402
+from page_check import (  # noqa: E402
     BrowserError,
     Chromium,
     check_page,
@@ -33,6 +30,9 @@ from bayes_gpdm.report.browser import (  # noqa: E402
     nonblank_fraction,
     png_size,
 )
+from PIL import Image  # noqa: E402
+
+from bayes_gpdm.errors import BayesGPDMError  # noqa: E402
 
 
 def _figure_png() -> bytes:

@@ -5,6 +5,7 @@ import json
 import arviz as az
 import numpy as np
 import pytest
+from page_check import check_page
 
 import bayes_gpdm  # noqa: F401
 from bayes_gpdm.cli import main
@@ -13,7 +14,6 @@ from bayes_gpdm.contacts import label_contacts, write_labels_csv
 from bayes_gpdm.motion.bvh import read_bvh, write_bvh
 from bayes_gpdm.motion.deepmimic import load_clip
 from bayes_gpdm.posterior_compare import PosteriorSettings
-from bayes_gpdm.report.browser import check_page
 from bayes_gpdm.report.build import build_report
 
 pytestmark = pytest.mark.slow

@@ -23,6 +23,7 @@ from PIL import Image
 
 from bayes_gpdm.errors import BayesGPDMError
 from bayes_gpdm.report import animation, figures, page, palette, verdict
+from page_check import check_page
 
 UNIT = re.compile(r"\(.+\)|\[.+\]")
 ALPHABET = ("left", "right", "both", "none")
@@ -494,14 +495,10 @@ def test_page_rejects_network_downloads_and_missing_images(pc):
 
 
 def test_page_opens_offline_in_headless_chromium(rendered, tmp_path):
-    from bayes_gpdm.report import browser
-
-    try:
-        browser.find_chromium()
-    except BayesGPDMError as e:
-        pytest.skip(f"no Chromium: {e}")
+    # No skip without Chromium: check_page fails with find_chromium's error, which says how to
+    # install it (as tests/test_browser.py does).
     out, _ = rendered
-    check = browser.check_page(out / "index.html", screenshot_path=tmp_path / "page.png")
+    check = check_page(out / "index.html", screenshot_path=tmp_path / "page.png")
     assert not check.problems(), check.problems()
 
 

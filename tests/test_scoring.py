@@ -1,6 +1,7 @@
-"""Scores against closed forms, brute force, scipy and (if installed) properscoring."""
+"""Scores against closed forms, brute force, scipy and properscoring (a test extra)."""
 
 import numpy as np
+import properscoring
 import pytest
 from scipy.stats import norm
 
@@ -66,12 +67,11 @@ def test_crps_gaussian_known_values():
     np.testing.assert_allclose(crps_gaussian(50.0, 0.0, 1.0), 50 - 1 / np.sqrt(np.pi), rtol=1e-12)
 
 
-def test_crps_ensemble_matches_properscoring_when_installed():
-    ps = pytest.importorskip("properscoring")
+def test_crps_ensemble_matches_properscoring():
     rng = np.random.default_rng(3)
     x = rng.normal(size=(50, 6))
     y = rng.normal(size=6)
-    np.testing.assert_allclose(crps_ensemble(x, y), ps.crps_ensemble(y, x.T), atol=1e-12)
+    np.testing.assert_allclose(crps_ensemble(x, y), properscoring.crps_ensemble(y, x.T), atol=1e-12)
 
 
 def test_bad_inputs_raise():

@@ -29,8 +29,9 @@ Usage from a test::
     check = check_page(out / "index.html", screenshot_path=tmp_path / "page.png")
     assert not check.problems(), check.problems()
 
-or from a shell: ``python -m bayes_gpdm.report.browser reports/walk/index.html --screenshot a.png``
-(exit status 1 when there are problems).
+or from a shell: ``python tests/page_check.py reports/walk/index.html --screenshot a.png``
+(exit status 1 when there are problems). This is test tooling, not part of the installed package:
+tests import it as ``page_check`` (``tests/conftest.py`` puts ``tests/`` on ``sys.path``).
 """
 
 from __future__ import annotations
@@ -766,7 +767,7 @@ def check_page(
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: check pages, print what was seen as JSON, exit 1 if any has problems."""
     parser = argparse.ArgumentParser(
-        prog="python -m bayes_gpdm.report.browser", description=main.__doc__
+        prog="python tests/page_check.py", description=main.__doc__
     )
     parser.add_argument("pages", nargs="+", type=Path, help="HTML files to check")
     parser.add_argument(
