@@ -229,30 +229,30 @@ def test_bad_input_raises_with_a_message(call, match):
         call()
 
 
-def test_latent_plot_draws_with_the_palette(tmp_path, monkeypatch):
-    import matplotlib.pyplot as plt
+def test_latent_plot_draws_with_the_palette(tmp_path):
+    from PIL import Image
 
     from bayes_gpdm.report import latent_plot
 
-    figs = []
-    monkeypatch.setattr(latent_plot.plt, "close", lambda fig: figs.append(fig))
     rng = np.random.default_rng(3)
     latents = rng.normal(size=(12, 3))
     alphabet = ("right", "left", "both", "none")
     states = np.arange(12) % 4
     rollouts = {"unswitched": latents[:5], "switched": latents[5:]}
-    out = latent_plot.plot_latent_states(
-        latents, states, alphabet, tmp_path / "latent.png", rollouts=rollouts
-    )
-    assert out.exists()
-    ax = figs[0].axes[0]
+    fig = latent_plot.latent_states_figure(latents, states, alphabet, rollouts=rollouts)
+    ax = fig.axes[0]
     want = palette.state_colours(alphabet)
     faces = [tuple(c.get_facecolor()[0]) for c in ax.collections]
     assert faces == [to_rgba(want[s]) for s in alphabet]
     lines = {ln.get_label(): ln.get_color() for ln in ax.lines}
     assert lines["unswitched rollout"] == palette.model_colours()["unswitched"]
     assert lines["switched rollout"] == palette.model_colours()["switched"]
-    plt.close(figs[0])
+    out = latent_plot.plot_latent_states(
+        latents, states, alphabet, tmp_path / "latent.png", rollouts=rollouts
+    )
+    width, height = fig.get_size_inches() * latent_plot.LATENT_DPI
+    assert Image.open(out).size == (round(width), round(height))
+    assert [p.name for p in tmp_path.iterdir()] == ["latent.png"]
 
 
 def test_report_package_reexports_the_palette():

@@ -11,26 +11,23 @@ that forward travel is visible. Bones join each point to its parent (:func:`poin
 Frames are subsampled to at most ``max_frames`` (every ``k``-th step, ``k = ⌈T / max_frames⌉``)
 and played at ``fps / k`` frames per second, so the GIF runs in real time. The file is written by
 matplotlib's :class:`~matplotlib.animation.PillowWriter` (one shared palette,
-:class:`SharedPaletteWriter`) into a temporary file beside ``path``, then renamed.
+:class:`SharedPaletteWriter`) atomically (:func:`~bayes_gpdm.files.atomic_path`).
 """
 
 from __future__ import annotations
 
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.animation import PillowWriter
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import numpy as np  # noqa: E402
-from matplotlib.animation import PillowWriter  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
-from ..errors import BayesGPDMError  # noqa: E402
-from .palette import model_colours, neutral_colour, sequential_ramp  # noqa: E402
+from ..errors import BayesGPDMError
+from ..files import atomic_path
+from .palette import model_colours, neutral_colour, sequential_ramp
 
 #: Spacing of the moving ground ticks, metres.
 GROUND_TICK_M = 0.5
@@ -218,9 +215,7 @@ def skeleton_gif(
 
     children = [i for i in range(parents.size) if parents[i] >= 0]
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".gif", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         writer = SharedPaletteWriter(fps=float(fps) / step)
         with writer.saving(fig, tmp, dpi=ANIMATION_DPI):
             for t in idx:
@@ -242,10 +237,6 @@ def skeleton_gif(
                         dot.set_color(dark if on else light)
                     text.set_text(f"t = {t / fps:5.2f} s")
                 writer.grab_frame()
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path
 
 

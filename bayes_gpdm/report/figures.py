@@ -29,9 +29,9 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..errors import BayesGPDMError  # noqa: E402
-from .latent_plot import draw_latent_states, latent_pairs  # noqa: E402
-from .palette import (  # noqa: E402
+from ..errors import BayesGPDMError
+from .latent_plot import draw_latent_states, latent_pairs
+from .palette import (
     colour_hue,
     model_colours,
     neutral_colour,

@@ -1,21 +1,23 @@
-"""The latent trajectory coloured by contact state, with the mean rollouts of both models."""
+"""The latent trajectory coloured by contact state, with the mean rollouts of both models.
+
+Figures are built with the object-oriented API (:class:`matplotlib.figure.Figure`, no pyplot), so
+importing this module never selects or switches the user's matplotlib backend.
+"""
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from .palette import model_colours, neutral_colour, state_colours  # noqa: E402
+from ..files import atomic_path
+from .palette import model_colours, neutral_colour, state_colours
 
 #: Line colour of a rollout whose name is not one of the two models.
 OTHER_ROLLOUT_COLOUR = "#333333"
+#: Resolution of the saved image (pixels per inch).
+LATENT_DPI = 110
 
 
 def plot_latent_states(
@@ -28,13 +30,13 @@ def plot_latent_states(
     colors=None,
     title: str = "",
 ) -> Path:
-    """Save a figure of the first two (and three) latent coordinates, points coloured by state.
+    """Save :func:`latent_states_figure` to ``path`` (written atomically, at ``LATENT_DPI``).
 
     Args:
         latents: training latents ``(num_frames, latent_dim)``.
         states: state index per frame.
         alphabet: state names.
-        path: output image (written atomically).
+        path: output image; the format follows its suffix.
         rollouts: optional ``{name: (num_steps, latent_dim)}`` mean rollouts drawn as lines, in
             :func:`~bayes_gpdm.report.palette.model_colours` for ``"unswitched"`` and
             ``"switched"`` (``OTHER_ROLLOUT_COLOUR`` otherwise) and a line style per rollout.
@@ -43,24 +45,37 @@ def plot_latent_states(
         title: figure title.
     """
     path = Path(path)
-    d = latents.shape[1]
-    num_pairs = len(latent_pairs(d))
-    fig, axes = plt.subplots(1, num_pairs, figsize=(4.2 * num_pairs, 4), squeeze=False)
+    fig = latent_states_figure(
+        latents, states, alphabet, rollouts=rollouts, colors=colors, title=title
+    )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=LATENT_DPI)
+    return path
+
+
+def latent_states_figure(
+    latents: np.ndarray,
+    states: np.ndarray,
+    alphabet,
+    *,
+    rollouts: dict[str, np.ndarray] | None = None,
+    colors=None,
+    title: str = "",
+) -> Figure:
+    """A figure of the first two (and three) latent coordinates, points coloured by state.
+
+    One axis per pair of :func:`latent_pairs`, drawn by :func:`draw_latent_states`; the
+    arguments are those of :func:`plot_latent_states`.
+    """
+    num_pairs = len(latent_pairs(latents.shape[1]))
+    fig = Figure(figsize=(4.2 * num_pairs, 4))
+    axes = fig.subplots(1, num_pairs, squeeze=False)
     draw_latent_states(axes[0], latents, states, alphabet, rollouts=rollouts, colors=colors)
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
-    finally:
-        plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return fig
 
 
 def latent_pairs(latent_dim: int) -> list[tuple[int, int]]:
