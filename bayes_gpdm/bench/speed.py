@@ -48,7 +48,6 @@ import json
 import os
 import platform
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
@@ -65,6 +64,7 @@ from ..dynamics.gp import DEFAULT_JITTER, log_marginal_likelihood
 from ..dynamics.kernels import gpdm_kernel
 from ..dynamics.model import close_cycles, stack_transitions
 from ..errors import BayesGPDMError
+from ..files import write_text
 from ..inference.ensemble import INIT_SCALE, _burn_thin
 from ..inference.latent import (
     LOG_BOUND,
@@ -923,19 +923,8 @@ def format_table(result: Mapping[str, Any]) -> str:
 
 
 def write_json_atomic(result: Mapping[str, Any], path: str | os.PathLike) -> None:
-    """Write ``result`` as JSON: a temporary file in the same folder, then :func:`os.replace`."""
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".json")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(result, f, indent=2, allow_nan=False)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+    """Write ``result`` as indented JSON atomically (:func:`~bayes_gpdm.files.write_text`)."""
+    write_text(path, json.dumps(result, indent=2, allow_nan=False) + "\n")
 
 
 def cmd_speed(args) -> int:

@@ -23,14 +23,13 @@ from __future__ import annotations
 
 import csv
 import io
-import os
-import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import BayesGPDMError, MotionFileError
+from ..files import write_text
 from ..kinematics.fk import motion_positions, point_index
 from ..motion.motion import ContactLabels, Motion
 from ..motion.skeleton import FOOT_EFFECTORS
@@ -292,7 +291,7 @@ def read_labels_csv(path: str | Path, num_frames: int, alphabet=None) -> Contact
 
 
 def write_labels_csv(labels: ContactLabels, path: str | Path) -> Path:
-    """Write ``frame,state`` rows atomically (temporary file, then rename)."""
+    """Write ``frame,state`` rows atomically (:func:`~bayes_gpdm.files.write_text`)."""
     path = Path(path)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -304,14 +303,6 @@ def write_labels_csv(labels: ContactLabels, path: str | Path) -> Path:
 
 
 def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+    """:func:`~bayes_gpdm.files.write_text`, creating ``path``'s folder first."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_text(path, text)

@@ -16,7 +16,8 @@ index arity and they cannot (:func:`canonical_entropy` is what the collision tes
 >>> streams = Streams(7)
 >>> streams.entropy("draws/switched")
 [7, 6]
->>> float(streams.rng("draws/unswitched").random()) == float(Streams(7).rng("draws/unswitched").random())
+>>> again = Streams(7).rng("draws/unswitched").random()
+>>> float(streams.rng("draws/unswitched").random()) == float(again)
 True
 """
 

@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import functools
 import os
-import tempfile
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -56,6 +55,7 @@ from ..config import require_float64
 from ..dynamics.gp import DEFAULT_JITTER, log_marginal_likelihood
 from ..dynamics.kernels import GPDM_PARAMS, gpdm_kernel
 from ..errors import BayesGPDMError
+from ..files import atomic_path
 from ..optim.fit import fit_hyperparameters, initial_gpdm_theta
 from .diagnostics import ConvergenceWarning, summarize
 from .priors import LogNormalPrior, default_priors, log_prior
@@ -249,22 +249,13 @@ class EnsembleResult:
 
 
 def save_netcdf(idata, path: str | os.PathLike) -> None:
-    """Write ``idata`` to NetCDF atomically: a temporary file in the same folder, then rename.
+    """Write ``idata`` to NetCDF atomically (:func:`~bayes_gpdm.files.atomic_path`).
 
     A reader never sees a half-written file, and an existing file is replaced only once the new
-    one is complete (:func:`os.replace` is atomic on one file system).
+    one is complete.
     """
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".nc")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         idata.to_netcdf(tmp, engine="h5netcdf")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
 
 
 def load_netcdf(path: str | os.PathLike):

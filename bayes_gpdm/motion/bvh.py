@@ -30,7 +30,6 @@ import logging
 import math
 import os
 import re
-import secrets
 import warnings
 from dataclasses import dataclass, field
 from io import StringIO
@@ -40,6 +39,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import BayesGPDMError, MotionFileError
+from ..files import write_text
 from . import rotations as rot
 from .motion import Motion
 from .skeleton import Skeleton, detect_end_effectors
@@ -695,7 +695,7 @@ def write_bvh(
         "HIERARCHY\n" + "".join(hierarchy) + "MOTION\n"
         f"Frames: {motion.num_frames}\nFrame Time: {motion.frame_time!r}\n" + buf.getvalue()
     )
-    _write_atomic(Path(path), text)
+    write_text(path, text)
 
 
 def _format_hierarchy(
@@ -761,13 +761,3 @@ def _clean(values: np.ndarray, precision: int) -> np.ndarray:
     return np.round(values, precision) + 0.0
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to a new file next to ``path`` and rename it over ``path``."""
-    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
-    try:
-        with open(tmp, "x", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
