@@ -21,6 +21,7 @@ $(STAMP): pyproject.toml
 
 test: $(STAMP)
 	$(BIN)/ruff check bayes_gpdm tests scripts
+	$(BIN)/python scripts/check_imports.py
 	$(BIN)/python -m pytest
 
 report: $(STAMP)
@@ -37,6 +38,7 @@ bench-uncertainty: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check bayes_gpdm tests scripts
+	$(BIN)/python scripts/check_imports.py
 
 bench-fk: $(STAMP)
 	$(BIN)/python scripts/bench_fk.py

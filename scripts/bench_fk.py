@@ -14,8 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import bayes_gpdm  # noqa: F401
-from bayes_gpdm.features import encode, feature_kinematics
-from bayes_gpdm.features.pose import _decoder
+from bayes_gpdm.features import decoder, encode, feature_kinematics
 from bayes_gpdm.motion import rotations as rot
 from bayes_gpdm.motion.deepmimic import load_clip
 
@@ -63,7 +62,7 @@ def main():
     jax_s = min(times)
     total = args.draws * args.frames
     # numpy: decode with the same maths, then the per-frame loop
-    dec = jax.jit(_decoder(f.layout))
+    dec = decoder(f.layout)
     n_np = min(args.numpy_frames, total)
     flat_v = values.reshape(-1, values.shape[-1])[:n_np]
     root_t, quats, _ = (np.asarray(a) for a in dec(jnp.asarray(flat_v), o[0]))

@@ -168,7 +168,7 @@ def test_binary_quadrature_probabilities(binary_fit, binary_data):
     # sklearn replaces sigmoid by a 5-probit mixture (Williams & Barber 1998): the error of the
     # integral is at most the sup-norm error of that mixture, measured here on a fine grid
     z = np.linspace(-30, 30, 200001)
-    mix = np.sum(gc._WB_COEFS[:, None] * norm.cdf(np.sqrt(2) * gc._WB_LAMBDAS[:, None] * z), 0)
+    mix = np.sum(gc.WB_COEFS[:, None] * norm.cdf(np.sqrt(2) * gc.WB_LAMBDAS[:, None] * z), 0)
     sup = np.max(np.abs(mix - scipy.special.expit(z)))
     assert sup < 1e-3
     np.testing.assert_allclose(p, sk.predict_proba(Xs), rtol=0, atol=sup + 1e-9)
@@ -508,8 +508,8 @@ def test_non_finite_log_marginal_likelihood_is_minus_inf(multi_data):
     )
     assert float(value) == -np.inf
     # the minimiser's objective is +inf there (and finite gradients are not required)
-    val, _ = gc._neg_objective(
-        gc._LIKELIHOODS["softmax"],
+    val, _ = gc.neg_objective(
+        gc.LIKELIHOODS["softmax"],
         jnp.array([800.0, 0.0]),
         jnp.asarray(X),
         jnp.asarray(_one_hot(labels, MC_C)),

@@ -11,7 +11,7 @@ from bayes_gpdm.contacts import (
     state_summary,
     write_labels_csv,
 )
-from bayes_gpdm.contacts.labels import _hysteresis, _min_durations
+from bayes_gpdm.contacts.labels import hysteresis, min_durations
 from bayes_gpdm.errors import BayesGPDMError, MotionFileError
 
 WALKS = [
@@ -75,11 +75,11 @@ def test_running_has_flight_and_no_double_support(run_clip):
 def test_hysteresis_and_minimum_duration():
     enter = np.array([0, 1, 0, 0, 0, 0, 1, 0, 0], dtype=bool)
     stay = np.array([0, 1, 1, 1, 0, 1, 1, 1, 0], dtype=bool)
-    np.testing.assert_array_equal(_hysteresis(enter, stay), [0, 1, 1, 1, 0, 0, 1, 1, 0])
+    np.testing.assert_array_equal(hysteresis(enter, stay), [0, 1, 1, 1, 0, 0, 1, 1, 0])
     mask = np.array([1, 1, 1, 0, 1, 1, 1, 0, 0, 0, 1, 0, 0], dtype=bool)
     # contacts shorter than 2 frames dropped, then gaps shorter than 2 frames filled
     np.testing.assert_array_equal(
-        _min_durations(mask, 2, 2), [1, 1, 1, 1, 1, 1, 1, 0, 0, 0, 0, 0, 0]
+        min_durations(mask, 2, 2), [1, 1, 1, 1, 1, 1, 1, 0, 0, 0, 0, 0, 0]
     )
 
 

@@ -253,7 +253,7 @@ def test_non_finite_log_posterior_is_minus_inf_never_nan(gp_data):
     priors = default_priors(X, Y)
     theta = {k: jnp.asarray(v) for k, v in TRUE_THETA.items()}
     _, treedef = jax.tree_util.tree_flatten(theta)
-    batched = ens._batched_log_density(gpdm_log_posterior, treedef, ((),) * 4)
+    batched = ens.batched_log_density(gpdm_log_posterior, treedef, ((),) * 4)
     args = (((jnp.asarray(X), jnp.asarray(Y)),), priors, {}, jnp.asarray(1e-8))
     good = np.array([TRUE_THETA[k] for k in sorted(TRUE_THETA)])
     rows = np.stack([good, good, good, good])
@@ -261,7 +261,7 @@ def test_non_finite_log_posterior_is_minus_inf_never_nan(gp_data):
     rows[2, 0] = np.nan  # a NaN hyperparameter
     rows[3, 2] = -800.0  # noise 0 and ...
     rows[3, 3] = -800.0  # ... no RBF term: K = a X Xᵀ + jitter I has rank 2 + 1e-8 (fine)
-    out = ens._evaluate(batched, rows, args)
+    out = ens.evaluate_walkers(batched, rows, args)
     assert out.dtype == np.float64 and not np.any(np.isnan(out))
     assert np.isfinite(out[0]) and out[1] == -np.inf and out[2] == -np.inf
     # the Cholesky failure itself: an indefinite K (negative noise cannot be written in log
@@ -305,7 +305,7 @@ def test_interrupted_run_resumes_from_the_backend_and_loses_nothing(gp_data, tmp
 
     # "interrupt": the log density raises KeyboardInterrupt part-way through ensemble 0's 2nd chunk
     calls = {"n": 0}
-    evaluate = ens._evaluate
+    evaluate = ens.evaluate_walkers
 
     def interrupting(*a):
         calls["n"] += 1
@@ -313,10 +313,10 @@ def test_interrupted_run_resumes_from_the_backend_and_loses_nothing(gp_data, tmp
             raise KeyboardInterrupt
         return evaluate(*a)
 
-    monkeypatch.setattr(ens, "_evaluate", interrupting)
+    monkeypatch.setattr(ens, "evaluate_walkers", interrupting)
     with pytest.raises(KeyboardInterrupt):
         sample_gpdm([(X, Y)], theta_map=theta_map, backend_path=path, **run)
-    monkeypatch.setattr(ens, "_evaluate", evaluate)
+    monkeypatch.setattr(ens, "evaluate_walkers", evaluate)
     before = [_raw_chain(path, k) for k in range(2)]
     assert 100 < before[0].shape[0] < 200 and before[1].shape[0] == 100  # mid-chunk
 

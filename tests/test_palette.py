@@ -187,7 +187,7 @@ def test_quantile_bands_use_ramp_colours_that_stay_apart():
 
 def test_design_is_deterministic():
     first = palette.state_palette(names(5))
-    palette._design.cache_clear()
+    palette.best_design.cache_clear()
     again = palette.state_palette(names(5))
     assert first == again
 

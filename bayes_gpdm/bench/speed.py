@@ -65,7 +65,7 @@ from ..dynamics.kernels import gpdm_kernel
 from ..dynamics.model import close_cycles, stack_transitions
 from ..errors import BayesGPDMError
 from ..files import write_text
-from ..inference.ensemble import INIT_SCALE, _burn_thin
+from ..inference.ensemble import INIT_SCALE, burn_thin
 from ..inference.latent import (
     LOG_BOUND,
     latent_map_point,
@@ -426,7 +426,7 @@ def _burned(chains: np.ndarray) -> tuple[np.ndarray, int, int, np.ndarray]:
     with np.errstate(invalid="ignore", divide="ignore"):
         tau = emcee.autocorr.integrated_time(pooled, tol=0)
     tau = np.where(np.isfinite(tau), tau, np.inf)
-    burn, thin = _burn_thin(tau, steps)
+    burn, thin = burn_thin(tau, steps)
     kept = chains[:, burn + thin - 1 :: thin]  # emcee's get_chain(discard=burn, thin=thin)
     return kept.reshape(E, -1, dim), burn, thin, tau
 

@@ -96,7 +96,7 @@ def _runs(mask: np.ndarray):
     return [(int(a), int(b), bool(mask[a])) for a, b in zip(starts, stops, strict=True)]
 
 
-def _hysteresis(enter: np.ndarray, stay: np.ndarray) -> np.ndarray:
+def hysteresis(enter: np.ndarray, stay: np.ndarray) -> np.ndarray:
     out = np.zeros(enter.shape, dtype=bool)
     on = False
     for t in range(enter.size):
@@ -105,7 +105,7 @@ def _hysteresis(enter: np.ndarray, stay: np.ndarray) -> np.ndarray:
     return out
 
 
-def _min_durations(mask: np.ndarray, min_on: int, min_off: int) -> np.ndarray:
+def min_durations(mask: np.ndarray, min_on: int, min_off: int) -> np.ndarray:
     mask = mask.copy()
     for a, b, val in _runs(mask):
         if val and b - a < min_on:
@@ -153,7 +153,7 @@ def detect_contacts(
     for k in range(len(effectors)):
         enter = (h[:, k] < th.height_on) & (v[:, k] < th.speed_on)
         stay = (h[:, k] < th.height_off) & (v[:, k] < th.speed_off)
-        out[:, k] = _min_durations(_hysteresis(enter, stay), min_on, min_off)
+        out[:, k] = min_durations(hysteresis(enter, stay), min_on, min_off)
     return out, effectors
 
 

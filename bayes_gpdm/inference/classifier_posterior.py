@@ -67,8 +67,8 @@ from ..switching.classifier import (
     THETA_KEYS,
     ClassifierError,
     ClassifierParams,
-    _check_points,
-    _check_states,
+    check_points,
+    check_states,
     default_theta,
     fit_classifier,
     laplace_mode,
@@ -266,8 +266,8 @@ class _Setup:
 
 def _setup(Z, states, num_states: int, force_multiclass: bool) -> _Setup:
     """Validate and choose the model as :func:`fit_classifier` does (present states only)."""
-    Z = _check_points(Z, "Z")
-    states = _check_states(states, Z.shape[0], num_states)
+    Z = check_points(Z, "Z")
+    states = check_states(states, Z.shape[0], num_states)
     present = tuple(int(s) for s in np.unique(states))
     if len(present) == 1:
         raise ClassifierError(

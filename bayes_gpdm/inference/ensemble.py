@@ -122,7 +122,7 @@ def _leaf_names(tree) -> tuple[str, ...]:
 
 
 @functools.cache
-def _batched_log_density(logdensity_fn: Callable, treedef, shapes: tuple) -> Callable:
+def batched_log_density(logdensity_fn: Callable, treedef, shapes: tuple) -> Callable:
     """``jit(vmap(x -> logdensity_fn(unravel(x), *args)))`` with non-finite values as ``-inf``.
 
     Cached on the function object and the parameter structure, so every ensemble (and every later
@@ -141,7 +141,7 @@ def _batched_log_density(logdensity_fn: Callable, treedef, shapes: tuple) -> Cal
     return jax.jit(jax.vmap(flat, in_axes=(0, None)))
 
 
-def _evaluate(batched: Callable, x: np.ndarray, args: tuple) -> np.ndarray:
+def evaluate_walkers(batched: Callable, x: np.ndarray, args: tuple) -> np.ndarray:
     """The numpy boundary: ``(num_walkers, dim)`` positions -> ``(num_walkers,)`` float64."""
     # numpy in, numpy out: jnp.asarray on the input would cost more than the evaluation itself
     value = np.asarray(batched(np.asarray(x, dtype=np.float64), args), dtype=np.float64)
@@ -331,7 +331,7 @@ def _check(chains: list[np.ndarray], check_every: int, tau_factor: float, tau_rt
     return tau, tau_each, long_enough and stable
 
 
-def _burn_thin(tau: np.ndarray, num_steps: int) -> tuple[int, int]:
+def burn_thin(tau: np.ndarray, num_steps: int) -> tuple[int, int]:
     """``burn = ⌊2 max τ⌋`` (at most half the run), ``thin = max(1, ⌊min τ / 2⌋)``."""
     tau_max, tau_min = float(np.max(tau)), float(np.min(tau))
     burn = int(2 * tau_max) if np.isfinite(tau_max) else num_steps // 2
@@ -408,12 +408,12 @@ def sample_hyperparameters(
     x_map = np.asarray(x_map)
     dim = x_map.size
     leaves, treedef = jax.tree_util.tree_flatten(theta_map)
-    batched = _batched_log_density(logdensity_fn, treedef, tuple(np.shape(v) for v in leaves))
+    batched = batched_log_density(logdensity_fn, treedef, tuple(np.shape(v) for v in leaves))
     args = jax.tree_util.tree_map(jnp.asarray, tuple(args))  # convert once, not at every call
     n_walk = _num_walkers(dim, walkers_factor, num_walkers)
 
     def evaluate(x):
-        return _evaluate(batched, x, args)
+        return evaluate_walkers(batched, x, args)
 
     # Compile (or find compiled) both batch shapes emcee uses: all walkers and half of them.
     t0 = time.perf_counter()
@@ -464,7 +464,7 @@ def sample_hyperparameters(
     wall_time = time.perf_counter() - t0
 
     num_steps = iters[0]
-    burn, thin = _burn_thin(tau, num_steps)
+    burn, thin = burn_thin(tau, num_steps)
     chains = np.stack([s.get_chain(discard=burn, thin=thin) for s in samplers])
     log_prob = np.stack([s.get_log_prob(discard=burn, thin=thin) for s in samplers])
     result = EnsembleResult(
@@ -492,7 +492,7 @@ def sample_hyperparameters(
 # --------------------------------------------------------------------------- GPDM front ends
 
 
-def _as_data(per_state) -> tuple[tuple[jax.Array, jax.Array], ...]:
+def as_data(per_state) -> tuple[tuple[jax.Array, jax.Array], ...]:
     data = []
     for X, Y in per_state:
         X = jnp.atleast_2d(jnp.asarray(X, dtype=jnp.float64))
@@ -518,7 +518,7 @@ def map_hyperparameters(
     ``argmax_θ Σ_s log p(Y_s | X_s, θ) + log p(θ)``, from ``theta0`` (default: the data-driven
     :func:`~bayes_gpdm.optim.fit.initial_gpdm_theta` of the pooled transitions).
     """
-    data = _as_data(per_state)
+    data = as_data(per_state)
     fixed = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in (fixed or {}).items()}
     if theta0 is None:
         pooled = initial_gpdm_theta(
@@ -565,7 +565,7 @@ def sample_gpdm(
     Returns:
         An :class:`EnsembleResult` over the free names, in sorted order.
     """
-    data = _as_data(per_state)
+    data = as_data(per_state)
     fixed = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in (fixed or {}).items()}
     if priors is None:
         priors = default_priors(

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..dynamics.gp import DEFAULT_JITTER
 from ..dynamics.kernels import GPDM_PARAMS
-from .ensemble import _as_data, gpdm_log_posterior, map_hyperparameters
+from .ensemble import as_data, gpdm_log_posterior, map_hyperparameters
 from .latent import LatentPosterior, sample_latent_posterior
 from .priors import LogNormalPrior, default_priors
 
@@ -52,7 +52,7 @@ def sample_gpdm_nuts(
         A :class:`~bayes_gpdm.inference.latent.LatentPosterior` whose position is the θ dict
         (``to_inference_data()`` names the variables as :data:`GPDM_PARAMS`).
     """
-    data = _as_data(per_state)
+    data = as_data(per_state)
     if priors is None:
         priors = default_priors(
             np.concatenate([np.asarray(X) for X, _ in data]),

@@ -261,7 +261,7 @@ def _lightness_pattern(n: int, spread: float) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=64)
-def _design(
+def best_design(
     n: int, lightness: float, spread: float, chroma: float | None, hue_step: float
 ) -> PaletteDesign:
     period = 360.0 if spread > 0 else 360.0 / n  # equal lightness: rotations by 360/n are equal
@@ -340,7 +340,7 @@ def design_state_palette(
         )
     if chroma is not None and not chroma > 0:
         raise BayesGPDMError(f"chroma must be positive or None, got {chroma}")
-    design = _design(int(num_states), float(lightness), spread, chroma, HUE_STEP)
+    design = best_design(int(num_states), float(lightness), spread, chroma, HUE_STEP)
     worst = min(design.min_delta_e.values())
     if worst < min_delta_e:
         raise BayesGPDMError(

@@ -270,7 +270,7 @@ class _Softmax:
         return cross + jax.vmap(jnp.diag)(diag.T)
 
 
-_LIKELIHOODS = {"logistic": _Logistic(), "softmax": _Softmax()}
+LIKELIHOODS = {"logistic": _Logistic(), "softmax": _Softmax()}
 
 
 # --------------------------------------------------------------------------------------------
@@ -451,7 +451,7 @@ _log_q_differentiable.defvjp(_log_q_differentiable_fwd, _log_q_differentiable_bw
 # --------------------------------------------------------------------------------------------
 
 
-def _check_points(Z, name: str) -> np.ndarray:
+def check_points(Z, name: str) -> np.ndarray:
     Z = np.asarray(Z, dtype=np.float64)
     if Z.ndim != 2 or Z.shape[0] == 0:
         raise ClassifierError(
@@ -462,7 +462,7 @@ def _check_points(Z, name: str) -> np.ndarray:
     return Z
 
 
-def _check_states(states, num_points: int, num_states: int) -> np.ndarray:
+def check_states(states, num_points: int, num_states: int) -> np.ndarray:
     s = np.asarray(states)
     if s.shape != (num_points,):
         raise ClassifierError(f"states must have shape ({num_points},), got {s.shape}")
@@ -530,7 +530,7 @@ def default_theta(Z, num_kernels: int = 1) -> dict[str, jax.Array]:
         ``{"log_variance": (num_kernels,), "log_lengthscale": (num_kernels,)}``.
 
     """
-    Z = _check_points(Z, "Z")
+    Z = check_points(Z, "Z")
     return _as_theta(
         {"log_variance": 0.0, "log_lengthscale": np.log(_typical_distance(Z))}, num_kernels
     )
@@ -633,7 +633,7 @@ def _prepare(theta, labels, likelihood, num_classes):
     labels = np.asarray(labels).astype(np.int64)
     num_classes = int(labels.max()) + 1 if num_classes is None else num_classes
     Y = _targets(labels, num_classes, likelihood)
-    lik = _LIKELIHOODS[likelihood]
+    lik = LIKELIHOODS[likelihood]
     lv = jnp.asarray(theta["log_variance"])
     num_kernels = 1 if lv.ndim == 0 else lv.shape[0]
     if likelihood == "logistic" and num_kernels != 1:
@@ -770,8 +770,8 @@ def fit_classifier(
 
     """
     require_float64()
-    Z = _check_points(Z, "Z")
-    states = _check_states(states, Z.shape[0], num_states)
+    Z = check_points(Z, "Z")
+    states = check_states(states, Z.shape[0], num_states)
     present = tuple(int(s) for s in np.unique(states))
     labels = np.searchsorted(np.asarray(present), states)
     num_classes = len(present)
@@ -795,7 +795,7 @@ def fit_classifier(
             Z, states, num_states, present, likelihood, theta, jitter, empty, empty, 0.0, True
         )
 
-    lik = _LIKELIHOODS[likelihood]
+    lik = LIKELIHOODS[likelihood]
     Y = jnp.asarray(_targets(labels, num_classes, likelihood))
     Zj = jnp.asarray(Z)
     result = None
@@ -836,7 +836,7 @@ def _unflatten(x, num_kernels):
     return {"log_variance": x[:num_kernels], "log_lengthscale": x[num_kernels:]}
 
 
-def _neg_objective(lik, x, Z, Y, jitter, max_iter, tol, log_prior, num_kernels):
+def neg_objective(lik, x, Z, Y, jitter, max_iter, tol, log_prior, num_kernels):
     """``-(log q(y|X, theta) + log p(theta))`` and its gradient in the flat log parameters."""
     value, grad = _log_q_and_grad(
         lik, _unflatten(x, num_kernels), Z, Y, jitter, max_iter, tol, log_prior
@@ -858,7 +858,7 @@ def _optimise(lik, theta, Z, Y, jitter, max_iter, tol, log_prior, maxiter, scale
     x0 = np.clip(x0, lo, hi)
 
     def fun(x):
-        value, grad = _neg_objective(
+        value, grad = neg_objective(
             lik, jnp.asarray(x), Z, Y, jitter, max_iter, tol, log_prior, num_kernels
         )
         value, grad = float(value), np.asarray(grad, dtype=np.float64)
@@ -926,9 +926,9 @@ def predict_latent(clf: GPClassifier, Zstar) -> tuple[np.ndarray, np.ndarray]:
     require_float64()
     if clf.likelihood == "constant":
         raise ClassifierError("a constant classifier has no latent function")
-    Zstar = _check_points(Zstar, "Zstar")
+    Zstar = check_points(Zstar, "Zstar")
     mean, cov = _predictive_moments(
-        _LIKELIHOODS[clf.likelihood],
+        LIKELIHOODS[clf.likelihood],
         clf.theta,
         jnp.asarray(clf.Z),
         clf.alpha,
@@ -991,8 +991,8 @@ def _mc_probs(key, mean_d, cov_d, num_samples):
 
 # Williams & Barber (1998): sigmoid(z) ~ sum_i c_i Phi(sqrt(2) lambda_i z) + 1/2 sum_i c_i, the
 # coefficients scikit-learn uses; then int sigmoid(z) N(z|m, v) dz has a closed form.
-_WB_LAMBDAS = np.array([0.41, 0.4, 0.37, 0.44, 0.39])
-_WB_COEFS = np.array([-1854.8214151, 3516.89893646, 221.29346712, 128.12323805, -2010.49422654])
+WB_LAMBDAS = np.array([0.41, 0.4, 0.37, 0.44, 0.39])
+WB_COEFS = np.array([-1854.8214151, 3516.89893646, 221.29346712, 128.12323805, -2010.49422654])
 
 
 def _binary_probs(method, mean, var):
@@ -1000,9 +1000,9 @@ def _binary_probs(method, mean, var):
     if method == "probit":  # MacKay (1992), R&W section 3.9
         return jax.nn.sigmoid(mean / jnp.sqrt(1.0 + jnp.pi * var / 8.0))
     # int Phi(k f) N(f|m, v) df = Phi(k m / sqrt(1 + k^2 v)) with k = sqrt(2) lambda (R&W 3.82)
-    lam = _WB_LAMBDAS[:, None]
+    lam = WB_LAMBDAS[:, None]
     terms = 0.5 * jax.scipy.special.erf(lam * mean / jnp.sqrt(1.0 + 2.0 * lam**2 * var))
-    return jnp.sum(_WB_COEFS[:, None] * terms, axis=0) + 0.5 * _WB_COEFS.sum()
+    return jnp.sum(WB_COEFS[:, None] * terms, axis=0) + 0.5 * WB_COEFS.sum()
 
 
 _METHODS = ("quadrature", "mc", "mean", "probit", "erf")
@@ -1043,7 +1043,7 @@ def predict_proba(
     require_float64()
     if method not in _METHODS:
         raise ClassifierError(f"unknown method {method!r}; use one of {_METHODS}")
-    Zstar = _check_points(Zstar, "Zstar")
+    Zstar = check_points(Zstar, "Zstar")
     out = np.zeros((Zstar.shape[0], clf.num_states))
     if clf.likelihood == "constant":
         out[:, clf.present[0]] = 1.0
@@ -1091,13 +1091,13 @@ def predict_state(clf: GPClassifier, Zstar, *, method: str = "quadrature", **kwa
 
     """
     if method == "mean" and clf.likelihood != "constant":
-        Zstar = _check_points(Zstar, "Zstar")
+        Zstar = check_points(Zstar, "Zstar")
         return np.asarray(jnp.argmax(_logits_batch(clf.params, jnp.asarray(Zstar)), axis=-1))
     return np.argmax(predict_proba(clf, Zstar, method=method, **kwargs), axis=1)
 
 
 def accuracy(clf: GPClassifier, Z, states, **kwargs) -> float:
     """Fraction of points whose predicted state (:func:`predict_state`) equals ``states``."""
-    Z = _check_points(Z, "Z")
-    states = _check_states(states, Z.shape[0], clf.num_states)
+    Z = check_points(Z, "Z")
+    states = check_states(states, Z.shape[0], clf.num_states)
     return float(np.mean(predict_state(clf, Z, **kwargs) == states))
