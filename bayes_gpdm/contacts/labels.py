@@ -23,14 +23,13 @@ from __future__ import annotations
 
 import csv
 import io
-import os
-import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import BayesGPDMError, MotionFileError
+from ..files import write_text
 from ..kinematics.fk import motion_positions, point_index
 from ..motion.motion import ContactLabels, Motion
 from ..motion.skeleton import FOOT_EFFECTORS
@@ -97,7 +96,7 @@ def _runs(mask: np.ndarray):
     return [(int(a), int(b), bool(mask[a])) for a, b in zip(starts, stops, strict=True)]
 
 
-def _hysteresis(enter: np.ndarray, stay: np.ndarray) -> np.ndarray:
+def hysteresis(enter: np.ndarray, stay: np.ndarray) -> np.ndarray:
     out = np.zeros(enter.shape, dtype=bool)
     on = False
     for t in range(enter.size):
@@ -106,7 +105,7 @@ def _hysteresis(enter: np.ndarray, stay: np.ndarray) -> np.ndarray:
     return out
 
 
-def _min_durations(mask: np.ndarray, min_on: int, min_off: int) -> np.ndarray:
+def min_durations(mask: np.ndarray, min_on: int, min_off: int) -> np.ndarray:
     mask = mask.copy()
     for a, b, val in _runs(mask):
         if val and b - a < min_on:
@@ -154,7 +153,7 @@ def detect_contacts(
     for k in range(len(effectors)):
         enter = (h[:, k] < th.height_on) & (v[:, k] < th.speed_on)
         stay = (h[:, k] < th.height_off) & (v[:, k] < th.speed_off)
-        out[:, k] = _min_durations(_hysteresis(enter, stay), min_on, min_off)
+        out[:, k] = min_durations(hysteresis(enter, stay), min_on, min_off)
     return out, effectors
 
 
@@ -292,7 +291,7 @@ def read_labels_csv(path: str | Path, num_frames: int, alphabet=None) -> Contact
 
 
 def write_labels_csv(labels: ContactLabels, path: str | Path) -> Path:
-    """Write ``frame,state`` rows atomically (temporary file, then rename)."""
+    """Write ``frame,state`` rows atomically (:func:`~bayes_gpdm.files.write_text`)."""
     path = Path(path)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -304,14 +303,6 @@ def write_labels_csv(labels: ContactLabels, path: str | Path) -> Path:
 
 
 def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+    """:func:`~bayes_gpdm.files.write_text`, creating ``path``'s folder first."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_text(path, text)
