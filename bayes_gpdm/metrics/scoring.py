@@ -246,13 +246,15 @@ def nlpd_gaussian(y, mean, var, *, event_dims: int = 0) -> np.ndarray:
     return -np.sum(lp, axis=axes) if axes else -lp
 
 
-def nlpd_mixture(y, means, variances, *, event_dims: int = 0) -> np.ndarray:
-    """Negative log density of ``y`` under an equal-weight mixture of Gaussians, per point.
+def nlpd_mixture(y, means, variances, *, event_dims: int = 0, log_weights=None) -> np.ndarray:
+    """Negative log density of ``y`` under a mixture of Gaussians, per point.
 
     The posterior predictive averaged over ``M`` posterior draws, each Gaussian:
     ``-log p(y) = -log 1/M Σ_m N(y; μ_m, σ²_m) = log M - logsumexp_m log N(y; μ_m, σ²_m)``,
     with ``log N`` summed over the ``event_dims`` trailing axes *inside* each component (the
-    event axes of one draw are independent given the draw, not marginally).
+    event axes of one draw are independent given the draw, not marginally). With
+    ``log_weights`` the mixture is ``Σ_m w_m N(y; μ_m, σ²_m)``, ``w_m ∝ exp(log_weights_m)``:
+    ``-log p(y) = -logsumexp_m (log w_m + log N(y; μ_m, σ²_m))``.
 
     Args:
         y: observations ``(...)``.
@@ -260,6 +262,7 @@ def nlpd_mixture(y, means, variances, *, event_dims: int = 0) -> np.ndarray:
         variances: component variances ``(M, ...)``; one per point and component
             (``(M,) + batch shape``) is shared by the event axes.
         event_dims: trailing axes of ``y`` forming one observation.
+        log_weights: unnormalised log weights ``(M,) + batch shape`` (``None``: equal).
 
     Returns:
         ``-log p`` with shape ``y.shape[:y.ndim - event_dims]``.
@@ -286,7 +289,10 @@ def nlpd_mixture(y, means, variances, *, event_dims: int = 0) -> np.ndarray:
     axes = tuple(range(1 + y.ndim - event_dims, 1 + y.ndim))
     if axes:
         lp = np.sum(lp, axis=axes)  # log N of one draw's whole observation
-    return np.log(M) - logsumexp(lp, axis=0)
+    if log_weights is None:
+        return np.log(M) - logsumexp(lp, axis=0)
+    lw = np.asarray(log_weights, dtype=np.float64)
+    return -logsumexp(lw - logsumexp(lw, axis=0) + lp, axis=0)
 
 
 __all__ = [
