@@ -16,7 +16,8 @@ index arity and they cannot (:func:`canonical_entropy` is what the collision tes
 >>> streams = Streams(7)
 >>> streams.entropy("draws/switched")
 [7, 6]
->>> float(streams.rng("draws/unswitched").random()) == float(Streams(7).rng("draws/unswitched").random())
+>>> a = streams.rng("draws/unswitched").random()
+>>> a == Streams(7).rng("draws/unswitched").random()
 True
 """
 
@@ -42,8 +43,10 @@ STREAMS: dict[str, int] = {
     "draws/switched": 6,  # ... switched (+ state when θ is per state)
     "bench/sbc": 7,  # simulation-based calibration (+ model, + replicate)
     "bench/simulated": 8,  # simulated-data calibration (+ model, + replicate)
-    "bench/heldout": 9,  # held-out predictive of the benchmarks (+ model, + clip)
+    "bench/heldout": 9,  # held-out predictive of the benchmarks (+ model; JAX keys + horizon)
     "bench/speed": 10,  # sampler speed benchmark (+ size, + repeat)
+    "bench/sbc/emcee": 11,  # posteriors of the SBC replicates (+ model, + replicate, + ensemble)
+    "bench/simulated/emcee": 12,  # ... of the simulated-data replicates (same indices)
 }
 
 
