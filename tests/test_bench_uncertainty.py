@@ -1,8 +1,8 @@
-"""The uncertainty benchmark: its statistics against closed forms, its gates (with negative
-controls), its files, and one quick run whose every gate must pass (marker ``uncertainty``).
+"""The uncertainty benchmark: its GP pieces, resampling, random streams, files, and one quick
+run whose every gate must pass (marker ``uncertainty``). Its statistics are tested in
+``tests/test_calibration.py``.
 
-References are independent of the module: scipy's chi-square and normal distributions, a
-conjugate normal model's exact posterior for SBC, dense numpy Gaussian conditioning for the
+References are independent of the module: dense numpy Gaussian conditioning for the
 prequential GP predictive, and the library's per-state ``gpdm_log_posterior`` for the
 block-diagonal target.
 """
@@ -19,7 +19,6 @@ import scipy.stats
 import bayes_gpdm  # noqa: F401  (turns on float64)
 from bayes_gpdm.bench import uncertainty as U
 from bayes_gpdm.dynamics.kernels import GPDM_PARAMS, gpdm_kernel
-from bayes_gpdm.errors import BayesGPDMError
 from bayes_gpdm.inference import LogNormalPrior, gpdm_log_posterior
 from bayes_gpdm.predictive.simulate import TransitionSet, theta_by_state
 
@@ -31,99 +30,7 @@ THETA = {
 }
 
 
-# ------------------------------------------------------------------------------ SBC statistics
-
-
-def test_rank_pvalue_is_scipy_chisquare_of_bin_counts():
-    ranks = np.array([0, 1, 2, 3, 4, 5, 14, 14, 13, 7, 8, 9])  # L = 14, 3 bins of 5 ranks
-    counts = np.array([5, 4, 3])  # ranks 0-4, 5-9, 10-14
-    chi2 = np.sum((counts - 4.0) ** 2 / 4.0)
-    assert U.rank_uniformity_pvalue(ranks, 14, 3) == pytest.approx(scipy.stats.chi2.sf(chi2, 2))
-    with pytest.raises(BayesGPDMError, match="equal bins"):
-        U.rank_uniformity_pvalue(ranks, 14, 4)
-    with pytest.raises(BayesGPDMError, match="ranks"):
-        U.rank_uniformity_pvalue([15], 14, 3)
-
-
-def test_sbc_statistic_accepts_exact_posterior_and_rejects_shrunk_draws():
-    """Conjugate normal: θ ~ N(0, 1), y ~ N(θ, 1), posterior N(y/2, 1/2) drawn exactly."""
-    rng = np.random.default_rng(7)
-    R, L = 300, 19
-    theta = rng.normal(size=R)
-    y = theta + rng.normal(size=R)
-    draws = (y / 2)[:, None, None] + np.sqrt(0.5) * rng.normal(size=(R, L, 1))
-    ranks = U.sbc_ranks(theta[:, None], draws)[:, 0]
-    assert U.rank_uniformity_pvalue(ranks, L, 5) > 1e-3
-    shrunk = U.sbc_ranks(theta[:, None], U.shrink_draws(draws, U.SBC_SHRINK))[:, 0]
-    assert U.rank_uniformity_pvalue(shrunk, L, 5) < 1e-6
-
-
-def test_bonferroni_z():
-    assert U.bonferroni_z(0.05, 1) == pytest.approx(1.959964, abs=1e-5)
-    assert U.bonferroni_z(0.01, 12) == pytest.approx(scipy.stats.norm.isf(0.01 / 24))
-
-
-# ------------------------------------------------------------------------------ coverage gate
-
-
-def _calibration_case(pred_sd, rng, n=400, d=3):
-    y = rng.normal(size=(n, d))
-    mu = np.zeros((n, 1, d))
-    var = np.full((n, 1), pred_sd**2)
-    return y, U.mixture_scores(y, mu, var, None, ensemble_size=64, rng=rng)
-
-
-def test_pit_of_one_gaussian_is_its_cdf():
-    rng = np.random.default_rng(1)
-    y, sc = _calibration_case(0.7, rng)
-    np.testing.assert_allclose(sc.pit, scipy.stats.norm.cdf(y / 0.7), rtol=1e-12)
-    inside = U.inside_from_pit(sc.pit, 0.8)
-    lo, hi = scipy.stats.norm.ppf([0.1, 0.9], scale=0.7)
-    np.testing.assert_array_equal(inside, (y >= lo) & (y <= hi))
-
-
-def test_coverage_gate_passes_calibrated_and_fails_overconfident_predictive():
-    """Negative control: a predictive with half the true sd must fail every level's gate."""
-    rng = np.random.default_rng(2)
-    z = U.bonferroni_z(U.FAMILY_ALPHA, 12)
-    for pred_sd, ok in ((1.0, True), (0.5, False)):
-        inside = {lv: [] for lv in U.LEVELS}
-        for _ in range(4):  # replicates
-            _, sc = _calibration_case(pred_sd, rng, n=100)
-            for lv in U.LEVELS:
-                inside[lv].append(U.inside_from_pit(sc.pit, lv))
-        for lv in U.LEVELS:
-            g = U.coverage_gate(np.stack(inside[lv]), lv, z=z, max_lag=2)
-            assert g["passed"] is ok, (pred_sd, lv, g)
-            assert g["threshold"] == pytest.approx(
-                z * np.sqrt(lv * (1 - lv) / np.floor(g["n_eff"]))
-            )
-
-
-def test_design_effect_of_repeated_indicators():
-    rng = np.random.default_rng(3)
-    iid = rng.random((20, 200, 1)) < 0.8
-    n_eff, deff = U.effective_sample_size(iid, 0.8, max_lag=6)
-    assert deff == pytest.approx(1.0, abs=0.15) and n_eff <= iid.size
-    blocks = np.repeat(rng.random((20, 40, 1)) < 0.8, 5, axis=1)  # each value held 5 steps
-    _, deff = U.effective_sample_size(blocks, 0.8, max_lag=6)
-    assert deff == pytest.approx(5.0, rel=0.25)
-
-
-def test_mixture_nlpd_against_scipy():
-    rng = np.random.default_rng(4)
-    y = rng.normal(size=(5, 3))
-    mu = rng.normal(size=(5, 2, 3))
-    var = rng.uniform(0.5, 2.0, size=(5, 2))
-    lw = np.log(np.array([0.3, 0.7]))[None].repeat(5, 0)
-    sc = U.mixture_scores(y, mu, var, lw, ensemble_size=8, rng=rng)
-    for i in range(5):
-        p = sum(
-            w * scipy.stats.multivariate_normal(mu[i, c], var[i, c] * np.eye(3)).pdf(y[i])
-            for c, w in enumerate([0.3, 0.7])
-        )
-        assert sc.nlpd[i] == pytest.approx(-np.log(p), rel=1e-10)
-    assert sc.samples.shape == (8, 5, 3)
+# ------------------------------------------------------------------------------ resampling
 
 
 def test_systematic_resample_follows_weights():
@@ -131,25 +38,6 @@ def test_systematic_resample_follows_weights():
     w = np.array([0.5, 0.25, 0.125, 0.125])
     idx = U.systematic_resample(np.log(w), 800, rng)
     np.testing.assert_allclose(np.bincount(idx, minlength=4) / 800, w, atol=2 / 800)
-
-
-# ------------------------------------------------------------------------------ regression gate
-
-
-def test_regression_gate():
-    base = {"value": 1.0, "mc_sd": 0.01}
-    assert U.regression_gate(1.02, 0.01, base)["passed"]  # within 5 % of the baseline
-    assert U.regression_gate(0.5, 0.01, base)["passed"]  # better is fine
-    g = U.regression_gate(1.2, 0.01, base)
-    assert not g["passed"] and g["threshold"] == pytest.approx(1.05)
-    g = U.regression_gate(1.2, 0.1, base)  # 3 √(0.1² + 0.01²) ≈ 0.30 of Monte Carlo noise
-    assert g["passed"] and g["tolerance"] == pytest.approx(3 * np.hypot(0.1, 0.01))
-    assert U.regression_gate(9.0, 0.0, None) | {} == {
-        "passed": True,
-        "skipped": True,
-        "value": 9.0,
-        "threshold": None,
-    }
 
 
 # ------------------------------------------------------------------------------ GP pieces
@@ -199,6 +87,19 @@ def test_block_log_posterior_is_per_state_gpdm_log_posterior():
     assert float(got) == pytest.approx(float(ref), rel=1e-10)
 
 
+def test_failed_factorisation_gives_minus_inf():
+    """One failure policy (``safe_cholesky``): a Gram matrix that does not factorise is -inf."""
+    X, Y, st = _rows(np.random.default_rng(10))
+    bad = {**THETA, "log_noise_variance": np.nan}
+    _, _, ll = U.prequential(
+        theta_by_state(bad, 3), TransitionSet(*map(jnp.asarray, (X, Y, st)), 3)
+    )
+    assert np.all(np.asarray(ll) == -np.inf)
+    priors = {k: LogNormalPrior(0.0, 2.0) for k in GPDM_PARAMS}
+    theta = {k: jnp.asarray(v) for k, v in bad.items()}
+    assert float(U.block_log_posterior(theta, X, Y, st, priors, num_states=3)) == -np.inf
+
+
 def test_one_step_component_ignores_parked_rows():
     """horizon 1: the GP predictive at z0 from the real rows; parked rows change nothing."""
     rng = np.random.default_rng(9)
@@ -219,6 +120,27 @@ def test_one_step_component_ignores_parked_rows():
     assert float(v) == pytest.approx(v_ref, rel=1e-8) and float(v2) == pytest.approx(v_ref)
 
 
+# ------------------------------------------------------------------------------ random streams
+
+
+def test_bench_streams_do_not_collide():
+    """Every numpy entropy of a quick run (samplers append their ensemble) is distinct."""
+    from bayes_gpdm.experiment.streams import Streams, canonical_entropy
+
+    st, q = Streams(U.DEFAULT_SEED), U.QUICK
+    ents = [st.entropy(n) + [k] for n in ("emcee/unswitched", "emcee/switched")
+            for k in range(q.emcee_ensembles)]  # fmt: skip
+    for i in range(len(U.MODELS)):
+        for r in range(q.sbc_replications):
+            ents += [st.entropy("bench/sbc", i, r), st.entropy("bench/sbc/emcee", i, r, 0)]
+        for r in range(q.sim_replications):
+            ents.append(st.entropy("bench/simulated", i, r))
+            ents += [st.entropy("bench/simulated/emcee", i, r, k) for k in range(q.emcee_ensembles)]
+        ents.append(st.entropy("bench/heldout", i))
+    canon = [canonical_entropy(e) for e in ents]
+    assert len(set(canon)) == len(canon)
+
+
 # ------------------------------------------------------------------------------ files and CLI
 
 
@@ -228,6 +150,13 @@ def test_history_appends_lines_atomically(tmp_path):
     U.append_history({"a": 2}, path)
     assert U.read_history(path) == [{"a": 1}, {"a": 2}]
     assert [p.name for p in tmp_path.iterdir()] == ["h.jsonl"]  # no temporary left
+
+
+def test_json_writer_creates_the_folder(tmp_path):
+    path = tmp_path / "new" / "r.json"
+    U.write_json_atomic({"b": 1.5}, path)
+    assert json.loads(path.read_text()) == {"b": 1.5}
+    assert [p.name for p in path.parent.iterdir()] == ["r.json"]
 
 
 def test_parser_registers_the_subcommand():

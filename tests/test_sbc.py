@@ -26,94 +26,50 @@ CI-sized setting:
   must be rejected (``p < α``) for both hyperparameters.
 """
 
-import jax.numpy as jnp
 import numpy as np
 import pytest
-import scipy.stats
 
 import bayes_gpdm  # noqa: F401  (turns on float64)
-from bayes_gpdm.dynamics import gpdm_kernel
-from bayes_gpdm.inference import LogNormalPrior, sample_gpdm
+from bayes_gpdm.bench.uncertainty import sbc_posterior_draws, sbc_simulate
+from bayes_gpdm.metrics.calibration import rank_uniformity_pvalue, sbc_ranks, shrink_draws
 
 NUM_REPLICATIONS = 48
 NUM_TRANSITIONS = 16
-NUM_COLUMNS = 2
 NUM_RANK_DRAWS = 19  # L: ranks take the values 0..L
 NUM_BINS = 5
 LEVEL = 1e-3
-JITTER = 1e-8
-
-PRIORS = {
-    "log_rbf_variance": LogNormalPrior(0.0, 1.0),
-    "log_noise_variance": LogNormalPrior(np.log(0.1), 1.0),
-}
-FIXED = {"log_lengthscale": np.log(1.0), "log_linear_variance": np.log(0.2)}
-FREE = tuple(sorted(PRIORS))  # ravel_pytree order of the sampled vector
-
-
-def _simulate(rng):
-    """θ* from the prior, then ``X`` iid and ``Y`` from the dense GP Gaussian given ``X``."""
-    theta = {n: rng.normal(p.mean, p.sd) for n, p in PRIORS.items()}
-    X = rng.normal(size=(NUM_TRANSITIONS, 1))
-    full = {n: jnp.asarray(v) for n, v in {**FIXED, **theta}.items()}
-    K = np.asarray(gpdm_kernel(full).gram(jnp.asarray(X))) + JITTER * np.eye(NUM_TRANSITIONS)
-    Y = np.linalg.cholesky(K) @ rng.normal(size=(NUM_TRANSITIONS, NUM_COLUMNS))
-    return theta, X, Y
-
-
-def _posterior_draws(X, Y, seed):
-    """``(L, 2)`` near-independent posterior draws of the free log hyperparameters.
-
-    Draw ``i`` of ``L`` is walker ``i mod num_walkers`` at the ``i``-th of ``L`` kept steps spread
-    evenly over the run, so two draws of one walker are about ``num_walkers`` thinned steps
-    (several τ) apart and draws of one step come from different walkers.
-    """
-    res = sample_gpdm(
-        [(X, Y)],
-        seed=seed,
-        priors=PRIORS,
-        fixed=FIXED,
-        jitter=JITTER,
-        num_ensembles=1,
-        max_steps=500,
-        warn=False,  # short chains by design: the τ rule is not met
-    )
-    assert res.names == FREE
-    pool = res.chains[0]  # (kept_steps * num_walkers, 2), draw = step * num_walkers + walker
-    kept_steps = pool.shape[0] // res.num_walkers
-    i = np.arange(NUM_RANK_DRAWS)
-    steps = np.round(np.linspace(0, kept_steps - 1, NUM_RANK_DRAWS)).astype(int)
-    return pool[steps * res.num_walkers + i % res.num_walkers]
-
-
-def _uniformity_p(ranks):
-    """Chi-square p-value of ranks in 0..L being uniform, over ``NUM_BINS`` equal bins."""
-    counts = np.bincount(ranks * NUM_BINS // (NUM_RANK_DRAWS + 1), minlength=NUM_BINS)
-    return scipy.stats.chisquare(counts).pvalue
+SHRINK = 0.3
+FREE = ("log_noise_variance", "log_rbf_variance")  # ravel_pytree order of the sampled vector
 
 
 @pytest.fixture(scope="module")
 def sbc_runs():
-    """R replications (about 30 s on one core: the two tests share them)."""
+    """R replications (about 30 s on one core: the two tests share them).
+
+    Per replication: θ* and one set ``X``, ``Y`` from the dense GP Gaussian
+    (:func:`~bayes_gpdm.bench.uncertainty.sbc_simulate`: the model, priors, fixed values and
+    jitter of the module docstring), then ``L`` spread-out draws of one emcee ensemble capped
+    at 500 steps (:func:`~bayes_gpdm.bench.uncertainty.sbc_posterior_draws`).
+    """
     rng = np.random.default_rng(20181017)
     truths, draws = [], []
     for r in range(NUM_REPLICATIONS):
-        theta, X, Y = _simulate(rng)
+        theta, sets = sbc_simulate(rng, 1, NUM_TRANSITIONS)
         truths.append([theta[n] for n in FREE])
-        draws.append(_posterior_draws(X, Y, seed=(2018, r)))
+        draws.append(
+            sbc_posterior_draws(
+                "unswitched", sets, seed=(2018, r), num_draws=NUM_RANK_DRAWS, max_steps=500
+            )
+        )
     return np.array(truths), np.stack(draws)  # (R, 2), (R, L, 2)
-
-
-def _ranks(truths, draws):
-    return np.sum(draws < truths[:, None, :], axis=1)  # (R, 2), values 0..L
 
 
 @pytest.mark.slow
 def test_sbc_ranks_are_uniform(sbc_runs):
     truths, draws = sbc_runs
-    ranks = _ranks(truths, draws)
+    ranks = sbc_ranks(truths, draws)
     for j, name in enumerate(FREE):
-        p = _uniformity_p(ranks[:, j])
+        p = rank_uniformity_pvalue(ranks[:, j], NUM_RANK_DRAWS, NUM_BINS)
         print(f"SBC {name}: p = {p:.3g}")
         assert p > LEVEL, f"SBC rejects calibration of {name} (p = {p:.3g})"
 
@@ -122,10 +78,8 @@ def test_sbc_ranks_are_uniform(sbc_runs):
 def test_sbc_rejects_an_overconfident_posterior(sbc_runs):
     """Negative control: draws shrunk by 0.3 about their mean must fail the same test."""
     truths, draws = sbc_runs
-    centre = draws.mean(axis=1, keepdims=True)
-    shrunk = centre + 0.3 * (draws - centre)
-    ranks = _ranks(truths, shrunk)
+    ranks = sbc_ranks(truths, shrink_draws(draws, SHRINK))
     for j, name in enumerate(FREE):
-        p = _uniformity_p(ranks[:, j])
+        p = rank_uniformity_pvalue(ranks[:, j], NUM_RANK_DRAWS, NUM_BINS)
         print(f"SBC negative control {name}: p = {p:.3g}")
         assert p < LEVEL, f"the overconfident posterior of {name} passed SBC (p = {p:.3g})"

@@ -53,10 +53,11 @@ when a gate fails (CI turns red), 0 otherwise. Both models run in every part: th
    (:func:`~bayes_gpdm.metrics.scoring.coverage_tolerance`) with
    ``z = Φ⁻¹(1 - α / (2 G))`` (Bonferroni over the ``G`` coverage gates) and
    ``n_eff = n / deff``: ``n`` the scored coordinates, ``deff >= 1`` the design effect of the
-   inside/outside indicator (:func:`effective_sample_size`: its autocovariance across time
-   up to lag ``k + 1`` and across the latent coordinates of one step, centred on the nominal
-   ``p`` as under the null, pooled over independent replicates). Overlapping ``k``-step
-   windows and coordinates of one step are correlated; the design effect pays for it.
+   inside/outside indicator (:func:`~bayes_gpdm.metrics.calibration.effective_sample_size`:
+   its autocovariance across time up to lag ``k + 1`` and across the latent coordinates of one
+   step, centred on the nominal ``p`` as under the null, pooled over independent replicates).
+   Overlapping ``k``-step windows and coordinates of one step are correlated; the design
+   effect pays for it.
 
 3. **Held-out real clips**: train on the bundled ``walk`` (latent map, both models, posterior
    draws of θ from emcee, the ML or default-θ classifier) and predict the five ``walker/*``
@@ -74,11 +75,13 @@ when a gate fails (CI turns red), 0 otherwise. Both models run in every part: th
    width of the ensemble). Real data need not be calibrated: no coverage gate. **Gate**
    ``regression_<score>``: CRPS and NLPD (latents, both horizons) and foot-height CRPS must
    not exceed the committed baseline (:data:`BASELINE_PATH`) by more than
-   ``max(Z_REG · √(sd_new² + sd_base²), REL_TOL · |baseline|)`` with ``sd`` the Monte Carlo
-   sd of the score from :data:`MC_GROUPS` disjoint groups of posterior draws
-   (``sd(group scores) / √G``): a rerun with other random numbers lands within ``3 √2 sd``
-   with probability ≈ 0.997, and the relative floor absorbs platform rounding. A baseline of
-   other settings is not compared (the gate reports ``skipped``).
+   ``max(Z_REG · √(sd_new² + sd_base²), REL_TOL · |baseline|)``
+   (:func:`~bayes_gpdm.metrics.calibration.regression_gate`) with ``sd`` the Monte Carlo sd
+   of the score from :data:`MC_GROUPS` disjoint groups of posterior draws
+   (``sd(group scores) / √G``, :func:`~bayes_gpdm.metrics.calibration.group_mc_sd`): a rerun
+   with other random numbers lands within ``3 √2 sd`` with probability ≈ 0.997, and the
+   relative floor absorbs platform rounding. A baseline of other settings is not compared
+   (the gate reports ``skipped``).
 
 4. **Samplers**: max R-hat, min bulk ESS and ESS per second (compilation excluded) of the walk
    posteriors of both models and of the simulated-data replicates.
@@ -88,6 +91,13 @@ The record (:func:`run_uncertainty_benchmark`) holds ``version``, ``commit``, ``
 ``{"passed", "value", "threshold", ...}``) and ``passed``. ``--history FILE`` appends it to a
 JSON Lines history (atomically: the whole new file to a temporary, then a rename);
 ``scripts/plot_bench_history.py`` plots the gated scores over runs.
+
+The statistics are :mod:`bayes_gpdm.metrics.calibration`'s. Every random number comes from a
+named stream of :class:`~bayes_gpdm.experiment.streams.Streams` (``--seed``): ``bench/sbc``
+(model, replicate) for SBC data and ``bench/sbc/emcee`` for its posteriors,
+``emcee/unswitched`` and ``emcee/switched`` for the walk posteriors (as the experiment's),
+``bench/simulated`` and ``bench/simulated/emcee`` (model, replicate), and ``bench/heldout``
+(model; JAX keys model and horizon).
 
 Not covered: the classifier's hyperparameter posterior (the switched model uses one
 classifier; its uncertainty about the state is not integrated over) and NUTS (its compilation
@@ -101,33 +111,48 @@ import json
 import os
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import scipy.stats
 from jax.scipy.linalg import solve_triangular
 from scipy.special import logsumexp
 
 from ..config import require_float64
-from ..dynamics.gp import DEFAULT_JITTER
+from ..dynamics.gp import DEFAULT_JITTER, safe_cholesky
 from ..dynamics.kernels import GPDM_PARAMS, gpdm_kernel
 from ..errors import BayesGPDMError
+from ..experiment.streams import Streams
+from ..files import write_text
 from ..inference.priors import LogNormalPrior, log_prior
-from ..metrics.scoring import (
-    DEFAULT_LEVELS,
-    coverage,
-    coverage_tolerance,
-    crps_ensemble,
-    sharpness,
+from ..metrics.calibration import (
+    MixtureScores,
+    bonferroni_z,
+    coverage_gate,
+    group_mc_sd,
+    inside_from_pit,
+    mixture_scores,
+    rank_counts,
+    rank_uniformity_pvalue,
+    regression_gate,
+    sbc_ranks,
+    shrink_draws,
+    spread_draws,
 )
-from ..predictive.simulate import TransitionSet, simulate, theta_by_state, training_gram
+from ..metrics.scoring import DEFAULT_LEVELS, coverage, crps_ensemble, sharpness
+from ..predictive.simulate import (
+    TransitionSet,
+    _state_of,  # the simulator's state rule (private there)
+    simulate,
+    theta_by_state,
+    training_gram,
+)
 from ..serialize import to_jsonable as _jsonable
 
 #: Version of the record layout.
@@ -152,9 +177,6 @@ LEVELS = tuple(float(v) for v in DEFAULT_LEVELS)
 FAMILY_ALPHA = 0.01
 #: Shrink factor of the SBC negative control (draws pulled towards their mean).
 SBC_SHRINK = 0.2  # 0.3 was rejected only at p ≈ 0.002 against 0.0025 at the quick size
-#: Regression gate: z of the Monte Carlo tolerance and the relative floor.
-Z_REG = 3.0
-REL_TOL = 0.05
 #: Disjoint groups of posterior draws for the Monte Carlo sd of the held-out scores.
 MC_GROUPS = 4
 #: Fewest transitions a contact state needs for its own GP (as :class:`CompareSettings`).
@@ -165,9 +187,9 @@ DEFAULT_SEED = 0
 BASELINE_PATH = "benchmarks/uncertainty_baseline.json"
 HISTORY_PATH = "benchmarks/uncertainty_history.jsonl"
 
-_SBC_PRIORS = {
-    "log_noise_variance": LogNormalPrior(float(np.log(0.1)), 1.0),
+_SBC_PRIORS = {  # θ* is drawn in this order
     "log_rbf_variance": LogNormalPrior(0.0, 1.0),
+    "log_noise_variance": LogNormalPrior(float(np.log(0.1)), 1.0),
 }
 _SBC_FIXED = {"log_lengthscale": 0.0, "log_linear_variance": float(np.log(0.2))}
 _SBC_FREE = tuple(sorted(_SBC_PRIORS))  # ravel_pytree order of the sampled vector
@@ -258,186 +280,8 @@ FULL = UncertaintySettings(
 
 
 # ----------------------------------------------------------------------------------------------
-# statistics (pure numpy, unit-tested against closed forms)
+# GP pieces (pure JAX) and resampling
 # ----------------------------------------------------------------------------------------------
-
-
-def rank_uniformity_pvalue(ranks, num_draws: int, num_bins: int) -> float:
-    """Chi-square p-value that ranks in ``0..L`` are uniform, over ``num_bins`` equal bins.
-
-    Bin of rank ``r``: ``⌊r · B / (L + 1)⌋`` (``L + 1`` divisible by ``B`` gives equal bins);
-    ``χ² = Σ_b (n_b - R/B)² / (R/B)`` with ``B - 1`` degrees of freedom.
-    """
-    ranks = np.asarray(ranks, dtype=int)
-    if (num_draws + 1) % num_bins:
-        raise BayesGPDMError(
-            f"L + 1 = {num_draws + 1} ranks do not split into {num_bins} equal bins"
-        )
-    if ranks.size == 0 or ranks.min() < 0 or ranks.max() > num_draws:
-        raise BayesGPDMError(f"ranks must be non-empty integers in 0..{num_draws}")
-    counts = np.bincount(ranks * num_bins // (num_draws + 1), minlength=num_bins)
-    return float(scipy.stats.chisquare(counts).pvalue)
-
-
-def sbc_ranks(truths, draws) -> np.ndarray:
-    """Ranks ``Σ_l 1[θ_l < θ*]`` of truths ``(R, p)`` among draws ``(R, L, p)``: ``(R, p)``."""
-    return np.sum(np.asarray(draws) < np.asarray(truths)[:, None, :], axis=1)
-
-
-def shrink_draws(draws, factor: float) -> np.ndarray:
-    """Draws ``(R, L, p)`` pulled towards their per-replication mean by ``factor`` (in (0, 1))."""
-    draws = np.asarray(draws, dtype=np.float64)
-    centre = draws.mean(axis=1, keepdims=True)
-    return centre + factor * (draws - centre)
-
-
-def bonferroni_z(alpha: float, num_tests: int) -> float:
-    """Two-sided ``z = Φ⁻¹(1 - α / (2 m))`` of ``m`` tests at family-wise level ``α``."""
-    if not 0 < alpha < 1 or num_tests < 1:
-        raise BayesGPDMError(f"need 0 < alpha < 1 and num_tests >= 1; got {alpha}, {num_tests}")
-    return float(scipy.stats.norm.ppf(1.0 - alpha / (2.0 * num_tests)))
-
-
-def effective_sample_size(inside, level: float, max_lag: int) -> tuple[float, float]:
-    """Effective number of independent points of inside/outside indicators, and the design effect.
-
-    ``inside`` is ``(num_replicates, num_times, num_coords)`` (replicates independent). With
-    ``s_rt = Σ_c (1[inside_rtc] - p)`` (centred on the nominal ``p = level``, as under the null)
-    and its autocovariance ``γ_l = mean_{r,t} s_rt s_r(t+l)`` pooled over replicates::
-
-        deff = max(1, (γ_0 + 2 Σ_{l=1}^{max_lag} γ_l) / (num_coords p (1 - p)))
-        n_eff = num_replicates · num_times · num_coords / deff
-
-    ``deff = 1`` for independent points; floored at 1 so the tolerance is never tighter than
-    that of independent points.
-    """
-    x = np.asarray(inside, dtype=np.float64)
-    if x.ndim != 3 or x.size == 0:
-        raise BayesGPDMError(f"inside must be (replicates, times, coords); got {x.shape}")
-    p = float(level)
-    R, T, C = x.shape
-    s = np.sum(x - p, axis=2)  # (R, T)
-    gam = [np.mean(s * s)]
-    for lag in range(1, min(max_lag, T - 1) + 1):
-        gam.append(np.mean(s[:, lag:] * s[:, :-lag]) * (T - lag) / T)
-    deff = max(1.0, (gam[0] + 2.0 * sum(gam[1:])) / (C * p * (1.0 - p)))
-    return float(R * T * C / deff), float(deff)
-
-
-def coverage_gate(inside, level: float, *, z: float, max_lag: int) -> dict[str, Any]:
-    """The coverage gate of one model, horizon and level (see the module docstring).
-
-    Args:
-        inside: ``(num_replicates, num_times, num_coords)`` booleans, ``y`` in the interval.
-        level: nominal coverage ``p``.
-        z: two-sided z (Bonferroni over the gates: :func:`bonferroni_z`).
-        max_lag: largest lag of the indicator's autocovariance.
-
-    Returns:
-        ``{"passed", "value", "threshold", "nominal", "n", "n_eff", "design_effect"}`` with
-        ``value = |coverage - p|`` and ``threshold = z √(p (1 - p) / n_eff)``.
-    """
-    x = np.asarray(inside, dtype=bool)
-    n_eff, deff = effective_sample_size(x, level, max_lag)
-    cov = float(np.mean(x))
-    tol = coverage_tolerance(level, max(1, int(np.floor(n_eff))), z=z)
-    return {
-        "passed": bool(abs(cov - level) <= tol),
-        "value": abs(cov - level),
-        "threshold": tol,
-        "coverage": cov,
-        "nominal": float(level),
-        "n": int(x.size),
-        "n_eff": n_eff,
-        "design_effect": deff,
-        "z": float(z),
-    }
-
-
-def regression_gate(
-    value: float,
-    mc_sd: float,
-    baseline: Mapping[str, Any] | None,
-    *,
-    z: float = Z_REG,
-    rel: float = REL_TOL,
-) -> dict[str, Any]:
-    """A lower-is-better score against its baseline ``{"value", "mc_sd"}``.
-
-    Passes when ``value - base <= max(z √(mc_sd² + base_sd²), rel |base|)``; without a
-    baseline the gate is skipped (and passes).
-    """
-    if baseline is None:
-        return {"passed": True, "skipped": True, "value": value, "threshold": None}
-    base = float(baseline["value"])
-    base_sd = float(baseline.get("mc_sd") or 0.0)
-    tol = max(z * float(np.hypot(mc_sd, base_sd)), rel * abs(base))
-    return {
-        "passed": bool(value - base <= tol),
-        "skipped": False,
-        "value": float(value),
-        "baseline": base,
-        "threshold": base + tol,
-        "tolerance": tol,
-        "mc_sd": float(mc_sd),
-        "baseline_mc_sd": base_sd,
-    }
-
-
-class MixtureScores(NamedTuple):
-    """Scores of Gaussian-mixture predictives at ``n`` points with ``d`` coordinates.
-
-    Attributes:
-        pit: ``(n, d)`` ``u = Σ_c w_c Φ((y - μ_c)/σ_c)``.
-        nlpd: ``(n,)`` ``-log Σ_c w_c N(y; μ_c, σ_c² I_d)`` (nats, the ``d`` coordinates one
-            observation).
-        samples: ``(ensemble_size, n, d)`` draws from the mixture.
-    """
-
-    pit: np.ndarray
-    nlpd: np.ndarray
-    samples: np.ndarray
-
-
-def mixture_scores(y, means, variances, log_weights, *, ensemble_size: int, rng) -> MixtureScores:
-    """PIT, NLPD and an ensemble of mixtures ``Σ_c w_c N(μ_c, σ_c² I)``, one per point.
-
-    Args:
-        y: ``(n, d)`` observations.
-        means: ``(n, C, d)`` component means.
-        variances: ``(n, C)`` component variances (shared by the ``d`` coordinates).
-        log_weights: ``(n, C)`` unnormalised log weights (``None``: equal weights).
-        ensemble_size: draws per point (components by weight, then Gaussian noise).
-        rng: numpy generator.
-    """
-    y = np.asarray(y, dtype=np.float64)
-    mu = np.asarray(means, dtype=np.float64)
-    var = np.asarray(variances, dtype=np.float64)
-    n, C, d = mu.shape
-    if y.shape != (n, d) or var.shape != (n, C):
-        raise BayesGPDMError(
-            f"y {y.shape}, means {mu.shape} and variances {var.shape} do not match"
-        )
-    lw = np.zeros((n, C)) if log_weights is None else np.asarray(log_weights, dtype=np.float64)
-    lw = lw - logsumexp(lw, axis=1, keepdims=True)  # normalised log w
-    sd = np.sqrt(var)
-    zs = (y[:, None, :] - mu) / sd[..., None]  # (n, C, d)
-    pit = np.sum(np.exp(lw)[..., None] * scipy.stats.norm.cdf(zs), axis=1)
-    logn = -0.5 * np.sum(np.log(2 * np.pi * var)[..., None] + zs**2, axis=2)  # (n, C)
-    nlpd = -logsumexp(lw + logn, axis=1)
-    cdf = np.cumsum(np.exp(lw), axis=1)
-    u = rng.random((ensemble_size, n))
-    comp = np.minimum((u[..., None] > cdf[None]).sum(axis=2), C - 1)  # (E, n)
-    rows = np.arange(n)[None]
-    samples = mu[rows, comp] + sd[rows, comp][..., None] * rng.standard_normal(
-        (ensemble_size, n, d)
-    )
-    return MixtureScores(pit, nlpd, samples)
-
-
-def inside_from_pit(pit, level: float) -> np.ndarray:
-    """``y`` in the central ``level`` interval of its predictive iff ``|u - 1/2| <= level/2``."""
-    return np.abs(np.asarray(pit) - 0.5) <= 0.5 * float(level)
 
 
 def systematic_resample(log_weights, num: int, rng) -> np.ndarray:
@@ -448,11 +292,6 @@ def systematic_resample(log_weights, num: int, rng) -> np.ndarray:
     return np.minimum(np.searchsorted(np.cumsum(w), pos), lw.size - 1)
 
 
-# ----------------------------------------------------------------------------------------------
-# GP pieces (pure JAX)
-# ----------------------------------------------------------------------------------------------
-
-
 def prequential(theta_s, data: TransitionSet, jitter: float = DEFAULT_JITTER):
     """Each row's GP predictive given the rows before it, from one Cholesky factorisation.
 
@@ -460,25 +299,21 @@ def prequential(theta_s, data: TransitionSet, jitter: float = DEFAULT_JITTER):
     diagonal, :func:`~bayes_gpdm.predictive.simulate.training_gram`) and ``E = L⁻¹ Y``, row
     ``i`` given rows ``< i`` is ``N(μ_i, σ_i² I_d)`` with ``σ_i² = L_ii²`` and
     ``μ_i = y_i - L_ii E_i`` (``y_i = μ_i + L_ii E_i``, ``E_i ~ N(0, I)``); its log density is
-    ``-1/2 Σ_c [log(2π σ_i²) + E_ic²]``.
+    ``-1/2 Σ_c [log(2π σ_i²) + E_ic²]``; their sum is the block GP's log marginal likelihood
+    (:func:`~bayes_gpdm.dynamics.gp.log_marginal_likelihood` per state). The factor is
+    :func:`~bayes_gpdm.dynamics.gp.safe_cholesky`'s: where it fails every log density is
+    ``-inf`` (no library function gives the per-row conditionals of one factorisation).
 
     Returns:
         ``(means (n, d), variances (n,), log_densities (n,))``.
     """
-    K = training_gram(theta_s, data, jitter)
-    L = jnp.linalg.cholesky(K)
+    L, ok = safe_cholesky(training_gram(theta_s, data, jitter))
     E = solve_triangular(L, data.Y, lower=True)
     dg = jnp.diagonal(L)
     var = dg**2
     mean = data.Y - dg[:, None] * E
     ll = -0.5 * (data.Y.shape[1] * jnp.log(2 * jnp.pi * var) + jnp.sum(E**2, axis=1))
-    return mean, var, ll
-
-
-def _state_at(classify, cparams, z, num_states: int):
-    if classify is None or num_states == 1:
-        return jnp.zeros((), jnp.int32)
-    return jnp.argmax(classify(cparams, z)).astype(jnp.int32)
+    return mean, var, jnp.where(ok & jnp.isfinite(ll), ll, -jnp.inf)
 
 
 def horizon_components(
@@ -516,7 +351,7 @@ def horizon_components(
         )  # fmt: skip
     else:
         path = z0[None]
-        pst = _state_at(classify, cparams, z0, num_states)[None]
+        pst = _state_of(classify, cparams, z0, num_states)[None]
     rows = TransitionSet(
         jnp.concatenate([X, path]),
         jnp.concatenate([Y, path[1:], y_obs[None]]),
@@ -567,10 +402,11 @@ def block_log_posterior(theta, X, Y, states, priors, *, num_states: int):
     (:func:`~bayes_gpdm.predictive.simulate.training_gram`), whose log density is the sum
     over states; equals :func:`~bayes_gpdm.inference.gpdm_log_posterior` of the per-state
     sets. The states are data (traced), so every split of a fixed number of rows shares one
-    compilation. ``-inf`` where the Cholesky factorisation fails.
+    compilation. ``-inf`` where the Cholesky factorisation fails (:func:`prequential`).
     """
-    th = theta_by_state(theta, num_states)
-    _, _, ll = prequential(th, TransitionSet(X, Y, states, num_states))
+    _, _, ll = prequential(
+        theta_by_state(theta, num_states), TransitionSet(X, Y, states, num_states)
+    )
     value = jnp.sum(ll) + log_prior(theta, priors)
     return jnp.where(jnp.isfinite(value), value, -jnp.inf)
 
@@ -590,8 +426,12 @@ def _block_target(num_states: int) -> Callable:
 # ----------------------------------------------------------------------------------------------
 
 
-def _sbc_simulate(rng, num_sets: int, n: int):
-    """θ* from the SBC prior, then per set ``X`` iid ``N(0, 1)`` and ``Y`` from the dense GP."""
+def sbc_simulate(rng, num_sets: int, n: int):
+    """θ* from the SBC prior, then per set ``X`` iid ``N(0, 1)``, ``Y[:, j] ~ N(0, K_θ*(X) + εI)``.
+
+    ``θ*`` is drawn in the order of the prior's names, then the sets in turn; ``ε`` is the SBC
+    jitter. Returns ``(θ* {name: float}, [(X (n, 1), Y (n, 2)), ...])``.
+    """
     theta = {k: float(rng.normal(p.mean, p.sd)) for k, p in _SBC_PRIORS.items()}
     kern = gpdm_kernel({k: jnp.asarray(v) for k, v in {**_SBC_FIXED, **theta}.items()})
     sets = []
@@ -602,47 +442,50 @@ def _sbc_simulate(rng, num_sets: int, n: int):
     return theta, sets
 
 
-def _sbc_draws(sampler: str, sets, seed, settings: UncertaintySettings) -> np.ndarray:
-    """``(L, 2)`` spread-out posterior draws (walker ``i mod W`` at the ``i``-th of ``L`` steps)."""
+def sbc_posterior_draws(sampler: str, sets, *, seed, num_draws: int, **sampler_kw) -> np.ndarray:
+    """``(L, 2)`` spread-out draws (:func:`~bayes_gpdm.metrics.calibration.spread_draws`) of one
+    emcee ensemble of the SBC posterior, the library front end as a user calls it.
+
+    ``sampler`` ``"unswitched"`` (:func:`~bayes_gpdm.inference.sample_gpdm` of all sets) or
+    ``"switched"`` (:func:`~bayes_gpdm.inference.sample_switched`, shared θ, one state per
+    set); ``sampler_kw`` (``max_steps``, ``check_every``) go to the sampler.
+    """
     from ..inference import sample_gpdm, sample_switched
 
-    kw = dict(
-        seed=seed,
-        priors=_SBC_PRIORS,
-        fixed=_SBC_FIXED,
-        jitter=_SBC_JITTER,
-        num_ensembles=1,
-        max_steps=settings.sbc_max_steps,
-        check_every=settings.sbc_max_steps,
-        warn=False,  # short chains by design
-    )
+    kw = dict(priors=_SBC_PRIORS, fixed=_SBC_FIXED, jitter=_SBC_JITTER, num_ensembles=1)
+    kw |= dict(seed=seed, warn=False, **sampler_kw)  # short chains by design: no τ warning
     if sampler == "unswitched":
         res = sample_gpdm(sets, **kw)
     else:
         res = sample_switched(sets, share_hyperparameters=True, **kw)
     if res.names != _SBC_FREE:
         raise BayesGPDMError(f"unexpected parameter order {res.names}")
-    pool = res.chains[0]
-    L = settings.sbc_rank_draws
-    kept = pool.shape[0] // res.num_walkers
-    steps = np.round(np.linspace(0, kept - 1, L)).astype(int)
-    return pool[steps * res.num_walkers + np.arange(L) % res.num_walkers]
+    return spread_draws(res.chains[0], res.num_walkers, num_draws)
 
 
 def run_sbc(settings: UncertaintySettings, *, seed: int, log: Callable[[str], None]) -> dict:
     """SBC of both samplers: p-values per hyperparameter and of the negative control."""
+    streams = Streams(seed)
     out: dict[str, Any] = {}
     L, B = settings.sbc_rank_draws, settings.sbc_bins
     for i, sampler in enumerate(MODELS):
         num_sets = 1 if sampler == "unswitched" else 2
         n = settings.sbc_transitions // num_sets
-        rng = np.random.default_rng([seed, 1, i])
         t0 = time.perf_counter()
         truths, draws = [], []
         for r in range(settings.sbc_replications):
-            theta, sets = _sbc_simulate(rng, num_sets, n)
+            theta, sets = sbc_simulate(streams.rng("bench/sbc", i, r), num_sets, n)
             truths.append([theta[k] for k in _SBC_FREE])
-            draws.append(_sbc_draws(sampler, sets, [seed, 1, i, r], settings))
+            draws.append(
+                sbc_posterior_draws(
+                    sampler,
+                    sets,
+                    seed=streams.entropy("bench/sbc/emcee", i, r),
+                    num_draws=L,
+                    max_steps=settings.sbc_max_steps,
+                    check_every=settings.sbc_max_steps,
+                )  # fmt: skip
+            )
         truths, draws = np.array(truths), np.stack(draws)
         ranks = sbc_ranks(truths, draws)
         shrunk = sbc_ranks(truths, shrink_draws(draws, SBC_SHRINK))
@@ -654,8 +497,7 @@ def run_sbc(settings: UncertaintySettings, *, seed: int, log: Callable[[str], No
                 k: rank_uniformity_pvalue(shrunk[:, j], L, B) for j, k in enumerate(_SBC_FREE)
             },
             "rank_counts": {
-                k: np.bincount(ranks[:, j] * B // (L + 1), minlength=B).tolist()
-                for j, k in enumerate(_SBC_FREE)
+                k: rank_counts(ranks[:, j], L, B).tolist() for j, k in enumerate(_SBC_FREE)
             },
             "states": num_sets,
             "transitions_per_state": n,
@@ -686,13 +528,7 @@ def run_sbc(settings: UncertaintySettings, *, seed: int, log: Callable[[str], No
 class WalkModels(NamedTuple):
     """Everything of the training clip the real-data parts need."""
 
-    motion: Any
-    features: Any
-    lmap: Any
-    latents: np.ndarray  # (num_frames, latent_dim)
-    segment: np.ndarray  # latents with the wrap frame (cyclic)
-    frame_states: np.ndarray  # model state of each frame of ``segment``
-    alphabet: tuple[str, ...]
+    fit: Any  # the fit stage's FittedModels (latent map, latents, features, states)
     classifier: Any  # ClassifierParams
     data: dict  # model -> (X, Y, states) conditioning rows, numpy
     num_states: dict  # model -> S
@@ -704,50 +540,36 @@ class WalkModels(NamedTuple):
     positions: Callable  # jitted feature_kinematics of the layout (compiled once per shape)
 
 
-def _model_states(labels, cyclic: bool):
-    """Contact states of the frames as model states ``0..S-1`` (rare states absorbed)."""
-    from ..dynamics.model import close_cycles
-    from ..switching.model import _absorb_rare
-
-    seg = close_cycles([labels.states], cyclic)[0].astype(int)
-    counts = np.bincount(seg[:-1], minlength=len(labels.alphabet))
-    keep = {i for i in range(len(labels.alphabet)) if counts[i] >= MIN_TRANSITIONS}
-    seg = _absorb_rare([seg], keep)[0]
-    kept = sorted(keep)
-    remap = np.full(len(labels.alphabet), -1)
-    remap[kept] = np.arange(len(kept))
-    return remap[seg], tuple(labels.alphabet[i] for i in kept)
-
-
 def _flat(result) -> dict[str, np.ndarray]:
     th = result.theta_draws()
     return {k: np.asarray(v).reshape(-1) for k, v in th.items()}
 
 
 def fit_walk(settings: UncertaintySettings, *, seed: int, log: Callable[[str], None]) -> WalkModels:
-    """Latent map, states, classifier and the emcee posteriors of both models on the walk."""
-    from ..contacts import contact_effectors, label_contacts
+    """The walk's fit stage (:func:`~bayes_gpdm.compare.fit_models`, as the report's: latent
+    map, states with rare ones absorbed, classifier), then the emcee posteriors of both models.
+
+    The classifier is the fit stage's (maximum likelihood) with ``settings.fit_classifier``,
+    else the default θ on the same points and states.
+    """
+    from ..compare import CompareSettings, fit_models
+    from ..contacts import label_contacts
     from ..dynamics.model import close_cycles
-    from ..features.pose import encode, feature_kinematics
+    from ..features.pose import feature_kinematics
     from ..inference import default_priors, sample_gpdm, sample_switched
     from ..kinematics.fk import point_index
-    from ..latent.pca import fit_pca, project
     from ..motion.deepmimic import load_clip
     from ..switching.classifier import fit_classifier
 
     motion = load_clip(TRAIN_CLIP)
-    labels = label_contacts(motion)
-    feats = encode(motion)
-    lmap = fit_pca(feats.values, LATENT_DIM)
-    Z = np.asarray(project(lmap, jnp.asarray(feats.values)))
-    seg = close_cycles([Z], bool(motion.loop))[0]
-    fs, alphabet = _model_states(labels, bool(motion.loop))
-    S = len(alphabet)
-    log(f"walk: {Z.shape[0]} frames, states {alphabet}; classifier (fit={settings.fit_classifier})")
-    clf = fit_classifier(seg, fs, S, fit=settings.fit_classifier)
+    cs = CompareSettings(latent_dim=LATENT_DIM, min_transitions=MIN_TRANSITIONS)
+    fm = fit_models(motion, label_contacts(motion), cs)
+    sw = fm.switched
+    seg, fs, S = close_cycles([fm.latents], fm.cyclic)[0], sw.frame_states[0], len(sw.alphabet)
+    log(f"walk: {seg.shape[0] - 1} transitions, states {sw.alphabet}")
+    clf = sw.classifier if settings.fit_classifier else fit_classifier(seg, fs, S, fit=False)
     X, Y, st = seg[:-1], seg[1:], fs[:-1].astype(np.int32)
     priors = default_priors(X, Y)
-    per_state = [(X[st == s], Y[st == s]) for s in range(S)]
     kw = dict(
         priors=priors,
         num_ensembles=settings.emcee_ensembles,
@@ -756,20 +578,18 @@ def fit_walk(settings: UncertaintySettings, *, seed: int, log: Callable[[str], N
         warn=False,
     )
     log("walk posteriors (emcee)")
-    res_u = sample_gpdm([(X, Y)], seed=[seed, 2, 0], **kw)
-    res_s = sample_switched(per_state, seed=[seed, 2, 1], share_hyperparameters=True, **kw)
-    results = {"unswitched": res_u, "switched": res_s}
+    streams = Streams(seed)
+    results = {
+        "unswitched": sample_gpdm([(X, Y)], seed=streams.entropy("emcee/unswitched"), **kw),
+        "switched": sample_switched(
+            sw.transitions, seed=streams.entropy("emcee/switched"), share_hyperparameters=True, **kw
+        ),
+    }
     draws = {m: _flat(r) for m, r in results.items()}
     theta_map = {m: {k: float(np.median(v)) for k, v in d.items()} for m, d in draws.items()}
-    sk = feats.layout.skeleton
+    sk = fm.features.layout.skeleton
     return WalkModels(
-        motion,
-        feats,
-        lmap,
-        Z,
-        seg,
-        fs,
-        alphabet,
+        fm,
         clf.params,
         {"unswitched": (X, Y, np.zeros_like(st)), "switched": (X, Y, st)},
         {"unswitched": 1, "switched": S},
@@ -777,8 +597,8 @@ def fit_walk(settings: UncertaintySettings, *, seed: int, log: Callable[[str], N
         results,
         theta_map,
         draws,
-        [point_index(sk, e) for e in contact_effectors(motion)],
-        feature_kinematics(feats.layout),
+        [point_index(sk, e) for e in fm.effectors],
+        feature_kinematics(fm.features.layout),
     )
 
 
@@ -851,6 +671,7 @@ def run_simulated(
 
     k, M, P = settings.horizon, settings.num_draws, settings.paths_per_draw
     Ttr, Tte = settings.sim_train, settings.sim_test
+    streams = Streams(seed)
     out: dict[str, Any] = {}
     for mi, model in enumerate(MODELS):
         S = walk.num_states[model]
@@ -860,15 +681,13 @@ def run_simulated(
         stats = []
         t0 = time.perf_counter()
         for r in range(settings.sim_replications):
-            rng = np.random.default_rng([seed, 3, mi, r])
-            key = jax.random.fold_in(jax.random.fold_in(jax.random.key(seed), 3 * 100 + mi), r)
+            rng = streams.rng("bench/simulated", mi, r)
+            k_data, k_paths = jax.random.split(streams.key("bench/simulated", mi, r))
             total = walk.draws[model][GPDM_PARAMS[0]].size
             j_star = int(rng.integers(total))
             theta_star = {n: float(v[j_star]) for n, v in walk.draws[model].items()}
-            z0 = walk.latents[int(rng.integers(walk.latents.shape[0]))]
-            zs, ss = _simulate_dataset(
-                walk, model, theta_star, jax.random.fold_in(key, 0), z0, Ttr + Tte + 1
-            )
+            z0 = walk.fit.latents[int(rng.integers(walk.fit.latents.shape[0]))]
+            zs, ss = _simulate_dataset(walk, model, theta_star, k_data, z0, Ttr + Tte + 1)
             Xs, Ys, Ss = zs[:-1], zs[1:], ss[:-1].astype(np.int32)
             Xtr = np.concatenate([Xw, Xs[:Ttr]])
             Ytr = np.concatenate([Yw, Ys[:Ttr]])
@@ -876,7 +695,7 @@ def run_simulated(
             res = sample_hyperparameters(
                 _block_target(S),
                 theta_map=walk.theta_map[model],
-                seed=[seed, 3, mi, r],
+                seed=streams.entropy("bench/simulated/emcee", mi, r),
                 args=(Xtr, Ytr, Str, walk.priors),
                 num_ensembles=settings.emcee_ensembles,
                 max_steps=settings.emcee_steps,
@@ -909,7 +728,7 @@ def run_simulated(
             park = np.broadcast_to(Sa, (starts.size, Sa.size)).copy()
             for a, j in enumerate(starts):
                 park[a, n0 + j :] = S  # rows from j on are not yet observed
-            keys = jax.random.split(jax.random.fold_in(key, 1), (starts.size, M * P))
+            keys = jax.random.split(k_paths, (starts.size, M * P))
             thk = _theta_rows(flat, idx[comp], S)
             yk = Ys[Ttr + starts + k - 1]
             mk, vk, _ = _components_batch(
@@ -993,9 +812,9 @@ def _heldout_data(walk: WalkModels, clips: Sequence[str]):
     out = []
     for name in clips:
         f = encode(load_clip(name))
-        if f.layout.columns != walk.features.layout.columns:
+        if f.layout.columns != walk.fit.features.layout.columns:
             raise BayesGPDMError(f"held-out clip {name!r} has another skeleton or feature layout")
-        Z = np.asarray(project(walk.lmap, jnp.asarray(f.values)))
+        Z = np.asarray(project(walk.fit.latent_map, jnp.asarray(f.values)))
         pos = np.asarray(fk(jnp.asarray(f.values), jnp.asarray(f.origin)))
         out.append((name, Z, pos[:, walk.foot_index, 1]))  # foot heights (num_frames, feet)
     return out
@@ -1020,7 +839,7 @@ def _foot_heights(walk: WalkModels, latents: np.ndarray) -> np.ndarray:
     origin = jnp.zeros((_DECODE_CHUNK, 3))
     out = []
     for a in range(0, flat.shape[0], _DECODE_CHUNK):
-        q = reconstruct(walk.lmap, jnp.asarray(flat[a : a + _DECODE_CHUNK]))[:, None, :]
+        q = reconstruct(walk.fit.latent_map, jnp.asarray(flat[a : a + _DECODE_CHUNK]))[:, None, :]
         pos = np.asarray(walk.positions(q, origin))  # (chunk, 1, points, 3)
         out.append(pos[:, 0][:, walk.foot_index, 1])
     heights = np.concatenate(out)[:n]
@@ -1033,11 +852,12 @@ def run_heldout(
     """Scores of both models on the held-out clips, one step and ``k`` steps ahead."""
     k, M, P = settings.horizon, settings.num_draws, settings.paths_per_draw
     clips = _heldout_data(walk, HELDOUT_CLIPS)
+    streams = Streams(seed)
     out: dict[str, Any] = {"clips": [c[0] for c in clips]}
     for mi, model in enumerate(MODELS):
         S = walk.num_states[model]
         X, Y, st = (jnp.asarray(a) for a in walk.data[model])
-        rng = np.random.default_rng([seed, 4, mi])
+        rng = streams.rng("bench/heldout", mi)
         idx = _pick(walk.draws[model][GPDM_PARAMS[0]].size, M, rng)
         t0 = time.perf_counter()
         res = {}
@@ -1053,9 +873,7 @@ def run_heldout(
             z0s, ys, feet = (np.concatenate(a) for a in (z0s, ys, feet))
             n = z0s.shape[0]
             thk = _theta_rows(walk.draws[model], np.broadcast_to(idx[draw_of], (n, M * per)), S)
-            keys = jax.random.split(
-                jax.random.fold_in(jax.random.key(seed), 400 + 10 * mi + h), (n, M * per)
-            )
+            keys = jax.random.split(streams.key("bench/heldout", mi, h), (n, M * per))
             mk, vk, _ = _components_batch(
                 keys, thk, X, Y, st, jnp.asarray(z0s), jnp.asarray(ys), walk.classifier,
                 horizon=h, num_states=S, classify=_classify(model), batched_rows=False,
@@ -1092,7 +910,7 @@ def _heldout_scores(walk, ys, feet, mk, vk, group, settings, rng) -> dict:
 
     sc, fh, full = scores(np.ones(mk.shape[1], bool))
     parts = [scores(group == g)[2] for g in range(MC_GROUPS)]
-    mc_sd = {s: float(np.std([p[s] for p in parts], ddof=1) / np.sqrt(MC_GROUPS)) for s in full}
+    mc_sd = {s: group_mc_sd([p[s] for p in parts]) for s in full}
     return {
         **full,
         "mc_sd": mc_sd,
@@ -1296,35 +1114,23 @@ def run_uncertainty_benchmark(
 # ----------------------------------------------------------------------------------------------
 
 
-def _write_atomic(text: str, path: str | os.PathLike) -> None:
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+def _write(path: str | os.PathLike, text: str) -> None:
+    """:func:`bayes_gpdm.files.write_text` (atomic), creating the folder if needed."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    write_text(path, text)
 
 
 def write_json_atomic(obj: Mapping[str, Any], path: str | os.PathLike) -> None:
-    """Write ``obj`` as JSON: a temporary file in the same folder, then :func:`os.replace`."""
-    _write_atomic(json.dumps(obj, indent=2, allow_nan=False) + "\n", path)
+    """Write ``obj`` as JSON atomically."""
+    _write(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
 
 
 def append_history(record: Mapping[str, Any], path: str | os.PathLike) -> None:
-    """Append ``record`` as one JSON line; the whole new file is written, then renamed."""
-    old = ""
-    if os.path.exists(path):
-        with open(path) as f:
-            old = f.read()
-        if old and not old.endswith("\n"):
-            old += "\n"
-    _write_atomic(old + json.dumps(record, allow_nan=False, separators=(",", ":")) + "\n", path)
+    """Append ``record`` as one JSON line; the whole new file is written atomically."""
+    old = Path(path).read_text() if os.path.exists(path) else ""
+    if old and not old.endswith("\n"):
+        old += "\n"
+    _write(path, old + json.dumps(record, allow_nan=False, separators=(",", ":")) + "\n")
 
 
 def read_history(path: str | os.PathLike) -> list[dict]:
@@ -1421,33 +1227,25 @@ __all__ = [
     "HISTORY_PATH",
     "MODELS",
     "QUICK",
-    "MixtureScores",
     "UncertaintySettings",
     "add_parser",
     "append_history",
     "baseline_from_record",
     "block_log_posterior",
-    "bonferroni_z",
     "compute_gates",
-    "coverage_gate",
-    "effective_sample_size",
     "fit_walk",
     "format_table",
     "horizon_components",
-    "inside_from_pit",
     "load_baseline",
-    "mixture_scores",
     "prequential",
-    "rank_uniformity_pvalue",
     "read_history",
-    "regression_gate",
     "regression_scores",
     "run_heldout",
     "run_sbc",
     "run_simulated",
     "run_uncertainty_benchmark",
-    "sbc_ranks",
-    "shrink_draws",
+    "sbc_posterior_draws",
+    "sbc_simulate",
     "systematic_resample",
     "write_json_atomic",
 ]

@@ -1,26 +1,11 @@
 """Metrics comparing dynamics rollouts: foot contact and skating, contact-state durations,
 latent cycle persistence and distance to the data, and one-step predictive log density; proper
-scores (:mod:`.scoring`) and calibration statistics (:mod:`.calibration`).
+scores (:mod:`.scoring`) and calibration statistics (:mod:`.calibration`, imported from there).
 
 Every metric is a pure function of arrays; units are metres, seconds and m/s (world y up) for
 motion, latent units for latent curves, and nats for log densities.
 """
 
-from .calibration import (
-    MixtureScores,
-    bonferroni_z,
-    coverage_gate,
-    effective_sample_size,
-    group_mc_sd,
-    inside_from_pit,
-    mixture_scores,
-    rank_counts,
-    rank_uniformity_pvalue,
-    regression_gate,
-    sbc_ranks,
-    shrink_draws,
-    spread_draws,
-)
 from .contact import (
     SIDES,
     duration_summary,
@@ -54,19 +39,6 @@ from .scoring import (
 
 __all__ = [
     "DEFAULT_LEVELS",
-    "MixtureScores",
-    "bonferroni_z",
-    "coverage_gate",
-    "effective_sample_size",
-    "group_mc_sd",
-    "inside_from_pit",
-    "mixture_scores",
-    "rank_counts",
-    "rank_uniformity_pvalue",
-    "regression_gate",
-    "sbc_ranks",
-    "shrink_draws",
-    "spread_draws",
     "central_interval",
     "coverage",
     "coverage_tolerance",
