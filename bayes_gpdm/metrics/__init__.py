@@ -1,5 +1,6 @@
 """Metrics comparing dynamics rollouts: foot contact and skating, contact-state durations,
-latent cycle persistence and distance to the data, and one-step predictive log density.
+latent cycle persistence and distance to the data, and one-step predictive log density; proper
+scores (:mod:`.scoring`) and calibration statistics (:mod:`.calibration`, imported from there).
 
 Every metric is a pure function of arrays; units are metres, seconds and m/s (world y up) for
 motion, latent units for latent curves, and nats for log densities.

@@ -163,7 +163,7 @@ def _next(z, f, difference):
 # ----------------------------------------------------------------------------- mean rollouts
 
 
-def _state_of(classify, params, z, num_states):
+def state_of(classify, params, z, num_states):
     if classify is None or num_states == 1:
         return jnp.zeros((), jnp.int32)
     return jnp.argmax(classify(params, z)).astype(jnp.int32)
@@ -202,14 +202,14 @@ def mean_rollout(
     mask = jnp.ones(n, bool)
 
     def step(z, _):
-        s = _state_of(classify, classifier_params, z, data.num_states)
+        s = state_of(classify, classifier_params, z, data.num_states)
         k = _cross(theta_s, z, s, data.X, data.states, mask)
         nxt = _next(z, k @ alpha, difference)
         return nxt, (nxt, s)
 
     z0 = jnp.asarray(z0, jnp.float64)
     zl, (zs, ss) = jax.lax.scan(step, z0, None, length=num_steps - 1)
-    last = _state_of(classify, classifier_params, zl, data.num_states)
+    last = state_of(classify, classifier_params, zl, data.num_states)
     return jnp.concatenate([z0[None], zs]), jnp.concatenate([ss, last[None]])
 
 
@@ -333,7 +333,7 @@ def simulate(
     def step(carry, inp):
         z, buf = carry
         xi, eta = inp
-        s = _state_of(classify, classifier_params, z, data.num_states)
+        s = state_of(classify, classifier_params, z, data.num_states)
         f, buf = _draw_value(theta_s, buf, z, s, xi, nugget)
         nxt = _next(z, f, difference)
         if process_noise:
@@ -342,7 +342,7 @@ def simulate(
 
     z0 = jnp.asarray(z0, jnp.float64)
     (zl, _), (zs, ss) = jax.lax.scan(step, (z0, buf), (xis, etas))
-    last = _state_of(classify, classifier_params, zl, data.num_states)
+    last = state_of(classify, classifier_params, zl, data.num_states)
     return jnp.concatenate([z0[None], zs]), jnp.concatenate([ss, last[None]])
 
 
@@ -509,6 +509,7 @@ __all__ = [
     "mean_rollout",
     "rollouts_over_draws",
     "simulate",
+    "state_of",
     "training_gram",
     "transition_set",
 ]
