@@ -204,8 +204,9 @@ def _print_compare(r: dict) -> None:
 
 
 def cmd_compare(args) -> int:
-    from .compare import CompareSettings, compare
     from .contacts import label_contacts, rename_states
+    from .experiment import MODELS
+    from .experiment.fit import CompareSettings, compare_fitted, fit_models, generate
     from .motion.io import load_motion
     from .motion.resample import resample
 
@@ -227,14 +228,20 @@ def cmd_compare(args) -> int:
         if args.fps:
             heldout = resample(heldout, args.fps)
         heldout_labels = label_contacts(heldout)
-    r = compare(
-        motion.with_contacts(labels),
-        labels,
-        settings,
-        heldout=heldout,
-        heldout_labels=heldout_labels,
-        plot=args.plot,
-    )
+    fm = fit_models(motion.with_contacts(labels), labels, settings)
+    r = compare_fitted(fm, heldout, heldout_labels)
+    if args.plot:
+        from .report.latent_plot import plot_latent_states
+
+        plot_latent_states(
+            fm.latents,
+            labels.states,
+            labels.alphabet,
+            args.plot,
+            rollouts={m: generate(fm, m).latents for m in MODELS},
+            title=f"{motion.name}: latent trajectory by contact state",
+        )
+        r["plot"] = str(args.plot)
     if args.json:
         print(json.dumps(r, indent=2))
     else:
@@ -254,8 +261,8 @@ def _heldout_motion(args):
 
 
 def cmd_report(args) -> int:
-    from .compare import CompareSettings
     from .contacts import rename_states
+    from .experiment.fit import CompareSettings
     from .experiment.sample import QUICK, PosteriorSettings
     from .report.build import build_report, clip_slug
 

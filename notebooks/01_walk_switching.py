@@ -73,7 +73,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from bayes_gpdm.compare import CompareSettings, Rollout, fit_models, generate, rollout_metrics
+from bayes_gpdm.experiment.fit import CompareSettings, Rollout, fit_models, generate, rollout_metrics
 from bayes_gpdm.contacts import contact_signals, label_contacts, state_summary
 from bayes_gpdm.features.pose import PoseFeatures, encode, feature_kinematics
 from bayes_gpdm.kinematics.fk import point_index

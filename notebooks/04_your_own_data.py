@@ -46,7 +46,7 @@
 import os
 
 import bayes_gpdm  # noqa: F401  (first: JAX float64 and the XLA flag the library needs)
-from bayes_gpdm.compare import CompareSettings
+from bayes_gpdm.experiment.fit import CompareSettings
 from bayes_gpdm.errors import BayesGPDMError
 from bayes_gpdm.experiment.sample import PosteriorSettings
 
@@ -85,7 +85,7 @@ import numpy as np
 import pandas as pd
 from IPython.display import Image, Markdown, display
 
-from bayes_gpdm.compare import compare
+from bayes_gpdm.experiment.fit import compare
 from bayes_gpdm.contacts import (
     label_contacts,
     read_labels_csv,

@@ -21,20 +21,20 @@ inside functions count (they are dependencies all the same). The layers, lowest 
  3    features                                        pose features (encode, decode)
  4    contacts                                        contact labels from kinematics
  5    latent                                          the latent map (PCA)
- 6    dynamics                                        the GP core: kernels, likelihood, rollout
- 7    optim                                           fits the dynamics' likelihood (ML)
+ 6    optim                                           generic optimisers (SCG, L-BFGS)
+ 7    dynamics                                        the GP core: kernels, solver, likelihood
  8    switching                                       switched dynamics, the GP classifier
  9    inference                                       priors, MCMC, LOO
 10    predictive                                      posterior predictive draws
 11    metrics                                         scores of those draws
-12    experiment, compare, posterior_compare          the experiment, as stages
+12    experiment                                      the experiment, as stages
 13    report                                          figures and the page of an experiment
 14    bench                                           benchmarks
 15    cli, __main__, __init__ (the package facade)    entry points
 ====  =============================================  =========================================
 
-``optim`` sits above ``dynamics`` because that is how the code reads: ``optim/fit.py`` maximises
-``dynamics.gp``'s likelihood of ``dynamics.kernels``. ``metrics`` sits above ``predictive`` (it
+``optim`` sits below ``dynamics``: the optimisers maximise any log density of a pytree, and the
+GPDM objective they are given lives in ``dynamics.model``. ``metrics`` sits above ``predictive`` (it
 scores predictive draws) although today it imports neither. A unit missing from the table is
 reported, so that a new subpackage gets a layer.
 """
@@ -57,13 +57,13 @@ LAYERS = (
     ("features",),
     ("contacts",),
     ("latent",),
-    ("dynamics",),
     ("optim",),
+    ("dynamics",),
     ("switching",),
     ("inference",),
     ("predictive",),
     ("metrics",),
-    ("experiment", "compare", "posterior_compare"),
+    ("experiment",),
     ("report",),
     ("bench",),
     ("cli", "__main__", "__init__"),

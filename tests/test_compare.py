@@ -4,9 +4,15 @@ import numpy as np
 import pytest
 
 from bayes_gpdm.cli import main
-from bayes_gpdm.compare import CompareSettings, compare, fit_models, generate, rollout_metrics
 from bayes_gpdm.contacts import label_contacts
 from bayes_gpdm.errors import BayesGPDMError
+from bayes_gpdm.experiment.fit import (
+    CompareSettings,
+    compare,
+    fit_models,
+    generate,
+    rollout_metrics,
+)
 
 METRICS = (
     "foot_skating_ratio",
@@ -26,7 +32,7 @@ def walk_models(walk):
 def test_training_clip_is_its_own_reference(walk_models):
     """Metrics of the clip itself: persistence 1, distance 0, states as labelled."""
     fm = walk_models
-    from bayes_gpdm.compare import Rollout
+    from bayes_gpdm.experiment.fit import Rollout
     from bayes_gpdm.features import feature_kinematics
 
     pos = np.asarray(feature_kinematics(fm.features.layout)(fm.features.values, fm.features.origin))

@@ -13,7 +13,7 @@ from scipy.stats import norm
 import bayes_gpdm  # noqa: F401  (turns on float64)
 from bayes_gpdm import BayesGPDMError
 from bayes_gpdm.dynamics.kernels import GPDM_PARAMS
-from bayes_gpdm.dynamics.model import close_cycles, stack_transitions
+from bayes_gpdm.dynamics.model import close_cycles, initial_gpdm_theta, stack_transitions
 from bayes_gpdm.dynamics.theta import stack_states
 from bayes_gpdm.features.pose import encode
 from bayes_gpdm.inference.comparison import (
@@ -30,7 +30,6 @@ from bayes_gpdm.inference.comparison import (
 )
 from bayes_gpdm.latent.pca import fit_pca, project
 from bayes_gpdm.motion.deepmimic import load_clip
-from bayes_gpdm.optim.fit import initial_gpdm_theta
 from bayes_gpdm.switching.model import state_transitions
 
 JITTER = 1e-8

@@ -8,6 +8,7 @@ import scipy.stats
 
 import bayes_gpdm  # noqa: F401  (turns on float64)
 from bayes_gpdm.dynamics import GPDM_PARAMS
+from bayes_gpdm.dynamics.model import initial_gpdm_theta
 from bayes_gpdm.inference import (
     GPDMPriors,
     LogNormalPrior,
@@ -17,7 +18,6 @@ from bayes_gpdm.inference import (
     sample_prior,
 )
 from bayes_gpdm.inference.priors import LENGTHSCALE_SD, VARIANCE_SD
-from bayes_gpdm.optim import initial_gpdm_theta
 
 
 @pytest.fixture(scope="module")

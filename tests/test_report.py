@@ -9,8 +9,8 @@ from page_check import check_page
 
 import bayes_gpdm  # noqa: F401
 from bayes_gpdm.cli import main
-from bayes_gpdm.compare import CompareSettings
 from bayes_gpdm.contacts import label_contacts, write_labels_csv
+from bayes_gpdm.experiment.fit import CompareSettings
 from bayes_gpdm.experiment.sample import PosteriorSettings
 from bayes_gpdm.motion.bvh import read_bvh, write_bvh
 from bayes_gpdm.motion.deepmimic import load_clip

@@ -76,11 +76,11 @@ def pc():
     """
     import jax.numpy as jnp
 
-    from bayes_gpdm.compare import CompareSettings, FittedModels
     from bayes_gpdm.contacts import contact_effectors, contact_signals, label_contacts
     from bayes_gpdm.dynamics.model import close_cycles, stack_transitions
     from bayes_gpdm.experiment import MODELS
     from bayes_gpdm.experiment import predict as P
+    from bayes_gpdm.experiment.fit import CompareSettings, FittedModels
     from bayes_gpdm.experiment.run import assemble
     from bayes_gpdm.experiment.sample import ModelDraws, ModelSpec, Posteriors, PosteriorSettings
     from bayes_gpdm.experiment.score import ModelScores

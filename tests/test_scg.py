@@ -12,7 +12,8 @@ from bayes_gpdm.dynamics import (
     log_marginal_likelihood,
     training_covariance,
 )
-from bayes_gpdm.optim import fit_gpdm, fit_hyperparameters, initial_gpdm_theta, scg
+from bayes_gpdm.dynamics.model import fit_gpdm, initial_gpdm_theta
+from bayes_gpdm.optim import fit_hyperparameters, scg
 
 
 def test_scg_solves_convex_quadratic():

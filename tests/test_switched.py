@@ -12,9 +12,9 @@ from bayes_gpdm.features import encode
 from bayes_gpdm.latent import fit_pca, project
 from bayes_gpdm.switching.classifier import state_logits_mean
 from bayes_gpdm.switching.model import (
-    _absorb_rare,
-    _neg_joint_log_likelihood,
+    absorb_rare,
     fit_switched,
+    neg_joint_log_likelihood,
     state_transitions,
 )
 
@@ -63,7 +63,7 @@ def test_transitions_are_assigned_to_their_source_state():
 
 
 def test_rare_states_take_the_previous_state():
-    out = _absorb_rare([np.array([2, 0, 0, 3, 3, 1, 1, 2])], keep={0, 1})
+    out = absorb_rare([np.array([2, 0, 0, 3, 3, 1, 1, 2])], keep={0, 1})
     np.testing.assert_array_equal(out[0], [0, 0, 0, 0, 0, 1, 1, 1])
 
 
@@ -107,15 +107,15 @@ def test_shared_hyperparameters_maximise_the_joint_likelihood(walk_switched, wal
     per = state_transitions(segs, [s.astype(int) for s in states], 4)[:3]
     data = tuple((jnp.asarray(X), jnp.asarray(Y)) for X, Y in per)
     theta = {k: jnp.asarray(v) for k, v in sw.models[0].theta.items()}
-    grad = jax.grad(_neg_joint_log_likelihood)(theta, data, 1e-8)
+    grad = jax.grad(neg_joint_log_likelihood)(theta, data, 1e-8)
     # a stationary point (SCG stops near it; the linear variance drifts along a flat asymptote)
     assert max(abs(float(g)) for g in grad.values()) < 1e-2
-    joint = -float(_neg_joint_log_likelihood(theta, data, 1e-8))
+    joint = -float(neg_joint_log_likelihood(theta, data, 1e-8))
     assert joint == pytest.approx(sum(m.log_likelihood for m in sw.models), abs=1e-8)
     for k in theta:  # and a maximum: moving any hyperparameter does not raise it
         for step in (-0.05, 0.05):
             moved = {**theta, k: theta[k] + step}
-            assert -float(_neg_joint_log_likelihood(moved, data, 1e-8)) < joint + 1e-6
+            assert -float(neg_joint_log_likelihood(moved, data, 1e-8)) < joint + 1e-6
 
 
 def test_rollouts_of_1000_steps_are_finite(walk_switched, walk_latents):

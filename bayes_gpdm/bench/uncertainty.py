@@ -541,15 +541,15 @@ def _flat(result) -> dict[str, np.ndarray]:
 
 
 def fit_walk(settings: UncertaintySettings, *, seed: int, log: Callable[[str], None]) -> WalkModels:
-    """The walk's fit stage (:func:`~bayes_gpdm.compare.fit_models`, as the report's: latent
+    """The walk's fit stage (:func:`~bayes_gpdm.experiment.fit.fit_models`, as the report's: latent
     map, states with rare ones absorbed, classifier), then the emcee posteriors of both models.
 
     The classifier is the fit stage's (maximum likelihood) with ``settings.fit_classifier``,
     else the default θ on the same points and states.
     """
-    from ..compare import CompareSettings, fit_models
     from ..contacts import label_contacts
     from ..dynamics.model import close_cycles
+    from ..experiment.fit import CompareSettings, fit_models
     from ..features.pose import feature_kinematics
     from ..inference import default_priors, sample_gpdm, sample_switched
     from ..kinematics.fk import point_index

@@ -8,16 +8,20 @@ transition ``z_N -> z_1``, as a recording of two consecutive cycles would.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import functools
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..config import require_float64
 from ..errors import BayesGPDMError
-from ..optim.fit import fit_gpdm
+from ..optim.fit import FitResult, Theta, fit_hyperparameters
 from .gp import DEFAULT_JITTER, GPPosterior, condition, log_marginal_likelihood, transitions
-from .kernels import gpdm_kernel
+from .kernels import GPDM_PARAMS, gpdm_kernel
 
 
 def close_cycles(segments: Sequence, cyclic: Sequence[bool] | bool = False) -> list[np.ndarray]:
@@ -38,6 +42,95 @@ def stack_transitions(segments: Sequence, *, difference: bool = False):
         raise BayesGPDMError("no transitions: every segment has fewer than two frames")
     X, Y = transitions(segs, difference=difference)
     return np.asarray(X), np.asarray(Y)
+
+
+def initial_gpdm_theta(X: jax.Array, Y: jax.Array) -> Theta:
+    """A data-driven starting point for the GPDM kernel's log hyperparameters.
+
+    With ``m² = mean(Y²)`` the mean square of the targets (the GP has zero mean, so the second
+    moment about zero is the scale to match) and ``r² = mean_t |x_t|²``:
+
+    * RBF variance ``m² / 2`` and linear variance ``m² / (2 r²)`` share the prior variance of
+      ``f``: ``k(x, x) ≈ m²`` at a typical input;
+    * lengthscale: the median distance between distinct training inputs (median heuristic);
+    * noise variance ``m² / 100`` (1 % of the target scale).
+
+    Args:
+        X: inputs ``(N, latent_dim)``.
+        Y: targets ``(N, d)``.
+
+    Returns:
+        A dict with the keys of :data:`bayes_gpdm.dynamics.kernels.GPDM_PARAMS`.
+    """
+    X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+    Y = np.asarray(Y, dtype=np.float64)
+    tiny = np.finfo(np.float64).tiny ** 0.25  # ~1e-77: keeps the logs finite for zero data
+    m2 = max(float(np.mean(Y**2)), tiny)
+    r2 = max(float(np.mean(np.sum(X**2, axis=1))), tiny)
+    dist = np.sqrt(np.maximum(np.sum((X[:, None, :] - X[None, :, :]) ** 2, axis=-1), 0.0))
+    dist = dist[np.triu_indices(X.shape[0], k=1)]
+    dist = dist[dist > 0]
+    lengthscale = float(np.median(dist)) if dist.size else 1.0
+    values = (0.5 * m2, lengthscale, 0.5 * m2 / r2, 0.01 * m2)
+    return {name: jnp.asarray(np.log(v)) for name, v in zip(GPDM_PARAMS, values, strict=True)}
+
+
+@functools.cache
+def _gpdm_objective(log_prior: Callable[[Theta], jax.Array] | None, jitter: float):
+    """``-(log p(Y | X, θ) + log_prior(θ))``, one function object per (prior, jitter)."""
+
+    def neg_log_density(theta, X, Y):
+        value = log_marginal_likelihood(gpdm_kernel(theta), X, Y, jitter=jitter)
+        if log_prior is not None:
+            value = value + log_prior(theta)
+        return -value
+
+    return neg_log_density
+
+
+def fit_gpdm(
+    X: jax.Array,
+    Y: jax.Array,
+    theta0: Mapping[str, Any] | None = None,
+    method: str = "scg",
+    *,
+    log_prior: Callable[[Theta], jax.Array] | None = None,
+    jitter: float = DEFAULT_JITTER,
+    max_iter: int = 1000,
+    gtol: float = 1e-6,
+    options: Mapping[str, Any] | None = None,
+) -> FitResult:
+    """Maximise ``log p(Y | X, θ) [+ log_prior(θ)]`` over the GPDM kernel's log hyperparameters.
+
+    Args:
+        X: inputs ``Z₋``, ``(N, latent_dim)`` (fixed).
+        Y: targets ``Z₊``, ``(N, d)`` (fixed).
+        theta0: starting point; default :func:`initial_gpdm_theta`.
+        method: ``"scg"`` or ``"lbfgs"`` (see :func:`fit_hyperparameters`).
+        log_prior: optional pure JAX ``theta -> scalar`` added to the log-likelihood (pass the
+            same function object across fits to reuse the compilation).
+        jitter: absolute jitter (see :mod:`bayes_gpdm.dynamics.gp`).
+        max_iter: maximum number of iterations.
+        gtol: tolerance on the largest absolute gradient component.
+        options: method-specific options (see :func:`fit_hyperparameters`).
+
+    Returns:
+        A :class:`FitResult`; ``log_density`` is the log-likelihood (plus log-prior) at the optimum.
+    """
+    require_float64()
+    X = jnp.asarray(X, dtype=jnp.float64)
+    Y = jnp.asarray(Y, dtype=jnp.float64)
+    if theta0 is None:
+        theta0 = initial_gpdm_theta(X, Y)
+    return fit_hyperparameters(
+        _gpdm_objective(log_prior, float(jitter)),
+        theta0,
+        args=(X, Y),
+        method=method,
+        max_iter=max_iter,
+        gtol=gtol,
+        options=options,
+    )
 
 
 @dataclass(frozen=True)

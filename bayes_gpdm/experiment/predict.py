@@ -6,7 +6,7 @@ point (:func:`~bayes_gpdm.predictive.simulate.rollouts_over_draws`), with the sa
 PRNG keys (stream ``predictive``) for both models; the representative rollout is the mean rollout
 at the posterior median θ with the ML classifier. Every trajectory is decoded to world points,
 summarised as per-time quantile bands of the feet, and measured by every metric of
-:func:`~bayes_gpdm.compare.rollout_metrics` per draw.
+:func:`~bayes_gpdm.experiment.fit.rollout_metrics` per draw.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 
-from ..compare import FittedModels, Rollout, rollout_metrics
 from ..errors import BayesGPDMError
 from ..features.pose import PoseFeatures
 from ..kinematics.fk import point_index
@@ -25,6 +24,7 @@ from ..latent.pca import reconstruct
 from ..predictive import rollouts_over_draws, transition_set
 from ..predictive.feet import decode_latents, foot_bands
 from ..switching.classifier import state_logits_mean
+from .fit import FittedModels, Rollout, rollout_metrics
 from .sample import ModelDraws, Posteriors
 from .streams import Streams
 

@@ -21,11 +21,11 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from ..compare import FittedModels, Rollout, fit_models, heldout_latents, rollout_metrics
 from ..features.pose import feature_kinematics
 from ..latent import foot_error_by_dimension
 from ..motion.motion import ContactLabels, Motion
 from . import MODELS
+from .fit import FittedModels, Rollout, fit_models, heldout_latents, rollout_metrics
 from .predict import ModelPredictive, metric_row, predict
 from .sample import ModelDraws, PosteriorSettings, sample
 from .score import ModelScores, score

@@ -19,11 +19,11 @@ from typing import Any
 
 import numpy as np
 
-from ..compare import CompareSettings, FittedModels
 from ..dynamics.model import close_cycles, stack_transitions
 from ..inference import default_priors, sample_switched
 from ..inference.ensemble import EnsembleResult
 from . import MODELS
+from .fit import CompareSettings, FittedModels
 from .streams import Streams
 
 

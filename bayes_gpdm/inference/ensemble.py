@@ -54,10 +54,11 @@ from jax.flatten_util import ravel_pytree
 from ..config import require_float64
 from ..dynamics.gp import DEFAULT_JITTER, log_marginal_likelihood
 from ..dynamics.kernels import GPDM_PARAMS, gpdm_kernel
+from ..dynamics.model import initial_gpdm_theta
 from ..dynamics.theta import for_state, is_per_state, stack_states, state_dims
 from ..errors import BayesGPDMError
 from ..files import atomic_path
-from ..optim.fit import fit_hyperparameters, initial_gpdm_theta
+from ..optim.fit import fit_hyperparameters
 from .diagnostics import ConvergenceWarning, summarize
 from .priors import LogNormalPrior, default_priors, log_prior
 
@@ -539,7 +540,7 @@ def map_hyperparameters(
     """The MAP of :func:`gpdm_log_posterior` over the free log hyperparameters.
 
     ``argmax_θ Σ_s log p(Y_s | X_s, θ) + log p(θ)``, from ``theta0`` (default: the data-driven
-    :func:`~bayes_gpdm.optim.fit.initial_gpdm_theta` of the pooled transitions).
+    :func:`~bayes_gpdm.dynamics.model.initial_gpdm_theta` of the pooled transitions).
     """
     data = as_data(per_state)
     fixed = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in (fixed or {}).items()}

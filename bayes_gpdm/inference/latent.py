@@ -66,8 +66,9 @@ from jax.flatten_util import ravel_pytree
 from ..config import require_float64
 from ..dynamics.gp import DEFAULT_JITTER, log_marginal_likelihood
 from ..dynamics.kernels import Kernel, gpdm_kernel
+from ..dynamics.model import initial_gpdm_theta
+from ..dynamics.theta import for_state, is_per_state
 from ..latent.pca import LatentMap, project, reconstruct
-from ..optim.fit import initial_gpdm_theta
 
 Position = dict[str, Any]
 
@@ -181,7 +182,6 @@ def log_dynamics(
     theta: Mapping[str, jax.Array],
     sources: Sequence[np.ndarray],
     *,
-    share_theta: bool = True,
     kernel_fn: Callable[[Mapping[str, jax.Array]], Kernel] = gpdm_kernel,
     jitter: float = DEFAULT_JITTER,
 ) -> jax.Array:
@@ -192,9 +192,9 @@ def log_dynamics(
 
     Args:
         X: latents ``(num_frames, latent_dim)``.
-        theta: log hyperparameters: scalars (shared) or arrays ``(num_states,)`` (per state).
+        theta: log hyperparameters, leaves ``()`` shared or ``(num_states,)`` per state
+            (:mod:`bayes_gpdm.dynamics.theta`).
         sources: per-state source frames (:func:`transition_sources`), static numpy arrays.
-        share_theta: ``theta`` is shared by the states.
         kernel_fn: builds the kernel from one state's log hyperparameters.
         jitter: absolute diagonal jitter of the Gram matrices.
 
@@ -206,7 +206,7 @@ def log_dynamics(
     for s, src in enumerate(sources):
         if src.size == 0:
             continue
-        theta_s = theta if share_theta else {k: v[s] for k, v in theta.items()}
+        theta_s = for_state(theta, s)
         total = total + log_marginal_likelihood(
             kernel_fn(theta_s), X[src], X[(src + 1) % N], jitter=jitter
         )
@@ -270,7 +270,7 @@ def make_latent_logdensity(
             ``{"log_obs_noise": scalar}``; priors of fixed parameters are not added.
         theta0: initial θ (one dict of scalars, broadcast to the states when per state);
             default data-driven from the PCA latents
-            (:func:`~bayes_gpdm.optim.fit.initial_gpdm_theta`, GPDM kernel only).
+            (:func:`~bayes_gpdm.dynamics.model.initial_gpdm_theta`, GPDM kernel only).
         x1_scale: standard deviation ``s₁`` of ``p(x_1) = N(0, s₁² I)``.
         kernel_fn: builds the kernel from a θ dict (default the GPDM kernel).
         jitter: absolute diagonal jitter of the GP Gram matrices.
@@ -332,9 +332,9 @@ def make_latent_logdensity(
     initial_position = {k: v for k, v in full0.items() if k not in fixed}
 
     def log_prior_theta_all(theta):
-        if share_theta:
+        if not is_per_state(theta):
             return log_prior_theta(theta)
-        return sum(log_prior_theta({k: v[s] for k, v in theta.items()}) for s in range(S))
+        return sum(log_prior_theta(for_state(theta, s)) for s in range(S))
 
     def logdensity_fn(position: Position) -> jax.Array:
         full = {**fixed, **position}
@@ -347,7 +347,7 @@ def make_latent_logdensity(
             log_observation(X, l_obs, Q, lmap)  # Σ_t log N(q_t; f⁻¹(x_t), σ_q² diag(c²))
             + log_initial(X, x1_scale)  # log p(x_1)
             + log_dynamics(  # Σ_s log p(X₊^s | X₋^s, θ_s)
-                X, theta, sources, share_theta=share_theta, kernel_fn=kernel_fn, jitter=jitter
+                X, theta, sources, kernel_fn=kernel_fn, jitter=jitter
             )
         )
         if "theta" not in fixed:

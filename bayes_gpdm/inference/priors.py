@@ -11,7 +11,7 @@ The density is that of ``log θ`` (the sampled coordinates), so no Jacobian ente
 with :func:`log_prior` directly.
 
 Defaults (:func:`default_priors`): each prior is centred on the data-driven starting point
-:func:`~bayes_gpdm.optim.fit.initial_gpdm_theta` (RBF and linear variances that share the mean
+:func:`~bayes_gpdm.dynamics.model.initial_gpdm_theta` (RBF and linear variances that share the mean
 square ``m²`` of the targets, the median-distance lengthscale, a noise variance of ``m²/100``).
 The GP likelihood is invariant to rescaling the data together with the hyperparameters, so a
 proper prior must be stated relative to the data's scale; centring on these values does that and
@@ -43,8 +43,8 @@ import numpy as np
 from ..config import require_float64
 from ..dynamics.gp import DEFAULT_JITTER, condition
 from ..dynamics.kernels import GPDM_PARAMS, gpdm_kernel
+from ..dynamics.model import initial_gpdm_theta
 from ..dynamics.rollout import rollout
-from ..optim.fit import initial_gpdm_theta
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
 

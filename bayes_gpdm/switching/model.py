@@ -29,9 +29,9 @@ import numpy as np
 
 from ..dynamics.gp import DEFAULT_JITTER, condition, log_marginal_likelihood
 from ..dynamics.kernels import gpdm_kernel
-from ..dynamics.model import DynamicsModel, fit_dynamics
+from ..dynamics.model import DynamicsModel, fit_dynamics, initial_gpdm_theta
 from ..errors import BayesGPDMError
-from ..optim.fit import fit_hyperparameters, initial_gpdm_theta
+from ..optim.fit import fit_hyperparameters
 from .classifier import GPClassifier, fit_classifier
 
 
@@ -67,7 +67,7 @@ class SwitchedDynamics:
         return tuple(m.posterior for m in self.models)
 
 
-def _absorb_rare(states: list[np.ndarray], keep: set[int]) -> list[np.ndarray]:
+def absorb_rare(states: list[np.ndarray], keep: set[int]) -> list[np.ndarray]:
     """Relabel frames of states not in ``keep`` with the previous (else next) kept state."""
     out = []
     for s in states:
@@ -109,7 +109,7 @@ def state_transitions(
     ]
 
 
-def _neg_joint_log_likelihood(theta, data, jitter):
+def neg_joint_log_likelihood(theta, data, jitter):
     """``-sum_s log p(Y_s | X_s, θ)`` for per-state transition sets ``data = ((X_s, Y_s), ...)``."""
     return -sum(log_marginal_likelihood(gpdm_kernel(theta), X, Y, jitter=jitter) for X, Y in data)
 
@@ -130,7 +130,7 @@ def fit_shared(
     if theta0 is None:
         theta0 = initial_gpdm_theta(X, Y)
     res = fit_hyperparameters(
-        _neg_joint_log_likelihood,
+        neg_joint_log_likelihood,
         {k: jnp.asarray(v) for k, v in theta0.items()},
         args=(data, jitter),
         method=method,
@@ -187,7 +187,7 @@ def fit_switched(
             f"no state has {min_transitions} transitions or more (counts: "
             f"{dict(zip(alphabet, counts.tolist(), strict=True))}); the clip is too short to fit"
         )
-    state_segments = _absorb_rare(state_segments, keep)
+    state_segments = absorb_rare(state_segments, keep)
     kept = sorted(keep)
     remap = np.full(len(alphabet), -1)
     remap[kept] = np.arange(len(kept))

@@ -20,15 +20,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .contacts import ContactThresholds, contact_effectors, contact_signals, label_contacts
-from .dynamics.gp import predict
-from .dynamics.model import DynamicsModel, close_cycles, fit_dynamics, stack_transitions
-from .dynamics.rollout import rollout, rollout_switched
-from .errors import BayesGPDMError
-from .features.pose import PoseFeatures, decode, encode, feature_kinematics
-from .kinematics.fk import point_index
-from .latent.pca import LatentMap, fit_pca, project, reconstruct
-from .metrics import (
+from ..contacts import ContactThresholds, contact_effectors, contact_signals, label_contacts
+from ..dynamics.gp import predict
+from ..dynamics.model import DynamicsModel, close_cycles, fit_dynamics, stack_transitions
+from ..dynamics.rollout import rollout, rollout_switched
+from ..errors import BayesGPDMError
+from ..features.pose import PoseFeatures, decode, encode, feature_kinematics
+from ..kinematics.fk import point_index
+from ..latent.pca import LatentMap, fit_pca, project, reconstruct
+from ..metrics import (
     cycle_persistence,
     distance_to_training_curve,
     duration_summary,
@@ -37,9 +37,9 @@ from .metrics import (
     side_skating_ratio,
     state_durations,
 )
-from .motion.motion import ContactLabels, Motion
-from .switching.classifier import state_logits_mean
-from .switching.model import SwitchedDynamics, fit_switched
+from ..motion.motion import ContactLabels, Motion
+from ..switching.classifier import state_logits_mean
+from ..switching.model import SwitchedDynamics, fit_switched
 
 
 @dataclass(frozen=True)
@@ -292,19 +292,23 @@ def compare(
     *,
     heldout: Motion | None = None,
     heldout_labels: ContactLabels | None = None,
-    plot: str | None = None,
 ) -> dict:
     """Fit both models, roll them out and measure them; a JSON-ready dict.
 
-    With ``plot``, also save the latent trajectory coloured by state with both mean rollouts.
-
-    Keys: ``clip``, ``settings``, ``latent`` (energy captured), two references -- ``training``
-    (the clip itself) and ``reconstruction`` (the clip through f and f⁻¹, which bounds what any
-    latent dynamics can do at this latent dimension) -- and ``unswitched`` / ``switched``, each
-    with every metric.
+    :func:`compare_fitted` of :func:`fit_models`. Keys: ``clip``, ``settings``, ``latent``
+    (energy captured), two references -- ``training`` (the clip itself) and ``reconstruction``
+    (the clip through f and f⁻¹, which bounds what any latent dynamics can do at this latent
+    dimension) -- and ``unswitched`` / ``switched``, each with every metric.
     """
     settings = settings or CompareSettings()
-    fm = fit_models(motion, labels, settings)
+    return compare_fitted(fit_models(motion, labels, settings), heldout, heldout_labels)
+
+
+def compare_fitted(
+    fm: FittedModels, heldout: Motion | None = None, heldout_labels: ContactLabels | None = None
+) -> dict:
+    """:func:`compare` of models already fitted."""
+    motion, labels, settings = fm.motion, fm.labels, fm.settings
     train_ro = Rollout(
         fm.latents,
         None,
@@ -329,10 +333,8 @@ def compare(
         "training": rollout_metrics(fm, train_ro),
         "reconstruction": rollout_metrics(fm, _decode_rollout(fm, fm.latents, None)),
     }
-    rollouts = {}
     for model in ("unswitched", "switched"):
         ro = generate(fm, model)
-        rollouts[model] = ro.latents
         res = {**model_summary(fm, model), **rollout_metrics(fm, ro)}
         if heldout is not None:
             res["heldout"] = heldout_metrics(fm, heldout, model)
@@ -341,16 +343,4 @@ def compare(
         out["switched"]["classifier_heldout_accuracy"] = classifier_heldout_accuracy(
             fm, heldout, heldout_labels
         )
-    if plot:
-        from .report.latent_plot import plot_latent_states
-
-        plot_latent_states(
-            fm.latents,
-            labels.states,
-            labels.alphabet,
-            plot,
-            rollouts=rollouts,
-            title=f"{motion.name}: latent trajectory by contact state",
-        )
-        out["plot"] = str(plot)
     return out
