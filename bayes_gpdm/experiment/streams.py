@@ -43,8 +43,11 @@ STREAMS: dict[str, int] = {
     "draws/switched": 6,  # ... switched (+ state when θ is per state)
     "bench/sbc": 7,  # simulation-based calibration (+ model, + replicate)
     "bench/simulated": 8,  # simulated-data calibration (+ model, + replicate)
-    "bench/heldout": 9,  # held-out predictive of the benchmarks (+ model, + clip)
+    "bench/heldout": 9,  # held-out predictive of the benchmarks (+ model; JAX keys + horizon)
     "bench/speed": 10,  # sampler speed benchmark (+ size, + repeat)
+    "bench/sbc/emcee": 11,  # posteriors of the SBC replicates (+ model, + replicate, + ensemble)
+    "bench/simulated/emcee": 12,  # ... of the simulated-data replicates (same indices)
+    "report/corner": 13,  # which draws the report's corner plot scatters
 }
 
 

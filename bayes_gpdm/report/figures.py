@@ -30,6 +30,7 @@ from matplotlib.figure import Figure
 
 from ..errors import BayesGPDMError
 from ..experiment import MODELS
+from ..experiment.streams import Streams
 from .latent_plot import draw_latent_states, latent_pairs
 from .palette import (
     colour_hue,
@@ -633,7 +634,7 @@ def corner(pc, *, seed: int, max_points: int = MAX_CORNER_POINTS) -> Figure:
     """Corner plot of the hyperparameter posteriors, both models (and per-state θ) overlaid.
 
     Diagonal: histograms of each log hyperparameter; below: pairwise scatter of (a random
-    subset, ``max_points`` per group, chosen with ``seed``) of the draws.
+    subset, ``max_points`` per group, from the stream ``report/corner`` of ``seed``) of the draws.
     """
     groups = theta_groups(pc)
     if not groups:
@@ -642,7 +643,7 @@ def corner(pc, *, seed: int, max_points: int = MAX_CORNER_POINTS) -> Figure:
     for _, _, _, g in groups:
         names += [n for n in g if n not in names]
     k = len(names)
-    rng = np.random.default_rng(seed)
+    rng = Streams(seed).rng("report/corner")
     fig = new_figure(min(WIDTH_IN, 2.3 * k + 0.6), min(WIDTH_IN, 2.3 * k + 0.6))
     axes = np.asarray(fig.subplots(k, k, squeeze=False))
     lims = {}
