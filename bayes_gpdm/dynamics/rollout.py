@@ -49,19 +49,25 @@ def rollout_switched(
     Args:
         posteriors: one conditioned GP per state (index = state).
         classifier_params: pytree passed to ``classify``.
-        classify: pure ``(params, z) -> (num_states,)`` scores; the argmax is the state.
+        classify: pure ``(params, z) -> (num_states,)`` scores; the argmax is the state
+            (``None`` with one state: always state 0).
         z0: start ``(latent_dim,)``.
         num_steps: rollout length.
         difference: the GPs predict differences.
     """
     branches = [partial(mean_step, p, difference=difference) for p in posteriors]
 
+    def state(z):
+        if classify is None:
+            return jnp.zeros((), jnp.int32)
+        return jnp.argmax(classify(classifier_params, z)).astype(jnp.int32)
+
     def step(z, _):
-        s = jnp.argmax(classify(classifier_params, z))
+        s = state(z)
         nxt = jax.lax.switch(s, branches, z)
         return nxt, (nxt, s)
 
     _, (zs, ss) = jax.lax.scan(step, z0, None, length=num_steps - 1)
     # ss[k] is the state of z_k (k < num_steps - 1); add the state of the last point
-    last = jnp.argmax(classify(classifier_params, zs[-1]))
+    last = state(zs[-1])
     return jnp.concatenate([z0[None], zs]), jnp.concatenate([ss, last[None]])

@@ -23,7 +23,7 @@ import numpy as np
 from ..contacts import ContactThresholds, contact_effectors, contact_signals, label_contacts
 from ..dynamics.gp import predict
 from ..dynamics.model import DynamicsModel, close_cycles, fit_dynamics, stack_transitions
-from ..dynamics.rollout import rollout, rollout_switched
+from ..dynamics.rollout import rollout_switched
 from ..errors import BayesGPDMError
 from ..features.pose import PoseFeatures, decode, encode, feature_kinematics
 from ..kinematics.fk import point_index
@@ -39,7 +39,7 @@ from ..metrics import (
 )
 from ..motion.motion import ContactLabels, Motion
 from ..switching.classifier import state_logits_mean
-from ..switching.model import SwitchedDynamics, fit_switched
+from ..switching.model import SwitchedDynamics, fit_switched, single_state
 
 
 @dataclass(frozen=True)
@@ -59,7 +59,11 @@ class CompareSettings:
 
 @dataclass(frozen=True)
 class FittedModels:
-    """Both models fitted to one clip, with what is needed to generate and judge motion."""
+    """Both models fitted to one clip, with what is needed to generate and judge motion.
+
+    Both are switched GPDMs (:class:`~bayes_gpdm.switching.model.SwitchedDynamics`): the
+    unswitched one has one state; :meth:`model` gives either by name.
+    """
 
     motion: Motion
     labels: ContactLabels
@@ -67,11 +71,17 @@ class FittedModels:
     latent_map: LatentMap
     latents: np.ndarray
     cyclic: bool
-    unswitched: DynamicsModel
+    unswitched: SwitchedDynamics
     switched: SwitchedDynamics
     effectors: tuple[str, ...]
     rest_heights: np.ndarray
     settings: CompareSettings
+
+    def model(self, name: str) -> SwitchedDynamics:
+        """The model called ``name`` (one of :data:`~bayes_gpdm.experiment.MODELS`)."""
+        if name not in ("unswitched", "switched"):
+            raise BayesGPDMError(f"unknown model {name!r} (expected 'unswitched' or 'switched')")
+        return getattr(self, name)
 
 
 @dataclass(frozen=True)
@@ -101,7 +111,9 @@ def fit_models(motion: Motion, labels: ContactLabels, settings: CompareSettings)
     Z = np.asarray(project(lmap, jnp.asarray(f.values)))
     segs = close_cycles([Z], cyclic)
     X, Y = stack_transitions(segs, difference=settings.difference)
-    unswitched = fit_dynamics(X, Y, difference=settings.difference, method=settings.method)
+    unswitched = single_state(
+        fit_dynamics(X, Y, difference=settings.difference, method=settings.method), X, Y
+    )
     states = close_cycles([labels.states], cyclic)
     switched = fit_switched(
         segs,
@@ -111,7 +123,7 @@ def fit_models(motion: Motion, labels: ContactLabels, settings: CompareSettings)
         method=settings.method,
         min_transitions=settings.min_transitions,
         share_hyperparameters=settings.share_hyperparameters,
-        theta0=unswitched.theta,
+        theta0=unswitched.models[0].theta,
     )
     effectors = contact_effectors(motion)
     y, _ = contact_signals(motion, effectors)
@@ -132,25 +144,30 @@ def _decode_rollout(fm: FittedModels, zs, states) -> Rollout:
 
 def generate(fm: FittedModels, model: str, num_steps: int | None = None) -> Rollout:
     """Mean rollout of ``"unswitched"`` or ``"switched"`` from the clip's first frame."""
-    n = num_steps or fm.settings.num_steps
-    z0 = jnp.asarray(fm.latents[0])
-    if model == "unswitched":
-        zs = rollout(fm.unswitched.posterior, z0, n, fm.settings.difference)
-        return _decode_rollout(fm, zs, None)
-    if model == "switched":
-        sw = fm.switched
-        zs, ss = rollout_switched(
-            sw.posteriors, sw.classifier.params, state_logits_mean, z0, n, fm.settings.difference
-        )
-        return _decode_rollout(fm, zs, ss)
-    raise BayesGPDMError(f"unknown model {model!r} (expected 'unswitched' or 'switched')")
+    sw = fm.model(model)
+    one = sw.num_states == 1
+    zs, ss = rollout_switched(
+        sw.posteriors,
+        None if one else sw.classifier.params,
+        None if one else state_logits_mean,
+        jnp.asarray(fm.latents[0]),
+        num_steps or fm.settings.num_steps,
+        fm.settings.difference,
+    )
+    return _decode_rollout(fm, zs, None if one else ss)
 
 
-def _switched_predict(sw: SwitchedDynamics, difference: bool):
+def _predict_fn(fm: FittedModels, model: str):
+    """One-step predictive ``X -> (mean, var)``, each point by its state's GP."""
+    sw, difference = fm.model(model), fm.settings.difference
+
     def predict_fn(X):
         X = jnp.asarray(X)
-        logits = jax.vmap(state_logits_mean, in_axes=(None, 0))(sw.classifier.params, X)
-        s = np.asarray(jnp.argmax(logits, axis=1))
+        if sw.num_states == 1:
+            s = np.zeros(X.shape[0], dtype=int)
+        else:
+            logits = jax.vmap(state_logits_mean, in_axes=(None, 0))(sw.classifier.params, X)
+            s = np.asarray(jnp.argmax(logits, axis=1))
         mean = np.zeros(X.shape)
         var = np.zeros(X.shape[0])
         for k, post in enumerate(sw.posteriors):
@@ -161,13 +178,6 @@ def _switched_predict(sw: SwitchedDynamics, difference: bool):
         return mean, var
 
     return predict_fn
-
-
-def _predict_fn(fm: FittedModels, model: str):
-    if model == "unswitched":
-        post, d = fm.unswitched.posterior, fm.settings.difference
-        return lambda X: predict(post, jnp.asarray(X), include_noise=True, difference=d)
-    return _switched_predict(fm.switched, fm.settings.difference)
 
 
 def rollout_metrics(fm: FittedModels, ro: Rollout) -> dict:
@@ -245,29 +255,25 @@ def heldout_metrics(fm: FittedModels, heldout: Motion, model: str) -> dict:
     }
 
 
+def _fit_summary(m: DynamicsModel) -> dict:
+    return {
+        "log_likelihood": m.log_likelihood,
+        "theta": m.theta,
+        "num_transitions": m.num_transitions,
+        "converged": m.converged,
+    }
+
+
 def model_summary(fm: FittedModels, model: str) -> dict:
-    if model == "unswitched":
-        m = fm.unswitched
-        return {
-            "log_likelihood": m.log_likelihood,
-            "theta": m.theta,
-            "num_transitions": m.num_transitions,
-            "converged": m.converged,
-        }
-    sw = fm.switched
+    """The ML fit of a model: one state's fit, or every state's with the classifier's accuracy."""
+    sw = fm.model(model)
+    if sw.num_states == 1:
+        return _fit_summary(sw.models[0])
     return {
         "states": list(sw.alphabet),
         "dropped_states": list(sw.dropped),
         "log_likelihood": float(sum(m.log_likelihood for m in sw.models)),
-        "per_state": {
-            name: {
-                "log_likelihood": m.log_likelihood,
-                "theta": m.theta,
-                "num_transitions": m.num_transitions,
-                "converged": m.converged,
-            }
-            for name, m in zip(sw.alphabet, sw.models, strict=True)
-        },
+        "per_state": {n: _fit_summary(m) for n, m in zip(sw.alphabet, sw.models, strict=True)},
         "classifier_train_accuracy": sw.train_accuracy,
     }
 

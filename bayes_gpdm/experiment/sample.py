@@ -91,18 +91,13 @@ def model_specs(fm: FittedModels) -> dict[str, ModelSpec]:
     X, Y = stack_transitions(
         close_cycles([fm.latents], fm.cyclic), difference=fm.settings.difference
     )
-    sw = fm.switched
-    return {
-        "unswitched": ModelSpec("unswitched", ((X, Y),), ("all",), True, (X, Y)),
-        "switched": ModelSpec(
-            "switched",
-            tuple(sw.transitions),
-            tuple(sw.alphabet),
-            fm.settings.share_hyperparameters,
-            (X, Y),
-            sw.classifier,
-        ),
-    }
+    specs = {}
+    for m in MODELS:
+        sw = fm.model(m)
+        shared = sw.num_states == 1 or fm.settings.share_hyperparameters
+        per_state = tuple(sw.transitions)
+        specs[m] = ModelSpec(m, per_state, tuple(sw.alphabet), shared, (X, Y), sw.classifier)
+    return specs
 
 
 @dataclass(frozen=True)

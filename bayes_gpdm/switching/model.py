@@ -37,12 +37,13 @@ from .classifier import GPClassifier, fit_classifier
 
 @dataclass(frozen=True)
 class SwitchedDynamics:
-    """A fitted switched model.
+    """A fitted switched GPDM; the unswitched model is the case of one state
+    (:func:`single_state`).
 
     Attributes:
         alphabet: names of the states the model uses (index = model state).
         models: one :class:`DynamicsModel` per model state.
-        classifier: maps latent points to model states.
+        classifier: maps latent points to model states (``None`` with one state).
         dropped: state names of the labels too rare to model.
         train_accuracy: classifier accuracy on the training frames.
         transitions: the training transitions ``(X_s, Y_s)`` of each model state.
@@ -65,6 +66,11 @@ class SwitchedDynamics:
     @property
     def posteriors(self):
         return tuple(m.posterior for m in self.models)
+
+
+def single_state(model: DynamicsModel, X, Y) -> SwitchedDynamics:
+    """The unswitched GPDM as the switched one with one state, ``"all"``, and no classifier."""
+    return SwitchedDynamics(("all",), (model,), None, (), 1.0, ((np.asarray(X), np.asarray(Y)),))
 
 
 def absorb_rare(states: list[np.ndarray], keep: set[int]) -> list[np.ndarray]:
