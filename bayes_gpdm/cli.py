@@ -262,8 +262,10 @@ def _heldout_motion(args):
 
 def cmd_report(args) -> int:
     from .contacts import rename_states
+    from .experiment import MODELS
     from .experiment.fit import CompareSettings
     from .experiment.sample import QUICK, PosteriorSettings
+    from .experiment.summary import model_section
     from .report.build import build_report, clip_slug
 
     motion, _ = load_source(args)
@@ -297,8 +299,8 @@ def cmd_report(args) -> int:
     )
     summary = json.loads((index.parent / "summary.json").read_text())
     sk = {
-        m: summary[m]["metrics"]["simulations"]["foot_skating_ratio"]["median"]
-        for m in ("unswitched", "switched")
+        m: model_section(summary, m, "metrics", "simulations", "foot_skating_ratio")["median"]
+        for m in MODELS
     }
     print(
         f"report written to {index} ({summary['overview']['frames']} frames, "

@@ -370,6 +370,7 @@ def test_independent_states_are_one_run_with_a_state_axis(gp_data, tmp_path):
     idata = res.to_inference_data(state_names=["left", "right"])
     assert idata.posterior["log_lengthscale"].dims == ("chain", "draw", "state")
     assert list(idata.posterior["state"].values) == ["left", "right"]
+    assert {"posterior", "sample_stats"} <= set(idata.groups())  # kept in the per-state mode
 
 
 # --------------------------------------------------------------------------- diagnostics

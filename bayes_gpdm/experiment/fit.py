@@ -40,6 +40,7 @@ from ..metrics import (
 from ..motion.motion import ContactLabels, Motion
 from ..switching.classifier import state_logits_mean
 from ..switching.model import SwitchedDynamics, fit_switched, single_state
+from . import MODELS
 
 
 @dataclass(frozen=True)
@@ -79,8 +80,8 @@ class FittedModels:
 
     def model(self, name: str) -> SwitchedDynamics:
         """The model called ``name`` (one of :data:`~bayes_gpdm.experiment.MODELS`)."""
-        if name not in ("unswitched", "switched"):
-            raise BayesGPDMError(f"unknown model {name!r} (expected 'unswitched' or 'switched')")
+        if name not in MODELS:
+            raise BayesGPDMError(f"unknown model {name!r} (expected one of {MODELS})")
         return getattr(self, name)
 
 
@@ -339,7 +340,7 @@ def compare_fitted(
         "training": rollout_metrics(fm, train_ro),
         "reconstruction": rollout_metrics(fm, _decode_rollout(fm, fm.latents, None)),
     }
-    for model in ("unswitched", "switched"):
+    for model in MODELS:
         ro = generate(fm, model)
         res = {**model_summary(fm, model), **rollout_metrics(fm, ro)}
         if heldout is not None:

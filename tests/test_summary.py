@@ -1,0 +1,34 @@
+"""The summary schema: a version, and readers that fail loudly on a missing key."""
+
+import pytest
+
+from bayes_gpdm import BayesGPDMError
+from bayes_gpdm.experiment.summary import SCHEMA_VERSION, model_section
+from bayes_gpdm.report import verdict
+
+
+def _summary():
+    post = {"median": 0.5, "ci90": [0.4, 0.6]}
+    model = {
+        "metrics": {"simulations": {"foot_skating_ratio": post, "cycle_persistence": post}},
+        "loo": {"elpd": -1.0, "se": 1.0, "max_k": 0.2, "good_k": 0.7, "reliable": True},
+        "diagnostics": {"warnings": []},
+    }
+    return {"schema_version": SCHEMA_VERSION, "unswitched": model, "switched": dict(model)}
+
+
+def test_model_section_reads_a_path_and_names_a_missing_key():
+    s = _summary()
+    assert model_section(s, "switched", "metrics", "simulations", "foot_skating_ratio")["median"]
+    with pytest.raises(BayesGPDMError, match="switched/metrics/mean_rollouts"):
+        model_section(s, "switched", "metrics", "mean_rollouts")
+    with pytest.raises(BayesGPDMError, match="no 'switched' section"):
+        model_section({"unswitched": {}}, "switched")
+
+
+def test_verdict_fails_on_a_renamed_key_instead_of_skipping_the_sentence():
+    s = _summary()
+    assert verdict.verdict(s)  # a complete summary reads
+    del s["switched"]["loo"]  # e.g. a key renamed by a later version
+    with pytest.raises(BayesGPDMError, match="switched/loo"):
+        verdict.verdict(s)
