@@ -60,17 +60,15 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from ..config import require_float64
-from ..dynamics.gp import DEFAULT_JITTER, log_marginal_likelihood
-from ..dynamics.kernels import gpdm_kernel
+from ..dynamics.gp import DEFAULT_JITTER
 from ..dynamics.model import close_cycles, stack_transitions
 from ..errors import BayesGPDMError
 from ..files import write_text
 from ..inference.ensemble import INIT_SCALE, burn_thin
 from ..inference.latent import (
-    LOG_BOUND,
+    initial_log_obs_noise,
     latent_map_point,
-    log_initial,
-    log_observation,
+    make_latent_logdensity,
     sample_latent_posterior,
 )
 from ..inference.priors import LogNormalPrior, default_priors, log_prior
@@ -233,66 +231,32 @@ def pooled_latent_logdensity(
 ) -> tuple[Callable[[dict], jax.Array], dict]:
     """Joint log posterior of ``(X, θ, log σ_q²)`` of several clips with one dynamics GP.
 
-    The model of :mod:`bayes_gpdm.inference.latent` with clips ``c`` stacked (frames
-    ``X = [X_1; ...; X_C]``) and one θ and one ``σ_q²`` shared::
-
-        log p = Σ_t log N(q_t; f⁻¹(x_t), σ_q² diag(c²)) + Σ_c log N(x_{c,1}; 0, s₁² I)
-                + log p(X₊ | X₋, θ) + log p(θ) + log N(log σ_q²; l₀, obs_noise_sd²)
-
-    where ``X₋ -> X₊`` are the transitions within each clip (plus ``x_{c,N} -> x_{c,1}`` for a
-    cyclic clip), all in one GP likelihood; ``p(θ)`` is :func:`~bayes_gpdm.inference.
-    default_priors` of the PCA transitions and ``l₀`` the log mean squared scaled PCA
-    residual. With one clip this is :func:`~bayes_gpdm.inference.latent.make_latent_logdensity`
-    with those priors. ``-inf`` for a non-finite leaf, a log-scale value outside
-    ``[-LOG_BOUND, LOG_BOUND]`` or a failed Cholesky (a rejected position is evaluated at the
-    initial one, so gradients stay finite).
+    :func:`~bayes_gpdm.inference.latent.make_latent_logdensity` of the clips end to end
+    (``clips``: their lengths; one θ and one ``σ_q²`` shared, transitions within each clip), with
+    ``p(θ)`` the :func:`~bayes_gpdm.inference.default_priors` of the PCA transitions, θ
+    starting at their means, and ``log σ_q² ~ N(l₀, obs_noise_sd²)`` about the initial
+    ``l₀`` (:func:`~bayes_gpdm.inference.latent.initial_log_obs_noise`).
 
     Returns:
-        ``(logdensity_fn, initial_position)``, the position ``{"X", "theta", "log_obs_noise"}``
-        starting at the PCA latents, ``θ`` at the data-driven start, ``l₀``.
+        ``(logdensity_fn, initial_position)``, the position ``{"X", "theta", "log_obs_noise"}``.
     """
     require_float64()
-    Qs = [jnp.asarray(q, dtype=jnp.float64) for q in poses]
-    Q = jnp.concatenate(Qs, axis=0)
-    starts = np.cumsum([0] + [q.shape[0] for q in Qs])
-    src, tgt = [], []
-    for c, loop in enumerate(cyclic):
-        s, e = int(starts[c]), int(starts[c + 1])
-        src.append(np.arange(s, e - 1 + int(loop)))
-        tgt.append(np.append(np.arange(s + 1, e), [s] if loop else []).astype(int))
-    src, tgt = np.concatenate(src), np.concatenate(tgt)
-    first = starts[:-1]
-
-    X0 = project(lmap, Q)
-    priors = default_priors(np.asarray(X0)[src], np.asarray(X0)[tgt])
-    Z = (Q - lmap.mean) / lmap.scale
-    resid = float(jnp.mean((Z - X0 @ lmap.components) ** 2))
-    l0 = float(np.log(max(resid, 1e-6 * max(float(jnp.mean(Z**2)), 1e-12))))
-    noise_prior = LogNormalPrior(l0, obs_noise_sd)
-    initial = {
-        "X": X0,
-        "theta": {k: jnp.asarray(p.mean, dtype=jnp.float64) for k, p in priors.items()},
-        "log_obs_noise": jnp.asarray(l0, dtype=jnp.float64),
-    }
-
-    def logdensity_fn(position):
-        leaves = jax.tree_util.tree_leaves(position)
-        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
-        logs = [*position["theta"].values(), position["log_obs_noise"]]
-        bounded = jnp.all(jnp.stack([jnp.abs(v) <= LOG_BOUND for v in logs]))
-        ok = finite & bounded
-        safe = jax.tree_util.tree_map(lambda x, r: jnp.where(ok, x, r), position, initial)
-        X, theta, l_obs = safe["X"], safe["theta"], safe["log_obs_noise"]
-        value = (
-            log_observation(X, l_obs, Q, lmap)  # Σ_t log N(q_t; f⁻¹(x_t), σ_q² diag(c²))
-            + sum(log_initial(X[i:], x1_scale) for i in first)  # Σ_c log p(x_{c,1})
-            + log_marginal_likelihood(gpdm_kernel(theta), X[src], X[tgt], jitter=jitter)
-            + log_prior(theta, priors)
-            + noise_prior.log_prob(l_obs)
-        )
-        return jnp.where(ok & jnp.isfinite(value), value, -jnp.inf)
-
-    return logdensity_fn, initial
+    Q = jnp.concatenate([jnp.asarray(q, dtype=jnp.float64) for q in poses], axis=0)
+    X0 = np.asarray(project(lmap, Q))
+    firsts = np.cumsum([0] + [q.shape[0] for q in poses])[1:-1]
+    priors = default_priors(*stack_transitions(close_cycles(np.split(X0, firsts), list(cyclic))))
+    noise_prior = LogNormalPrior(initial_log_obs_noise(Q, lmap), obs_noise_sd)
+    return make_latent_logdensity(
+        Q,
+        lmap,
+        cyclic=list(cyclic),
+        clips=[q.shape[0] for q in poses],
+        log_prior_theta=lambda theta: log_prior(theta, priors),
+        log_prior_noise=noise_prior.log_prob,
+        theta0={k: p.mean for k, p in priors.items()},
+        x1_scale=x1_scale,
+        jitter=jitter,
+    )
 
 
 # ----------------------------------------------------------------------------------------------

@@ -85,21 +85,46 @@ _LOG_2PI = float(np.log(2.0 * np.pi))
 # ----------------------------------------------------------------------------------------------
 
 
+def clip_transitions(
+    lengths: Sequence[int], cyclic: bool | Sequence[bool]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Transitions of clips laid end to end: ``(sources, targets, first frames)``.
+
+    Clip ``c`` holds frames ``s_c .. e_c - 1``; its transitions are ``x_t -> x_{t+1}`` within
+    the clip, plus the wrap ``x_{e_c - 1} -> x_{s_c}`` when it is cyclic (none between clips).
+    With one clip of ``N`` frames the targets are ``(sources + 1) mod N``.
+
+    Raises:
+        ValueError: a clip of fewer than 2 frames, or a ``cyclic`` per clip of another length.
+    """
+    lengths = [int(n) for n in lengths]
+    loops = [bool(cyclic)] * len(lengths) if np.ndim(cyclic) == 0 else [bool(c) for c in cyclic]
+    if len(loops) != len(lengths):
+        raise ValueError(f"{len(loops)} cyclic flags for {len(lengths)} clips")
+    if not lengths or min(lengths) < 2:
+        raise ValueError(f"a latent trajectory needs at least 2 frames per clip, got {lengths}")
+    firsts = np.cumsum([0, *lengths[:-1]])
+    src = [np.arange(s, s + n - 1 + c) for s, n, c in zip(firsts, lengths, loops, strict=True)]
+    tgt = [(t - s + 1) % n + s for t, s, n in zip(src, firsts, lengths, strict=True)]
+    return np.concatenate(src), np.concatenate(tgt), firsts
+
+
 def transition_sources(
-    num_frames: int,
+    num_frames: int | Sequence[int],
     *,
-    cyclic: bool,
+    cyclic: bool | Sequence[bool],
     states: Sequence[Sequence[int]] | np.ndarray | None = None,
     num_states: int | None = None,
 ) -> tuple[np.ndarray, ...]:
     """Source frames of the transitions of each state.
 
     Transition ``t`` is ``x_t -> x_{(t+1) mod N}`` (0-based frames): ``t = 0 .. N-2``, plus the
-    wrap transition ``t = N-1`` (``x_N -> x_1`` in 1-based notation) for a cyclic clip.
+    wrap transition ``t = N-1`` (``x_N -> x_1`` in 1-based notation) for a cyclic clip. With
+    several clips end to end, the sources of :func:`clip_transitions`.
 
     Args:
-        num_frames: ``N``.
-        cyclic: include the wrap transition.
+        num_frames: ``N``, or the frames of each clip.
+        cyclic: include the wrap transition (one flag, or one per clip).
         states: ``None`` (one state), a state index per frame ``(num_frames,)`` (transition
             ``t`` takes the state of its source frame ``t``), or a sequence of per-state index
             sets of source frames, which must partition the transitions.
@@ -113,10 +138,9 @@ def transition_sources(
         ValueError: bad shapes, indices out of range, or index sets that do not partition the
             transitions.
     """
-    if num_frames < 2:
-        raise ValueError(f"a latent trajectory needs at least 2 frames, got {num_frames}")
-    num_transitions = num_frames if cyclic else num_frames - 1
-    all_sources = np.arange(num_transitions)
+    lengths = [num_frames] if np.ndim(num_frames) == 0 else list(num_frames)
+    all_sources, _, _ = clip_transitions(lengths, cyclic)
+    num_frames, num_transitions = sum(lengths), all_sources.size
     if states is None:
         return (all_sources,)
     is_index_sets = isinstance(states, list | tuple) and all(np.ndim(s) == 1 for s in states)
@@ -128,7 +152,7 @@ def transition_sources(
         if flat.size != num_transitions or not np.array_equal(np.sort(flat), all_sources):
             raise ValueError(
                 f"the index sets must partition the {num_transitions} transition sources "
-                f"0 .. {num_transitions - 1} (each source frame in exactly one state)"
+                "(each source frame in exactly one state)"
             )
         return sets
     s = np.asarray(states)
@@ -139,7 +163,7 @@ def transition_sources(
     n = int(s.max()) + 1 if num_states is None else int(num_states)
     if s.max() >= n:
         raise ValueError(f"state index {int(s.max())} >= num_states={n}")
-    src = s[:num_transitions]
+    src = s[all_sources]
     return tuple(all_sources[src == k] for k in range(n))
 
 
@@ -184,11 +208,13 @@ def log_dynamics(
     *,
     kernel_fn: Callable[[Mapping[str, jax.Array]], Kernel] = gpdm_kernel,
     jitter: float = DEFAULT_JITTER,
+    successor: np.ndarray | None = None,
 ) -> jax.Array:
     """``Σ_s log p(X₊^s | X₋^s, θ_s)``: per-state GP likelihoods of the transitions.
 
     State ``s`` has inputs ``X₋^s = X[sources[s]]`` and targets
-    ``X₊^s = X[(sources[s] + 1) mod N]``; a state without transitions contributes 0.
+    ``X₊^s = X[(sources[s] + 1) mod N]`` (``X[successor[sources[s]]]`` when ``successor``, the
+    target frame of each source frame, is given); a state without transitions contributes 0.
 
     Args:
         X: latents ``(num_frames, latent_dim)``.
@@ -197,20 +223,33 @@ def log_dynamics(
         sources: per-state source frames (:func:`transition_sources`), static numpy arrays.
         kernel_fn: builds the kernel from one state's log hyperparameters.
         jitter: absolute diagonal jitter of the Gram matrices.
+        successor: ``(num_frames,)`` target frame per source frame (several clips).
 
     Returns:
         The scalar log-likelihood (``-inf`` if a Cholesky factorisation fails).
     """
     N = X.shape[0]
+    succ = (np.arange(N) + 1) % N if successor is None else np.asarray(successor)
     total = jnp.zeros((), dtype=X.dtype)
     for s, src in enumerate(sources):
         if src.size == 0:
             continue
         theta_s = for_state(theta, s)
         total = total + log_marginal_likelihood(
-            kernel_fn(theta_s), X[src], X[(src + 1) % N], jitter=jitter
+            kernel_fn(theta_s), X[src], X[succ[src]], jitter=jitter
         )
     return total
+
+
+def initial_log_obs_noise(Q: jax.Array, lmap: LatentMap) -> float:
+    """``log σ_q²`` at the PCA latents: the log mean squared scaled PCA residual.
+
+    Floored at ``1e-6`` times the mean squared scaled feature (``Q`` is ``(num_frames,
+    pose_dim)``; the residual is ``Z - f(Q) W`` with ``Z = (Q - m) / c``).
+    """
+    Z = (Q - lmap.mean) / lmap.scale
+    resid = float(jnp.mean((Z - project(lmap, Q) @ lmap.components) ** 2))
+    return float(np.log(max(resid, 1e-6 * max(float(jnp.mean(Z**2)), 1e-12))))
 
 
 def _all_finite(tree) -> jax.Array:
@@ -231,7 +270,8 @@ def make_latent_logdensity(
     Q,
     lmap: LatentMap,
     *,
-    cyclic: bool,
+    cyclic: bool | Sequence[bool],
+    clips: Sequence[int] | None = None,
     states: Sequence[Sequence[int]] | np.ndarray | None = None,
     num_states: int | None = None,
     share_theta: bool = True,
@@ -256,9 +296,12 @@ def make_latent_logdensity(
     initial one before evaluation, so no NaN leaks through the unselected branch).
 
     Args:
-        Q: poses of the clip ``(num_frames, pose_dim)``.
+        Q: poses of the clip ``(num_frames, pose_dim)`` (of the clips, end to end).
         lmap: the fixed latent map ``f`` (``latent_dim`` columns).
-        cyclic: the clip loops: add the wrap transition ``x_N -> x_1``.
+        cyclic: the clip loops: add the wrap transition ``x_N -> x_1`` (one flag per clip).
+        clips: frames per clip when ``Q`` holds several (default one clip): one dynamics GP
+            over the transitions within the clips (:func:`clip_transitions`) and
+            ``p(x_{c,1})`` for the first frame of each.
         states: ``None``, a state per frame, or per-state index sets of transition source
             frames (see :func:`transition_sources`); labels are fixed.
         num_states: number of states for a state vector.
@@ -297,7 +340,13 @@ def make_latent_logdensity(
     if unknown:
         raise ValueError(f"unknown fixed parameters {sorted(unknown)}")
     N = Q.shape[0]
-    sources = transition_sources(N, cyclic=cyclic, states=states, num_states=num_states)
+    lengths = [N] if clips is None else [int(n) for n in clips]
+    if sum(lengths) != N:
+        raise ValueError(f"clips of {sum(lengths)} frames for Q of {N}")
+    sources = transition_sources(lengths, cyclic=cyclic, states=states, num_states=num_states)
+    all_src, all_tgt, firsts = clip_transitions(lengths, cyclic)
+    successor = np.full(N, -1)
+    successor[all_src] = all_tgt
     S = len(sources)
 
     # --- initial position ---
@@ -305,18 +354,15 @@ def make_latent_logdensity(
     if theta0 is None:
         if kernel_fn is not gpdm_kernel:
             raise ValueError("theta0 is required with a custom kernel_fn")
-        all_src = np.concatenate(sources)
-        theta0 = initial_gpdm_theta(X0[all_src], X0[(all_src + 1) % N])
+        src = np.concatenate(sources)
+        theta0 = initial_gpdm_theta(X0[src], X0[successor[src]])
     theta0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in theta0.items()}
     if not share_theta:
         theta0 = {k: jnp.broadcast_to(v, (S,)) + 0.0 for k, v in theta0.items()}
-    Z = (Q - lmap.mean) / lmap.scale
-    resid = float(jnp.mean((Z - X0 @ lmap.components) ** 2))
-    floor = 1e-6 * max(float(jnp.mean(Z**2)), 1e-12)
     full0 = {
         "X": X0,
         "theta": theta0,
-        "log_obs_noise": jnp.asarray(np.log(max(resid, floor)), dtype=jnp.float64),
+        "log_obs_noise": jnp.asarray(initial_log_obs_noise(Q, lmap), dtype=jnp.float64),
     }
     if "theta" in fixed:
         fixed["theta"] = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in fixed["theta"].items()}
@@ -345,9 +391,9 @@ def make_latent_logdensity(
         X, theta, l_obs = safe["X"], safe["theta"], safe["log_obs_noise"]
         value = (
             log_observation(X, l_obs, Q, lmap)  # Σ_t log N(q_t; f⁻¹(x_t), σ_q² diag(c²))
-            + log_initial(X, x1_scale)  # log p(x_1)
+            + sum(log_initial(X[i:], x1_scale) for i in firsts)  # Σ_c log p(x_{c,1})
             + log_dynamics(  # Σ_s log p(X₊^s | X₋^s, θ_s)
-                X, theta, sources, kernel_fn=kernel_fn, jitter=jitter
+                X, theta, sources, kernel_fn=kernel_fn, jitter=jitter, successor=successor
             )
         )
         if "theta" not in fixed:
