@@ -64,7 +64,7 @@ from ..dynamics.gp import DEFAULT_JITTER
 from ..dynamics.model import close_cycles, stack_transitions
 from ..errors import BayesGPDMError
 from ..files import write_text
-from ..inference.ensemble import INIT_SCALE, burn_thin
+from ..inference.ensemble import INIT_SCALE, autocorr_time, burn_thin, ensemble_start
 from ..inference.latent import (
     initial_log_obs_noise,
     latent_map_point,
@@ -329,11 +329,6 @@ def _rate(diag: dict, wall_s: float, ess_tau: float | None = None) -> dict:
     return {"ess_per_s": ess / wall_s if wall_s > 0 else None, "ess_reliable": bool(reliable)}
 
 
-def _seed_sequence(seed: int, k: int) -> np.random.SeedSequence:
-    """The seeding of :func:`~bayes_gpdm.inference.sample_hyperparameters`: ``[seed, k]``."""
-    return np.random.SeedSequence([int(seed), k])
-
-
 def run_numpy_emcee(
     log_prob: Callable[[np.ndarray], float],
     x_map: np.ndarray,
@@ -346,9 +341,9 @@ def run_numpy_emcee(
 ) -> dict[str, Any]:
     """Plain emcee, one walker per call, started as :func:`~bayes_gpdm.inference.sample_gpdm`.
 
-    Ensemble ``k``: walkers ``x_map + init_scale ε`` (``ε`` from ``SeedSequence([seed, k])``,
-    non-finite ones redrawn) and emcee's random state from that sequence's first child, as
-    :func:`~bayes_gpdm.inference.sample_hyperparameters` does; ``num_steps`` steps.
+    Ensemble ``k`` starts as in :func:`~bayes_gpdm.inference.sample_hyperparameters`
+    (:func:`~bayes_gpdm.inference.ensemble.ensemble_start`: walkers and emcee's random state
+    from ``SeedSequence([seed, k])``) and runs ``num_steps`` steps.
 
     Returns:
         ``{"chains": (num_ensembles, num_steps, num_walkers, dim), "acceptance":
@@ -357,18 +352,14 @@ def run_numpy_emcee(
     dim = x_map.size
     t0 = time.perf_counter()
     chains, acceptance = [], []
+
+    def evaluate(rows):
+        return np.array([log_prob(r) for r in rows])
+
     for k in range(num_ensembles):
-        rng = np.random.default_rng(_seed_sequence(seed, k))
-        x = x_map + init_scale * rng.standard_normal((num_walkers, dim))
-        for _ in range(100):
-            bad = ~np.isfinite([log_prob(row) for row in x])
-            if not bad.any():
-                break
-            x[bad] = x_map + init_scale * rng.standard_normal((int(bad.sum()), dim))
+        x, state = ensemble_start(evaluate, x_map, num_walkers, init_scale, seed, k)
         sampler = emcee.EnsembleSampler(num_walkers, dim, log_prob, vectorize=False)
-        sampler.random_state = np.random.RandomState(
-            np.random.MT19937(_seed_sequence(seed, k).spawn(1)[0])
-        ).get_state()
+        sampler.random_state = state
         sampler.run_mcmc(x, num_steps)
         chains.append(sampler.get_chain())
         acceptance.append(sampler.acceptance_fraction)
@@ -387,9 +378,7 @@ def _burned(chains: np.ndarray) -> tuple[np.ndarray, int, int, np.ndarray]:
     """
     E, steps, W, dim = chains.shape
     pooled = np.concatenate(list(chains), axis=1)  # (steps, E · W, dim)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        tau = emcee.autocorr.integrated_time(pooled, tol=0)
-    tau = np.where(np.isfinite(tau), tau, np.inf)
+    tau = autocorr_time(pooled)
     burn, thin = burn_thin(tau, steps)
     kept = chains[:, burn + thin - 1 :: thin]  # emcee's get_chain(discard=burn, thin=thin)
     return kept.reshape(E, -1, dim), burn, thin, tau

@@ -305,18 +305,31 @@ def _num_walkers(dim: int, walkers_factor: int, num_walkers: int | None) -> int:
     return num_walkers
 
 
-def _seed_sequence(seed: int | Sequence[int], k: int) -> np.random.SeedSequence:
-    """Seed of ensemble ``k``: ``SeedSequence([*seed, k])``."""
-    return np.random.SeedSequence([*np.atleast_1d(np.asarray(seed, dtype=np.int64)).tolist(), k])
+def ensemble_start(
+    evaluate: Callable[[np.ndarray], np.ndarray],
+    x_map: np.ndarray,
+    num_walkers: int,
+    scale: float,
+    seed: int | Sequence[int],
+    k: int,
+) -> tuple[np.ndarray, tuple]:
+    """Fresh start of ensemble ``k``: the walkers and emcee's random state.
 
+    Both come from ``SeedSequence([*seed, k])``: walkers ``x_map + scale ε``, ``ε ~ N(0, I)``
+    from its generator (those where ``evaluate``, a batch of rows -> log densities, is not
+    finite are redrawn), emcee's ``RandomState`` from an MT19937 on its first child.
 
-def _initial_ball(evaluate, x_map, num_walkers, scale, rng) -> np.ndarray:
-    """Walkers ``x_map + scale ε``, ``ε ~ N(0, I)``, redrawing those with a non-finite density."""
+    Raises:
+        BayesGPDMError: still a non-finite density after ``_MAX_INIT_TRIES`` redraws.
+    """
+    seq = np.random.SeedSequence([*np.atleast_1d(np.asarray(seed, dtype=np.int64)).tolist(), k])
+    rng = np.random.default_rng(seq)
+    state = np.random.RandomState(np.random.MT19937(seq.spawn(1)[0])).get_state()
     x = x_map + scale * rng.standard_normal((num_walkers, x_map.size))
     for _ in range(_MAX_INIT_TRIES):
         bad = ~np.isfinite(evaluate(x))
         if not bad.any():
-            return x
+            return x, state
         x[bad] = x_map + scale * rng.standard_normal((int(bad.sum()), x_map.size))
     raise BayesGPDMError(
         "could not start the walkers: the log density is not finite about theta_map "
@@ -324,7 +337,7 @@ def _initial_ball(evaluate, x_map, num_walkers, scale, rng) -> np.ndarray:
     )
 
 
-def _autocorr(chain: np.ndarray) -> np.ndarray:
+def autocorr_time(chain: np.ndarray) -> np.ndarray:
     """Integrated autocorrelation time per parameter of a ``(steps, walkers, dim)`` chain.
 
     emcee's estimator (autocorrelation averaged over walkers, automatic window); ``inf`` where
@@ -344,11 +357,11 @@ def _check(chains: list[np.ndarray], check_every: int, tau_factor: float, tau_rt
     """
     n = chains[0].shape[0]
     pooled = np.concatenate(chains, axis=1)  # (steps, num_ensembles * num_walkers, dim)
-    tau = _autocorr(pooled)
-    tau_each = np.stack([_autocorr(c) for c in chains])
+    tau = autocorr_time(pooled)
+    tau_each = np.stack([autocorr_time(c) for c in chains])
     if n <= check_every:
         return tau, tau_each, False
-    old = _autocorr(pooled[: n - check_every])
+    old = autocorr_time(pooled[: n - check_every])
     long_enough = bool(np.all(n > tau_factor * tau))
     with np.errstate(invalid="ignore"):
         stable = bool(np.all(np.abs(old - tau) < tau_rtol * tau))
@@ -455,11 +468,8 @@ def sample_hyperparameters(
             )
         sampler = emcee.EnsembleSampler(n_walk, dim, evaluate, vectorize=True, backend=backend)
         if sampler.iteration == 0:  # fresh: seeded ball and random state
-            rng = np.random.default_rng(_seed_sequence(seed, k))
-            starts.append(_initial_ball(evaluate, x_map, n_walk, init_scale, rng))
-            sampler.random_state = np.random.RandomState(
-                np.random.MT19937(_seed_sequence(seed, k).spawn(1)[0])
-            ).get_state()
+            x0, sampler.random_state = ensemble_start(evaluate, x_map, n_walk, init_scale, seed, k)
+            starts.append(x0)
         else:  # resume from the stored last state and random state
             starts.append(None)
         samplers.append(sampler)
@@ -670,6 +680,8 @@ def sample_switched(
 
 __all__ = [
     "EnsembleResult",
+    "autocorr_time",
+    "ensemble_start",
     "gpdm_log_posterior",
     "load_netcdf",
     "map_hyperparameters",
