@@ -63,6 +63,7 @@ from ..config import require_float64
 from ..dynamics.gp import DEFAULT_JITTER
 from ..dynamics.model import close_cycles, stack_transitions
 from ..errors import BayesGPDMError
+from ..experiment.fit import CompareSettings
 from ..files import write_text
 from ..inference.ensemble import INIT_SCALE, autocorr_time, burn_thin, ensemble_start
 from ..inference.latent import (
@@ -95,8 +96,8 @@ SIZES: dict[str, tuple[str, ...] | None] = {
 NUM_ENSEMBLES = 4
 #: NUTS chains.
 NUM_CHAINS = 4
-#: PCA components.
-LATENT_DIM = 3
+#: PCA components: the report's (:class:`~bayes_gpdm.experiment.fit.CompareSettings`).
+LATENT_DIM = CompareSettings().latent_dim
 #: Smallest bulk ESS taken as a trustworthy estimate.
 ESS_RELIABLE = 100.0
 #: Target of the issue: at least this ESS/s ratio to the numpy baseline on the walk.
@@ -188,18 +189,21 @@ class Problem(NamedTuple):
 def load_problem(clips: Sequence[str], latent_dim: int = LATENT_DIM) -> Problem:
     """Pose features of bundled clips, one PCA on the pooled frames, stacked transitions.
 
-    ``Z_i = f(Q_i)`` per clip; cyclic clips get ``z_N -> z_1`` (:func:`close_cycles`);
-    ``(X, Y) = stack_transitions(...)``.
+    The steps of :func:`~bayes_gpdm.experiment.fit.fit_models` (with its PCA settings) on the
+    pooled clips: ``Z_i = f(Q_i)`` per clip; cyclic clips get ``z_N -> z_1``
+    (:func:`close_cycles`); ``(X, Y) = stack_transitions(...)``.
     """
     from ..features.pose import encode
     from ..motion.deepmimic import load_clip
+
+    fit = CompareSettings(latent_dim=latent_dim)
 
     if not clips:
         raise BayesGPDMError("a benchmark size needs at least one clip")
     motions = [load_clip(c) for c in clips]
     poses = tuple(np.asarray(encode(m).values, dtype=np.float64) for m in motions)
     cyclic = tuple(bool(m.loop) for m in motions)
-    lmap = fit_pca(list(poses), latent_dim)
+    lmap = fit_pca(list(poses), latent_dim, standardize=fit.standardize)
     latents = [np.asarray(project(lmap, q)) for q in poses]
     X, Y = stack_transitions(close_cycles(latents, list(cyclic)))
     return Problem(tuple(clips), poses, cyclic, lmap, X, Y)
@@ -384,21 +388,32 @@ def _burned(chains: np.ndarray) -> tuple[np.ndarray, int, int, np.ndarray]:
     return kept.reshape(E, -1, dim), burn, thin, tau
 
 
-def hyperparameter_benchmark(
-    problem: Problem, settings: SizeSettings, *, seed: int, log: Callable[[str], None]
-) -> dict[str, Any]:
-    """JAX emcee against numpy emcee on ``p(θ | Z)``, and per-evaluation times of both."""
-    from ..inference import map_hyperparameters, sample_gpdm
+def _sampler_row(diag: dict, *, wall_s, cpu_s, compile_s, ess_tau, steps, walkers, **rest) -> dict:
+    """One sampler's row of the hyperparameter table (``rest``: ``burn``, ``thin``, ...)."""
+    return {
+        **_rate(diag, wall_s, ess_tau),
+        **diag,
+        "min_ess_tau": ess_tau,
+        "cpu_s": cpu_s,
+        "ess_per_cpu_s": diag["min_bulk_ess"] / cpu_s,
+        "wall_s": wall_s,
+        "compile_s": compile_s,
+        "steps": steps,
+        "walkers": walkers,
+        "ensembles": NUM_ENSEMBLES,
+        **rest,
+        "s_per_walker_step": wall_s / (steps * NUM_ENSEMBLES * walkers),
+    }
 
-    X, Y = problem.X, problem.Y
-    priors = default_priors(X, Y)
-    log("hyperparameter MAP")
-    theta_map = map_hyperparameters([(X, Y)], priors, max_iter=settings.map_max_iter)
-    steps = settings.hyper_steps
 
-    log(f"hyperparameters: JAX emcee, {steps} steps x {NUM_ENSEMBLES} ensembles")
+def _jax_emcee(X, Y, priors, theta_map, *, steps: int, seed: int):
+    """:func:`~bayes_gpdm.inference.sample_gpdm` for exactly ``steps`` steps, compiled first.
 
-    def jax_run(num_steps, num_ensembles=NUM_ENSEMBLES):
+    Returns ``(result, row)``.
+    """
+    from ..inference import sample_gpdm
+
+    def run(num_steps, num_ensembles=NUM_ENSEMBLES):
         return sample_gpdm(
             [(X, Y)],
             seed=seed,
@@ -411,93 +426,101 @@ def hyperparameter_benchmark(
         )
 
     # compile (one ensemble, one step); the timed run below reuses the cached executables
-    compile_s = jax_run(1, num_ensembles=1).compile_time
+    compile_s = run(1, num_ensembles=1).compile_time
     cpu0 = time.process_time()
-    res = jax_run(steps)
-    jax_cpu = time.process_time() - cpu0
-    names = res.names
-    walkers = res.num_walkers
-    jax_diag = chain_diagnostics(res.chains, names)
-    jax_row = {
-        **_rate(jax_diag, res.wall_time, float(np.min(res.ess_tau))),
-        **jax_diag,
-        "min_ess_tau": float(np.min(res.ess_tau)),
-        "cpu_s": jax_cpu,
-        "ess_per_cpu_s": jax_diag["min_bulk_ess"] / jax_cpu,
-        "wall_s": res.wall_time,
-        "compile_s": compile_s,
-        "steps": res.num_steps,
-        "walkers": walkers,
-        "ensembles": NUM_ENSEMBLES,
-        "burn": res.burn,
-        "thin": res.thin,
-        "acceptance": float(np.mean(res.acceptance)),
-        "s_per_walker_step": res.wall_time / (steps * NUM_ENSEMBLES * walkers),
+    res = run(steps)
+    row = _sampler_row(
+        chain_diagnostics(res.chains, res.names),
+        wall_s=res.wall_time,
+        cpu_s=time.process_time() - cpu0,
+        compile_s=compile_s,
+        ess_tau=float(np.min(res.ess_tau)),
+        steps=res.num_steps,
+        walkers=res.num_walkers,
+        burn=res.burn,
+        thin=res.thin,
+        acceptance=float(np.mean(res.acceptance)),
+    )
+    return res, row
+
+
+def _numpy_emcee(baseline: NumpyGPDMPosterior, x_map, *, walkers: int, steps: int, seed: int):
+    """:func:`run_numpy_emcee` on the baseline, burned and thinned as the JAX run; its row."""
+    cpu0 = time.process_time()
+    run = run_numpy_emcee(baseline, x_map, num_walkers=walkers, num_steps=steps, seed=seed)
+    cpu_s = time.process_time() - cpu0
+    draws, burn, thin, tau = _burned(run["chains"])
+    return _sampler_row(
+        chain_diagnostics(draws, baseline.names),
+        wall_s=run["wall_s"],
+        cpu_s=cpu_s,
+        compile_s=0.0,
+        ess_tau=float(np.min(NUM_ENSEMBLES * walkers * (steps - burn) / tau)),
+        steps=steps,
+        walkers=walkers,
+        burn=burn,
+        thin=thin,
+        acceptance=float(np.mean(run["acceptance"])),
+    )
+
+
+def _per_eval_times(X, Y, priors, theta_map, baseline, *, walkers: int, min_time_s: float):
+    """Seconds per evaluation outside the samplers: JAX per half-ensemble call, numpy per walker.
+
+    The JAX call is the one emcee makes (:func:`~bayes_gpdm.inference.ensemble.
+    batched_log_density` of :func:`~bayes_gpdm.inference.gpdm_log_posterior`).
+    """
+    from ..inference import gpdm_log_posterior
+    from ..inference.ensemble import as_data, batched_log_density, evaluate_walkers
+
+    leaves, treedef = jax.tree_util.tree_flatten({n: jnp.zeros(()) for n in baseline.names})
+    batched = batched_log_density(gpdm_log_posterior, treedef, tuple(x.shape for x in leaves))
+    args = jax.tree_util.tree_map(jnp.asarray, (as_data([(X, Y)]), priors, {}, DEFAULT_JITTER))
+    x_map = np.array([float(theta_map[n]) for n in baseline.names])
+    batch = np.tile(x_map, (walkers // 2, 1))
+    t_batch = time_per_call(lambda: evaluate_walkers(batched, batch, args), min_time_s=min_time_s)
+    return {
+        "jax_batch_call": t_batch,
+        "jax_batch_size": int(batch.shape[0]),
+        "jax_per_walker": t_batch / batch.shape[0],
+        "numpy_per_walker": time_per_call(lambda: baseline(x_map), min_time_s=min_time_s),
     }
 
+
+def hyperparameter_benchmark(
+    problem: Problem, settings: SizeSettings, *, seed: int, log: Callable[[str], None]
+) -> dict[str, Any]:
+    """JAX emcee against numpy emcee on ``p(θ | Z)``, and per-evaluation times of both."""
+    from ..inference import map_hyperparameters
+
+    X, Y = problem.X, problem.Y
+    priors = default_priors(X, Y)
+    log("hyperparameter MAP")
+    theta_map = map_hyperparameters([(X, Y)], priors, max_iter=settings.map_max_iter)
+    steps = settings.hyper_steps
+    log(f"hyperparameters: JAX emcee, {steps} steps x {NUM_ENSEMBLES} ensembles")
+    res, jax_row = _jax_emcee(X, Y, priors, theta_map, steps=steps, seed=seed)
+    names, walkers = res.names, res.num_walkers
     baseline = NumpyGPDMPosterior(X, Y, priors, names=names)
     x_map = np.array([float(theta_map[n]) for n in names])
     log(f"hyperparameters: numpy emcee, {steps} steps x {NUM_ENSEMBLES} ensembles")
-    cpu0 = time.process_time()
-    run = run_numpy_emcee(baseline, x_map, num_walkers=walkers, num_steps=steps, seed=seed)
-    np_cpu = time.process_time() - cpu0
-    draws, burn, thin, tau = _burned(run["chains"])
-    np_diag = chain_diagnostics(draws, names)
-    np_ess_tau = float(np.min(NUM_ENSEMBLES * walkers * (steps - burn) / tau))
-    np_row = {
-        **_rate(np_diag, run["wall_s"], np_ess_tau),
-        **np_diag,
-        "min_ess_tau": np_ess_tau,
-        "cpu_s": np_cpu,
-        "ess_per_cpu_s": np_diag["min_bulk_ess"] / np_cpu,
-        "wall_s": run["wall_s"],
-        "compile_s": 0.0,
-        "steps": steps,
-        "walkers": walkers,
-        "ensembles": NUM_ENSEMBLES,
-        "burn": burn,
-        "thin": thin,
-        "acceptance": float(np.mean(run["acceptance"])),
-        "s_per_walker_step": run["wall_s"] / (steps * NUM_ENSEMBLES * walkers),
-    }
-    sd = np.array([np_diag["posterior_sd"][n] for n in names])
-    diff = np.array([jax_diag["posterior_mean"][n] - np_diag["posterior_mean"][n] for n in names])
-
-    # per-evaluation cost, outside the samplers
-    from ..inference import gpdm_log_posterior
-
-    _, unravel = ravel_pytree({n: jnp.zeros(()) for n in names})
-    args = (((jnp.asarray(X), jnp.asarray(Y)),), priors, {}, float(DEFAULT_JITTER))
-
-    def flat(x, args):
-        return gpdm_log_posterior(unravel(x), *args)
-
-    batched = jax.jit(jax.vmap(flat, in_axes=(0, None)))  # what emcee calls per half-ensemble
-    batch = np.tile(x_map, (walkers // 2, 1))
+    np_row = _numpy_emcee(baseline, x_map, walkers=walkers, steps=steps, seed=seed)
+    sd = np.array([np_row["posterior_sd"][n] for n in names])
+    diff = np.array([jax_row["posterior_mean"][n] - np_row["posterior_mean"][n] for n in names])
     log("per-evaluation timings (hyperparameters)")
-    t_batch = time_per_call(
-        lambda: np.asarray(batched(batch, args)), min_time_s=settings.eval_min_time_s
+    per_eval = _per_eval_times(
+        X, Y, priors, theta_map, baseline, walkers=walkers, min_time_s=settings.eval_min_time_s
     )
-    t_numpy = time_per_call(lambda: baseline(x_map), min_time_s=settings.eval_min_time_s)
-    ratio = (
-        jax_row["ess_per_s"] / np_row["ess_per_s"]
-        if jax_row["ess_per_s"] and np_row["ess_per_s"]
-        else None
-    )
+    jax_rate, np_rate = jax_row["ess_per_s"], np_row["ess_per_s"]
     return {
         "jax_emcee": jax_row,
         "numpy_emcee": np_row,
-        "ratio_to_baseline": ratio,
-        "wall_ratio": run["wall_s"] / res.wall_time,
-        "cpu_ratio": np_cpu / jax_cpu,
+        "ratio_to_baseline": jax_rate / np_rate if jax_rate and np_rate else None,
+        "wall_ratio": np_row["wall_s"] / jax_row["wall_s"],
+        "cpu_ratio": np_row["cpu_s"] / jax_row["cpu_s"],
         "max_mean_difference_in_sd": float(np.max(np.abs(diff) / sd)),
         "theta_map": {n: float(theta_map[n]) for n in names},
-        "per_eval_s": {
-            "jax_batch_call": t_batch,
-            "jax_batch_size": int(batch.shape[0]),
-            "jax_per_walker": t_batch / batch.shape[0],
-            "numpy_per_walker": t_numpy,
-        },
+        "per_eval_s": per_eval,
     }
 
 
@@ -565,7 +588,7 @@ def latent_benchmark(
         walkers = 2 * dim + (2 * dim) % 2
         log(f"latent: emcee with the JAX log density, {walkers} walkers x {steps} steps")
         res = sample_hyperparameters(
-            _position_logdensity(ld),
+            ld,
             theta_map=start,
             seed=seed,
             num_walkers=walkers,
@@ -590,15 +613,6 @@ def latent_benchmark(
     else:
         out["emcee_jax"] = {"run": False}
     return out
-
-
-def _position_logdensity(ld):
-    """``(position) -> ld(position)`` as a module-level-like function object for emcee's cache."""
-
-    def fn(position):
-        return ld(position)
-
-    return fn
 
 
 def log_log_slope(n: Sequence[float], t: Sequence[float]) -> float | None:
