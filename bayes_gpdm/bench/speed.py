@@ -44,7 +44,6 @@ records the limit and the load average in ``machine``.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import platform
 import sys
@@ -64,7 +63,6 @@ from ..dynamics.gp import DEFAULT_JITTER
 from ..dynamics.model import close_cycles, stack_transitions
 from ..errors import BayesGPDMError
 from ..experiment.fit import CompareSettings
-from ..files import write_text
 from ..inference.ensemble import INIT_SCALE, autocorr_time, burn_thin, ensemble_start
 from ..inference.latent import (
     initial_log_obs_noise,
@@ -76,6 +74,7 @@ from ..inference.priors import LogNormalPrior, default_priors, log_prior
 from ..latent.pca import LatentMap, fit_pca, project
 from ..serialize import to_jsonable as _jsonable
 from .baseline import NumpyGPDMPosterior
+from .table import fmt, header, show, write_json_atomic
 
 #: The six bundled walking clips.
 WALKS = (
@@ -761,7 +760,7 @@ def run_speed_benchmark(
                 "latent": latent,
                 "per_eval_s": per_eval,
             }
-            log(f"{size}: ratio to baseline {_fmt(hyper['ratio_to_baseline'])}")
+            log(f"{size}: ratio to baseline {fmt(hyper['ratio_to_baseline'])}")
     machine["load_average_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     walk_ratio = out_sizes.get("walk", {}).get("hyperparameters", {}).get("ratio_to_baseline")
     result = {
@@ -792,16 +791,6 @@ def run_speed_benchmark(
 # ----------------------------------------------------------------------------------------------
 
 
-def _fmt(v, spec: str = ".3g") -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, float):
-        return f"{v:{spec}}"
-    return str(v)
-
-
 def format_table(result: Mapping[str, Any]) -> str:
     """A plain-text report of :func:`run_speed_benchmark`'s result: one row per size and sampler."""
     lines = []
@@ -809,7 +798,7 @@ def format_table(result: Mapping[str, Any]) -> str:
     lines.append(
         f"machine: {m.get('cpus_available')} CPUs ({m.get('cpu_model')}), jax "
         f"{m.get('versions', {}).get('jax')} on {m.get('jax_backend')}, BLAS threads "
-        f"{m.get('blas_threads')}, load {_fmt((m.get('load_average_start') or [None])[0])}"
+        f"{m.get('blas_threads')}, load {fmt((m.get('load_average_start') or [None])[0])}"
     )
     lines.append("")
     lines.append("hyperparameter posterior p(θ | Z), emcee, same steps / walkers / seeds")
@@ -817,20 +806,20 @@ def format_table(result: Mapping[str, Any]) -> str:
         f"{'size':<10} {'N':>5} {'sampler':<12} {'steps':>6} {'walk.':>5} {'min ESS':>8} "
         f"{'R-hat':>6} {'wall s':>8} {'comp. s':>7} {'ESS/s':>9} {'ratio':>7}"
     )
-    lines += [head, "-" * len(head)]
+    lines += header(head)
     for size, r in result["sizes"].items():
         h = r["hyperparameters"]
         for key, label in (("jax_emcee", "jax"), ("numpy_emcee", "numpy")):
             row = h[key]
             flag = "" if row.get("ess_reliable") else "*"
-            ratio = _fmt(h.get("ratio_to_baseline"), ".1f") + "x" if key == "jax_emcee" else ""
+            ratio = fmt(h.get("ratio_to_baseline"), ".1f") + "x" if key == "jax_emcee" else ""
             lines.append(
                 f"{size if key == 'jax_emcee' else '':<10} "
                 f"{r['num_transitions'] if key == 'jax_emcee' else '':>5} {label:<12} "
                 f"{row['steps']:>6} {row['walkers']:>5} "
-                f"{_fmt(row['min_bulk_ess'], '.0f') + flag:>8} "
-                f"{_fmt(row['max_rhat'], '.3f'):>6} {_fmt(row['wall_s'], '.2f'):>8} "
-                f"{_fmt(row['compile_s'], '.1f'):>7} {_fmt(row['ess_per_s'], '.4g'):>9} {ratio:>7}"
+                f"{fmt(row['min_bulk_ess'], '.0f') + flag:>8} "
+                f"{fmt(row['max_rhat'], '.3f'):>6} {fmt(row['wall_s'], '.2f'):>8} "
+                f"{fmt(row['compile_s'], '.1f'):>7} {fmt(row['ess_per_s'], '.4g'):>9} {ratio:>7}"
             )
     lines.append(f"  * ESS < {ESS_RELIABLE:.0f}: not a trustworthy estimate")
     lines.append("")
@@ -839,7 +828,7 @@ def format_table(result: Mapping[str, Any]) -> str:
         f"{'size':<10} {'dim':>6} {'v&g ms':>9} {'sampler':<10} {'min ESS':>8} {'R-hat':>7} "
         f"{'wall s':>8} {'comp. s':>7} {'ESS/s':>9}"
     )
-    lines += [head, "-" * len(head)]
+    lines += header(head)
     for size, r in result["sizes"].items():
         lat = r["latent"]
         first = True
@@ -849,7 +838,7 @@ def format_table(result: Mapping[str, Any]) -> str:
                 if key == "nuts":
                     lines.append(
                         f"{size:<10} {lat['dim']:>6} "
-                        f"{_fmt(lat['value_and_grad_s'] * 1e3, '.3g'):>9} "
+                        f"{fmt(lat['value_and_grad_s'] * 1e3, '.3g'):>9} "
                         f"{'nuts':<10} {'not run':>8}"
                     )
                     first = False
@@ -857,41 +846,36 @@ def format_table(result: Mapping[str, Any]) -> str:
             flag = "" if row.get("ess_reliable") else "*"
             lines.append(
                 f"{size if first else '':<10} {lat['dim'] if first else '':>6} "
-                f"{_fmt(lat['value_and_grad_s'] * 1e3, '.3g') if first else '':>9} "
-                f"{key.replace('_jax', '(jax)'):<10} {_fmt(row['min_bulk_ess'], '.0f') + flag:>8} "
-                f"{_fmt(row['max_rhat'], '.3f'):>7} {_fmt(row['wall_s'], '.2f'):>8} "
-                f"{_fmt(row['compile_s'], '.1f'):>7} {_fmt(row['ess_per_s'], '.4g'):>9}"
+                f"{fmt(lat['value_and_grad_s'] * 1e3, '.3g') if first else '':>9} "
+                f"{key.replace('_jax', '(jax)'):<10} {fmt(row['min_bulk_ess'], '.0f') + flag:>8} "
+                f"{fmt(row['max_rhat'], '.3f'):>7} {fmt(row['wall_s'], '.2f'):>8} "
+                f"{fmt(row['compile_s'], '.1f'):>7} {fmt(row['ess_per_s'], '.4g'):>9}"
             )
             first = False
     lines.append("")
     lines.append("cost per evaluation (s) against N transitions")
     head = f"{'size':<10} {'N':>5} {'jax/walker':>11} {'numpy/walker':>13} {'latent v&g':>11}"
-    lines += [head, "-" * len(head)]
+    lines += header(head)
     for size, r in result["sizes"].items():
         p = r["per_eval_s"]
         lines.append(
-            f"{size:<10} {r['num_transitions']:>5} {_fmt(p.get('jax_per_walker')):>11} "
-            f"{_fmt(p.get('numpy_per_walker')):>13} {_fmt(p.get('latent_value_and_grad')):>11}"
+            f"{size:<10} {r['num_transitions']:>5} {fmt(p.get('jax_per_walker')):>11} "
+            f"{fmt(p.get('numpy_per_walker')):>13} {fmt(p.get('latent_value_and_grad')):>11}"
         )
     sc = result.get("scaling", {})
     for key in ("slope_all_sizes", "slope_two_largest"):
         s = sc.get(key, {})
         lines.append(
             f"log-log slope ({key.removeprefix('slope_').replace('_', ' ')}): "
-            + ", ".join(f"{k} {_fmt(v, '.2f')}" for k, v in s.items())
-            + f"  (Cholesky: {_fmt(sc.get('cholesky_nominal'), '.0f')})"
+            + ", ".join(f"{k} {fmt(v, '.2f')}" for k, v in s.items())
+            + f"  (Cholesky: {fmt(sc.get('cholesky_nominal'), '.0f')})"
         )
     t = result.get("target", {})
     lines.append(
-        f"target: ratio on the walk >= {_fmt(t.get('walk_ratio_at_least'), '.0f')}x: "
-        f"{_fmt(t.get('walk_ratio'), '.1f')}x, met {_fmt(t.get('met'))}"
+        f"target: ratio on the walk >= {fmt(t.get('walk_ratio_at_least'), '.0f')}x: "
+        f"{fmt(t.get('walk_ratio'), '.1f')}x, met {fmt(t.get('met'))}"
     )
     return "\n".join(lines)
-
-
-def write_json_atomic(result: Mapping[str, Any], path: str | os.PathLike) -> None:
-    """Write ``result`` as indented JSON atomically (:func:`~bayes_gpdm.files.write_text`)."""
-    write_text(path, json.dumps(result, indent=2, allow_nan=False) + "\n")
 
 
 def cmd_speed(args) -> int:
@@ -899,10 +883,7 @@ def cmd_speed(args) -> int:
     result = run_speed_benchmark(quick=args.quick, seed=args.seed, progress=not args.no_progress)
     if args.out:
         write_json_atomic(result, args.out)
-    if args.json:
-        print(json.dumps(result, indent=2, allow_nan=False))
-    else:
-        print(format_table(result))
+    show(result, as_json=args.json, table=format_table)
     return 0
 
 

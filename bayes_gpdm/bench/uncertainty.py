@@ -131,7 +131,6 @@ from ..dynamics.theta import by_state
 from ..errors import BayesGPDMError
 from ..experiment import MODELS
 from ..experiment.streams import Streams
-from ..files import write_text
 from ..inference.priors import LogNormalPrior, log_prior
 from ..metrics.calibration import (
     MixtureScores,
@@ -150,6 +149,7 @@ from ..metrics.calibration import (
 from ..metrics.scoring import DEFAULT_LEVELS, coverage, crps_ensemble, sharpness
 from ..predictive.simulate import TransitionSet, simulate, state_of, training_gram
 from ..serialize import to_jsonable as _jsonable
+from .table import fmt, show, write_file, write_json_atomic
 
 #: Version of the record layout.
 VERSION = 1
@@ -1109,23 +1109,12 @@ def run_uncertainty_benchmark(
 # ----------------------------------------------------------------------------------------------
 
 
-def _write(path: str | os.PathLike, text: str) -> None:
-    """:func:`bayes_gpdm.files.write_text` (atomic), creating the folder if needed."""
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    write_text(path, text)
-
-
-def write_json_atomic(obj: Mapping[str, Any], path: str | os.PathLike) -> None:
-    """Write ``obj`` as JSON atomically."""
-    _write(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
-
-
 def append_history(record: Mapping[str, Any], path: str | os.PathLike) -> None:
     """Append ``record`` as one JSON line; the whole new file is written atomically."""
     old = Path(path).read_text() if os.path.exists(path) else ""
     if old and not old.endswith("\n"):
         old += "\n"
-    _write(path, old + json.dumps(record, allow_nan=False, separators=(",", ":")) + "\n")
+    write_file(path, old + json.dumps(record, allow_nan=False, separators=(",", ":")) + "\n")
 
 
 def read_history(path: str | os.PathLike) -> list[dict]:
@@ -1162,15 +1151,10 @@ def format_table(record: Mapping[str, Any]) -> str:
     lines.append("")
     for name, g in record["gates"].items():
         flag = "skip" if g.get("skipped") else ("ok" if g["passed"] else "FAIL")
-        lines.append(
-            f"{flag:>4}  {name}: value {_fmt(g.get('value'))}, threshold {_fmt(g.get('threshold'))}"
-        )
+        value, threshold = fmt(g.get("value"), ".4g"), fmt(g.get("threshold"), ".4g")
+        lines.append(f"{flag:>4}  {name}: value {value}, threshold {threshold}")
     lines.append(f"passed: {record['passed']}  ({record['timing']['total_s']:.0f} s)")
     return "\n".join(lines)
-
-
-def _fmt(v) -> str:
-    return "-" if v is None else f"{v:.4g}"
 
 
 def cmd_uncertainty(args) -> int:
@@ -1185,10 +1169,7 @@ def cmd_uncertainty(args) -> int:
         append_history(record, args.history)
     if args.write_baseline:
         write_json_atomic(baseline_from_record(record), args.write_baseline)
-    if args.json:
-        print(json.dumps(record, indent=2, allow_nan=False))
-    else:
-        print(format_table(record))
+    show(record, as_json=args.json, table=format_table)
     return 0 if record["passed"] else 1
 
 
