@@ -672,6 +672,10 @@ def _blas_limit(threads: int | None):
         yield threads
 
 
+def _load_average() -> list[float] | None:
+    return list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+
+
 def _machine() -> dict[str, Any]:
     import scipy
 
@@ -696,7 +700,7 @@ def _machine() -> dict[str, Any]:
         "jax_backend": jax.default_backend(),
         "jax_devices": [str(d) for d in jax.devices()],
         "versions": versions,
-        "load_average_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+        "load_average_start": _load_average(),
     }
 
 
@@ -745,7 +749,7 @@ def run_speed_benchmark(
         for size in sizes:
             settings = table[size]
             log(f"== {size}: loading clips")
-            load = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+            load = _load_average()
             problem = load_problem(size_clips(size))
             hyper = hyperparameter_benchmark(problem, settings, seed=seed, log=log)
             latent = latent_benchmark(problem, settings, seed=seed, log=log)
@@ -761,7 +765,7 @@ def run_speed_benchmark(
                 "per_eval_s": per_eval,
             }
             log(f"{size}: ratio to baseline {fmt(hyper['ratio_to_baseline'])}")
-    machine["load_average_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+    machine["load_average_end"] = _load_average()
     walk_ratio = out_sizes.get("walk", {}).get("hyperparameters", {}).get("ratio_to_baseline")
     result = {
         "machine": machine,
@@ -791,6 +795,16 @@ def run_speed_benchmark(
 # ----------------------------------------------------------------------------------------------
 
 
+def _sampler_cells(row: Mapping[str, Any], rhat_width: int) -> str:
+    """Min ESS (``*``: not reliable), R-hat, wall and compile seconds, ESS/s of a sampler row."""
+    flag = "" if row.get("ess_reliable") else "*"
+    return (
+        f"{fmt(row['min_bulk_ess'], '.0f') + flag:>8} {fmt(row['max_rhat'], '.3f'):>{rhat_width}} "
+        f"{fmt(row['wall_s'], '.2f'):>8} {fmt(row['compile_s'], '.1f'):>7} "
+        f"{fmt(row['ess_per_s'], '.4g'):>9}"
+    )
+
+
 def format_table(result: Mapping[str, Any]) -> str:
     """A plain-text report of :func:`run_speed_benchmark`'s result: one row per size and sampler."""
     lines = []
@@ -811,15 +825,11 @@ def format_table(result: Mapping[str, Any]) -> str:
         h = r["hyperparameters"]
         for key, label in (("jax_emcee", "jax"), ("numpy_emcee", "numpy")):
             row = h[key]
-            flag = "" if row.get("ess_reliable") else "*"
             ratio = fmt(h.get("ratio_to_baseline"), ".1f") + "x" if key == "jax_emcee" else ""
             lines.append(
                 f"{size if key == 'jax_emcee' else '':<10} "
                 f"{r['num_transitions'] if key == 'jax_emcee' else '':>5} {label:<12} "
-                f"{row['steps']:>6} {row['walkers']:>5} "
-                f"{fmt(row['min_bulk_ess'], '.0f') + flag:>8} "
-                f"{fmt(row['max_rhat'], '.3f'):>6} {fmt(row['wall_s'], '.2f'):>8} "
-                f"{fmt(row['compile_s'], '.1f'):>7} {fmt(row['ess_per_s'], '.4g'):>9} {ratio:>7}"
+                f"{row['steps']:>6} {row['walkers']:>5} {_sampler_cells(row, 6)} {ratio:>7}"
             )
     lines.append(f"  * ESS < {ESS_RELIABLE:.0f}: not a trustworthy estimate")
     lines.append("")
@@ -843,13 +853,10 @@ def format_table(result: Mapping[str, Any]) -> str:
                     )
                     first = False
                 continue
-            flag = "" if row.get("ess_reliable") else "*"
             lines.append(
                 f"{size if first else '':<10} {lat['dim'] if first else '':>6} "
                 f"{fmt(lat['value_and_grad_s'] * 1e3, '.3g') if first else '':>9} "
-                f"{key.replace('_jax', '(jax)'):<10} {fmt(row['min_bulk_ess'], '.0f') + flag:>8} "
-                f"{fmt(row['max_rhat'], '.3f'):>7} {fmt(row['wall_s'], '.2f'):>8} "
-                f"{fmt(row['compile_s'], '.1f'):>7} {fmt(row['ess_per_s'], '.4g'):>9}"
+                f"{key.replace('_jax', '(jax)'):<10} {_sampler_cells(row, 7)}"
             )
             first = False
     lines.append("")

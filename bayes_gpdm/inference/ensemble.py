@@ -305,15 +305,8 @@ def _num_walkers(dim: int, walkers_factor: int, num_walkers: int | None) -> int:
     return num_walkers
 
 
-def ensemble_start(
-    evaluate: Callable[[np.ndarray], np.ndarray],
-    x_map: np.ndarray,
-    num_walkers: int,
-    scale: float,
-    seed: int | Sequence[int],
-    k: int,
-) -> tuple[np.ndarray, tuple]:
-    """Fresh start of ensemble ``k``: the walkers and emcee's random state.
+def ensemble_start(evaluate, x_map, num_walkers: int, scale: float, seed, k: int) -> tuple:
+    """Fresh start of ensemble ``k`` (``seed``: an int or ints): walkers, emcee's random state.
 
     Both come from ``SeedSequence([*seed, k])``: walkers ``x_map + scale ε``, ``ε ~ N(0, I)``
     from its generator (those where ``evaluate``, a batch of rows -> log densities, is not
