@@ -44,7 +44,6 @@ records the limit and the load average in ``machine``.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import platform
 import sys
@@ -60,23 +59,22 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from ..config import require_float64
-from ..dynamics.gp import DEFAULT_JITTER, log_marginal_likelihood
-from ..dynamics.kernels import gpdm_kernel
+from ..dynamics.gp import DEFAULT_JITTER
 from ..dynamics.model import close_cycles, stack_transitions
 from ..errors import BayesGPDMError
-from ..files import write_text
-from ..inference.ensemble import INIT_SCALE, burn_thin
+from ..experiment.fit import CompareSettings
+from ..inference.ensemble import INIT_SCALE, autocorr_time, burn_thin, ensemble_start
 from ..inference.latent import (
-    LOG_BOUND,
+    initial_log_obs_noise,
     latent_map_point,
-    log_initial,
-    log_observation,
+    make_latent_logdensity,
     sample_latent_posterior,
 )
 from ..inference.priors import LogNormalPrior, default_priors, log_prior
 from ..latent.pca import LatentMap, fit_pca, project
 from ..serialize import to_jsonable as _jsonable
 from .baseline import NumpyGPDMPosterior
+from .table import fmt, header, show, write_json_atomic
 
 #: The six bundled walking clips.
 WALKS = (
@@ -97,8 +95,8 @@ SIZES: dict[str, tuple[str, ...] | None] = {
 NUM_ENSEMBLES = 4
 #: NUTS chains.
 NUM_CHAINS = 4
-#: PCA components.
-LATENT_DIM = 3
+#: PCA components: the report's (:class:`~bayes_gpdm.experiment.fit.CompareSettings`).
+LATENT_DIM = CompareSettings().latent_dim
 #: Smallest bulk ESS taken as a trustworthy estimate.
 ESS_RELIABLE = 100.0
 #: Target of the issue: at least this ESS/s ratio to the numpy baseline on the walk.
@@ -190,18 +188,21 @@ class Problem(NamedTuple):
 def load_problem(clips: Sequence[str], latent_dim: int = LATENT_DIM) -> Problem:
     """Pose features of bundled clips, one PCA on the pooled frames, stacked transitions.
 
-    ``Z_i = f(Q_i)`` per clip; cyclic clips get ``z_N -> z_1`` (:func:`close_cycles`);
-    ``(X, Y) = stack_transitions(...)``.
+    The steps of :func:`~bayes_gpdm.experiment.fit.fit_models` (with its PCA settings) on the
+    pooled clips: ``Z_i = f(Q_i)`` per clip; cyclic clips get ``z_N -> z_1``
+    (:func:`close_cycles`); ``(X, Y) = stack_transitions(...)``.
     """
     from ..features.pose import encode
     from ..motion.deepmimic import load_clip
+
+    fit = CompareSettings(latent_dim=latent_dim)
 
     if not clips:
         raise BayesGPDMError("a benchmark size needs at least one clip")
     motions = [load_clip(c) for c in clips]
     poses = tuple(np.asarray(encode(m).values, dtype=np.float64) for m in motions)
     cyclic = tuple(bool(m.loop) for m in motions)
-    lmap = fit_pca(list(poses), latent_dim)
+    lmap = fit_pca(list(poses), latent_dim, standardize=fit.standardize)
     latents = [np.asarray(project(lmap, q)) for q in poses]
     X, Y = stack_transitions(close_cycles(latents, list(cyclic)))
     return Problem(tuple(clips), poses, cyclic, lmap, X, Y)
@@ -233,66 +234,32 @@ def pooled_latent_logdensity(
 ) -> tuple[Callable[[dict], jax.Array], dict]:
     """Joint log posterior of ``(X, θ, log σ_q²)`` of several clips with one dynamics GP.
 
-    The model of :mod:`bayes_gpdm.inference.latent` with clips ``c`` stacked (frames
-    ``X = [X_1; ...; X_C]``) and one θ and one ``σ_q²`` shared::
-
-        log p = Σ_t log N(q_t; f⁻¹(x_t), σ_q² diag(c²)) + Σ_c log N(x_{c,1}; 0, s₁² I)
-                + log p(X₊ | X₋, θ) + log p(θ) + log N(log σ_q²; l₀, obs_noise_sd²)
-
-    where ``X₋ -> X₊`` are the transitions within each clip (plus ``x_{c,N} -> x_{c,1}`` for a
-    cyclic clip), all in one GP likelihood; ``p(θ)`` is :func:`~bayes_gpdm.inference.
-    default_priors` of the PCA transitions and ``l₀`` the log mean squared scaled PCA
-    residual. With one clip this is :func:`~bayes_gpdm.inference.latent.make_latent_logdensity`
-    with those priors. ``-inf`` for a non-finite leaf, a log-scale value outside
-    ``[-LOG_BOUND, LOG_BOUND]`` or a failed Cholesky (a rejected position is evaluated at the
-    initial one, so gradients stay finite).
+    :func:`~bayes_gpdm.inference.latent.make_latent_logdensity` of the clips end to end
+    (``clips``: their lengths; one θ and one ``σ_q²`` shared, transitions within each clip), with
+    ``p(θ)`` the :func:`~bayes_gpdm.inference.default_priors` of the PCA transitions, θ
+    starting at their means, and ``log σ_q² ~ N(l₀, obs_noise_sd²)`` about the initial
+    ``l₀`` (:func:`~bayes_gpdm.inference.latent.initial_log_obs_noise`).
 
     Returns:
-        ``(logdensity_fn, initial_position)``, the position ``{"X", "theta", "log_obs_noise"}``
-        starting at the PCA latents, ``θ`` at the data-driven start, ``l₀``.
+        ``(logdensity_fn, initial_position)``, the position ``{"X", "theta", "log_obs_noise"}``.
     """
     require_float64()
-    Qs = [jnp.asarray(q, dtype=jnp.float64) for q in poses]
-    Q = jnp.concatenate(Qs, axis=0)
-    starts = np.cumsum([0] + [q.shape[0] for q in Qs])
-    src, tgt = [], []
-    for c, loop in enumerate(cyclic):
-        s, e = int(starts[c]), int(starts[c + 1])
-        src.append(np.arange(s, e - 1 + int(loop)))
-        tgt.append(np.append(np.arange(s + 1, e), [s] if loop else []).astype(int))
-    src, tgt = np.concatenate(src), np.concatenate(tgt)
-    first = starts[:-1]
-
-    X0 = project(lmap, Q)
-    priors = default_priors(np.asarray(X0)[src], np.asarray(X0)[tgt])
-    Z = (Q - lmap.mean) / lmap.scale
-    resid = float(jnp.mean((Z - X0 @ lmap.components) ** 2))
-    l0 = float(np.log(max(resid, 1e-6 * max(float(jnp.mean(Z**2)), 1e-12))))
-    noise_prior = LogNormalPrior(l0, obs_noise_sd)
-    initial = {
-        "X": X0,
-        "theta": {k: jnp.asarray(p.mean, dtype=jnp.float64) for k, p in priors.items()},
-        "log_obs_noise": jnp.asarray(l0, dtype=jnp.float64),
-    }
-
-    def logdensity_fn(position):
-        leaves = jax.tree_util.tree_leaves(position)
-        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
-        logs = [*position["theta"].values(), position["log_obs_noise"]]
-        bounded = jnp.all(jnp.stack([jnp.abs(v) <= LOG_BOUND for v in logs]))
-        ok = finite & bounded
-        safe = jax.tree_util.tree_map(lambda x, r: jnp.where(ok, x, r), position, initial)
-        X, theta, l_obs = safe["X"], safe["theta"], safe["log_obs_noise"]
-        value = (
-            log_observation(X, l_obs, Q, lmap)  # Σ_t log N(q_t; f⁻¹(x_t), σ_q² diag(c²))
-            + sum(log_initial(X[i:], x1_scale) for i in first)  # Σ_c log p(x_{c,1})
-            + log_marginal_likelihood(gpdm_kernel(theta), X[src], X[tgt], jitter=jitter)
-            + log_prior(theta, priors)
-            + noise_prior.log_prob(l_obs)
-        )
-        return jnp.where(ok & jnp.isfinite(value), value, -jnp.inf)
-
-    return logdensity_fn, initial
+    Q = jnp.concatenate([jnp.asarray(q, dtype=jnp.float64) for q in poses], axis=0)
+    X0 = np.asarray(project(lmap, Q))
+    firsts = np.cumsum([0] + [q.shape[0] for q in poses])[1:-1]
+    priors = default_priors(*stack_transitions(close_cycles(np.split(X0, firsts), list(cyclic))))
+    noise_prior = LogNormalPrior(initial_log_obs_noise(Q, lmap), obs_noise_sd)
+    return make_latent_logdensity(
+        Q,
+        lmap,
+        cyclic=list(cyclic),
+        clips=[q.shape[0] for q in poses],
+        log_prior_theta=lambda theta: log_prior(theta, priors),
+        log_prior_noise=noise_prior.log_prob,
+        theta0={k: p.mean for k, p in priors.items()},
+        x1_scale=x1_scale,
+        jitter=jitter,
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -365,11 +332,6 @@ def _rate(diag: dict, wall_s: float, ess_tau: float | None = None) -> dict:
     return {"ess_per_s": ess / wall_s if wall_s > 0 else None, "ess_reliable": bool(reliable)}
 
 
-def _seed_sequence(seed: int, k: int) -> np.random.SeedSequence:
-    """The seeding of :func:`~bayes_gpdm.inference.sample_hyperparameters`: ``[seed, k]``."""
-    return np.random.SeedSequence([int(seed), k])
-
-
 def run_numpy_emcee(
     log_prob: Callable[[np.ndarray], float],
     x_map: np.ndarray,
@@ -382,9 +344,9 @@ def run_numpy_emcee(
 ) -> dict[str, Any]:
     """Plain emcee, one walker per call, started as :func:`~bayes_gpdm.inference.sample_gpdm`.
 
-    Ensemble ``k``: walkers ``x_map + init_scale ε`` (``ε`` from ``SeedSequence([seed, k])``,
-    non-finite ones redrawn) and emcee's random state from that sequence's first child, as
-    :func:`~bayes_gpdm.inference.sample_hyperparameters` does; ``num_steps`` steps.
+    Ensemble ``k`` starts as in :func:`~bayes_gpdm.inference.sample_hyperparameters`
+    (:func:`~bayes_gpdm.inference.ensemble.ensemble_start`: walkers and emcee's random state
+    from ``SeedSequence([seed, k])``) and runs ``num_steps`` steps.
 
     Returns:
         ``{"chains": (num_ensembles, num_steps, num_walkers, dim), "acceptance":
@@ -393,18 +355,14 @@ def run_numpy_emcee(
     dim = x_map.size
     t0 = time.perf_counter()
     chains, acceptance = [], []
+
+    def evaluate(rows):
+        return np.array([log_prob(r) for r in rows])
+
     for k in range(num_ensembles):
-        rng = np.random.default_rng(_seed_sequence(seed, k))
-        x = x_map + init_scale * rng.standard_normal((num_walkers, dim))
-        for _ in range(100):
-            bad = ~np.isfinite([log_prob(row) for row in x])
-            if not bad.any():
-                break
-            x[bad] = x_map + init_scale * rng.standard_normal((int(bad.sum()), dim))
+        x, state = ensemble_start(evaluate, x_map, num_walkers, init_scale, seed, k)
         sampler = emcee.EnsembleSampler(num_walkers, dim, log_prob, vectorize=False)
-        sampler.random_state = np.random.RandomState(
-            np.random.MT19937(_seed_sequence(seed, k).spawn(1)[0])
-        ).get_state()
+        sampler.random_state = state
         sampler.run_mcmc(x, num_steps)
         chains.append(sampler.get_chain())
         acceptance.append(sampler.acceptance_fraction)
@@ -423,29 +381,38 @@ def _burned(chains: np.ndarray) -> tuple[np.ndarray, int, int, np.ndarray]:
     """
     E, steps, W, dim = chains.shape
     pooled = np.concatenate(list(chains), axis=1)  # (steps, E · W, dim)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        tau = emcee.autocorr.integrated_time(pooled, tol=0)
-    tau = np.where(np.isfinite(tau), tau, np.inf)
+    tau = autocorr_time(pooled)
     burn, thin = burn_thin(tau, steps)
     kept = chains[:, burn + thin - 1 :: thin]  # emcee's get_chain(discard=burn, thin=thin)
     return kept.reshape(E, -1, dim), burn, thin, tau
 
 
-def hyperparameter_benchmark(
-    problem: Problem, settings: SizeSettings, *, seed: int, log: Callable[[str], None]
-) -> dict[str, Any]:
-    """JAX emcee against numpy emcee on ``p(θ | Z)``, and per-evaluation times of both."""
-    from ..inference import map_hyperparameters, sample_gpdm
+def _sampler_row(diag: dict, *, wall_s, cpu_s, compile_s, ess_tau, steps, walkers, **rest) -> dict:
+    """One sampler's row of the hyperparameter table (``rest``: ``burn``, ``thin``, ...)."""
+    return {
+        **_rate(diag, wall_s, ess_tau),
+        **diag,
+        "min_ess_tau": ess_tau,
+        "cpu_s": cpu_s,
+        "ess_per_cpu_s": diag["min_bulk_ess"] / cpu_s,
+        "wall_s": wall_s,
+        "compile_s": compile_s,
+        "steps": steps,
+        "walkers": walkers,
+        "ensembles": NUM_ENSEMBLES,
+        **rest,
+        "s_per_walker_step": wall_s / (steps * NUM_ENSEMBLES * walkers),
+    }
 
-    X, Y = problem.X, problem.Y
-    priors = default_priors(X, Y)
-    log("hyperparameter MAP")
-    theta_map = map_hyperparameters([(X, Y)], priors, max_iter=settings.map_max_iter)
-    steps = settings.hyper_steps
 
-    log(f"hyperparameters: JAX emcee, {steps} steps x {NUM_ENSEMBLES} ensembles")
+def _jax_emcee(X, Y, priors, theta_map, *, steps: int, seed: int):
+    """:func:`~bayes_gpdm.inference.sample_gpdm` for exactly ``steps`` steps, compiled first.
 
-    def jax_run(num_steps, num_ensembles=NUM_ENSEMBLES):
+    Returns ``(result, row)``.
+    """
+    from ..inference import sample_gpdm
+
+    def run(num_steps, num_ensembles=NUM_ENSEMBLES):
         return sample_gpdm(
             [(X, Y)],
             seed=seed,
@@ -458,93 +425,101 @@ def hyperparameter_benchmark(
         )
 
     # compile (one ensemble, one step); the timed run below reuses the cached executables
-    compile_s = jax_run(1, num_ensembles=1).compile_time
+    compile_s = run(1, num_ensembles=1).compile_time
     cpu0 = time.process_time()
-    res = jax_run(steps)
-    jax_cpu = time.process_time() - cpu0
-    names = res.names
-    walkers = res.num_walkers
-    jax_diag = chain_diagnostics(res.chains, names)
-    jax_row = {
-        **_rate(jax_diag, res.wall_time, float(np.min(res.ess_tau))),
-        **jax_diag,
-        "min_ess_tau": float(np.min(res.ess_tau)),
-        "cpu_s": jax_cpu,
-        "ess_per_cpu_s": jax_diag["min_bulk_ess"] / jax_cpu,
-        "wall_s": res.wall_time,
-        "compile_s": compile_s,
-        "steps": res.num_steps,
-        "walkers": walkers,
-        "ensembles": NUM_ENSEMBLES,
-        "burn": res.burn,
-        "thin": res.thin,
-        "acceptance": float(np.mean(res.acceptance)),
-        "s_per_walker_step": res.wall_time / (steps * NUM_ENSEMBLES * walkers),
+    res = run(steps)
+    row = _sampler_row(
+        chain_diagnostics(res.chains, res.names),
+        wall_s=res.wall_time,
+        cpu_s=time.process_time() - cpu0,
+        compile_s=compile_s,
+        ess_tau=float(np.min(res.ess_tau)),
+        steps=res.num_steps,
+        walkers=res.num_walkers,
+        burn=res.burn,
+        thin=res.thin,
+        acceptance=float(np.mean(res.acceptance)),
+    )
+    return res, row
+
+
+def _numpy_emcee(baseline: NumpyGPDMPosterior, x_map, *, walkers: int, steps: int, seed: int):
+    """:func:`run_numpy_emcee` on the baseline, burned and thinned as the JAX run; its row."""
+    cpu0 = time.process_time()
+    run = run_numpy_emcee(baseline, x_map, num_walkers=walkers, num_steps=steps, seed=seed)
+    cpu_s = time.process_time() - cpu0
+    draws, burn, thin, tau = _burned(run["chains"])
+    return _sampler_row(
+        chain_diagnostics(draws, baseline.names),
+        wall_s=run["wall_s"],
+        cpu_s=cpu_s,
+        compile_s=0.0,
+        ess_tau=float(np.min(NUM_ENSEMBLES * walkers * (steps - burn) / tau)),
+        steps=steps,
+        walkers=walkers,
+        burn=burn,
+        thin=thin,
+        acceptance=float(np.mean(run["acceptance"])),
+    )
+
+
+def _per_eval_times(X, Y, priors, theta_map, baseline, *, walkers: int, min_time_s: float):
+    """Seconds per evaluation outside the samplers: JAX per half-ensemble call, numpy per walker.
+
+    The JAX call is the one emcee makes (:func:`~bayes_gpdm.inference.ensemble.
+    batched_log_density` of :func:`~bayes_gpdm.inference.gpdm_log_posterior`).
+    """
+    from ..inference import gpdm_log_posterior
+    from ..inference.ensemble import as_data, batched_log_density, evaluate_walkers
+
+    leaves, treedef = jax.tree_util.tree_flatten({n: jnp.zeros(()) for n in baseline.names})
+    batched = batched_log_density(gpdm_log_posterior, treedef, tuple(x.shape for x in leaves))
+    args = jax.tree_util.tree_map(jnp.asarray, (as_data([(X, Y)]), priors, {}, DEFAULT_JITTER))
+    x_map = np.array([float(theta_map[n]) for n in baseline.names])
+    batch = np.tile(x_map, (walkers // 2, 1))
+    t_batch = time_per_call(lambda: evaluate_walkers(batched, batch, args), min_time_s=min_time_s)
+    return {
+        "jax_batch_call": t_batch,
+        "jax_batch_size": int(batch.shape[0]),
+        "jax_per_walker": t_batch / batch.shape[0],
+        "numpy_per_walker": time_per_call(lambda: baseline(x_map), min_time_s=min_time_s),
     }
 
+
+def hyperparameter_benchmark(
+    problem: Problem, settings: SizeSettings, *, seed: int, log: Callable[[str], None]
+) -> dict[str, Any]:
+    """JAX emcee against numpy emcee on ``p(θ | Z)``, and per-evaluation times of both."""
+    from ..inference import map_hyperparameters
+
+    X, Y = problem.X, problem.Y
+    priors = default_priors(X, Y)
+    log("hyperparameter MAP")
+    theta_map = map_hyperparameters([(X, Y)], priors, max_iter=settings.map_max_iter)
+    steps = settings.hyper_steps
+    log(f"hyperparameters: JAX emcee, {steps} steps x {NUM_ENSEMBLES} ensembles")
+    res, jax_row = _jax_emcee(X, Y, priors, theta_map, steps=steps, seed=seed)
+    names, walkers = res.names, res.num_walkers
     baseline = NumpyGPDMPosterior(X, Y, priors, names=names)
     x_map = np.array([float(theta_map[n]) for n in names])
     log(f"hyperparameters: numpy emcee, {steps} steps x {NUM_ENSEMBLES} ensembles")
-    cpu0 = time.process_time()
-    run = run_numpy_emcee(baseline, x_map, num_walkers=walkers, num_steps=steps, seed=seed)
-    np_cpu = time.process_time() - cpu0
-    draws, burn, thin, tau = _burned(run["chains"])
-    np_diag = chain_diagnostics(draws, names)
-    np_ess_tau = float(np.min(NUM_ENSEMBLES * walkers * (steps - burn) / tau))
-    np_row = {
-        **_rate(np_diag, run["wall_s"], np_ess_tau),
-        **np_diag,
-        "min_ess_tau": np_ess_tau,
-        "cpu_s": np_cpu,
-        "ess_per_cpu_s": np_diag["min_bulk_ess"] / np_cpu,
-        "wall_s": run["wall_s"],
-        "compile_s": 0.0,
-        "steps": steps,
-        "walkers": walkers,
-        "ensembles": NUM_ENSEMBLES,
-        "burn": burn,
-        "thin": thin,
-        "acceptance": float(np.mean(run["acceptance"])),
-        "s_per_walker_step": run["wall_s"] / (steps * NUM_ENSEMBLES * walkers),
-    }
-    sd = np.array([np_diag["posterior_sd"][n] for n in names])
-    diff = np.array([jax_diag["posterior_mean"][n] - np_diag["posterior_mean"][n] for n in names])
-
-    # per-evaluation cost, outside the samplers
-    from ..inference import gpdm_log_posterior
-
-    _, unravel = ravel_pytree({n: jnp.zeros(()) for n in names})
-    args = (((jnp.asarray(X), jnp.asarray(Y)),), priors, {}, float(DEFAULT_JITTER))
-
-    def flat(x, args):
-        return gpdm_log_posterior(unravel(x), *args)
-
-    batched = jax.jit(jax.vmap(flat, in_axes=(0, None)))  # what emcee calls per half-ensemble
-    batch = np.tile(x_map, (walkers // 2, 1))
+    np_row = _numpy_emcee(baseline, x_map, walkers=walkers, steps=steps, seed=seed)
+    sd = np.array([np_row["posterior_sd"][n] for n in names])
+    diff = np.array([jax_row["posterior_mean"][n] - np_row["posterior_mean"][n] for n in names])
     log("per-evaluation timings (hyperparameters)")
-    t_batch = time_per_call(
-        lambda: np.asarray(batched(batch, args)), min_time_s=settings.eval_min_time_s
+    per_eval = _per_eval_times(
+        X, Y, priors, theta_map, baseline, walkers=walkers, min_time_s=settings.eval_min_time_s
     )
-    t_numpy = time_per_call(lambda: baseline(x_map), min_time_s=settings.eval_min_time_s)
-    ratio = (
-        jax_row["ess_per_s"] / np_row["ess_per_s"]
-        if jax_row["ess_per_s"] and np_row["ess_per_s"]
-        else None
-    )
+    jax_rate, np_rate = jax_row["ess_per_s"], np_row["ess_per_s"]
     return {
         "jax_emcee": jax_row,
         "numpy_emcee": np_row,
-        "ratio_to_baseline": ratio,
-        "wall_ratio": run["wall_s"] / res.wall_time,
-        "cpu_ratio": np_cpu / jax_cpu,
+        "ratio_to_baseline": jax_rate / np_rate if jax_rate and np_rate else None,
+        "wall_ratio": np_row["wall_s"] / jax_row["wall_s"],
+        "cpu_ratio": np_row["cpu_s"] / jax_row["cpu_s"],
         "max_mean_difference_in_sd": float(np.max(np.abs(diff) / sd)),
         "theta_map": {n: float(theta_map[n]) for n in names},
-        "per_eval_s": {
-            "jax_batch_call": t_batch,
-            "jax_batch_size": int(batch.shape[0]),
-            "jax_per_walker": t_batch / batch.shape[0],
-            "numpy_per_walker": t_numpy,
-        },
+        "per_eval_s": per_eval,
     }
 
 
@@ -612,7 +587,7 @@ def latent_benchmark(
         walkers = 2 * dim + (2 * dim) % 2
         log(f"latent: emcee with the JAX log density, {walkers} walkers x {steps} steps")
         res = sample_hyperparameters(
-            _position_logdensity(ld),
+            ld,
             theta_map=start,
             seed=seed,
             num_walkers=walkers,
@@ -637,15 +612,6 @@ def latent_benchmark(
     else:
         out["emcee_jax"] = {"run": False}
     return out
-
-
-def _position_logdensity(ld):
-    """``(position) -> ld(position)`` as a module-level-like function object for emcee's cache."""
-
-    def fn(position):
-        return ld(position)
-
-    return fn
 
 
 def log_log_slope(n: Sequence[float], t: Sequence[float]) -> float | None:
@@ -706,6 +672,10 @@ def _blas_limit(threads: int | None):
         yield threads
 
 
+def _load_average() -> list[float] | None:
+    return list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+
+
 def _machine() -> dict[str, Any]:
     import scipy
 
@@ -730,7 +700,7 @@ def _machine() -> dict[str, Any]:
         "jax_backend": jax.default_backend(),
         "jax_devices": [str(d) for d in jax.devices()],
         "versions": versions,
-        "load_average_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+        "load_average_start": _load_average(),
     }
 
 
@@ -779,7 +749,7 @@ def run_speed_benchmark(
         for size in sizes:
             settings = table[size]
             log(f"== {size}: loading clips")
-            load = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+            load = _load_average()
             problem = load_problem(size_clips(size))
             hyper = hyperparameter_benchmark(problem, settings, seed=seed, log=log)
             latent = latent_benchmark(problem, settings, seed=seed, log=log)
@@ -794,8 +764,8 @@ def run_speed_benchmark(
                 "latent": latent,
                 "per_eval_s": per_eval,
             }
-            log(f"{size}: ratio to baseline {_fmt(hyper['ratio_to_baseline'])}")
-    machine["load_average_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+            log(f"{size}: ratio to baseline {fmt(hyper['ratio_to_baseline'])}")
+    machine["load_average_end"] = _load_average()
     walk_ratio = out_sizes.get("walk", {}).get("hyperparameters", {}).get("ratio_to_baseline")
     result = {
         "machine": machine,
@@ -825,14 +795,14 @@ def run_speed_benchmark(
 # ----------------------------------------------------------------------------------------------
 
 
-def _fmt(v, spec: str = ".3g") -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, float):
-        return f"{v:{spec}}"
-    return str(v)
+def _sampler_cells(row: Mapping[str, Any], rhat_width: int) -> str:
+    """Min ESS (``*``: not reliable), R-hat, wall and compile seconds, ESS/s of a sampler row."""
+    flag = "" if row.get("ess_reliable") else "*"
+    return (
+        f"{fmt(row['min_bulk_ess'], '.0f') + flag:>8} {fmt(row['max_rhat'], '.3f'):>{rhat_width}} "
+        f"{fmt(row['wall_s'], '.2f'):>8} {fmt(row['compile_s'], '.1f'):>7} "
+        f"{fmt(row['ess_per_s'], '.4g'):>9}"
+    )
 
 
 def format_table(result: Mapping[str, Any]) -> str:
@@ -842,7 +812,7 @@ def format_table(result: Mapping[str, Any]) -> str:
     lines.append(
         f"machine: {m.get('cpus_available')} CPUs ({m.get('cpu_model')}), jax "
         f"{m.get('versions', {}).get('jax')} on {m.get('jax_backend')}, BLAS threads "
-        f"{m.get('blas_threads')}, load {_fmt((m.get('load_average_start') or [None])[0])}"
+        f"{m.get('blas_threads')}, load {fmt((m.get('load_average_start') or [None])[0])}"
     )
     lines.append("")
     lines.append("hyperparameter posterior p(θ | Z), emcee, same steps / walkers / seeds")
@@ -850,20 +820,16 @@ def format_table(result: Mapping[str, Any]) -> str:
         f"{'size':<10} {'N':>5} {'sampler':<12} {'steps':>6} {'walk.':>5} {'min ESS':>8} "
         f"{'R-hat':>6} {'wall s':>8} {'comp. s':>7} {'ESS/s':>9} {'ratio':>7}"
     )
-    lines += [head, "-" * len(head)]
+    lines += header(head)
     for size, r in result["sizes"].items():
         h = r["hyperparameters"]
         for key, label in (("jax_emcee", "jax"), ("numpy_emcee", "numpy")):
             row = h[key]
-            flag = "" if row.get("ess_reliable") else "*"
-            ratio = _fmt(h.get("ratio_to_baseline"), ".1f") + "x" if key == "jax_emcee" else ""
+            ratio = fmt(h.get("ratio_to_baseline"), ".1f") + "x" if key == "jax_emcee" else ""
             lines.append(
                 f"{size if key == 'jax_emcee' else '':<10} "
                 f"{r['num_transitions'] if key == 'jax_emcee' else '':>5} {label:<12} "
-                f"{row['steps']:>6} {row['walkers']:>5} "
-                f"{_fmt(row['min_bulk_ess'], '.0f') + flag:>8} "
-                f"{_fmt(row['max_rhat'], '.3f'):>6} {_fmt(row['wall_s'], '.2f'):>8} "
-                f"{_fmt(row['compile_s'], '.1f'):>7} {_fmt(row['ess_per_s'], '.4g'):>9} {ratio:>7}"
+                f"{row['steps']:>6} {row['walkers']:>5} {_sampler_cells(row, 6)} {ratio:>7}"
             )
     lines.append(f"  * ESS < {ESS_RELIABLE:.0f}: not a trustworthy estimate")
     lines.append("")
@@ -872,7 +838,7 @@ def format_table(result: Mapping[str, Any]) -> str:
         f"{'size':<10} {'dim':>6} {'v&g ms':>9} {'sampler':<10} {'min ESS':>8} {'R-hat':>7} "
         f"{'wall s':>8} {'comp. s':>7} {'ESS/s':>9}"
     )
-    lines += [head, "-" * len(head)]
+    lines += header(head)
     for size, r in result["sizes"].items():
         lat = r["latent"]
         first = True
@@ -882,49 +848,41 @@ def format_table(result: Mapping[str, Any]) -> str:
                 if key == "nuts":
                     lines.append(
                         f"{size:<10} {lat['dim']:>6} "
-                        f"{_fmt(lat['value_and_grad_s'] * 1e3, '.3g'):>9} "
+                        f"{fmt(lat['value_and_grad_s'] * 1e3, '.3g'):>9} "
                         f"{'nuts':<10} {'not run':>8}"
                     )
                     first = False
                 continue
-            flag = "" if row.get("ess_reliable") else "*"
             lines.append(
                 f"{size if first else '':<10} {lat['dim'] if first else '':>6} "
-                f"{_fmt(lat['value_and_grad_s'] * 1e3, '.3g') if first else '':>9} "
-                f"{key.replace('_jax', '(jax)'):<10} {_fmt(row['min_bulk_ess'], '.0f') + flag:>8} "
-                f"{_fmt(row['max_rhat'], '.3f'):>7} {_fmt(row['wall_s'], '.2f'):>8} "
-                f"{_fmt(row['compile_s'], '.1f'):>7} {_fmt(row['ess_per_s'], '.4g'):>9}"
+                f"{fmt(lat['value_and_grad_s'] * 1e3, '.3g') if first else '':>9} "
+                f"{key.replace('_jax', '(jax)'):<10} {_sampler_cells(row, 7)}"
             )
             first = False
     lines.append("")
     lines.append("cost per evaluation (s) against N transitions")
     head = f"{'size':<10} {'N':>5} {'jax/walker':>11} {'numpy/walker':>13} {'latent v&g':>11}"
-    lines += [head, "-" * len(head)]
+    lines += header(head)
     for size, r in result["sizes"].items():
         p = r["per_eval_s"]
         lines.append(
-            f"{size:<10} {r['num_transitions']:>5} {_fmt(p.get('jax_per_walker')):>11} "
-            f"{_fmt(p.get('numpy_per_walker')):>13} {_fmt(p.get('latent_value_and_grad')):>11}"
+            f"{size:<10} {r['num_transitions']:>5} {fmt(p.get('jax_per_walker')):>11} "
+            f"{fmt(p.get('numpy_per_walker')):>13} {fmt(p.get('latent_value_and_grad')):>11}"
         )
     sc = result.get("scaling", {})
     for key in ("slope_all_sizes", "slope_two_largest"):
         s = sc.get(key, {})
         lines.append(
             f"log-log slope ({key.removeprefix('slope_').replace('_', ' ')}): "
-            + ", ".join(f"{k} {_fmt(v, '.2f')}" for k, v in s.items())
-            + f"  (Cholesky: {_fmt(sc.get('cholesky_nominal'), '.0f')})"
+            + ", ".join(f"{k} {fmt(v, '.2f')}" for k, v in s.items())
+            + f"  (Cholesky: {fmt(sc.get('cholesky_nominal'), '.0f')})"
         )
     t = result.get("target", {})
     lines.append(
-        f"target: ratio on the walk >= {_fmt(t.get('walk_ratio_at_least'), '.0f')}x: "
-        f"{_fmt(t.get('walk_ratio'), '.1f')}x, met {_fmt(t.get('met'))}"
+        f"target: ratio on the walk >= {fmt(t.get('walk_ratio_at_least'), '.0f')}x: "
+        f"{fmt(t.get('walk_ratio'), '.1f')}x, met {fmt(t.get('met'))}"
     )
     return "\n".join(lines)
-
-
-def write_json_atomic(result: Mapping[str, Any], path: str | os.PathLike) -> None:
-    """Write ``result`` as indented JSON atomically (:func:`~bayes_gpdm.files.write_text`)."""
-    write_text(path, json.dumps(result, indent=2, allow_nan=False) + "\n")
 
 
 def cmd_speed(args) -> int:
@@ -932,10 +890,7 @@ def cmd_speed(args) -> int:
     result = run_speed_benchmark(quick=args.quick, seed=args.seed, progress=not args.no_progress)
     if args.out:
         write_json_atomic(result, args.out)
-    if args.json:
-        print(json.dumps(result, indent=2, allow_nan=False))
-    else:
-        print(format_table(result))
+    show(result, as_json=args.json, table=format_table)
     return 0
 
 
