@@ -175,7 +175,17 @@ def side_states(in_contact: np.ndarray, effectors) -> np.ndarray:
 
 
 def label_contacts(motion: Motion, effectors=None, **kwargs) -> ContactLabels:
-    """Automatic contact labels with the foot alphabet (keywords as :func:`detect_contacts`)."""
+    """Automatic contact labels with the foot alphabet (keywords as :func:`detect_contacts`).
+
+    >>> from bayes_gpdm.motion.deepmimic import load_clip
+    >>> labels = label_contacts(load_clip("walk"))
+    >>> labels.alphabet
+    ('left', 'right', 'both', 'none')
+    >>> labels.states.shape  # (num_frames,), indices into the alphabet
+    (39,)
+    >>> sorted({labels.alphabet[s] for s in labels.states})  # a walk is never airborne
+    ['both', 'left', 'right']
+    """
     in_contact, effectors = detect_contacts(motion, effectors, **kwargs)
     return ContactLabels(effectors, in_contact, side_states(in_contact, effectors), FOOT_STATES)
 

@@ -206,6 +206,27 @@ def condition(
 
     Raises:
         Float64Required: JAX is not in float64.
+
+    A latent cycle, its transitions, and the predictive at the training inputs:
+
+    >>> import jax.numpy as jnp
+    >>> from bayes_gpdm.dynamics import gpdm_kernel, log_marginal_likelihood, predict, transitions
+    >>> t = jnp.linspace(0.0, 2 * jnp.pi, 41)
+    >>> Z = jnp.stack([jnp.cos(t), jnp.sin(t)], axis=1)  # z_1 .. z_N, (num_frames, latent_dim)
+    >>> X, Y = transitions(Z)  # Z₋, Z₊
+    >>> X.shape, Y.shape
+    ((40, 2), (40, 2))
+    >>> theta = {"log_rbf_variance": 0.0, "log_lengthscale": 0.0,
+    ...          "log_linear_variance": -2.0, "log_noise_variance": -8.0}
+    >>> kernel = gpdm_kernel(theta)
+    >>> posterior = condition(kernel, X, Y)
+    >>> mean, var = predict(posterior, X[:3])  # μ(z), σ²(z)
+    >>> mean.shape, var.shape
+    ((3, 2), (3,))
+    >>> bool(posterior.ok), bool(jnp.allclose(mean, Y[:3], atol=1e-3))
+    (True, True)
+    >>> bool(jnp.isfinite(log_marginal_likelihood(kernel, X, Y)))
+    True
     """
     require_float64()
     X, Y = _as_targets(X, Y)

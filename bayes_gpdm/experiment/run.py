@@ -2,7 +2,9 @@
 
 >>> from bayes_gpdm.experiment.run import posterior_compare   # doctest: +SKIP
 >>> pc = posterior_compare(motion, labels, QUICK, seed=0)      # doctest: +SKIP
->>> pc.summary["switched"]["metrics"]["simulations"]["foot_skating_ratio"]["median"]  # +SKIP
+>>> pc.summary["switched"]["metrics"]["simulations"]  # doctest: +SKIP
+
+(minutes: not run as a doctest.)
 
 Each stage returns a frozen result (:mod:`~bayes_gpdm.experiment.sample`,
 :mod:`~bayes_gpdm.experiment.predict`, :mod:`~bayes_gpdm.experiment.score`,

@@ -155,6 +155,18 @@ def encode(motion: Motion, origin: np.ndarray | None = None) -> PoseFeatures:
         origin: planar position and heading one frame before the first, ``(x, z, heading)``;
             extrapolated from the first two frames when omitted.
 
+    :func:`decode` inverts it exactly:
+
+    >>> import numpy as np
+    >>> from bayes_gpdm.kinematics import motion_positions
+    >>> from bayes_gpdm.motion.deepmimic import load_clip
+    >>> walk = load_clip("walk")
+    >>> features = encode(walk)
+    >>> features.values.shape  # (num_frames, pose_dim): the rows are q_t
+    (39, 34)
+    >>> back = decode(features)
+    >>> bool(np.abs(motion_positions(back) - motion_positions(walk)).max() < 1e-9)
+    True
     """
     layout = feature_layout(motion)
     sk, dt, n = motion.skeleton, motion.frame_time, motion.num_frames

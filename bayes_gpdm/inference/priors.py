@@ -157,6 +157,18 @@ def default_priors(
 
     Returns:
         The :class:`GPDMPriors`.
+
+    >>> import jax.numpy as jnp
+    >>> t = jnp.linspace(0.0, 2 * jnp.pi, 41)
+    >>> Z = jnp.stack([jnp.cos(t), jnp.sin(t)], axis=1)
+    >>> priors = default_priors(Z[:-1], Z[1:])  # Z₋, Z₊
+    >>> list(priors)  # the GPDM kernel's log hyperparameters
+    ['log_rbf_variance', 'log_lengthscale', 'log_linear_variance', 'log_noise_variance']
+    >>> [priors[name].sd for name in priors]
+    [2.0, 1.5, 2.0, 2.0]
+    >>> at_centre = {name: prior.mean for name, prior in priors.items()}
+    >>> round(float(log_prior(at_centre, priors)), 4)  # Σ_j (-log s_j - ½ log 2π)
+    -6.1607
     """
     centre = initial_gpdm_theta(X, Y)
     sds = {name: variance_sd for name in GPDM_PARAMS} | {"log_lengthscale": lengthscale_sd}

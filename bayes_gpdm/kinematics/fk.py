@@ -84,7 +84,17 @@ def forward_kinematics(skeleton: Skeleton):
 
 
 def motion_positions(motion: Motion) -> np.ndarray:
-    """World positions ``(num_frames, num_joints + num_effectors, 3)`` of a motion (JAX FK)."""
+    """World positions ``(num_frames, num_joints + num_effectors, 3)`` of a motion (JAX FK).
+
+    >>> from bayes_gpdm.motion.deepmimic import load_clip
+    >>> walk = load_clip("walk")
+    >>> P = motion_positions(walk)
+    >>> P.shape  # 15 joints, then 8 end effectors
+    (39, 23, 3)
+    >>> foot_height = P[:, point_index(walk.skeleton, "left_foot"), 1]  # world y is up
+    >>> bool(foot_height.min() < 0.1 < foot_height.max())  # the foot is planted, then swings
+    True
+    """
     fk = forward_kinematics(motion.skeleton)
     off = None if motion.joint_translations is None else jnp.asarray(motion.joint_translations)
     return np.asarray(fk(jnp.asarray(motion.root_translation), jnp.asarray(motion.rotations), off))

@@ -58,6 +58,18 @@ def fit_pca(values, latent_dim: int = 3, *, standardize: bool = False) -> Latent
         latent_dim: number of components kept (the paper uses 3).
         standardize: divide each column by its standard deviation before the decomposition
             (columns mix metres, radians and per-second rates); constant columns keep scale 1.
+
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> Q = rng.normal(size=(50, 2)) @ rng.normal(size=(2, 5)) + 3.0  # rank-2 poses, pose_dim 5
+    >>> lmap = fit_pca(Q, latent_dim=2)
+    >>> Z = project(lmap, Q)  # z_t = f(q_t)
+    >>> Z.shape
+    (50, 2)
+    >>> bool(np.allclose(reconstruct(lmap, Z), Q))  # f⁻¹(f(q)) = q for rank-2 data
+    True
+    >>> round(float(lmap.energy[1]), 6)  # fraction of variance of the first two components
+    1.0
     """
     Q = _stack(values)
     n, D = Q.shape

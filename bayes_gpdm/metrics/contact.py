@@ -156,6 +156,16 @@ def foot_skating(
     Raises:
         BayesGPDMError: ``positions`` is not ``(..., num_frames >= 2, num_effectors, 3)``, or a
             bad threshold, frame time or ``rest_heights`` shape.
+
+    One foot sliding 1 m along the ground in ten frames of 0.1 s skates on every transition:
+
+    >>> x = np.linspace(0.0, 1.0, 11)
+    >>> positions = np.stack([x, np.zeros(11), np.zeros(11)], axis=1)[:, None, :]
+    >>> positions.shape  # (num_frames, num_effectors, 3)
+    (11, 1, 3)
+    >>> out = foot_skating(positions, 0.1, rest_heights=np.zeros(1))
+    >>> out["skating_ratio"].tolist(), round(float(out["pooled_mean_contact_speed"]), 6)
+    ([1.0], 1.0)
     """
     positions = np.asarray(positions, dtype=float)
     if positions.ndim < 3 or positions.shape[-1] != 3 or positions.shape[-3] < 2:

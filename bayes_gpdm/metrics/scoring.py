@@ -105,6 +105,11 @@ def crps_gaussian(y, mean, sd) -> np.ndarray:
     """Closed-form CRPS of ``N(mean, sd²)`` (Gneiting & Raftery 2007, eq. 21).
 
     ``CRPS = σ [z (2 Φ(z) - 1) + 2 φ(z) - 1/√π]`` with ``z = (y - μ)/σ``; broadcasts.
+
+    >>> round(float(crps_gaussian(0.0, 0.0, 1.0)), 4)  # (√2 - 1)/√π
+    0.2337
+    >>> crps_gaussian([0.0, 1.0], 0.0, [1.0, 2.0]).shape
+    (2,)
     """
     from scipy.stats import norm
 

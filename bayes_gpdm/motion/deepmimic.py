@@ -177,5 +177,14 @@ def read_deepmimic(path: str | Path, *, name: str | None = None) -> Motion:
 
 
 def load_clip(name: str) -> Motion:
-    """A bundled clip by name, e.g. ``load_clip("walk")`` or ``load_clip("walker/turn_left0")``."""
+    """A bundled clip by name, e.g. ``load_clip("walk")`` or ``load_clip("walker/turn_left0")``.
+
+    >>> walk = load_clip("walk")
+    >>> walk.num_frames, walk.skeleton.num_joints, round(1 / walk.frame_time)
+    (39, 15, 30)
+    >>> walk.skeleton.end_effector_names[:2]
+    ('left_foot', 'right_foot')
+    >>> "walker/turn_left0" in list_clips()
+    True
+    """
     return read_deepmimic(clip_path(name), name=name)

@@ -89,6 +89,14 @@ def scg(
 
     Raises:
         ValueError: ``x0`` is not 1-D, or ``f`` or its gradient is not finite at ``x0``.
+
+    A quadratic ``f(x) = xᵀAx/2 - bᵀx``, minimised at ``A⁻¹b``:
+
+    >>> import numpy as np
+    >>> A, b = np.array([[3.0, 1.0], [1.0, 2.0]]), np.array([1.0, -1.0])
+    >>> res = scg(lambda x: (0.5 * x @ A @ x - b @ x, A @ x - b), np.zeros(2))
+    >>> res.success, np.round(res.x, 6).tolist(), round(res.fun, 6)
+    (True, [0.6, -0.8], -0.7)
     """
     x = np.array(x0, dtype=np.float64)
     if x.ndim != 1:

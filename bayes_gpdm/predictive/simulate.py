@@ -196,6 +196,21 @@ def mean_rollout(
 
     Returns:
         ``(latents (num_steps, latent_dim), states (num_steps,))``.
+
+    The unswitched model (one state) trained on one turn of a cycle, rolled out for two turns:
+
+    >>> import jax.numpy as jnp
+    >>> from bayes_gpdm.dynamics.theta import by_state
+    >>> t = jnp.linspace(0.0, 2 * jnp.pi, 41)
+    >>> Z = jnp.stack([jnp.cos(t), jnp.sin(t)], axis=1)
+    >>> data = transition_set([(Z[:-1], Z[1:])])  # one (Z₋, Z₊) pair: one state
+    >>> theta = {"log_rbf_variance": 0.0, "log_lengthscale": 0.0,
+    ...          "log_linear_variance": -2.0, "log_noise_variance": -8.0}
+    >>> zs, states = mean_rollout(by_state(theta, 1), data, Z[0], 81)
+    >>> zs.shape, states.shape
+    ((81, 2), (81,))
+    >>> bool(jnp.all(states == 0)), bool(jnp.allclose(zs[40], Z[0], atol=0.01))  # back at z_1
+    (True, True)
     """
     alpha = _alpha(theta_s, data, jitter)
     n = data.X.shape[0]

@@ -91,7 +91,20 @@ def state_transitions(
     *,
     difference: bool = False,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per state, the transitions ``(X, Y)`` whose source frame is in that state."""
+    """Per state, the transitions ``(X, Y)`` whose source frame is in that state.
+
+    ``X`` and ``Y`` are that state's ``Z₋`` and ``Z₊`` (or differences with
+    ``difference=True``); transition ``t`` takes the state ``s_t`` of its source frame.
+
+    >>> import numpy as np
+    >>> z = np.arange(12.0).reshape(6, 2)  # z_t = (2t, 2t + 1), t = 0 .. 5
+    >>> per_state = state_transitions([z], [np.array([0, 0, 1, 1, 0, 0])], 2)
+    >>> [X.shape for X, Y in per_state]  # sources 0, 1, 4 and 2, 3
+    [(3, 2), (2, 2)]
+    >>> X1, Y1 = per_state[1]
+    >>> X1[:, 0].tolist(), Y1[:, 0].tolist()
+    ([4.0, 6.0], [6.0, 8.0])
+    """
     xs = [[] for _ in range(num_states)]
     ys = [[] for _ in range(num_states)]
     for z, s in zip(segments, state_segments, strict=True):
