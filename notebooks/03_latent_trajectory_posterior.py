@@ -20,13 +20,13 @@
 # with noise, and the latent points tied together by the GP dynamics:
 #
 # $$
-# q_t = f^{-1}(x_t) + \varepsilon_t,\quad \varepsilon_t \sim N(0, \sigma_q^2 I),\qquad
-# p(X \mid \theta) = N(x_1; 0, I)\; p(X_+ \mid X_-, \theta).
+# q_t = f^{-1}(z_t) + \varepsilon_t,\quad \varepsilon_t \sim N(0, \sigma_q^2 I),\qquad
+# p(Z \mid \theta) = N(z_1; 0, I)\; p(Z_+ \mid Z_-, \theta).
 # $$
 #
 # Here the map $f^{-1}$ stays **fixed** at the PCA (so the latent space cannot rotate or
 # rescale; the posterior has no symmetries to wander along) and we sample everything else
-# jointly: the 39 × 3 latent coordinates $X$, the four kernel hyperparameters $\theta$ and the
+# jointly: the 39 × 3 latent coordinates $Z$, the four kernel hyperparameters $\theta$ and the
 # observation noise $\log \sigma_q^2$, 122 numbers in all.
 #
 # **Why NUTS here, and not emcee.** An ensemble sampler needs many more walkers than
@@ -118,7 +118,7 @@ SEED = 0  # every random step below derives from this seed
 # on the log of the PCA's mean squared residual (how far the poses are from their 3-component
 # reconstruction) with sd 2: a factor of $e^{\pm 4}$ either way at 95 %.
 # `make_latent_logdensity` returns the joint log density as a pure JAX function of a position
-# `{"X", "theta", "log_obs_noise"}` (it returns $-\infty$, never NaN, where a Cholesky
+# `{"Z", "theta", "log_obs_noise"}` (it returns $-\infty$, never NaN, where a Cholesky
 # factorisation fails) and a starting position at the PCA latents.
 
 # %%
@@ -216,12 +216,12 @@ pd.DataFrame(
 # %%
 summary = summarize(posterior.to_inference_data())
 table = pd.DataFrame(summary.table).T
-is_x = table.index.str.startswith("X[")
+is_x = table.index.str.startswith("Z[")
 worst_x = pd.DataFrame(
     {
-        "max r_hat over X": [table.loc[is_x, "r_hat"].max()],
-        "min ess_bulk over X": [table.loc[is_x, "ess_bulk"].min()],
-        "min ess_tail over X": [table.loc[is_x, "ess_tail"].min()],
+        "max r_hat over Z": [table.loc[is_x, "r_hat"].max()],
+        "min ess_bulk over Z": [table.loc[is_x, "ess_bulk"].min()],
+        "min ess_tail over Z": [table.loc[is_x, "ess_tail"].min()],
     }
 )
 print("failed checks:", len(summary.warnings))
@@ -238,19 +238,19 @@ worst_x.round(3)
 # and the dynamics together determine where the walk is in latent space.
 
 # %%
-X_draws = np.asarray(posterior.samples["X"]).reshape(-1, *Z.shape)  # (chains * draws, N, 3)
+Z_draws = np.asarray(posterior.samples["Z"]).reshape(-1, *Z.shape)  # (chains * draws, N, 3)
 theta_post = {k: np.asarray(v).ravel() for k, v in posterior.samples["theta"].items()}
 rng = np.random.default_rng(SEED)
 fig, axes = plt.subplots(1, 2, figsize=(10, 4))
 col = model_colours()["unswitched"]
-for m in rng.choice(len(X_draws), size=min(40, len(X_draws)), replace=False):
-    axes[0].plot(X_draws[m, :, 0], X_draws[m, :, 1], lw=0.5, alpha=0.4, color=col)
+for m in rng.choice(len(Z_draws), size=min(40, len(Z_draws)), replace=False):
+    axes[0].plot(Z_draws[m, :, 0], Z_draws[m, :, 1], lw=0.5, alpha=0.4, color=col)
 axes[0].plot(Z[:, 0], Z[:, 1], "o-", ms=3, lw=1, color="k", label="PCA latents")
 axes[0].set_xlabel("z1 (PCA units)")
 axes[0].set_ylabel("z2 (PCA units)")
 axes[0].legend(fontsize=8)
 axes[0].set_title("posterior draws of the latent trajectory")
-sd = X_draws.std(axis=0)  # (N, 3)
+sd = Z_draws.std(axis=0)  # (N, 3)
 for j, c in enumerate(state_colours(("z1", "z2", "z3")).values()):
     axes[1].plot(np.arange(len(Z)) * walk.frame_time, sd[:, j], color=c, label=f"z{j + 1}")
 axes[1].set_xlabel("time in the clip (s)")
@@ -262,7 +262,7 @@ fig.tight_layout()
 # %% [markdown]
 # ## 5. How it changes the foot spread
 #
-# **The reconstruction spread.** Decode each posterior draw of $X$ through $f^{-1}$ and
+# **The reconstruction spread.** Decode each posterior draw of $Z$ through $f^{-1}$ and
 # kinematics: the spread of the feet across draws at each frame is the uncertainty about the
 # pose the model *attributes* to the clip. It is to be read against the gap between the clip
 # and its PCA reconstruction (the feet of a 3-component reconstruction are already a few
@@ -272,7 +272,7 @@ fig.tight_layout()
 layout, origin = features.layout, features.origin
 dt = walk.frame_time
 feet = {e: point_index(layout.skeleton, e) for e in ("left_foot", "right_foot")}
-recon_draws = decode_latents(lmap, layout, origin, X_draws)  # (draws, N, points, 3)
+recon_draws = decode_latents(lmap, layout, origin, Z_draws)  # (draws, N, points, 3)
 truth = np.asarray(feature_kinematics(layout)(jnp.asarray(Q), jnp.asarray(origin)))
 pca_rec = decode_latents(lmap, layout, origin, Z[None])[0]
 band_col = quantile_band_colours()
@@ -288,16 +288,16 @@ for ax, (foot, i) in zip(axes, feet.items(), strict=True):
     ax.set_xlabel("time in the clip (s)")
 axes[0].set_ylabel("foot height (m)")
 axes[0].legend(fontsize=7)
-fig.suptitle("reconstruction spread: the clip's feet under posterior draws of X")
+fig.suptitle("reconstruction spread: the clip's feet under posterior draws of Z")
 fig.tight_layout()
 spread_cm = 100 * recon_draws[:, :, list(feet.values())].std(axis=0)  # (N, 2 feet, 3) in cm
 print(f"mean posterior sd of a foot coordinate over the clip: {spread_cm.mean():.2f} cm")
 
 # %% [markdown]
 # **The rollout spread.** Now generate new motion. For each posterior draw $m$ take its
-# latent trajectory $X^{(m)}$ (the GP is conditioned on *its* transitions), its
+# latent trajectory $Z^{(m)}$ (the GP is conditioned on *its* transitions), its
 # hyperparameters $\theta^{(m)}$, and start the mean rollout at its own first point
-# $x_1^{(m)}$. We compare this with the fixed-latent posterior of notebook 02: $\theta$ from
+# $z_1^{(m)}$. We compare this with the fixed-latent posterior of notebook 02: $\theta$ from
 # emcee with $Z$ held at the PCA latents, every rollout from the same start. Both use mean
 # rollouts, so the difference between the two bands is exactly the effect of no longer
 # pretending the latent trajectory is known.
@@ -306,13 +306,13 @@ print(f"mean posterior sd of a foot coordinate over the clip: {spread_cm.mean():
 # of (θ, transitions, start) ourselves: one compiled call for all draws.
 
 # %%
-pick = rng.choice(len(X_draws), size=P["num_draws"], replace=P["num_draws"] > len(X_draws))
+pick = rng.choice(len(Z_draws), size=P["num_draws"], replace=P["num_draws"] > len(Z_draws))
 per_draw = [
-    transition_set([stack_transitions(close_cycles([X_draws[m]], walk.loop))]) for m in pick
+    transition_set([stack_transitions(close_cycles([Z_draws[m]], walk.loop))]) for m in pick
 ]
 data_batch = jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves), *per_draw)
 theta_batch = {k: jnp.asarray(v[pick]) for k, v in theta_post.items()}
-starts = jnp.asarray(X_draws[pick, 0])
+starts = jnp.asarray(Z_draws[pick, 0])
 
 
 @jax.jit
@@ -343,7 +343,7 @@ latents_fixed = rollouts_over_draws(
 ).latents
 positions = {
     "fixed latents (θ posterior, notebook 02)": decode_latents(lmap, layout, origin, latents_fixed),
-    "latent posterior (X, θ, σ_q jointly)": decode_latents(lmap, layout, origin, latents_joint),
+    "latent posterior (Z, θ, σ_q jointly)": decode_latents(lmap, layout, origin, latents_joint),
 }
 
 # %%
@@ -391,7 +391,7 @@ pd.DataFrame(rows).T
 # Two effects pull in opposite directions, and the table says which one wins on this clip:
 #
 # * **uncertainty about the latents widens the bands.** Each draw conditions its GP on a
-#   different trajectory and starts from a different $x_1$; if the fixed-latent band is the
+#   different trajectory and starts from a different $z_1$; if the fixed-latent band is the
 #   narrower one, notebook 02 was overconfident by treating the PCA latents as data;
 # * **free latents shrink the dynamics noise.** The posterior of `log_noise_variance` sits
 #   below its fixed-latent value (the overfitting seen at the MAP, tempered by averaging), so

@@ -111,6 +111,11 @@ def _random_position(p0, seed, scale=0.05):
     return unravel(flat + scale * jnp.asarray(rng.standard_normal(flat.shape)))
 
 
+def _library_position(pos):
+    """A pooled position in the keys of inference.latent (its trajectory is ``"Z"``)."""
+    return {("Z" if k == "X" else k): v for k, v in pos.items()}
+
+
 def test_pooled_latent_density_equals_library_on_one_clip(walk_problem):
     p = walk_problem
     ld, p0 = pooled_latent_logdensity(p.poses, p.lmap, p.cyclic)
@@ -129,7 +134,8 @@ def test_pooled_latent_density_equals_library_on_one_clip(walk_problem):
     value_and_grad, ref = jax.jit(jax.value_and_grad(ld)), jax.jit(ref)  # compile once each
     for seed in range(3):
         pos = _random_position(p0, seed)
-        assert float(value_and_grad(pos)[0]) == pytest.approx(float(ref(pos)), rel=1e-10)
+        expected = float(ref(_library_position(pos)))
+        assert float(value_and_grad(pos)[0]) == pytest.approx(expected, rel=1e-10)
     value, grad = value_and_grad({**p0, "log_obs_noise": jnp.asarray(jnp.nan)})
     assert float(value) == -np.inf
     assert np.all(np.isfinite(ravel_pytree(grad)[0]))

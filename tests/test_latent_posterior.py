@@ -73,20 +73,20 @@ def np_kernel(theta, A, B):
     return a * np.exp(-0.5 * d2 / ell**2) + b * A @ B.T
 
 
-def reference_logdensity(Q, lmap, X, theta, log_noise, sources, share_theta, x1_scale=1.0):
+def reference_logdensity(Q, lmap, Z, theta, log_noise, sources, share_theta, x1_scale=1.0):
     """The joint log density written out densely with numpy and scipy.stats."""
     mean, scale, W = (np.asarray(a) for a in (lmap.mean, lmap.scale, lmap.components))
-    X = np.asarray(X)
-    N = X.shape[0]
+    Z = np.asarray(Z)
+    N = Z.shape[0]
     sigma = np.sqrt(np.exp(log_noise)) * scale  # σ_q c_j per column
-    value = norm.logpdf(Q, loc=(X @ W) * scale + mean, scale=sigma).sum()
-    value += norm.logpdf(X[0], 0.0, x1_scale).sum()
+    value = norm.logpdf(Q, loc=(Z @ W) * scale + mean, scale=sigma).sum()
+    value += norm.logpdf(Z[0], 0.0, x1_scale).sum()
     for s, src in enumerate(sources):
         th = theta if share_theta else {k: v[s] for k, v in theta.items()}
-        Xin, Y = X[src], X[(src + 1) % N]
+        Xin, Y = Z[src], Z[(src + 1) % N]
         K = np_kernel(th, Xin, Xin) + (np.exp(th["log_noise_variance"]) + JITTER) * np.eye(len(src))
         value += sum(
-            multivariate_normal.logpdf(Y[:, j], np.zeros(len(src)), K) for j in range(X.shape[1])
+            multivariate_normal.logpdf(Y[:, j], np.zeros(len(src)), K) for j in range(Z.shape[1])
         )
     if share_theta:
         value += log_prior_theta(theta)
@@ -101,8 +101,8 @@ def random_position(p0, seed, share_theta):
     rng = np.random.default_rng(seed)
     shape = () if share_theta else (2,)
     theta = {k: m + 0.3 * rng.normal(size=shape) for k, m in THETA_MEAN.items()}
-    X = np.asarray(p0["X"]) + 0.1 * rng.normal(size=p0["X"].shape)
-    return {"X": X, "theta": theta, "log_obs_noise": np.log(0.02) + 0.2 * rng.normal()}
+    Z = np.asarray(p0["Z"]) + 0.1 * rng.normal(size=p0["Z"].shape)
+    return {"Z": Z, "theta": theta, "log_obs_noise": np.log(0.02) + 0.2 * rng.normal()}
 
 
 @pytest.fixture(scope="module")
@@ -136,7 +136,7 @@ def test_logdensity_matches_dense_reference(clip, cyclic, switched, share_theta)
     for seed in range(3):
         pos = random_position(p0, seed, share_theta)
         ref = reference_logdensity(
-            Q, lmap, pos["X"], pos["theta"], pos["log_obs_noise"], sources, share_theta
+            Q, lmap, pos["Z"], pos["theta"], pos["log_obs_noise"], sources, share_theta
         )
         got = float(ld(jax.tree_util.tree_map(jnp.asarray, pos)))
         assert np.isfinite(ref)
@@ -180,8 +180,8 @@ def test_gradient_matches_finite_differences(clip):
     eye = np.eye(x0.size)
     fd = np.array([(float(f(x0 + h * e)) - float(f(x0 - h * e))) / (2 * h) for e in eye])
     np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-6 * np.abs(fd).max())
-    n_x = pos["X"].size  # X comes first in the flattened order ("X" < "log_obs_noise" < ...)
-    assert np.abs(g[:n_x]).max() > 1.0  # the X block is exercised, not trivially zero
+    n_z = pos["Z"].size  # Z comes first in the flattened order ("Z" < "log_obs_noise" < ...)
+    assert np.abs(g[:n_z]).max() > 1.0  # the Z block is exercised, not trivially zero
 
 
 def test_bad_positions_give_minus_inf_and_finite_gradients(clip):
@@ -195,8 +195,8 @@ def test_bad_positions_give_minus_inf_and_finite_gradients(clip):
     def with_(**changes):
         pos = jax.tree_util.tree_map(lambda x: x, good)
         for k, v in changes.items():
-            if k == "X":
-                pos["X"] = v
+            if k == "Z":
+                pos["Z"] = v
             elif k == "log_obs_noise":
                 pos["log_obs_noise"] = jnp.asarray(v, dtype=jnp.float64)
             else:
@@ -209,8 +209,8 @@ def test_bad_positions_give_minus_inf_and_finite_gradients(clip):
         with_(log_obs_noise=-np.inf),
         with_(log_noise_variance=1e3),
         with_(log_lengthscale=-(LOG_BOUND + 1)),
-        with_(X=good["X"].at[3, 1].set(np.nan)),
-        with_(X=good["X"].at[0, 0].set(np.inf)),
+        with_(Z=good["Z"].at[3, 1].set(np.nan)),
+        with_(Z=good["Z"].at[0, 0].set(np.inf)),
     ]
     for pos in bad:
         value, grad = vg(pos)
@@ -241,9 +241,9 @@ def test_fixed_parameter_checks(clip):
     Q, lmap = clip
     kw = dict(cyclic=True, log_prior_theta=log_prior_theta, log_prior_noise=log_prior_noise)
     ld, p0 = make_latent_logdensity(Q, lmap, fixed={"log_obs_noise": -4.0}, **kw)
-    assert set(p0) == {"X", "theta"}
+    assert set(p0) == {"Z", "theta"}
     with pytest.raises(ValueError, match="unknown fixed"):
-        make_latent_logdensity(Q, lmap, fixed={"X": p0["X"]}, **kw)
+        make_latent_logdensity(Q, lmap, fixed={"Z": p0["Z"]}, **kw)
     with pytest.raises(ValueError, match="LOG_BOUND"):
         make_latent_logdensity(Q, lmap, fixed={"log_obs_noise": np.nan}, **kw)
     with pytest.raises(ValueError, match="shape"):
@@ -272,16 +272,16 @@ def tiny_problem():
 
 
 def grid_log_posterior(Q, lmap, g1, g2, g3, with_prior=True):
-    """Unnormalised log p(x_1, x_2, x_3 | Q, θ, σ_q) on a grid, closed-form 2x2 GP (numpy).
+    """Unnormalised log p(z_1, z_2, z_3 | Q, θ, σ_q) on a grid, closed-form 2x2 GP (numpy).
 
-    Inputs (x_1, x_2), targets (x_2, x_3); K = [[k11, k12], [k12, k22]] + (η + jitter) I.
+    Inputs (z_1, z_2), targets (z_2, z_3); K = [[k11, k12], [k12, k22]] + (η + jitter) I.
     """
     m, c, W = (np.asarray(a) for a in (lmap.mean, lmap.scale, lmap.components))
     s2 = np.exp(LOG_OBS_FIXED)
-    Z = (Q - m) / c  # scaled poses; the observation term is Σ_t |z_t - x_t W|² / (2 σ²) + const
+    Q_scaled = (Q - m) / c  # the observation term is Σ_t |Q_scaled[t] - z_t W|² / (2 σ²) + const
     obs = 0.0
     for t, g in enumerate((g1, g2, g3)):
-        r = Z[t][None, None, None, :] - g[..., None] * W[0]
+        r = Q_scaled[t][None, None, None, :] - g[..., None] * W[0]
         obs = obs - 0.5 * np.sum(r * r, axis=-1) / s2
     if not with_prior:
         return obs
@@ -294,9 +294,9 @@ def grid_log_posterior(Q, lmap, g1, g2, g3, with_prior=True):
 
     k11, k12, k22 = k(g1, g1) + eta, k(g1, g2), k(g2, g2) + eta
     det = k11 * k22 - k12**2
-    quad = (k22 * g2**2 - 2 * k12 * g2 * g3 + k11 * g3**2) / det  # vᵀ K⁻¹ v, v = (x_2, x_3)
+    quad = (k22 * g2**2 - 2 * k12 * g2 * g3 + k11 * g3**2) / det  # vᵀ K⁻¹ v, v = (z_2, z_3)
     gp = -0.5 * np.log(det) - 0.5 * quad
-    return obs + gp - 0.5 * g1**2  # + log N(x_1; 0, 1)
+    return obs + gp - 0.5 * g1**2  # + log N(z_1; 0, 1)
 
 
 @pytest.fixture(scope="module")
@@ -338,40 +338,40 @@ def test_map_matches_numpy_optimum(tiny):
         method="Nelder-Mead",
         options={"xatol": 1e-10, "fatol": 1e-14, "maxiter": 20000},
     )
-    np.testing.assert_allclose(np.asarray(res.position["X"])[:, 0], ref.x, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(res.position["Z"])[:, 0], ref.x, atol=1e-5)
     assert res.log_density >= float(ld(p0))
 
 
 def test_nuts_posterior_moments_match_grid_integration(tiny):
     """Exact check: ESS-gated, |E_nuts[g] - E_grid[g]| < 4 sd_grid(g) / sqrt(ESS(g)) for g = x, x².
 
-    Negative control: the observation-only posterior mean f(q_t) (no GP prior, no p(x_1)) must
+    Negative control: the observation-only posterior mean f(q_t) (no GP prior, no p(z_1)) must
     be rejected by the same test, so the check can see the dynamics prior.
     """
     _, _, xhat, mom, ld, p0 = tiny
     post = sample_latent_posterior(
         ld, p0, key=jax.random.key(20240611), num_chains=4, num_warmup=400, num_samples=1000
     )
-    X = post.samples["X"][..., 0]  # (chains, draws, 3)
+    Z = post.samples["Z"][..., 0]  # (chains, draws, 3)
     assert int(post.stats.num_divergent.sum()) == 0
     sd = np.sqrt(mom["m2"] - mom["mean"] ** 2)
     sd2 = np.sqrt(mom["m4"] - mom["m2"] ** 2)
     tol_mean = []
     for t in range(3):
-        ess = float(az.ess(X[:, :, t]))
-        ess2 = float(az.ess(X[:, :, t] ** 2))
+        ess = float(az.ess(Z[:, :, t]))
+        ess2 = float(az.ess(Z[:, :, t] ** 2))
         assert ess > 800 and ess2 > 800
         tol = 4 * sd[t] / np.sqrt(ess)
         tol_mean.append(tol)
-        assert abs(X[:, :, t].mean() - mom["mean"][t]) < tol
-        assert abs((X[:, :, t] ** 2).mean() - mom["m2"][t]) < 4 * sd2[t] / np.sqrt(ess2)
+        assert abs(Z[:, :, t].mean() - mom["mean"][t]) < tol
+        assert abs((Z[:, :, t] ** 2).mean() - mom["m2"][t]) < 4 * sd2[t] / np.sqrt(ess2)
     # negative control (must fail): the prior-free posterior mean is x̂
     assert np.any(np.abs(xhat - mom["mean"]) > np.array(tol_mean))
-    assert float(az.rhat(post.to_inference_data())["X"].max()) < 1.01
+    assert float(az.rhat(post.to_inference_data())["Z"].max()) < 1.01
 
 
 # ----------------------------------------------------------------------------------------------
-# full model: X, θ and σ_q sampled, 4 chains; diagnostics, InferenceData, no recompilation
+# full model: Z, θ and σ_q sampled, 4 chains; diagnostics, InferenceData, no recompilation
 # ----------------------------------------------------------------------------------------------
 
 
@@ -402,7 +402,7 @@ def test_no_recompilation_for_a_second_batch(full_run):
     assert n_second == n_first  # ... once: the second batch reused the compiled chains
     assert first.compile_time_s > 0 and second.compile_time_s == 0.0
     assert second.wall_time_s < first.wall_time_s
-    assert not np.allclose(first.samples["X"], second.samples["X"])  # new key, new draws
+    assert not np.allclose(first.samples["Z"], second.samples["Z"])  # new key, new draws
 
 
 def test_chain_diagnostics(full_run):
@@ -430,10 +430,10 @@ def test_inference_data_layout(full_run):
     post, _, _, _ = full_run
     idata = post.to_inference_data()
     assert {"posterior", "sample_stats"} <= set(idata.groups())
-    X = idata.posterior["X"]
-    assert X.dims == ("chain", "draw", "frame", "latent")
-    assert X.shape == (4, 300, 12, 2)
-    assert set(idata.posterior.data_vars) == {"X", "log_obs_noise", *GPDM_PARAMS}
+    Z = idata.posterior["Z"]
+    assert Z.dims == ("chain", "draw", "frame", "latent")
+    assert Z.shape == (4, 300, 12, 2)
+    assert set(idata.posterior.data_vars) == {"Z", "log_obs_noise", *GPDM_PARAMS}
     for name in ("diverging", "energy", "acceptance_rate", "lp", "n_steps", "step_size"):
         assert idata.sample_stats[name].dims == ("chain", "draw")
     assert idata.sample_stats["diverging"].dtype == bool
@@ -445,7 +445,7 @@ def test_inference_data_per_state_theta():
     rng = np.random.default_rng(0)
     C, S = 2, 5
     samples = {
-        "X": rng.normal(size=(C, S, 6, 1)),
+        "Z": rng.normal(size=(C, S, 6, 1)),
         "theta": {k: rng.normal(size=(C, S, 3)) for k in GPDM_PARAMS},
     }
     names = ("energy", "acceptance_rate", "lp")
@@ -455,5 +455,5 @@ def test_inference_data_per_state_theta():
     post = LatentPosterior(samples, stats, chain, np.ones((C, 10)), 0.0, 0.0)
     idata = post.to_inference_data()
     assert idata.posterior["log_lengthscale"].dims == ("chain", "draw", "state")
-    assert idata.posterior["X"].dims == ("chain", "draw", "frame", "latent")
+    assert idata.posterior["Z"].dims == ("chain", "draw", "frame", "latent")
     assert "log_obs_noise" not in idata.posterior  # fixed parameters are not in the posterior

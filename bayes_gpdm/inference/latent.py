@@ -5,33 +5,33 @@ clip of pose features ``Q`` (``(num_frames, pose_dim)``, rows ``q_t``) is observ
 **fixed** linear latent map ``f⁻¹(x) = (x @ W) * c + m`` of a fitted
 :class:`~bayes_gpdm.latent.pca.LatentMap`, with Gaussian noise::
 
-    q_t = f⁻¹(x_t) + ε_t,        ε_tj ~ N(0, σ_q² c_j²)
+    q_t = f⁻¹(z_t) + ε_t,        ε_tj ~ N(0, σ_q² c_j²)
 
 (one observation noise ``σ_q²`` per clip, in the PCA's scaled units: column ``j`` has variance
 ``σ_q² c_j²``; with an unstandardised map ``c = 1`` and the noise is one shared ``σ_q²``). The
-latent trajectory ``X = (x_1 .. x_N)`` (``(num_frames, latent_dim)``) has the GPDM prior::
+latent trajectory ``Z = (z_1 .. z_N)`` (``(num_frames, latent_dim)``) has the GPDM prior::
 
-    p(X | θ) = p(x_1) · p(X₊ | X₋, θ),        p(x_1) = N(0, s₁² I)   (s₁ = ``x1_scale``, 1)
+    p(Z | θ) = p(z_1) · p(Z₊ | Z₋, θ),        p(z_1) = N(0, σ₁² I)   (σ₁ = ``x1_scale``, 1)
 
-where ``p(X₊ | X₋, θ)`` is the GP likelihood of the transitions ``x_t -> x_{t+1}`` with one
+where ``p(Z₊ | Z₋, θ)`` is the GP likelihood of the transitions ``z_t -> z_{t+1}`` with one
 kernel shared by the ``latent_dim`` columns
 (:func:`~bayes_gpdm.dynamics.gp.log_marginal_likelihood`); a cyclic clip also has the wrap
-transition ``x_N -> x_1``. In the switched model (labels fixed) transition ``t`` belongs to the
+transition ``z_N -> z_1``. In the switched model (labels fixed) transition ``t`` belongs to the
 state of its *source* frame, and the prior is the product over states of each state's GP
 likelihood on its own transitions, with one θ shared by the states or one θ per state.
-The joint posterior over ``(X, θ, log σ_q²)`` is::
+The joint posterior over ``(Z, θ, log σ_q²)`` is::
 
-    log p = Σ_t log N(q_t; f⁻¹(x_t), σ_q² diag(c²)) + log p(x_1) + Σ_s log p(X₊^s | X₋^s, θ_s)
+    log p = Σ_t log N(q_t; f⁻¹(z_t), σ_q² diag(c²)) + log p(z_1) + Σ_s log p(Z₊^s | Z₋^s, θ_s)
             + log_prior_theta(θ) + log_prior_noise(log σ_q²) - log p(Q)
 
-Symmetries. In the original GPDM the map ``f⁻¹`` is learned with ``X``, so the latent space can
+Symmetries. In the original GPDM the map ``f⁻¹`` is learned with ``Z``, so the latent space can
 be rotated and scaled freely. Here ``W``, ``c`` and ``m`` are FIXED (from the PCA), so the
-observation term pins the orientation and scale of ``X``: there is no rotational or sign
+observation term pins the orientation and scale of ``Z``: there is no rotational or sign
 symmetry. ``W`` has orthonormal rows, so for fixed ``σ_q`` the observation term alone is a
-non-degenerate Gaussian in ``X`` (``x_t ~ N(f(q_t), σ_q² I)``); the posterior over ``X`` is then
+non-degenerate Gaussian in ``Z`` (``z_t ~ N(f(q_t), σ_q² I)``); the posterior over ``Z`` is then
 proper for any θ. It is proper jointly when ``log_prior_theta`` and ``log_prior_noise`` are.
 
-Positions are pytrees (dicts) ``{"X": (num_frames, latent_dim), "theta": {...},
+Positions are pytrees (dicts) ``{"Z": (num_frames, latent_dim), "theta": {...},
 "log_obs_noise": ()}``; ``theta`` holds the kernel's log hyperparameters (the GPDM kernel's
 :data:`~bayes_gpdm.dynamics.kernels.GPDM_PARAMS` by default), scalars when shared and arrays
 ``(num_states,)`` when per state. Parameters can be fixed (left out of the position).
@@ -40,10 +40,10 @@ Positions are pytrees (dicts) ``{"X": (num_frames, latent_dim), "theta": {...},
 |---|---|
 | ``q_t``, ``Q`` | ``Q[t]``, ``Q`` |
 | ``f⁻¹`` | :func:`~bayes_gpdm.latent.pca.reconstruct` |
-| ``x_t``, ``X`` | ``position["X"][t]`` |
+| ``z_t``, ``Z`` | ``position["Z"][t]`` |
 | ``θ`` | ``position["theta"]`` |
 | ``log σ_q²`` | ``position["log_obs_noise"]`` |
-| ``s₁`` | ``x1_scale`` |
+| ``σ₁`` | ``x1_scale`` |
 
 Sampling (:func:`sample_latent_posterior`) is BlackJAX NUTS with Stan-style window adaptation
 (step size and diagonal inverse mass matrix) per chain, chains vmapped and compiled once per
@@ -94,8 +94,8 @@ def transition_sources(
 ) -> tuple[np.ndarray, ...]:
     """Source frames of the transitions of each state.
 
-    Transition ``t`` is ``x_t -> x_{(t+1) mod N}`` (0-based frames): ``t = 0 .. N-2``, plus the
-    wrap transition ``t = N-1`` (``x_N -> x_1`` in 1-based notation) for a cyclic clip.
+    Transition ``t`` is ``z_t -> z_{(t+1) mod N}`` (0-based frames): ``t = 0 .. N-2``, plus the
+    wrap transition ``t = N-1`` (``z_N -> z_1`` in 1-based notation) for a cyclic clip.
 
     Args:
         num_frames: ``N``.
@@ -144,16 +144,16 @@ def transition_sources(
 
 
 def log_observation(
-    X: jax.Array, log_obs_noise: jax.Array, Q: jax.Array, lmap: LatentMap
+    Z: jax.Array, log_obs_noise: jax.Array, Q: jax.Array, lmap: LatentMap
 ) -> jax.Array:
-    """``Σ_t Σ_j log N(q_tj; f⁻¹(x_t)_j, σ_q² c_j²)``.
+    """``Σ_t Σ_j log N(q_tj; f⁻¹(z_t)_j, σ_q² c_j²)``.
 
-    With scaled residuals ``r_tj = (q_tj - f⁻¹(x_t)_j) / c_j`` and ``l = log σ_q²``::
+    With scaled residuals ``r_tj = (q_tj - f⁻¹(z_t)_j) / c_j`` and ``l = log σ_q²``::
 
         -N D/2 log 2π - N Σ_j log c_j - N D l / 2 - e^{-l} Σ r² / 2
 
     Args:
-        X: latents ``(num_frames, latent_dim)``.
+        Z: latents ``(num_frames, latent_dim)``.
         log_obs_noise: ``l = log σ_q²``, a scalar.
         Q: poses ``(num_frames, pose_dim)``.
         lmap: the fixed latent map.
@@ -162,7 +162,7 @@ def log_observation(
         The scalar log-likelihood.
     """
     N, D = Q.shape
-    R = (Q - reconstruct(lmap, X)) / lmap.scale  # r_tj
+    R = (Q - reconstruct(lmap, Z)) / lmap.scale  # r_tj
     return (
         -0.5 * N * D * (_LOG_2PI + log_obs_noise)
         - N * jnp.sum(jnp.log(lmap.scale))
@@ -170,28 +170,28 @@ def log_observation(
     )
 
 
-def log_initial(X: jax.Array, x1_scale: float) -> jax.Array:
-    """``log N(x_1; 0, s₁² I) = -d/2 log(2π s₁²) - |x_1|² / (2 s₁²)``."""
-    x1 = X[0]
-    d = x1.shape[0]
-    return -0.5 * d * (_LOG_2PI + 2.0 * np.log(x1_scale)) - 0.5 * jnp.sum(x1 * x1) / x1_scale**2
+def log_initial(Z: jax.Array, x1_scale: float) -> jax.Array:
+    """``log N(z_1; 0, σ₁² I) = -d/2 log(2π σ₁²) - |z_1|² / (2 σ₁²)``."""
+    z1 = Z[0]
+    d = z1.shape[0]
+    return -0.5 * d * (_LOG_2PI + 2.0 * np.log(x1_scale)) - 0.5 * jnp.sum(z1 * z1) / x1_scale**2
 
 
 def log_dynamics(
-    X: jax.Array,
+    Z: jax.Array,
     theta: Mapping[str, jax.Array],
     sources: Sequence[np.ndarray],
     *,
     kernel_fn: Callable[[Mapping[str, jax.Array]], Kernel] = gpdm_kernel,
     jitter: float = DEFAULT_JITTER,
 ) -> jax.Array:
-    """``Σ_s log p(X₊^s | X₋^s, θ_s)``: per-state GP likelihoods of the transitions.
+    """``Σ_s log p(Z₊^s | Z₋^s, θ_s)``: per-state GP likelihoods of the transitions.
 
-    State ``s`` has inputs ``X₋^s = X[sources[s]]`` and targets
-    ``X₊^s = X[(sources[s] + 1) mod N]``; a state without transitions contributes 0.
+    State ``s`` has inputs ``Z₋^s = Z[sources[s]]`` and targets
+    ``Z₊^s = Z[(sources[s] + 1) mod N]``; a state without transitions contributes 0.
 
     Args:
-        X: latents ``(num_frames, latent_dim)``.
+        Z: latents ``(num_frames, latent_dim)``.
         theta: log hyperparameters, leaves ``()`` shared or ``(num_states,)`` per state
             (:mod:`bayes_gpdm.dynamics.theta`).
         sources: per-state source frames (:func:`transition_sources`), static numpy arrays.
@@ -201,14 +201,14 @@ def log_dynamics(
     Returns:
         The scalar log-likelihood (``-inf`` if a Cholesky factorisation fails).
     """
-    N = X.shape[0]
-    total = jnp.zeros((), dtype=X.dtype)
+    N = Z.shape[0]
+    total = jnp.zeros((), dtype=Z.dtype)
     for s, src in enumerate(sources):
         if src.size == 0:
             continue
         theta_s = for_state(theta, s)
         total = total + log_marginal_likelihood(
-            kernel_fn(theta_s), X[src], X[(src + 1) % N], jitter=jitter
+            kernel_fn(theta_s), Z[src], Z[(src + 1) % N], jitter=jitter
         )
     return total
 
@@ -227,6 +227,113 @@ def _within_bound(tree) -> jax.Array:
     return jnp.all(jnp.stack([jnp.all(jnp.abs(x) <= LOG_BOUND) for x in leaves]))
 
 
+def _check_poses(Q, lmap: LatentMap) -> jax.Array:
+    """``Q`` as float64 ``(num_frames, pose_dim)`` of ``lmap``, or ``ValueError``."""
+    Q = jnp.asarray(Q, dtype=jnp.float64)
+    if Q.ndim != 2 or Q.shape[1] != lmap.components.shape[1]:
+        raise ValueError(
+            f"Q must be (num_frames, pose_dim={lmap.components.shape[1]}), got {Q.shape}"
+        )
+    return Q
+
+
+def _initial_theta(
+    Z0: jax.Array,
+    sources: Sequence[np.ndarray],
+    theta0: Mapping[str, Any] | None,
+    kernel_fn: Callable[[Mapping[str, jax.Array]], Kernel],
+    share_theta: bool,
+) -> dict[str, jax.Array]:
+    """The starting θ: ``theta0`` or the data-driven start on all transitions of ``Z0``,
+    broadcast to ``(num_states,)`` leaves when per state.
+    """
+    N, S = Z0.shape[0], len(sources)
+    if theta0 is None:
+        if kernel_fn is not gpdm_kernel:
+            raise ValueError("theta0 is required with a custom kernel_fn")
+        all_src = np.concatenate(sources)
+        theta0 = initial_gpdm_theta(Z0[all_src], Z0[(all_src + 1) % N])
+    theta0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in theta0.items()}
+    if not share_theta:
+        theta0 = {k: jnp.broadcast_to(v, (S,)) + 0.0 for k, v in theta0.items()}
+    return theta0
+
+
+def _initial_log_obs_noise(Q: jax.Array, lmap: LatentMap, Z0: jax.Array) -> jax.Array:
+    """``log σ_q²`` at the start: log of the mean squared scaled PCA residual, floored at
+    ``1e-6`` times the mean squared scaled feature.
+    """
+    Q_scaled = (Q - lmap.mean) / lmap.scale
+    resid = float(jnp.mean((Q_scaled - Z0 @ lmap.components) ** 2))
+    floor = 1e-6 * max(float(jnp.mean(Q_scaled**2)), 1e-12)
+    return jnp.asarray(np.log(max(resid, floor)), dtype=jnp.float64)
+
+
+def _check_fixed(fixed: Mapping[str, Any], full0: Position, theta_shape: tuple) -> Position:
+    """The fixed entries as float64, checked against the full initial position ``full0``:
+    θ leaves of shape ``theta_shape``, values finite and within ``[-LOG_BOUND, LOG_BOUND]``.
+    """
+    fixed = dict(fixed)
+    if "theta" in fixed:
+        fixed["theta"] = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in fixed["theta"].items()}
+        shape = theta_shape
+        for k, v in fixed["theta"].items():
+            if v.shape != shape:
+                raise ValueError(f"fixed theta[{k!r}] has shape {v.shape}, expected {shape}")
+    if "log_obs_noise" in fixed:
+        fixed["log_obs_noise"] = jnp.asarray(fixed["log_obs_noise"], dtype=jnp.float64)
+    reference = {**full0, **fixed}
+    if not (bool(_all_finite(fixed)) and bool(_within_bound({k: reference[k] for k in fixed}))):
+        raise ValueError("fixed parameters must be finite and within [-LOG_BOUND, LOG_BOUND]")
+    return fixed
+
+
+def _build_logdensity(
+    Q: jax.Array,
+    lmap: LatentMap,
+    sources: Sequence[np.ndarray],
+    fixed: Position,
+    reference: Position,
+    *,
+    log_prior_theta: Callable[[Mapping[str, jax.Array]], jax.Array],
+    log_prior_noise: Callable[[jax.Array], jax.Array],
+    x1_scale: float,
+    kernel_fn: Callable[[Mapping[str, jax.Array]], Kernel],
+    jitter: float,
+) -> Callable[[Position], jax.Array]:
+    """``logdensity_fn(position)`` of :func:`make_latent_logdensity`; ``reference`` is a valid
+    full position that stands in for rejected ones (so no NaN reaches the gradient).
+    """
+    num_states = len(sources)
+
+    def log_prior_theta_all(theta):
+        if not is_per_state(theta):
+            return log_prior_theta(theta)
+        return sum(log_prior_theta(for_state(theta, s)) for s in range(num_states))
+
+    def logdensity_fn(position: Position) -> jax.Array:
+        full = {**fixed, **position}
+        log_scale = {"theta": full["theta"], "log_obs_noise": full["log_obs_noise"]}
+        ok = _all_finite(full) & _within_bound(log_scale)
+        # double-where: evaluate at a valid position when rejecting, so gradients stay finite
+        safe = jax.tree_util.tree_map(lambda x, r: jnp.where(ok, x, r), full, reference)
+        Z, theta, l_obs = safe["Z"], safe["theta"], safe["log_obs_noise"]
+        value = (
+            log_observation(Z, l_obs, Q, lmap)  # Σ_t log N(q_t; f⁻¹(z_t), σ_q² diag(c²))
+            + log_initial(Z, x1_scale)  # log p(z_1)
+            + log_dynamics(  # Σ_s log p(Z₊^s | Z₋^s, θ_s)
+                Z, theta, sources, kernel_fn=kernel_fn, jitter=jitter
+            )
+        )
+        if "theta" not in fixed:
+            value = value + log_prior_theta_all(theta)
+        if "log_obs_noise" not in fixed:
+            value = value + log_prior_noise(l_obs)
+        return jnp.where(ok & jnp.isfinite(value), value, -jnp.inf)
+
+    return logdensity_fn
+
+
 def make_latent_logdensity(
     Q,
     lmap: LatentMap,
@@ -243,7 +350,7 @@ def make_latent_logdensity(
     kernel_fn: Callable[[Mapping[str, jax.Array]], Kernel] = gpdm_kernel,
     jitter: float = DEFAULT_JITTER,
 ) -> tuple[Callable[[Position], jax.Array], Position]:
-    """The joint log posterior of ``(X, θ, log σ_q²)`` for one clip (see the module docstring).
+    """The joint log posterior of ``(Z, θ, log σ_q²)`` for one clip (see the module docstring).
 
     ``log p(position) = log_observation + log_initial + log_dynamics + log_prior_theta(θ)
     + log_prior_noise(log σ_q²)``, up to the evidence. With per-state θ the prior is
@@ -258,7 +365,7 @@ def make_latent_logdensity(
     Args:
         Q: poses of the clip ``(num_frames, pose_dim)``.
         lmap: the fixed latent map ``f`` (``latent_dim`` columns).
-        cyclic: the clip loops: add the wrap transition ``x_N -> x_1``.
+        cyclic: the clip loops: add the wrap transition ``z_N -> z_1``.
         states: ``None``, a state per frame, or per-state index sets of transition source
             frames (see :func:`transition_sources`); labels are fixed.
         num_states: number of states for a state vector.
@@ -271,12 +378,12 @@ def make_latent_logdensity(
         theta0: initial θ (one dict of scalars, broadcast to the states when per state);
             default data-driven from the PCA latents
             (:func:`~bayes_gpdm.dynamics.model.initial_gpdm_theta`, GPDM kernel only).
-        x1_scale: standard deviation ``s₁`` of ``p(x_1) = N(0, s₁² I)``.
+        x1_scale: standard deviation ``σ₁`` of ``p(z_1) = N(0, σ₁² I)``.
         kernel_fn: builds the kernel from a θ dict (default the GPDM kernel).
         jitter: absolute diagonal jitter of the GP Gram matrices.
 
     Returns:
-        ``(logdensity_fn, initial_position)``. ``initial_position`` has ``X = f(Q)`` (the PCA
+        ``(logdensity_fn, initial_position)``. ``initial_position`` has ``Z = f(Q)`` (the PCA
         latents), ``θ = theta0`` and ``log σ_q²`` = log of the mean squared scaled PCA
         residual (floored at ``1e-6`` times the mean squared scaled feature), minus the fixed
         entries.
@@ -287,76 +394,31 @@ def make_latent_logdensity(
         Float64Required: JAX is not in float64.
     """
     require_float64()
-    Q = jnp.asarray(Q, dtype=jnp.float64)
-    if Q.ndim != 2 or Q.shape[1] != lmap.components.shape[1]:
-        raise ValueError(
-            f"Q must be (num_frames, pose_dim={lmap.components.shape[1]}), got {Q.shape}"
-        )
-    fixed = dict(fixed or {})
-    unknown = set(fixed) - {"theta", "log_obs_noise"}
+    Q = _check_poses(Q, lmap)
+    unknown = set(fixed or {}) - {"theta", "log_obs_noise"}
     if unknown:
         raise ValueError(f"unknown fixed parameters {sorted(unknown)}")
-    N = Q.shape[0]
-    sources = transition_sources(N, cyclic=cyclic, states=states, num_states=num_states)
-    S = len(sources)
-
-    # --- initial position ---
-    X0 = project(lmap, Q)  # f(Q): the PCA latents
-    if theta0 is None:
-        if kernel_fn is not gpdm_kernel:
-            raise ValueError("theta0 is required with a custom kernel_fn")
-        all_src = np.concatenate(sources)
-        theta0 = initial_gpdm_theta(X0[all_src], X0[(all_src + 1) % N])
-    theta0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in theta0.items()}
-    if not share_theta:
-        theta0 = {k: jnp.broadcast_to(v, (S,)) + 0.0 for k, v in theta0.items()}
-    Z = (Q - lmap.mean) / lmap.scale
-    resid = float(jnp.mean((Z - X0 @ lmap.components) ** 2))
-    floor = 1e-6 * max(float(jnp.mean(Z**2)), 1e-12)
+    sources = transition_sources(Q.shape[0], cyclic=cyclic, states=states, num_states=num_states)
+    Z0 = project(lmap, Q)  # f(Q): the PCA latents
     full0 = {
-        "X": X0,
-        "theta": theta0,
-        "log_obs_noise": jnp.asarray(np.log(max(resid, floor)), dtype=jnp.float64),
+        "Z": Z0,
+        "theta": _initial_theta(Z0, sources, theta0, kernel_fn, share_theta),
+        "log_obs_noise": _initial_log_obs_noise(Q, lmap, Z0),
     }
-    if "theta" in fixed:
-        fixed["theta"] = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in fixed["theta"].items()}
-        shape = () if share_theta else (S,)
-        for k, v in fixed["theta"].items():
-            if v.shape != shape:
-                raise ValueError(f"fixed theta[{k!r}] has shape {v.shape}, expected {shape}")
-    if "log_obs_noise" in fixed:
-        fixed["log_obs_noise"] = jnp.asarray(fixed["log_obs_noise"], dtype=jnp.float64)
-    reference = {**full0, **fixed}  # a valid full position: stands in for rejected ones
-    if not (bool(_all_finite(fixed)) and bool(_within_bound({k: reference[k] for k in fixed}))):
-        raise ValueError("fixed parameters must be finite and within [-LOG_BOUND, LOG_BOUND]")
-    initial_position = {k: v for k, v in full0.items() if k not in fixed}
-
-    def log_prior_theta_all(theta):
-        if not is_per_state(theta):
-            return log_prior_theta(theta)
-        return sum(log_prior_theta(for_state(theta, s)) for s in range(S))
-
-    def logdensity_fn(position: Position) -> jax.Array:
-        full = {**fixed, **position}
-        log_scale = {"theta": full["theta"], "log_obs_noise": full["log_obs_noise"]}
-        ok = _all_finite(full) & _within_bound(log_scale)
-        # double-where: evaluate at a valid position when rejecting, so gradients stay finite
-        safe = jax.tree_util.tree_map(lambda x, r: jnp.where(ok, x, r), full, reference)
-        X, theta, l_obs = safe["X"], safe["theta"], safe["log_obs_noise"]
-        value = (
-            log_observation(X, l_obs, Q, lmap)  # Σ_t log N(q_t; f⁻¹(x_t), σ_q² diag(c²))
-            + log_initial(X, x1_scale)  # log p(x_1)
-            + log_dynamics(  # Σ_s log p(X₊^s | X₋^s, θ_s)
-                X, theta, sources, kernel_fn=kernel_fn, jitter=jitter
-            )
-        )
-        if "theta" not in fixed:
-            value = value + log_prior_theta_all(theta)
-        if "log_obs_noise" not in fixed:
-            value = value + log_prior_noise(l_obs)
-        return jnp.where(ok & jnp.isfinite(value), value, -jnp.inf)
-
-    return logdensity_fn, initial_position
+    fixed = _check_fixed(fixed or {}, full0, () if share_theta else (len(sources),))
+    logdensity_fn = _build_logdensity(
+        Q,
+        lmap,
+        sources,
+        fixed,
+        {**full0, **fixed},
+        log_prior_theta=log_prior_theta,
+        log_prior_noise=log_prior_noise,
+        x1_scale=x1_scale,
+        kernel_fn=kernel_fn,
+        jitter=jitter,
+    )
+    return logdensity_fn, {k: v for k, v in full0.items() if k not in fixed}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -391,7 +453,7 @@ def latent_map_point(
     max_iter: int = 2000,
     gtol: float = 1e-6,
 ) -> MapResult:
-    """The MAP estimate ``argmax log p(X, θ, log σ_q² | Q)`` by L-BFGS-B (the GPDM point estimate).
+    """The MAP estimate ``argmax log p(Z, θ, log σ_q² | Q)`` by L-BFGS-B (the GPDM point estimate).
 
     Minimises ``-logdensity_fn`` with :func:`scipy.optimize.minimize` (``jac=True``), value and
     gradient from one jitted :func:`jax.value_and_grad`; the pytree is flattened with
@@ -490,7 +552,7 @@ class LatentPosterior(NamedTuple):
     def to_inference_data(self):
         """An :class:`arviz.InferenceData` with ``posterior`` and ``sample_stats`` groups.
 
-        Posterior variables: ``X`` with dims ``("frame", "latent")``, each θ entry under its
+        Posterior variables: ``Z`` with dims ``("frame", "latent")``, each θ entry under its
         name (dim ``("state",)`` when per state) and ``log_obs_noise``; sample stats
         ``diverging``, ``energy``, ``acceptance_rate``, ``lp``, ``n_steps``, ``step_size``
         (the chain's adapted step size, repeated per draw) and ``tree_depth``.
@@ -506,8 +568,8 @@ class LatentPosterior(NamedTuple):
                         dims[name] = ["state"]
             else:
                 posterior[key] = np.asarray(value)
-        if "X" in posterior:
-            dims["X"] = ["frame", "latent"]
+        if "Z" in posterior:
+            dims["Z"] = ["frame", "latent"]
         stats = dict(self.sample_stats)
         stats["step_size"] = np.broadcast_to(
             self.stats.step_size[:, None], stats["energy"].shape
