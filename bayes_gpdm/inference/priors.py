@@ -4,8 +4,8 @@ Every hyperparameter ``θ_j`` of the GPDM kernel (see
 :data:`~bayes_gpdm.dynamics.kernels.GPDM_PARAMS`) is sampled on the log scale and gets a normal
 prior there, i.e. ``θ_j`` is log-normal::
 
-    log θ_j ~ Normal(m_j, s_j²),
-    log p(log θ) = Σ_j [ -½ ((log θ_j - m_j) / s_j)² - log s_j - ½ log 2π ].
+    log θ_j ~ Normal(mean_j, sd_j²),
+    log p(log θ) = Σ_j [ -½ ((log θ_j - mean_j) / sd_j)² - log sd_j - ½ log 2π ].
 
 The density is that of ``log θ`` (the sampled coordinates), so no Jacobian enters: samplers work
 with :func:`log_prior` directly.
@@ -17,9 +17,9 @@ The GP likelihood is invariant to rescaling the data together with the hyperpara
 proper prior must be stated relative to the data's scale; centring on these values does that and
 uses the data only through its scale, not through the fit. The spreads are weakly informative:
 
-* variances (RBF, linear, noise): ``s = 2``, a 95 % interval of ``×/÷ e^{3.9} ≈ 50`` about the
+* variances (RBF, linear, noise): ``sd = 2``, a 95 % interval of ``×/÷ e^{3.9} ≈ 50`` about the
   centre, from a negligible to a dominant share of ``m²``;
-* lengthscale: ``s = 1.5``, ``×/÷ 19`` about the median distance. Lengthscales much longer than
+* lengthscale: ``sd = 1.5``, ``×/÷ 19`` about the median distance. Lengthscales much longer than
   the data's extent make the RBF term indistinguishable from a constant plus the linear term and
   much shorter ones interpolate noise; the likelihood is flat out there, so a slightly tighter
   prior keeps the posterior proper in practice without ruling out any scale seen in the data.
@@ -146,7 +146,7 @@ def default_priors(
 ) -> GPDMPriors:
     """Weakly informative priors centred on the data-driven scales (see the module docstring).
 
-    ``m_j = initial_gpdm_theta(X, Y)[j]``; ``s_j = variance_sd`` for the three variances and
+    ``mean_j = initial_gpdm_theta(X, Y)[j]``; ``sd_j = variance_sd`` for the three variances and
     ``lengthscale_sd`` for the lengthscale.
 
     Args:
@@ -167,7 +167,7 @@ def default_priors(
     >>> [priors[name].sd for name in priors]
     [2.0, 1.5, 2.0, 2.0]
     >>> at_centre = {name: prior.mean for name, prior in priors.items()}
-    >>> round(float(log_prior(at_centre, priors)), 4)  # Σ_j (-log s_j - ½ log 2π)
+    >>> round(float(log_prior(at_centre, priors)), 4)  # Σ_j (-log sd_j - ½ log 2π)
     -6.1607
     """
     centre = initial_gpdm_theta(X, Y)
@@ -178,7 +178,7 @@ def default_priors(
 
 
 def log_prior(theta: Mapping[str, jax.Array], priors: Mapping[str, LogNormalPrior]) -> jax.Array:
-    """``log p(θ) = Σ_j log N(θ_j | m_j, s_j²)`` over the entries of ``theta``.
+    """``log p(θ) = Σ_j log N(θ_j | mean_j, sd_j²)`` over the entries of ``theta``.
 
     Pure and jittable (``priors`` may be traced). Only the hyperparameters present in ``theta``
     contribute, so a model that fixes some of them passes only the free ones; array-valued entries
