@@ -115,7 +115,7 @@ def test_pooled_latent_density_equals_library_on_one_clip(walk_problem):
     p = walk_problem
     ld, p0 = pooled_latent_logdensity(p.poses, p.lmap, p.cyclic)
     # the library's one-clip density with the same priors
-    X0 = np.asarray(p0["X"])
+    X0 = np.asarray(p0["Z"])
     priors = default_priors(X0, np.roll(X0, -1, axis=0))
     noise_prior = LogNormalPrior(float(p0["log_obs_noise"]), 2.0)
     ref, _ = make_latent_logdensity(
@@ -129,7 +129,8 @@ def test_pooled_latent_density_equals_library_on_one_clip(walk_problem):
     value_and_grad, ref = jax.jit(jax.value_and_grad(ld)), jax.jit(ref)  # compile once each
     for seed in range(3):
         pos = _random_position(p0, seed)
-        assert float(value_and_grad(pos)[0]) == pytest.approx(float(ref(pos)), rel=1e-10)
+        expected = float(ref(pos))
+        assert float(value_and_grad(pos)[0]) == pytest.approx(expected, rel=1e-10)
     value, grad = value_and_grad({**p0, "log_obs_noise": jnp.asarray(jnp.nan)})
     assert float(value) == -np.inf
     assert np.all(np.isfinite(ravel_pytree(grad)[0]))
@@ -144,18 +145,18 @@ def test_pooled_latent_density_two_clips_no_cross_transitions():
     cyclic = (True, False)
     ld, p0 = pooled_latent_logdensity(poses, lmap, cyclic)
     pos = _random_position(p0, 1, scale=0.1)
-    X = np.asarray(pos["X"])
+    X = np.asarray(pos["Z"])
     # reference: the transitions built by the dynamics module from the split trajectory
     Xs, Ys = stack_transitions(close_cycles([X[:6], X[6:]], list(cyclic)))
     assert Xs.shape[0] == 6 + 3  # 6 in the closed cyclic clip, 3 in the open one
     Q = np.concatenate(poses)
-    Z0 = np.asarray(p0["X"])
+    Z0 = np.asarray(p0["Z"])
     Xs0, Ys0 = stack_transitions(close_cycles([Z0[:6], Z0[6:]], list(cyclic)))
     priors = default_priors(Xs0, Ys0)
     expected = (
-        log_observation(pos["X"], pos["log_obs_noise"], Q, lmap)
-        + log_initial(pos["X"][:6], 1.0)
-        + log_initial(pos["X"][6:], 1.0)
+        log_observation(pos["Z"], pos["log_obs_noise"], Q, lmap)
+        + log_initial(pos["Z"][:6], 1.0)
+        + log_initial(pos["Z"][6:], 1.0)
         + log_marginal_likelihood(gpdm_kernel(pos["theta"]), Xs, Ys, jitter=JITTER)
         + log_prior(pos["theta"], priors)
         + LogNormalPrior(float(p0["log_obs_noise"]), 2.0).log_prob(pos["log_obs_noise"])

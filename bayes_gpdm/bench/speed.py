@@ -241,7 +241,7 @@ def pooled_latent_logdensity(
     ``l₀`` (:func:`~bayes_gpdm.inference.latent.initial_log_obs_noise`).
 
     Returns:
-        ``(logdensity_fn, initial_position)``, the position ``{"X", "theta", "log_obs_noise"}``.
+        ``(logdensity_fn, initial_position)``, the position ``{"Z", "theta", "log_obs_noise"}``.
     """
     require_float64()
     Q = jnp.concatenate([jnp.asarray(q, dtype=jnp.float64) for q in poses], axis=0)
