@@ -43,7 +43,7 @@ import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import emcee
 import jax
@@ -427,47 +427,95 @@ def sample_hyperparameters(
             "num_ensembles, max_steps and check_every must be >= 1; got "
             f"{num_ensembles}, {max_steps}, {check_every}"
         )
+    theta_map, x_map, unravel, evaluate = _flat_target(logdensity_fn, theta_map, args)
+    n_walk = _num_walkers(x_map.size, walkers_factor, num_walkers)
+    compile_time = _warm_up(evaluate, x_map, n_walk)
+    t0 = time.perf_counter()
+    opened = [
+        _open_ensemble(k, evaluate, x_map, n_walk, seed, init_scale, backend_path, backend_prefix)
+        for k in range(num_ensembles)
+    ]
+    samplers, starts = [s for s, _ in opened], [x for _, x in opened]
+    run = _run_lockstep(samplers, starts, max_steps, check_every, tau_factor, tau_rtol, progress)
+    result = _result(samplers, run, theta_map, unravel, time.perf_counter() - t0, compile_time)
+    if warn:
+        for message in summarize(result).warnings:
+            warnings.warn(message, ConvergenceWarning, stacklevel=2)
+    return result
+
+
+def _flat_target(logdensity_fn, theta_map, args):
+    """``theta_map`` in float64, its flat vector, ``unravel`` and ``evaluate(x)`` of walkers.
+
+    ``evaluate`` is the batched log density (:func:`batched_log_density`, compiled once per
+    function and shapes) behind the numpy boundary :func:`evaluate_walkers`, looked up at call time.
+    """
     theta_map = jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype=jnp.float64), theta_map)
     x_map, unravel = ravel_pytree(theta_map)
-    x_map = np.asarray(x_map)
-    dim = x_map.size
     leaves, treedef = jax.tree_util.tree_flatten(theta_map)
     batched = batched_log_density(logdensity_fn, treedef, tuple(np.shape(v) for v in leaves))
     args = jax.tree_util.tree_map(jnp.asarray, tuple(args))  # convert once, not at every call
-    n_walk = _num_walkers(dim, walkers_factor, num_walkers)
 
     def evaluate(x):
         return evaluate_walkers(batched, x, args)
 
-    # Compile (or find compiled) both batch shapes emcee uses: all walkers and half of them.
+    return theta_map, np.asarray(x_map), unravel, evaluate
+
+
+def _warm_up(evaluate, x_map: np.ndarray, num_walkers: int) -> float:
+    """Compile (or find compiled) both batch shapes emcee uses, all walkers and half of them.
+
+    Returns the seconds spent (the result's ``compile_time``).
+    """
     t0 = time.perf_counter()
-    for rows in (n_walk, n_walk // 2):
+    for rows in (num_walkers, num_walkers // 2):
         evaluate(np.tile(x_map, (rows, 1)))
-    compile_time = time.perf_counter() - t0
+    return time.perf_counter() - t0
 
-    t0 = time.perf_counter()
-    samplers, starts = [], []
-    for k in range(num_ensembles):
-        backend = None
-        if backend_path is not None:
-            backend = emcee.backends.HDFBackend(
-                os.fspath(backend_path), name=f"{backend_prefix}ensemble_{k}"
-            )
-        sampler = emcee.EnsembleSampler(n_walk, dim, evaluate, vectorize=True, backend=backend)
-        if sampler.iteration == 0:  # fresh: seeded ball and random state
-            rng = np.random.default_rng(_seed_sequence(seed, k))
-            starts.append(_initial_ball(evaluate, x_map, n_walk, init_scale, rng))
-            sampler.random_state = np.random.RandomState(
-                np.random.MT19937(_seed_sequence(seed, k).spawn(1)[0])
-            ).get_state()
-        else:  # resume from the stored last state and random state
-            starts.append(None)
-        samplers.append(sampler)
 
+def _open_ensemble(k, evaluate, x_map, num_walkers, seed, init_scale, backend_path, prefix):
+    """The sampler of ensemble ``k`` and its start.
+
+    Fresh (nothing stored): a seeded ball about ``x_map`` and a seeded emcee random state, both
+    from :func:`_seed_sequence`. Resumed: ``None``, so emcee continues from the backend group's
+    stored last state and random state.
+    """
+    backend = None
+    if backend_path is not None:
+        backend = emcee.backends.HDFBackend(os.fspath(backend_path), name=f"{prefix}ensemble_{k}")
+    sampler = emcee.EnsembleSampler(
+        num_walkers, x_map.size, evaluate, vectorize=True, backend=backend
+    )
+    if sampler.iteration > 0:
+        return sampler, None
+    rng = np.random.default_rng(_seed_sequence(seed, k))
+    start = _initial_ball(evaluate, x_map, num_walkers, init_scale, rng)
+    sampler.random_state = np.random.RandomState(
+        np.random.MT19937(_seed_sequence(seed, k).spawn(1)[0])
+    ).get_state()
+    return sampler, start
+
+
+class _Run(NamedTuple):
+    """Where the lockstep run stopped: τ pooled and per ensemble, the rule, the steps."""
+
+    tau: np.ndarray
+    tau_each: np.ndarray
+    converged: bool
+    num_steps: int
+
+
+def _run_lockstep(samplers, starts, max_steps, check_every, tau_factor, tau_rtol, progress):
+    """Advance the ensembles in lockstep chunks until the τ rule or ``max_steps`` stops them.
+
+    τ is checked (:func:`_check`) only when every ensemble stands at the same step, so an
+    interrupted run first brings the ensembles that fell behind up to the others. Returns a
+    :class:`_Run`.
+    """
     from tqdm.auto import tqdm
 
     iters = [s.iteration for s in samplers]
-    with tqdm(total=num_ensembles * max_steps, initial=sum(iters), disable=not progress) as bar:
+    with tqdm(total=len(samplers) * max_steps, initial=sum(iters), disable=not progress) as bar:
         while True:
             iters = [s.iteration for s in samplers]
             if iters[0] > 0 and min(iters) == max(iters):
@@ -476,47 +524,54 @@ def sample_hyperparameters(
                 )
                 bar.set_postfix(tau=f"{np.max(tau):.1f}")
                 if converged or iters[0] >= max_steps:
-                    break
+                    return _Run(tau, tau_each, converged, iters[0])
             target = min(max_steps, (max(iters) // check_every + 1) * check_every)
-            target = max(target, max(iters))
-            for k, sampler in enumerate(samplers):
-                steps = target - sampler.iteration
-                if steps > 0:
-                    sampler.run_mcmc(starts[k], steps)
-                    starts[k] = None  # continue from the sampler's (or backend's) last state
-                    bar.update(steps)
-    wall_time = time.perf_counter() - t0
+            _advance_to(samplers, starts, max(target, max(iters)), bar)
 
-    num_steps = iters[0]
-    burn, thin = burn_thin(tau, num_steps)
+
+def _advance_to(samplers, starts, target: int, bar) -> None:
+    """Run every ensemble up to step ``target``.
+
+    A start is used once; afterwards (``None``) emcee continues from the sampler's (or
+    backend's) last state.
+    """
+    for k, sampler in enumerate(samplers):
+        steps = target - sampler.iteration
+        if steps > 0:
+            sampler.run_mcmc(starts[k], steps)
+            starts[k] = None
+            bar.update(steps)
+
+
+def _result(samplers, run: _Run, theta_map, unravel, wall_time, compile_time) -> EnsembleResult:
+    """The :class:`EnsembleResult`: the chains after :func:`burn_thin`'s burn-in and thinning."""
+    burn, thin = burn_thin(run.tau, run.num_steps)
+    num_ensembles, dim = len(samplers), samplers[0].ndim
     chains = np.stack([s.get_chain(discard=burn, thin=thin) for s in samplers])
     log_prob = np.stack([s.get_log_prob(discard=burn, thin=thin) for s in samplers])
-    result = EnsembleResult(
+    return EnsembleResult(
         names=_leaf_names(theta_map),
         chains=chains.reshape(num_ensembles, -1, dim),
         log_prob=log_prob.reshape(num_ensembles, -1),
-        tau=tau,
-        tau_ensembles=tau_each,
+        tau=run.tau,
+        tau_ensembles=run.tau_each,
         acceptance=np.stack([s.acceptance_fraction for s in samplers]),
-        num_walkers=n_walk,
-        num_steps=int(num_steps),
+        num_walkers=samplers[0].nwalkers,
+        num_steps=int(run.num_steps),
         burn=burn,
         thin=thin,
-        converged=bool(converged),
+        converged=bool(run.converged),
         wall_time=wall_time,
         compile_time=compile_time,
         unravel=unravel,
     )
-    if warn:
-        for message in summarize(result).warnings:
-            warnings.warn(message, ConvergenceWarning, stacklevel=2)
-    return result
 
 
 # --------------------------------------------------------------------------- GPDM front ends
 
 
 def as_data(per_state) -> tuple[tuple[jax.Array, jax.Array], ...]:
+    """Transition sets as float64 ``(X, Y)`` pairs with 2-D ``X`` and ``Y`` (at least one)."""
     data = []
     for X, Y in per_state:
         X = jnp.atleast_2d(jnp.asarray(X, dtype=jnp.float64))
@@ -525,6 +580,19 @@ def as_data(per_state) -> tuple[tuple[jax.Array, jax.Array], ...]:
     if not data:
         raise BayesGPDMError("no transition sets given")
     return tuple(data)
+
+
+def _as_fixed(fixed: Mapping[str, float] | None) -> dict[str, jax.Array]:
+    """The held-fixed log hyperparameters as float64 arrays (``None``: none)."""
+    return {k: jnp.asarray(v, dtype=jnp.float64) for k, v in (fixed or {}).items()}
+
+
+def _pooled(data) -> tuple[np.ndarray, np.ndarray]:
+    """The transitions of every set stacked, ``(X, Y)`` (for data-driven defaults)."""
+    return (
+        np.concatenate([np.asarray(X) for X, _ in data]),
+        np.concatenate([np.asarray(Y) for _, Y in data]),
+    )
 
 
 def map_hyperparameters(
@@ -543,12 +611,9 @@ def map_hyperparameters(
     :func:`~bayes_gpdm.dynamics.model.initial_gpdm_theta` of the pooled transitions).
     """
     data = as_data(per_state)
-    fixed = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in (fixed or {}).items()}
+    fixed = _as_fixed(fixed)
     if theta0 is None:
-        pooled = initial_gpdm_theta(
-            np.concatenate([np.asarray(X) for X, _ in data]),
-            np.concatenate([np.asarray(Y) for _, Y in data]),
-        )
+        pooled = initial_gpdm_theta(*_pooled(data))
         theta0 = {k: v for k, v in pooled.items() if k not in fixed}
     res = fit_hyperparameters(
         _neg_gpdm_log_posterior,
@@ -590,12 +655,9 @@ def sample_gpdm(
         An :class:`EnsembleResult` over the free names, in sorted order.
     """
     data = as_data(per_state)
-    fixed = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in (fixed or {}).items()}
+    fixed = _as_fixed(fixed)
     if priors is None:
-        priors = default_priors(
-            np.concatenate([np.asarray(X) for X, _ in data]),
-            np.concatenate([np.asarray(Y) for _, Y in data]),
-        )
+        priors = default_priors(*_pooled(data))
     if theta_map is None:
         theta_map = map_hyperparameters(data, priors, fixed=fixed, jitter=jitter)
     free = {k: theta_map[k] for k in GPDM_PARAMS if k in theta_map and k not in fixed}
