@@ -298,11 +298,6 @@ def write_labels_csv(labels: ContactLabels, path: str | Path) -> Path:
     w.writerow(["frame", "state"])
     for t, s in enumerate(labels.states):
         w.writerow([t, labels.alphabet[s]])
-    atomic_write_text(path, buf.getvalue())
-    return path
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """:func:`~bayes_gpdm.files.write_text`, creating ``path``'s folder first."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_text(path, text)
+    write_text(path, buf.getvalue())
+    return path

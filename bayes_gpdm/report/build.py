@@ -37,11 +37,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..contacts import write_labels_csv
-from ..contacts.labels import atomic_write_text
 from ..experiment import MODELS
 from ..experiment.run import PosteriorComparison, posterior_compare
 from ..experiment.sample import PosteriorSettings
 from ..features.pose import PoseFeatures, decode
+from ..files import write_text
 from ..kinematics.fk import point_index
 from ..latent.pca import reconstruct
 from ..motion.bvh import write_bvh
@@ -104,7 +104,7 @@ def build_report(
     Returns:
         The path of ``index.html``.
     """
-    from . import animation, figures, page, verdict
+    from . import page
 
     settings = settings or PosteriorSettings()
     out = Path(out)
@@ -124,82 +124,22 @@ def build_report(
             backend_path=work / "chains.h5",
             progress=progress,
         )
-        fm = pc.fitted
-        slug = clip_slug(motion.name)
-        files = {}
-        # --- data files ---
-        write_labels_csv(labels, tmp / "labels.csv")
-        files["labels"] = "labels.csv"
-        from ..inference.ensemble import save_netcdf
-
-        for m in MODELS:
-            save_netcdf(pc.models[m].idata, tmp / f"{m}.nc")
-            files[f"{m}_netcdf"] = f"{m}.nc"
-        clf = pc.models["switched"].classifier
-        if clf is not None:
-            save_netcdf(clf.to_inference_data(), tmp / "switched_classifier.nc")
-            files["classifier_netcdf"] = "switched_classifier.nc"
-        for m in MODELS:
-            name = f"{slug}_{m}.bvh"
-            write_bvh(rollout_motion(pc, m), tmp / name, scale=100.0)
-            files[f"{m}_bvh"] = name
-        # --- figures, animation, page ---
-        fig1, reference = pc.references.figure1, pc.references.training
-        figs = page.default_figures(pc, seed=seed, figure1_data=fig1)
-        sk = fm.features.layout.skeleton
-        foot_idx = {e: point_index(sk, e) for e in figures.feet(pc)}
-        rest = dict(zip(fm.effectors, fm.rest_heights.tolist(), strict=True))
-        gif = animation.skeleton_gif(
-            {m: pc.models[m].median_positions for m in MODELS},
-            animation.point_parents(sk),
-            tmp / "animation.gif",
-            fps=float(motion.frame_rate),
-            foot_points=foot_idx,
-            contact_heights={
-                f: rest[f] + fm.settings.thresholds.height_on for f in foot_idx if f in rest
-            },
-        )
-        files["animation"] = Path(gif).name
-        summary = {
-            "report": {"preset": preset, "seed": seed, "wall_time_s": None, "files": files},
-            "overview": pc.references.overview,
-            "figure1": fig1,
-            "training": reference,
-            **pc.summary,
-        }
-        summary["verdict"] = verdict.verdict(summary)
-        summary["report"]["wall_time_s"] = round(time.perf_counter() - t0, 1)
-        summary = to_jsonable(summary)
+        files = _write_data_files(pc, labels, clip_slug(motion.name), tmp)
+        figs = page.default_figures(pc, seed=seed, figure1_data=pc.references.figure1)
+        gif = _write_animation(pc, float(motion.frame_rate), tmp / "animation.gif")
+        files["animation"] = gif.name
+        summary = _summary(pc, files, preset=preset, seed=seed, t0=t0)
         pc = dataclasses.replace(pc, summary=summary)
-        atomic_write_text(tmp / "summary.json", json.dumps(summary, indent=2))
-        downloads = [
-            ("summary.json", "every number on this page"),
-            *[(files[f"{m}_netcdf"], f"InferenceData of the {m} model (NetCDF)") for m in MODELS],
-            *(
-                [(files["classifier_netcdf"], "the classifier's hyperparameter posterior")]
-                if "classifier_netcdf" in files
-                else []
-            ),
-            *[
-                (files[f"{m}_bvh"], f"the {m} mean rollout at the median θ (BVH, cm)")
-                for m in MODELS
-            ],
-            ("labels.csv", "the state labels used (frame,state)"),
-        ]
+        write_text(tmp / "summary.json", json.dumps(summary, indent=2))
         html = page.render_page(
-            pc, figs, animation_path=gif, extra_files=downloads, reference_metrics=reference
+            pc,
+            figs,
+            animation_path=gif,
+            extra_files=_downloads(files),
+            reference_metrics=pc.references.training,
         )
-        atomic_write_text(tmp / "index.html", html)
-        # --- swap in atomically ---
-        old = None
-        if out.exists():
-            old = out.parent / f".{out.name}.old-{key}"
-            if old.exists():
-                shutil.rmtree(old)
-            os.replace(out, old)
-        os.replace(tmp, out)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        write_text(tmp / "index.html", html)
+        _swap_in(tmp, out, key)
         shutil.rmtree(work, ignore_errors=True)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -207,6 +147,97 @@ def build_report(
             shutil.rmtree(work, ignore_errors=True)
         raise
     return out / "index.html"
+
+
+def _write_data_files(pc, labels: ContactLabels, slug: str, folder: Path) -> dict:
+    """Labels (CSV), InferenceData (NetCDF) and rollouts (``<slug>_<model>.bvh``) into ``folder``.
+
+    Returns ``{key: file name}`` for the summary's ``report.files``.
+    """
+    from ..inference.ensemble import save_netcdf
+
+    write_labels_csv(labels, folder / "labels.csv")
+    files = {"labels": "labels.csv"}
+    for m in MODELS:
+        save_netcdf(pc.models[m].idata, folder / f"{m}.nc")
+        files[f"{m}_netcdf"] = f"{m}.nc"
+    clf = pc.models["switched"].classifier
+    if clf is not None:
+        save_netcdf(clf.to_inference_data(), folder / "switched_classifier.nc")
+        files["classifier_netcdf"] = "switched_classifier.nc"
+    for m in MODELS:
+        name = f"{slug}_{m}.bvh"
+        write_bvh(rollout_motion(pc, m), folder / name, scale=100.0)
+        files[f"{m}_bvh"] = name
+    return files
+
+
+def _write_animation(pc: PosteriorComparison, fps: float, path: Path) -> Path:
+    """Both models' median rollouts side by side (:func:`~.animation.skeleton_gif`), feet marked.
+
+    A foot counts as in contact below its rest height plus the labeller's ``height_on``.
+    """
+    from . import animation, figures
+
+    fm = pc.fitted
+    sk = fm.features.layout.skeleton
+    foot_idx = {e: point_index(sk, e) for e in figures.feet(pc)}
+    rest = dict(zip(fm.effectors, fm.rest_heights.tolist(), strict=True))
+    gif = animation.skeleton_gif(
+        {m: pc.models[m].median_positions for m in MODELS},
+        animation.point_parents(sk),
+        path,
+        fps=fps,
+        foot_points=foot_idx,
+        contact_heights={
+            f: rest[f] + fm.settings.thresholds.height_on for f in foot_idx if f in rest
+        },
+    )
+    return Path(gif)
+
+
+def _summary(pc: PosteriorComparison, files: dict, *, preset: str, seed: int, t0: float) -> dict:
+    """``summary.json``: the run, the pipeline's references and summary, and the verdict.
+
+    ``report.wall_time_s`` is the time since ``t0``, taken once the verdict is in.
+    """
+    from . import verdict
+
+    summary = {
+        "report": {"preset": preset, "seed": seed, "wall_time_s": None, "files": files},
+        "overview": pc.references.overview,
+        "figure1": pc.references.figure1,
+        "training": pc.references.training,
+        **pc.summary,
+    }
+    summary["verdict"] = verdict.verdict(summary)
+    summary["report"]["wall_time_s"] = round(time.perf_counter() - t0, 1)
+    return to_jsonable(summary)
+
+
+def _downloads(files: dict) -> list[tuple[str, str]]:
+    """The page's download list: ``(file name, description)`` of every data file."""
+    classifier = [(files["classifier_netcdf"], "the classifier's hyperparameter posterior")]
+    return [
+        ("summary.json", "every number on this page"),
+        *[(files[f"{m}_netcdf"], f"InferenceData of the {m} model (NetCDF)") for m in MODELS],
+        *(classifier if "classifier_netcdf" in files else []),
+        *[(files[f"{m}_bvh"], f"the {m} mean rollout at the median θ (BVH, cm)") for m in MODELS],
+        ("labels.csv", "the state labels used (frame,state)"),
+    ]
+
+
+def _swap_in(tmp: Path, out: Path, key: str) -> None:
+    """Rename the finished folder ``tmp`` over ``out``; the previous report goes only after."""
+    old = None
+    if out.exists():
+        old = out.parent / f".{out.name}.old-{key}"
+        if old.exists():
+            shutil.rmtree(old)
+        os.replace(out, old)
+    os.replace(tmp, out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 __all__ = ["build_report", "clip_slug", "rollout_motion"]
