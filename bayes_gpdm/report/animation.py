@@ -20,6 +20,7 @@ import math
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from matplotlib.animation import PillowWriter
@@ -172,72 +173,111 @@ def skeleton_gif(
     path = Path(path)
     if path.suffix.lower() != ".gif":
         raise BayesGPDMError(f"path must end in .gif, got {path.name!r}")
-    names = list(pos)
-    T = next(iter(pos.values())).shape[0]
-    idx = frame_indices(T, int(max_frames))
+    idx = frame_indices(next(iter(pos.values())).shape[0], int(max_frames))
     step = int(idx[1] - idx[0]) if idx.size > 1 else 1
-    foot_points = dict(foot_points or {})
-    dark, light = sequential_ramp(2, lightness=(80.0, 30.0))[::-1]
-    colours = model_colours()
-    ground = neutral_colour()
-
-    # side-view coordinates: u along the travel direction, y up
-    views = {}
-    for n, p in pos.items():
-        d = travel_direction(p[:, 0, [0, 2]])
-        u = p[..., 0] * d[0] + p[..., 2] * d[1]
-        views[n] = (u, p[..., 1])
-    y_max = max(float(v[1].max()) for v in views.values())
-    y_min = min(0.0, min(float(v[1].min()) for v in views.values()))
-
+    views, y_lim = _side_views(pos)
     fig = Figure(figsize=(width_px / ANIMATION_DPI, height_px / ANIMATION_DPI))
-    axes = np.atleast_1d(fig.subplots(1, len(names)))
+    axes = np.atleast_1d(fig.subplots(1, len(pos)))
     fig.subplots_adjust(left=0.07, right=0.99, bottom=0.15, top=0.9, wspace=0.2)
-    artists = []
-    half = 0.5 * view_width_m
-    for ax, n in zip(axes, names, strict=True):
-        ax.set_aspect("equal", adjustable="box")
-        ax.set_ylim(y_min - 0.05, y_max + 0.15)
-        ax.set_title(n, fontsize=10, color=colours.get(n, dark))
-        ax.set_xlabel("along travel (m)", fontsize=8)
-        ax.set_ylabel("height (m)", fontsize=8)
-        ax.tick_params(labelsize=7)
-        ax.axhline(0.0, color=ground, lw=1.5, zorder=0)
-        (ticks,) = ax.plot([], [], "|", color=ground, ms=8, zorder=0)
-        bones = [
-            ax.plot([], [], "-", color=colours.get(n, dark), lw=2, solid_capstyle="round")[0]
-            for i in range(parents.size)
-            if parents[i] >= 0
-        ]
-        dots = {f: ax.plot([], [], "o", ms=5, color=dark, zorder=3)[0] for f in foot_points}
-        text = ax.text(0.02, 0.95, "", transform=ax.transAxes, fontsize=8, va="top")
-        artists.append((ax, n, ticks, bones, dots, text))
-
-    children = [i for i in range(parents.size) if parents[i] >= 0]
+    style = _Style.default()
+    feet = _Feet(dict(foot_points or {}), contact_heights)
+    draws = [
+        _panel(ax, n, views[n], parents, feet, y_lim, 0.5 * view_width_m, fps, style)
+        for ax, n in zip(axes, pos, strict=True)
+    ]
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
         writer = SharedPaletteWriter(fps=float(fps) / step)
         with writer.saving(fig, tmp, dpi=ANIMATION_DPI):
             for t in idx:
-                for ax, n, ticks, bones, dots, text in artists:
-                    u, y = views[n][0][t], views[n][1][t]
-                    c = float(u[0])
-                    ax.set_xlim(c - half, c + half)
-                    g = GROUND_TICK_M * np.arange(
-                        math.floor((c - half) / GROUND_TICK_M),
-                        math.ceil((c + half) / GROUND_TICK_M) + 1,
-                    )
-                    ticks.set_data(g, np.zeros(g.size))
-                    for line, i in zip(bones, children, strict=True):
-                        line.set_data([u[i], u[parents[i]]], [y[i], y[parents[i]]])
-                    for f, dot in dots.items():
-                        k = foot_points[f]
-                        on = contact_heights is None or y[k] <= contact_heights.get(f, np.inf)
-                        dot.set_data([u[k]], [y[k]])
-                        dot.set_color(dark if on else light)
-                    text.set_text(f"t = {t / fps:5.2f} s")
+                for draw in draws:
+                    draw(t)
                 writer.grab_frame()
     return path
+
+
+def _side_views(pos: Mapping[str, np.ndarray]):
+    """Side-view coordinates ``{name: (u, y)}``, each ``(T, P)``, and the height range.
+
+    ``u`` is the position along the model's travel direction (:func:`travel_direction` of the
+    root's horizontal path), ``y`` the height; the range ``(y_min, y_max)`` covers every model
+    and the ground.
+    """
+    views = {}
+    for n, p in pos.items():
+        d = travel_direction(p[:, 0, [0, 2]])
+        views[n] = (p[..., 0] * d[0] + p[..., 2] * d[1], p[..., 1])
+    y_max = max(float(v[1].max()) for v in views.values())
+    y_min = min(0.0, min(float(v[1].min()) for v in views.values()))
+    return views, (y_min, y_max)
+
+
+class _Style(NamedTuple):
+    """The animation's colours: per model, the ground, and foot dots in and out of contact."""
+
+    models: Mapping[str, str]
+    ground: str
+    dark: str
+    light: str
+
+    @classmethod
+    def default(cls) -> _Style:
+        dark, light = sequential_ramp(2, lightness=(80.0, 30.0))[::-1]
+        return cls(model_colours(), neutral_colour(), dark, light)
+
+    def model(self, name: str) -> str:
+        return self.models.get(name, self.dark)
+
+
+class _Feet(NamedTuple):
+    """Foot dots: ``{foot: point index}`` and the contact heights (``None``: always in contact)."""
+
+    points: Mapping[str, int]
+    contact_heights: Mapping[str, float] | None
+
+    def on_ground(self, foot: str, height: float) -> bool:
+        return self.contact_heights is None or height <= self.contact_heights.get(foot, np.inf)
+
+
+def _panel(ax, name, view, parents, feet: _Feet, y_lim, half, fps, style: _Style):
+    """Lay out one model's axes; returns ``draw(t)``, which poses the figure at step ``t``.
+
+    The view follows the root: ``u ∈ [u_root(t) - half, u_root(t) + half]``, with ground ticks
+    every :data:`GROUND_TICK_M`.
+    """
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_ylim(y_lim[0] - 0.05, y_lim[1] + 0.15)
+    ax.set_title(name, fontsize=10, color=style.model(name))
+    ax.set_xlabel("along travel (m)", fontsize=8)
+    ax.set_ylabel("height (m)", fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.axhline(0.0, color=style.ground, lw=1.5, zorder=0)
+    (ticks,) = ax.plot([], [], "|", color=style.ground, ms=8, zorder=0)
+    children = [i for i in range(parents.size) if parents[i] >= 0]
+    bones = [
+        ax.plot([], [], "-", color=style.model(name), lw=2, solid_capstyle="round")[0]
+        for _ in children
+    ]
+    dots = {f: ax.plot([], [], "o", ms=5, color=style.dark, zorder=3)[0] for f in feet.points}
+    text = ax.text(0.02, 0.95, "", transform=ax.transAxes, fontsize=8, va="top")
+
+    def draw(t):
+        u, y = view[0][t], view[1][t]
+        c = float(u[0])
+        ax.set_xlim(c - half, c + half)
+        g = GROUND_TICK_M * np.arange(
+            math.floor((c - half) / GROUND_TICK_M), math.ceil((c + half) / GROUND_TICK_M) + 1
+        )
+        ticks.set_data(g, np.zeros(g.size))
+        for line, i in zip(bones, children, strict=True):
+            line.set_data([u[i], u[parents[i]]], [y[i], y[parents[i]]])
+        for f, dot in dots.items():
+            k = feet.points[f]
+            dot.set_data([u[k]], [y[k]])
+            dot.set_color(style.dark if feet.on_ground(f, y[k]) else style.light)
+        text.set_text(f"t = {t / fps:5.2f} s")
+
+    return draw
 
 
 __all__ = [
