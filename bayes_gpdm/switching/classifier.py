@@ -579,10 +579,8 @@ def log_marginal_likelihood(
         Scalar ``log q``; ``-inf`` where it is not finite.
 
     """
-    require_float64()
-    lik, Y, th = _prepare(theta, labels, likelihood, num_classes)
-    Z = jnp.asarray(Z, jnp.float64)
-    return _log_q_differentiable(lik, th, Z, Y, float(jitter), max_iter, tol)
+    prepared = _prepare(theta, Z, labels, likelihood, num_classes)
+    return _log_q_differentiable(*prepared, float(jitter), max_iter, tol)
 
 
 def log_marginal_likelihood_and_grad(
@@ -605,9 +603,8 @@ def log_marginal_likelihood_and_grad(
         ``(value, grad)``.
 
     """
-    require_float64()
-    lik, Y, th = _prepare(theta, labels, likelihood, num_classes)
-    return _log_q_and_grad(lik, th, jnp.asarray(Z, jnp.float64), Y, jitter, max_iter, tol)
+    prepared = _prepare(theta, Z, labels, likelihood, num_classes)
+    return _log_q_and_grad(*prepared, jitter, max_iter, tol)
 
 
 def laplace_mode(
@@ -625,12 +622,13 @@ def laplace_mode(
 
     Arguments as :func:`log_marginal_likelihood`.
     """
+    prepared = _prepare(theta, Z, labels, likelihood, num_classes)
+    return _mode_theta(*prepared, jitter, max_iter, tol)
+
+
+def _prepare(theta, Z, labels, likelihood, num_classes):
+    """The arguments ``(lik, theta, Z, Y)`` of the compiled core, from the public arguments."""
     require_float64()
-    lik, Y, th = _prepare(theta, labels, likelihood, num_classes)
-    return _mode_theta(lik, th, jnp.asarray(Z, jnp.float64), Y, jitter, max_iter, tol)
-
-
-def _prepare(theta, labels, likelihood, num_classes):
     labels = np.asarray(labels).astype(np.int64)
     num_classes = int(labels.max()) + 1 if num_classes is None else num_classes
     Y = _targets(labels, num_classes, likelihood)
@@ -639,7 +637,7 @@ def _prepare(theta, labels, likelihood, num_classes):
     num_kernels = 1 if lv.ndim == 0 else lv.shape[0]
     if likelihood == "logistic" and num_kernels != 1:
         raise ClassifierError("the logistic model has one latent function and one kernel")
-    return lik, jnp.asarray(Y), _as_theta(theta, num_kernels)
+    return lik, _as_theta(theta, num_kernels), jnp.asarray(Z, jnp.float64), jnp.asarray(Y)
 
 
 # --------------------------------------------------------------------------------------------
@@ -774,62 +772,53 @@ def fit_classifier(
     Z = check_points(Z, "Z")
     states = check_states(states, Z.shape[0], num_states)
     present = tuple(int(s) for s in np.unique(states))
+    likelihood, num_kernels = _model_kind(len(present), per_class, force_multiclass)
+    theta = default_theta(Z, num_kernels) if theta0 is None else _as_theta(theta0, num_kernels)
+    data = dict(Z=Z, states=states, num_states=num_states, present=present, jitter=jitter)
+    if likelihood == "constant":
+        empty = jnp.zeros((0, Z.shape[0]))
+        laplace = dict(f_hat=empty, alpha=empty, log_marginal_likelihood=0.0, converged=True)
+        return GPClassifier(**data, likelihood=likelihood, theta=theta, **laplace)
+    lik = LIKELIHOODS[likelihood]
     labels = np.searchsorted(np.asarray(present), states)
-    num_classes = len(present)
+    Y = jnp.asarray(_targets(labels, len(present), likelihood))
+    Zj = jnp.asarray(Z)
+    newton = (jitter, max_newton_iter, newton_tol)
+    result = None
+    if fit:
+        scale = _typical_distance(Z)
+        theta, result = _optimise(lik, theta, Zj, Y, *newton, log_prior, maxiter, scale)
+    laplace = _laplace_at(lik, theta, Zj, Y, *newton)
+    return GPClassifier(**data, likelihood=likelihood, theta=theta, fit_result=result, **laplace)
 
+
+def _model_kind(num_classes: int, per_class: bool, force_multiclass: bool) -> tuple[str, int]:
+    """The likelihood for ``num_classes`` present states and its number of kernels."""
     if num_classes == 1:
-        likelihood, num_kernels = "constant", 1
+        kind = ("constant", 1)
     elif num_classes == 2 and not force_multiclass:
-        likelihood, num_kernels = "logistic", 1
+        kind = ("logistic", 1)
     else:
-        likelihood, num_kernels = "softmax", (num_classes if per_class else 1)
-    if per_class and likelihood != "softmax":
+        kind = ("softmax", num_classes if per_class else 1)
+    if per_class and kind[0] != "softmax":
         raise ClassifierError(
             "per_class kernels need the softmax model (three or more states, "
             "or force_multiclass=True)"
         )
-    theta = default_theta(Z, num_kernels) if theta0 is None else _as_theta(theta0, num_kernels)
+    return kind
 
-    if likelihood == "constant":
-        empty = jnp.zeros((0, Z.shape[0]))
-        return GPClassifier(
-            Z, states, num_states, present, likelihood, theta, jitter, empty, empty, 0.0, True
-        )
 
-    lik = LIKELIHOODS[likelihood]
-    Y = jnp.asarray(_targets(labels, num_classes, likelihood))
-    Zj = jnp.asarray(Z)
-    result = None
-    if fit:
-        theta, result = _optimise(
-            lik,
-            theta,
-            Zj,
-            Y,
-            jitter,
-            max_newton_iter,
-            newton_tol,
-            log_prior,
-            maxiter,
-            _typical_distance(Z),
-        )
-    mode = _mode_theta(lik, theta, Zj, Y, jitter, max_newton_iter, newton_tol)
-    factors = _factors_theta(lik, theta, Zj, jitter, mode.f)
-    lml = float(_log_q_theta(lik, theta, Zj, Y, jitter, mode.alpha))
-    return GPClassifier(
-        Z,
-        states,
-        num_states,
-        present,
-        likelihood,
-        theta,
-        jitter,
-        mode.f,
-        mode.alpha,
-        lml,
-        bool(mode.converged),
-        result,
-        factors,
+def _laplace_at(lik, theta, Z, Y, jitter, max_iter, tol) -> dict:
+    """The Laplace approximation at ``theta``: the :class:`GPClassifier` fields of the mode."""
+    mode = _mode_theta(lik, theta, Z, Y, jitter, max_iter, tol)
+    factors = _factors_theta(lik, theta, Z, jitter, mode.f)
+    lml = float(_log_q_theta(lik, theta, Z, Y, jitter, mode.alpha))
+    return dict(
+        f_hat=mode.f,
+        alpha=mode.alpha,
+        log_marginal_likelihood=lml,
+        converged=bool(mode.converged),
+        factors=factors,
     )
 
 
