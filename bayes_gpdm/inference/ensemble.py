@@ -473,7 +473,7 @@ def _warm_up(evaluate, x_map: np.ndarray, num_walkers: int) -> float:
     return time.perf_counter() - t0
 
 
-def _open_ensemble(k, evaluate, x_map, num_walkers, seed, init_scale, backend_path, prefix):
+def _open_ensemble(k, evaluate, x_map, walkers, seed, init_scale, backend_path, prefix):
     """The sampler of ensemble ``k`` and its start.
 
     Fresh (nothing stored): a seeded ball about ``x_map`` and a seeded emcee random state, both
@@ -483,13 +483,11 @@ def _open_ensemble(k, evaluate, x_map, num_walkers, seed, init_scale, backend_pa
     backend = None
     if backend_path is not None:
         backend = emcee.backends.HDFBackend(os.fspath(backend_path), name=f"{prefix}ensemble_{k}")
-    sampler = emcee.EnsembleSampler(
-        num_walkers, x_map.size, evaluate, vectorize=True, backend=backend
-    )
+    sampler = emcee.EnsembleSampler(walkers, x_map.size, evaluate, vectorize=True, backend=backend)
     if sampler.iteration > 0:
         return sampler, None
     rng = np.random.default_rng(_seed_sequence(seed, k))
-    start = _initial_ball(evaluate, x_map, num_walkers, init_scale, rng)
+    start = _initial_ball(evaluate, x_map, walkers, init_scale, rng)
     sampler.random_state = np.random.RandomState(
         np.random.MT19937(_seed_sequence(seed, k).spawn(1)[0])
     ).get_state()
@@ -546,13 +544,12 @@ def _advance_to(samplers, starts, target: int, bar) -> None:
 def _result(samplers, run: _Run, theta_map, unravel, wall_time, compile_time) -> EnsembleResult:
     """The :class:`EnsembleResult`: the chains after :func:`burn_thin`'s burn-in and thinning."""
     burn, thin = burn_thin(run.tau, run.num_steps)
-    num_ensembles, dim = len(samplers), samplers[0].ndim
     chains = np.stack([s.get_chain(discard=burn, thin=thin) for s in samplers])
     log_prob = np.stack([s.get_log_prob(discard=burn, thin=thin) for s in samplers])
     return EnsembleResult(
         names=_leaf_names(theta_map),
-        chains=chains.reshape(num_ensembles, -1, dim),
-        log_prob=log_prob.reshape(num_ensembles, -1),
+        chains=chains.reshape(len(samplers), -1, samplers[0].ndim),
+        log_prob=log_prob.reshape(len(samplers), -1),
         tau=run.tau,
         tau_ensembles=run.tau_each,
         acceptance=np.stack([s.acceptance_fraction for s in samplers]),

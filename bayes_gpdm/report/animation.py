@@ -180,7 +180,8 @@ def skeleton_gif(
     axes = np.atleast_1d(fig.subplots(1, len(pos)))
     fig.subplots_adjust(left=0.07, right=0.99, bottom=0.15, top=0.9, wspace=0.2)
     style = _Style.default()
-    feet = _Feet(dict(foot_points or {}), contact_heights)
+    heights = contact_heights or {}  # none given: every foot is in contact (points are finite)
+    feet = {f: (k, heights.get(f, np.inf)) for f, k in (foot_points or {}).items()}
     draws = [
         _panel(ax, n, views[n], parents, feet, y_lim, 0.5 * view_width_m, fps, style)
         for ax, n in zip(axes, pos, strict=True)
@@ -229,21 +230,12 @@ class _Style(NamedTuple):
         return self.models.get(name, self.dark)
 
 
-class _Feet(NamedTuple):
-    """Foot dots: ``{foot: point index}`` and the contact heights (``None``: always in contact)."""
-
-    points: Mapping[str, int]
-    contact_heights: Mapping[str, float] | None
-
-    def on_ground(self, foot: str, height: float) -> bool:
-        return self.contact_heights is None or height <= self.contact_heights.get(foot, np.inf)
-
-
-def _panel(ax, name, view, parents, feet: _Feet, y_lim, half, fps, style: _Style):
+def _panel(ax, name, view, parents, feet, y_lim, half, fps, style: _Style):
     """Lay out one model's axes; returns ``draw(t)``, which poses the figure at step ``t``.
 
     The view follows the root: ``u ∈ [u_root(t) - half, u_root(t) + half]``, with ground ticks
-    every :data:`GROUND_TICK_M`.
+    every :data:`GROUND_TICK_M`. ``feet`` is ``{foot: (point index, contact height)}``: a foot
+    dot is dark (in contact) at or below that height.
     """
     ax.set_aspect("equal", adjustable="box")
     ax.set_ylim(y_lim[0] - 0.05, y_lim[1] + 0.15)
@@ -258,7 +250,7 @@ def _panel(ax, name, view, parents, feet: _Feet, y_lim, half, fps, style: _Style
         ax.plot([], [], "-", color=style.model(name), lw=2, solid_capstyle="round")[0]
         for _ in children
     ]
-    dots = {f: ax.plot([], [], "o", ms=5, color=style.dark, zorder=3)[0] for f in feet.points}
+    dots = {f: ax.plot([], [], "o", ms=5, color=style.dark, zorder=3)[0] for f in feet}
     text = ax.text(0.02, 0.95, "", transform=ax.transAxes, fontsize=8, va="top")
 
     def draw(t):
@@ -272,9 +264,9 @@ def _panel(ax, name, view, parents, feet: _Feet, y_lim, half, fps, style: _Style
         for line, i in zip(bones, children, strict=True):
             line.set_data([u[i], u[parents[i]]], [y[i], y[parents[i]]])
         for f, dot in dots.items():
-            k = feet.points[f]
+            k, height = feet[f]
             dot.set_data([u[k]], [y[k]])
-            dot.set_color(style.dark if feet.on_ground(f, y[k]) else style.light)
+            dot.set_color(style.dark if y[k] <= height else style.light)
         text.set_text(f"t = {t / fps:5.2f} s")
 
     return draw

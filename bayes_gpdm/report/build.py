@@ -131,12 +131,9 @@ def build_report(
         summary = _summary(pc, files, preset=preset, seed=seed, t0=t0)
         pc = dataclasses.replace(pc, summary=summary)
         write_text(tmp / "summary.json", json.dumps(summary, indent=2))
+        downloads, reference = _downloads(files), pc.references.training
         html = page.render_page(
-            pc,
-            figs,
-            animation_path=gif,
-            extra_files=_downloads(files),
-            reference_metrics=pc.references.training,
+            pc, figs, animation_path=gif, extra_files=downloads, reference_metrics=reference
         )
         write_text(tmp / "index.html", html)
         _swap_in(tmp, out, key)
@@ -183,7 +180,7 @@ def _write_animation(pc: PosteriorComparison, fps: float, path: Path) -> Path:
     sk = fm.features.layout.skeleton
     foot_idx = {e: point_index(sk, e) for e in figures.feet(pc)}
     rest = dict(zip(fm.effectors, fm.rest_heights.tolist(), strict=True))
-    gif = animation.skeleton_gif(
+    return animation.skeleton_gif(
         {m: pc.models[m].median_positions for m in MODELS},
         animation.point_parents(sk),
         path,
@@ -193,7 +190,6 @@ def _write_animation(pc: PosteriorComparison, fps: float, path: Path) -> Path:
             f: rest[f] + fm.settings.thresholds.height_on for f in foot_idx if f in rest
         },
     )
-    return Path(gif)
 
 
 def _summary(pc: PosteriorComparison, files: dict, *, preset: str, seed: int, t0: float) -> dict:
