@@ -273,7 +273,7 @@ def model_summary(fm: FittedModels, model: str) -> dict:
     return {
         "states": list(sw.alphabet),
         "dropped_states": list(sw.dropped),
-        "log_likelihood": float(sum(m.log_likelihood for m in sw.models)),
+        "log_likelihood": sw.log_likelihood,
         "per_state": {n: _fit_summary(m) for n, m in zip(sw.alphabet, sw.models, strict=True)},
         "classifier_train_accuracy": sw.train_accuracy,
     }

@@ -67,6 +67,11 @@ class SwitchedDynamics:
     def posteriors(self):
         return tuple(m.posterior for m in self.models)
 
+    @property
+    def log_likelihood(self) -> float:
+        """``Σ_s log p(Z₊^s | Z₋^s, θ_s)`` at the fitted θ (given the labels, states factorise)."""
+        return float(sum(m.log_likelihood for m in self.models))
+
 
 def single_state(model: DynamicsModel, X, Y) -> SwitchedDynamics:
     """The unswitched GPDM as the switched one with one state, ``"all"``, and no classifier."""
