@@ -219,16 +219,19 @@ fig.tight_layout()
 # %%
 settings = CompareSettings(num_steps=NUM_STEPS)
 fm = fit_models(walk, labels, settings)
-sw = fm.switched
+sw = fm.switched  # both models are switched GPDMs; the unswitched one has one state, "all"
 print(f"unswitched: log-likelihood {fm.unswitched.log_likelihood:.1f}")
 print(f"switched states {sw.alphabet}, dropped (too rare) {sw.dropped}")
 print(
-    f"switched: log-likelihood {sum(m.log_likelihood for m in sw.models):.1f}, "
+    f"switched: log-likelihood {sw.log_likelihood:.1f}, "
     f"classifier training accuracy {sw.train_accuracy:.2f}"
 )
 pd.DataFrame(
-    {"unswitched": fm.unswitched.theta}
-    | {f"switched ({name})": m.theta for name, m in zip(sw.alphabet, sw.models, strict=True)}
+    {
+        f"{name} ({state})": fit.theta
+        for name in ("unswitched", "switched")
+        for state, fit in zip(fm.model(name).alphabet, fm.model(name).models, strict=True)
+    }
 ).round(3)
 
 # %% [markdown]
