@@ -70,3 +70,37 @@ def test_per_state_figures_show_one_group_per_state(pc):
     assert labels == [f"switched: {s}" for s in pc.fitted.switched.alphabet]
     tr = figures.traces(pc, "switched")
     assert len([a for a in tr.axes if a.get_visible()]) == 4 * pc.fitted.switched.num_states
+
+
+def test_heldout_scores_next_points_with_difference_targets():
+    """With ``difference=True`` the GP predicts ``z_t + μ(z_t)``; the held-out density is that of
+    the next point ``z_{t+1}`` (a dense numpy reference), not of the difference."""
+    from types import SimpleNamespace
+
+    from scipy.stats import multivariate_normal
+
+    from bayes_gpdm.dynamics.gp import DEFAULT_JITTER
+    from bayes_gpdm.dynamics.kernels import gpdm_kernel
+    from bayes_gpdm.experiment.sample import ModelDraws, ModelSpec
+    from bayes_gpdm.experiment.score import score_model
+
+    rng = np.random.default_rng(4)
+    Z = np.cumsum(0.3 * rng.standard_normal((12, 2)), axis=0)
+    X, Yd = Z[:-1], np.diff(Z, axis=0)
+    Zh = Z[3:8] + 0.05 * rng.standard_normal((5, 2))
+    theta = {"log_rbf_variance": -1.0, "log_lengthscale": 0.0, "log_linear_variance": -2.0,
+             "log_noise_variance": -3.0}  # fmt: skip
+    draws1 = {k: np.full(1, v) for k, v in theta.items()}
+    ens = SimpleNamespace(theta_draws=lambda: {k: v[None] for k, v in draws1.items()})
+    spec = ModelSpec("unswitched", ((X, Yd),), ("all",), True, (X, Yd))
+    got = score_model(ModelDraws(spec, ens, draws1, theta), Zh, difference=True)
+    k = gpdm_kernel(theta)
+    noise = np.exp(theta["log_noise_variance"]) + DEFAULT_JITTER
+    K = np.asarray(k(X, X)) + noise * np.eye(len(X))
+    ref = []
+    for z, z_next in zip(Zh[:-1], Zh[1:], strict=True):
+        ks = np.asarray(k(z[None], X))[0]
+        mean = z + ks @ np.linalg.solve(K, Yd)
+        var = float(np.asarray(k(z[None], z[None]))[0, 0] - ks @ np.linalg.solve(K, ks)) + noise
+        ref.append(multivariate_normal(mean, var * np.eye(2)).logpdf(z_next))
+    np.testing.assert_allclose(got.heldout_pointwise[0], ref, rtol=1e-8)

@@ -76,7 +76,9 @@ def score_model(draws: ModelDraws, heldout_latents: np.ndarray | None, differenc
     )
     held = None
     if heldout_latents is not None:
-        Xh, Yh = stack_transitions([heldout_latents], difference=difference)
+        # test targets are next points z_{t+1} whatever the training targets: a difference
+        # model predicts z_t + μ(z_t) (scoring differences here was a bug with --difference)
+        Xh, Yh = stack_transitions([heldout_latents])
         held = heldout_pointwise_draws(draws, Xh, Yh, difference)
     return ModelScores(np.asarray(loo), held)
 
