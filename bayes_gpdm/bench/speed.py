@@ -917,25 +917,3 @@ def add_parser(subparsers):
     p.add_argument("--no-progress", action="store_true", help="no stage lines on stderr")
     p.set_defaults(func=cmd_speed)
     return p
-
-
-__all__ = [
-    "FULL_SETTINGS",
-    "QUICK_SETTINGS",
-    "SIZES",
-    "Problem",
-    "SizeSettings",
-    "add_parser",
-    "chain_diagnostics",
-    "format_table",
-    "hyperparameter_benchmark",
-    "latent_benchmark",
-    "load_problem",
-    "log_log_slope",
-    "pooled_latent_logdensity",
-    "run_numpy_emcee",
-    "run_speed_benchmark",
-    "size_clips",
-    "time_per_call",
-    "write_json_atomic",
-]

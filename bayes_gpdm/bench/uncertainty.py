@@ -1195,32 +1195,3 @@ def add_parser(subparsers):
     p.add_argument("--no-progress", action="store_true", help="no stage lines on stderr")
     p.set_defaults(func=cmd_uncertainty)
     return p
-
-
-__all__ = [
-    "BASELINE_PATH",
-    "FULL",
-    "HISTORY_PATH",
-    "QUICK",
-    "UncertaintySettings",
-    "add_parser",
-    "append_history",
-    "baseline_from_record",
-    "block_log_posterior",
-    "compute_gates",
-    "fit_walk",
-    "format_table",
-    "horizon_components",
-    "load_baseline",
-    "prequential",
-    "read_history",
-    "regression_scores",
-    "run_heldout",
-    "run_sbc",
-    "run_simulated",
-    "run_uncertainty_benchmark",
-    "sbc_posterior_draws",
-    "sbc_simulate",
-    "systematic_resample",
-    "write_json_atomic",
-]

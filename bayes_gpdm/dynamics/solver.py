@@ -132,6 +132,3 @@ def factorize_definite(K: jax.Array) -> CholeskySolver:
     L = jnp.linalg.cholesky(K)
     ok = jnp.all(jnp.isfinite(L))
     return CholeskySolver(jnp.where(ok, L, jnp.eye(K.shape[-1], dtype=L.dtype)), ok)
-
-
-__all__ = ["LOG_2PI", "CholeskySolver", "factorize", "factorize_definite", "safe_cholesky"]

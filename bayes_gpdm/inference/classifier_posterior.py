@@ -77,15 +77,6 @@ from ..switching.classifier import (
 from .ensemble import EnsembleResult, sample_hyperparameters
 from .priors import LogNormalPrior, log_prior
 
-__all__ = [
-    "CLASSIFIER_LENGTHSCALE_SD",
-    "CLASSIFIER_VARIANCE_SD",
-    "classifier_log_posterior",
-    "classifier_params_for_draws",
-    "classifier_priors",
-    "sample_classifier_hyperparameters",
-]
-
 #: Default prior sd (log scale) of the classifier's RBF variance (centred at log 1).
 CLASSIFIER_VARIANCE_SD = 1.5
 #: Default prior sd (log scale) of the classifier's lengthscale (centred at log d_med).

@@ -576,17 +576,3 @@ def compare_models(results: Mapping[str, Mapping]):
             }
         )
     return pd.DataFrame(rows, index=pd.Index(order, name="model"))
-
-
-__all__ = [
-    "compare_models",
-    "elpd_heldout",
-    "from_state_major",
-    "heldout_pointwise",
-    "heldout_pointwise_switched",
-    "loo_pointwise",
-    "loo_pointwise_switched",
-    "pointwise_over_draws",
-    "psis_loo",
-    "state_major_order",
-]

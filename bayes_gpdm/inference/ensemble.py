@@ -727,17 +727,3 @@ def sample_switched(
     return sample_gpdm(
         data, seed=seed, priors=stack_states(state_priors), theta_map=stack_states(maps), **kwargs
     )
-
-
-__all__ = [
-    "EnsembleResult",
-    "autocorr_time",
-    "ensemble_start",
-    "gpdm_log_posterior",
-    "load_netcdf",
-    "map_hyperparameters",
-    "sample_gpdm",
-    "sample_hyperparameters",
-    "sample_switched",
-    "save_netcdf",
-]

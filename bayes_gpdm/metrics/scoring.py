@@ -298,16 +298,3 @@ def nlpd_mixture(y, means, variances, *, event_dims: int = 0, log_weights=None) 
         return np.log(M) - logsumexp(lp, axis=0)
     lw = np.asarray(log_weights, dtype=np.float64)
     return -logsumexp(lw - logsumexp(lw, axis=0) + lp, axis=0)
-
-
-__all__ = [
-    "DEFAULT_LEVELS",
-    "central_interval",
-    "coverage",
-    "coverage_tolerance",
-    "crps_ensemble",
-    "crps_gaussian",
-    "nlpd_gaussian",
-    "nlpd_mixture",
-    "sharpness",
-]

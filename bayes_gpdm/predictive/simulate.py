@@ -513,18 +513,3 @@ def rollouts_over_draws(
         lat.append(np.asarray(zs)[: idx.size])
         sts.append(np.asarray(ss)[: idx.size])
     return PredictiveDraws(np.concatenate(lat), np.concatenate(sts))
-
-
-__all__ = [
-    "CHUNK",
-    "NUGGET",
-    "PredictiveDraws",
-    "TransitionSet",
-    "draw_along_path",
-    "mean_rollout",
-    "rollouts_over_draws",
-    "simulate",
-    "state_of",
-    "training_gram",
-    "transition_set",
-]

@@ -77,24 +77,6 @@ from ..dynamics.kernels import RBF
 from ..dynamics.solver import factorize_definite
 from ..errors import BayesGPDMError
 
-__all__ = [
-    "ClassifierError",
-    "ClassifierParams",
-    "GPClassifier",
-    "LaplaceMode",
-    "THETA_KEYS",
-    "accuracy",
-    "default_theta",
-    "fit_classifier",
-    "laplace_mode",
-    "log_marginal_likelihood",
-    "log_marginal_likelihood_and_grad",
-    "predict_latent",
-    "predict_proba",
-    "predict_state",
-    "state_logits_mean",
-]
-
 #: Names of the classifier's log hyperparameters (natural logs of the RBF variance, lengthscale).
 THETA_KEYS = ("log_variance", "log_lengthscale")
 
