@@ -432,8 +432,8 @@ def sbc_simulate(rng, num_sets: int, n: int):
     sets = []
     for _ in range(num_sets):
         X = rng.normal(size=(n, 1))
-        K = np.asarray(kern.gram(jnp.asarray(X))) + _SBC_JITTER * np.eye(n)
-        sets.append((X, np.linalg.cholesky(K) @ rng.normal(size=(n, _SBC_COLUMNS))))
+        L = factorize(kern.gram(jnp.asarray(X)) + _SBC_JITTER * jnp.eye(n)).L  # K = L Lᵀ
+        sets.append((X, np.asarray(L) @ rng.normal(size=(n, _SBC_COLUMNS))))
     return theta, sets
 
 
