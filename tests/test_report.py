@@ -165,3 +165,31 @@ def test_a_clip_too_short_to_fit(tmp_path, capsys):
     write_bvh(short, path)
     err = _fails([str(path)], capsys, tmp_path / "out")
     assert "short" in err and "too short" in err
+
+
+def test_a_folder_of_user_files_is_never_replaced(tmp_path, capsys):
+    out = tmp_path / "mine"
+    (out / "sub").mkdir(parents=True)
+    (out / "notes.txt").write_text("keep me")
+    (out / "sub" / "keep.txt").write_text("and me")
+    rc = main(["report", "walk", "--out", str(out), "--quick", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "not a bayes_gpdm report" in err and "notes.txt" in err
+    assert (out / "notes.txt").read_text() == "keep me"
+    assert (out / "sub" / "keep.txt").read_text() == "and me"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine"]  # no work or temp folder
+
+
+def test_an_earlier_report_may_be_replaced_but_not_with_extra_files(report, tmp_path):
+    from bayes_gpdm import BayesGPDMError
+    from bayes_gpdm.report.build import check_replaceable
+
+    check_replaceable(report.parent)  # only report files: replaceable
+    check_replaceable(tmp_path / "new")  # does not exist yet
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    for f in report.parent.iterdir():
+        (copy / f.name).write_bytes(f.read_bytes())
+    (copy / "my_notes.md").write_text("mine")
+    with pytest.raises(BayesGPDMError, match="my_notes.md"):
+        check_replaceable(copy)

@@ -37,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..contacts import write_labels_csv
+from ..errors import BayesGPDMError
 from ..experiment import MODELS
 from ..experiment.run import PosteriorComparison, posterior_compare
 from ..experiment.sample import PosteriorSettings
@@ -108,6 +109,7 @@ def build_report(
 
     settings = settings or PosteriorSettings()
     out = Path(out)
+    check_replaceable(out)  # before any work: a user's folder is never replaced
     out.parent.mkdir(parents=True, exist_ok=True)
     key = _run_key(motion, labels, settings, seed, heldout)
     work = out.parent / f".{out.name}.work-{key}"
@@ -223,6 +225,35 @@ def _downloads(files: dict) -> list[tuple[str, str]]:
     ]
 
 
+#: Names a report folder holds (anything else in ``out`` is a user's file).
+REPORT_FILES = ("index.html", "summary.json", "labels.csv", "animation.gif", "*.nc", "*.bvh")
+
+
+def check_replaceable(out: Path) -> None:
+    """``out`` is new, empty, or an earlier report (only report files, a ``summary.json`` with
+    ``report`` and ``clip``); otherwise :class:`BayesGPDMError` naming a file that would be lost.
+    """
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise BayesGPDMError(f"--out {out}: exists and is not a folder")
+    entries = sorted(out.iterdir())
+    if not entries:
+        return
+    foreign = [e for e in entries if e.is_dir() or not any(e.match(g) for g in REPORT_FILES)]
+    try:
+        summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+        ours = isinstance(summary, dict) and {"report", "clip"} <= set(summary)
+    except (OSError, ValueError):
+        ours = False
+    if foreign or not ours:
+        what = f"e.g. {foreign[0].name!r}" if foreign else "no summary.json of a report"
+        raise BayesGPDMError(
+            f"--out {out}: the folder holds files that are not a bayes_gpdm report ({what}); "
+            "they would be replaced: give a new or empty folder, or an earlier report's"
+        )
+
+
 def _swap_in(tmp: Path, out: Path, key: str) -> None:
     """Rename the finished folder ``tmp`` over ``out``; the previous report goes only after."""
     old = None
@@ -236,4 +267,4 @@ def _swap_in(tmp: Path, out: Path, key: str) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
-__all__ = ["build_report", "clip_slug", "rollout_motion"]
+__all__ = ["REPORT_FILES", "build_report", "check_replaceable", "clip_slug", "rollout_motion"]
