@@ -373,6 +373,23 @@ def test_independent_states_are_one_run_with_a_state_axis(gp_data, tmp_path):
     assert {"posterior", "sample_stats"} <= set(idata.groups())  # kept in the per-state mode
 
 
+def test_per_state_inputs_in_any_form_give_the_same_run_and_bad_state_axes_raise(gp_data):
+    X, Y = gp_data
+    states = [(X[:15], Y[:15]), (X[15:], Y[15:])]
+    priors = [default_priors(Xs, Ys) for Xs, Ys in states]
+    run = dict(seed=5, share_hyperparameters=False, num_ensembles=1, max_steps=20, check_every=10,
+               warn=False)  # fmt: skip
+    as_list = sample_switched(states, priors=priors, **run)
+    stacked = sample_switched(states, priors=stack_states(priors), **run)  # one pytree
+    np.testing.assert_array_equal(as_list.chains, stacked.chains)
+    with pytest.raises(BayesGPDMError, match=r"per-state leaves must be \(2,\)"):
+        sample_switched(states, priors=stack_states(priors * 2), **run)
+    # a θ with one value too many per state is an error, not a silently unused value
+    theta = {k: jnp.zeros(3) for k in GPDM_PARAMS}
+    with pytest.raises(BayesGPDMError, match=r"expected \(\) \(shared\) or \(2,\)"):
+        gpdm_log_posterior(theta, states, {}, {}, DEFAULT_JITTER)
+
+
 # --------------------------------------------------------------------------- diagnostics
 
 

@@ -14,6 +14,7 @@ from bayes_gpdm.experiment import MODELS
 from bayes_gpdm.experiment.fit import CompareSettings
 from bayes_gpdm.experiment.run import posterior_compare
 from bayes_gpdm.experiment.sample import PosteriorSettings
+from bayes_gpdm.experiment.summary import SCHEMA_VERSION
 from bayes_gpdm.motion.deepmimic import load_clip
 from bayes_gpdm.report import figures
 
@@ -59,7 +60,7 @@ def test_per_state_theta_has_a_state_axis_in_every_stage(pc):
     # the summary: one entry per state
     theta = pc.summary["switched"]["theta_posterior"]["log_lengthscale"]
     assert isinstance(theta, list) and len(theta) == S
-    assert pc.summary["schema_version"] >= 1
+    assert pc.summary["schema_version"] == SCHEMA_VERSION
     for m in MODELS:
         assert pc.models[m].sim_latents.shape == (M, PER_STATE.num_steps, 3)
 

@@ -209,3 +209,22 @@ def test_switched_rollouts_over_draws_match_one_draw_at_a_time():
         )
         np.testing.assert_allclose(out.latents[m], np.asarray(zs), atol=1e-9)
         np.testing.assert_array_equal(out.states[m], np.asarray(ss))
+
+
+def test_a_classifier_of_another_state_count_is_an_error():
+    """Inside jit an out-of-range state would be clamped; the count is checked up front."""
+    from bayes_gpdm.errors import BayesGPDMError
+
+    rng = np.random.default_rng(0)
+    X, Y = rng.normal(size=(6, 2)), rng.normal(size=(6, 2))
+    data = transition_set([(X[:3], Y[:3]), (X[3:], Y[3:])])  # two states
+
+    def three_states(params, z):
+        return jnp.zeros(3) + params
+
+    theta = {k: np.zeros(1) for k in ("log_rbf_variance", "log_lengthscale",
+                                      "log_linear_variance", "log_noise_variance")}  # fmt: skip
+    with pytest.raises(BayesGPDMError, match="classifier has 3 states, the dynamics 2"):
+        rollouts_over_draws(
+            theta, data, X[0], 5, kind="mean", classify=three_states, classifier_params=0.0
+        )

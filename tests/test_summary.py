@@ -22,8 +22,9 @@ def test_model_section_reads_a_path_and_names_a_missing_key():
     assert model_section(s, "switched", "metrics", "simulations", "foot_skating_ratio")["median"]
     with pytest.raises(BayesGPDMError, match="switched/metrics/mean_rollouts"):
         model_section(s, "switched", "metrics", "mean_rollouts")
-    with pytest.raises(BayesGPDMError, match="no 'switched' section"):
+    with pytest.raises(BayesGPDMError, match="summary has no switched "):
         model_section({"unswitched": {}}, "switched")
+    assert model_section({"switched": {"loo": None}}, "switched", "loo") is None
 
 
 def test_verdict_fails_on_a_renamed_key_instead_of_skipping_the_sentence():

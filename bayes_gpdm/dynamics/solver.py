@@ -6,15 +6,16 @@ everything a GP needs of ``K``: ``K⁻¹ B`` (:meth:`CholeskySolver.solve`), ``L
 Gaussian log density of target columns (:meth:`~CholeskySolver.log_normal`). The likelihood,
 the predictive and its conditioning (:mod:`bayes_gpdm.dynamics.gp`), the consistent simulation
 (:mod:`bayes_gpdm.predictive.simulate`), leave-one-out (:mod:`bayes_gpdm.inference.comparison`)
-and the classifier's Laplace factors (:mod:`bayes_gpdm.switching.classifier`) all factorise
-through :func:`factorize`.
+and the benchmarks factorise through :func:`factorize`; the classifier's Laplace factors
+(:mod:`bayes_gpdm.switching.classifier`), positive definite by construction, through
+:func:`factorize_definite`.
 
 One failure policy. A factorisation fails when ``K`` is not numerically positive definite or not
 finite. The solver then holds the identity in place of ``L`` (everything computed from it stays
 finite, so no NaN reaches a gradient through an unselected branch) and ``ok = False``:
 :meth:`~CholeskySolver.log_normal` is ``-inf``, and a predictive built on it must carry the flag
 (:class:`bayes_gpdm.dynamics.gp.GPPosterior` keeps ``ok``; simulated paths become NaN, which the
-experiment counts as failed draws). Never a silent number.
+experiment counts as diverged draws, with every other metric missing). Never a silent number.
 
 The dense Cholesky solver is the one here; another solver (e.g. inducing points) provides the
 same methods and a ``factorize``-like constructor, and callers do not change.

@@ -35,12 +35,12 @@ from ..errors import BayesGPDMError
 #: those of earlier versions, so a seed gives the numbers it gave); the rest the benchmarks'.
 STREAMS: dict[str, int] = {
     "emcee/unswitched": 0,  # hyperparameter posterior of the unswitched model (+ ensemble)
-    "emcee/switched": 1,  # ... of the switched model (+ state when θ is per state, + ensemble)
+    "emcee/switched": 1,  # ... of the switched model (+ ensemble; per-state θ is one run)
     "emcee/classifier": 2,  # the classifier's hyperparameter posterior (+ ensemble)
     "predictive": 3,  # JAX key of the stochastic simulations (folded with the draw index)
     "draws/classifier": 4,  # which classifier draws enter the predictive
     "draws/unswitched": 5,  # which θ draws enter the predictive, unswitched
-    "draws/switched": 6,  # ... switched (+ state when θ is per state)
+    "draws/switched": 6,  # ... switched
     "bench/sbc": 7,  # simulation-based calibration (+ model, + replicate)
     "bench/simulated": 8,  # simulated-data calibration (+ model, + replicate)
     "bench/heldout": 9,  # held-out predictive of the benchmarks (+ model; JAX keys + horizon)
@@ -70,9 +70,6 @@ class Streams:
         if name not in STREAMS:
             raise BayesGPDMError(f"unknown random stream {name!r}; known: {sorted(STREAMS)}")
         return [int(self.seed), STREAMS[name], *(int(i) for i in index)]
-
-    def seed_sequence(self, name: str, *index: int) -> np.random.SeedSequence:
-        return np.random.SeedSequence(self.entropy(name, *index))
 
     def rng(self, name: str, *index: int) -> np.random.Generator:
         """A NumPy generator of the stream."""

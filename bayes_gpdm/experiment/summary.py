@@ -97,18 +97,19 @@ def summarise(post: Posteriors, predictive: dict, scores: dict, heldout=None) ->
 
 
 def model_section(summary: dict, model: str, *path: str):
-    """``summary[model][path...]``, with an error naming the missing key (never a silent gap)."""
-    node = summary[model] if model in summary else None
-    where = [model]
-    for key in path:
+    """``summary[model][path...]``, with an error naming the missing key (never a silent gap).
+
+    A value of ``None`` at the end of the path is returned (a metric without a value); a missing
+    key, or ``None`` on the way, is an error.
+    """
+    node, where = summary, []
+    for key in (model, *path):
         if not isinstance(node, dict) or key not in node:
             raise BayesGPDMError(
                 f"summary has no {'/'.join([*where, key])} (schema {SCHEMA_VERSION})"
             )
         node = node[key]
         where.append(key)
-    if node is None:
-        raise BayesGPDMError(f"summary has no {model!r} section")
     return node
 
 

@@ -28,11 +28,11 @@ the same path continues every ensemble from its last stored state and random sta
 same Markov chain it would have run without the interruption.
 
 Switched dynamics. Given the state labels, transitions split into per-state sets
-``(Z₋^s, Z₊^s)``. With one θ per state the posterior factorises,
-``p(θ_1..θ_S | Z) = Π_s p(θ_s | Z^s)``, and each state is sampled on its own
-(:func:`sample_switched` with ``share_hyperparameters=False``); with θ shared across states the
-log posterior is ``Σ_s log p(Z₊^s | Z₋^s, θ) + log p(θ)`` (:func:`gpdm_log_posterior` with one
-pair per state).
+``(Z₋^s, Z₊^s)`` and the log posterior is ``Σ_s log p(Z₊^s | Z₋^s, θ_s) + log p(θ)``
+(:func:`gpdm_log_posterior` with one pair per state). θ follows :mod:`bayes_gpdm.dynamics.theta`:
+shared by the states, or one θ_s per state (``(num_states,)`` leaves), in which case the
+posterior factorises, ``p(θ_1..θ_S | Z) = Π_s p(θ_s | Z^s)``, and is sampled as one run over
+every state's θ (:func:`sample_switched` with ``share_hyperparameters=False``).
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ from ..config import require_float64
 from ..dynamics.gp import DEFAULT_JITTER, log_marginal_likelihood
 from ..dynamics.kernels import GPDM_PARAMS, gpdm_kernel
 from ..dynamics.model import initial_gpdm_theta
-from ..dynamics.theta import for_state, is_per_state, stack_states, state_dims
+from ..dynamics.theta import by_state, for_state, is_per_state, stack_states, state_dims
 from ..errors import BayesGPDMError
 from ..files import atomic_path
 from ..optim.fit import fit_hyperparameters
@@ -102,6 +102,7 @@ def gpdm_log_posterior(
     """
     full = {**fixed, **theta}
     if is_per_state(full):
+        full = by_state(full, len(data))  # every leaf () or (num_states,), else an error
         kernels = [gpdm_kernel(for_state(full, s)) for s in range(len(data))]
     else:  # one kernel object: the same graph, so the same rounding, for any number of states
         kernels = [gpdm_kernel(full)] * len(data)
@@ -699,8 +700,9 @@ def sample_switched(
             :func:`~bayes_gpdm.switching.model.state_transitions`.
         seed: seed of the run.
         share_hyperparameters: one θ for all states, or one per state.
-        priors: priors (one mapping, or one per state when not shared); default data-relative.
-        theta_map: starting centre (one, or one per state); default the MAP.
+        priors: priors: one mapping (shared by the states, or with ``(num_states,)`` leaves) or
+            one mapping per state; default each state's data-relative priors when not shared.
+        theta_map: starting centre, in the same forms; default the (per-state) MAP.
         **kwargs: passed to :func:`sample_gpdm`.
 
     Returns:
@@ -711,9 +713,15 @@ def sample_switched(
     data = as_data(per_state)
 
     def per(x):
-        return (
-            list(x) if isinstance(x, Sequence) and not isinstance(x, Mapping) else [x] * len(data)
-        )
+        """One value per state: a sequence as given, a mapping with state axes split, else x."""
+        if isinstance(x, Sequence) and not isinstance(x, Mapping):
+            return list(x)
+        shapes = {np.shape(v) for v in jax.tree_util.tree_leaves(x)}
+        if shapes <= {()}:
+            return [x] * len(data)
+        if shapes != {(len(data),)}:
+            raise BayesGPDMError(f"per-state leaves must be ({len(data)},); got {sorted(shapes)}")
+        return [jax.tree_util.tree_map(lambda v, s=s: v[s], x) for s in range(len(data))]
 
     state_priors = [
         default_priors(X, Y) if p is None else p
@@ -721,7 +729,7 @@ def sample_switched(
     ]
     jitter = kwargs.get("jitter", DEFAULT_JITTER)
     maps = [
-        map_hyperparameters([pair], p, jitter=jitter) if t is None else t
+        map_hyperparameters([pair], p, fixed=kwargs.get("fixed"), jitter=jitter) if t is None else t
         for pair, p, t in zip(data, state_priors, per(theta_map), strict=True)
     ]
     return sample_gpdm(

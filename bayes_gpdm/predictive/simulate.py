@@ -476,6 +476,14 @@ def rollouts_over_draws(
         raise BayesGPDMError("a PRNG key is required for stochastic simulation")
     if data.num_states > 1 and classify is None:
         raise BayesGPDMError("a switched model needs a classifier (classify=...)")
+    if classify is not None:  # a state index out of range would be clamped inside jit
+        one = classifier_params
+        if batched_classifier:
+            one = jax.tree_util.tree_map(lambda x: x[0], classifier_params)
+        z = jnp.zeros(data.X.shape[1])
+        n = jax.eval_shape(classify, one, z).shape[-1]
+        if n != data.num_states:
+            raise BayesGPDMError(f"the classifier has {n} states, the dynamics {data.num_states}")
     theta = _draws_by_state(theta_draws, data.num_states)
     M = int(theta[GPDM_PARAMS[0]].shape[0])
     # mean rollouts use no randomness: any fixed key stands in for the unused argument
