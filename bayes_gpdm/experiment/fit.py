@@ -134,6 +134,14 @@ def fit_models(motion: Motion, labels: ContactLabels, settings: CompareSettings)
     )
 
 
+def training_positions(fm: FittedModels) -> np.ndarray:
+    """World points of the clip's own frames ``(num_frames, num_points, 3)``, through the same
+    decoder as the rollouts (features -> integrated root -> kinematics).
+    """
+    fk = feature_kinematics(fm.features.layout)
+    return np.asarray(fk(jnp.asarray(fm.features.values), jnp.asarray(fm.features.origin)))
+
+
 def _decode_rollout(fm: FittedModels, zs, states) -> Rollout:
     values = np.asarray(reconstruct(fm.latent_map, jnp.asarray(zs)))
     feats = PoseFeatures(values, fm.features.origin, fm.features.layout)
@@ -316,16 +324,7 @@ def compare_fitted(
 ) -> dict:
     """:func:`compare` of models already fitted."""
     motion, labels, settings = fm.motion, fm.labels, fm.settings
-    train_ro = Rollout(
-        fm.latents,
-        None,
-        fm.features,
-        np.asarray(
-            feature_kinematics(fm.features.layout)(
-                jnp.asarray(fm.features.values), jnp.asarray(fm.features.origin)
-            )
-        ),
-    )
+    train_ro = Rollout(fm.latents, None, fm.features, training_positions(fm))
     out = {
         "clip": motion.name,
         "frames": motion.num_frames,

@@ -20,14 +20,19 @@ import os
 from dataclasses import dataclass, field
 from typing import Any
 
-import jax.numpy as jnp
 import numpy as np
 
-from ..features.pose import feature_kinematics
 from ..latent import foot_error_by_dimension
 from ..motion.motion import ContactLabels, Motion
 from . import MODELS
-from .fit import FittedModels, Rollout, fit_models, heldout_latents, rollout_metrics
+from .fit import (
+    FittedModels,
+    Rollout,
+    fit_models,
+    heldout_latents,
+    rollout_metrics,
+    training_positions,
+)
 from .predict import ModelPredictive, metric_row, predict
 from .sample import ModelDraws, PosteriorSettings, sample
 from .score import ModelScores, score
@@ -92,12 +97,6 @@ class PosteriorComparison:
     summary: dict
     references: References
     heldout: Motion | None = None
-
-
-def training_positions(fm: FittedModels) -> np.ndarray:
-    """World points of the clip's own frames ``(num_frames, num_points, 3)``."""
-    fk = feature_kinematics(fm.features.layout)
-    return np.asarray(fk(jnp.asarray(fm.features.values), jnp.asarray(fm.features.origin)))
 
 
 def references(fm: FittedModels) -> References:
@@ -181,5 +180,4 @@ __all__ = [
     "assemble",
     "posterior_compare",
     "references",
-    "training_positions",
 ]

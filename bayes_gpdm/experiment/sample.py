@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 
-from ..dynamics.model import close_cycles, stack_transitions
 from ..inference import default_priors, sample_switched
 from ..inference.ensemble import EnsembleResult
 from . import MODELS
@@ -88,9 +87,7 @@ class ModelSpec:
 
 def model_specs(fm: FittedModels) -> dict[str, ModelSpec]:
     """Both models of a fit, in :data:`~bayes_gpdm.experiment.MODELS` order."""
-    X, Y = stack_transitions(
-        close_cycles([fm.latents], fm.cyclic), difference=fm.settings.difference
-    )
+    X, Y = fm.unswitched.transitions[0]  # every transition, in clip order
     specs = {}
     for m in MODELS:
         sw = fm.model(m)

@@ -133,9 +133,9 @@ def feet(pc, feet: Sequence[str] | None = None) -> tuple[str, ...]:
 
 def training_positions(pc) -> np.ndarray:
     """World points ``(num_frames, num_points, 3)`` of the clip decoded from its features
-    (:func:`bayes_gpdm.experiment.run.training_positions`: the rollouts' decoder).
+    (:func:`bayes_gpdm.experiment.fit.training_positions`: the rollouts' decoder).
     """
-    from ..experiment.run import training_positions as positions
+    from ..experiment.fit import training_positions as positions
 
     return positions(pc.fitted)
 
