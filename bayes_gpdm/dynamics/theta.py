@@ -37,9 +37,9 @@ def for_state(theta: Mapping[str, Any], s) -> dict[str, jax.Array]:
     return {k: v if jnp.ndim(v) == 0 else v[s] for k, v in theta.items()}
 
 
-def is_per_state(theta: Mapping[str, Any], *, draw_axes: int = 0) -> bool:
-    """Whether any leaf carries a state axis (after ``draw_axes`` leading draw axes)."""
-    return any(jnp.ndim(v) > draw_axes for v in theta.values())
+def is_per_state(theta: Mapping[str, Any]) -> bool:
+    """Whether any leaf of one θ (no draw axes) carries a state axis."""
+    return any(jnp.ndim(v) > 0 for v in theta.values())
 
 
 def by_state(theta: Mapping[str, Any], num_states: int, *, draw_axes: int = 0) -> dict:
