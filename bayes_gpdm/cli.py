@@ -298,13 +298,15 @@ def cmd_report(args) -> int:
         progress=not args.no_progress,
     )
     summary = json.loads((index.parent / "summary.json").read_text())
+    level = settings.verdict_level
     sk = {
-        m: model_section(summary, m, "metrics", "simulations", "foot_skating_ratio")["median"]
+        m: model_section(summary, m, "metrics", level, "foot_skating_ratio")["median"]
         for m in MODELS
     }
     print(
         f"report written to {index} ({summary['overview']['frames']} frames, "
         f"{settings.num_draws} draws x {settings.num_steps} steps; foot skating median "
+        f"({level}) "
         f"unswitched {sk['unswitched']:.2f}, switched {sk['switched']:.2f}; "
         f"{summary['report']['wall_time_s']:.0f} s)"
     )

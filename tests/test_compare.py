@@ -79,3 +79,28 @@ def test_too_short_clip(walk):
     short = walk.slice(0, 5)
     with pytest.raises(BayesGPDMError, match="too short"):
         fit_models(short, label_contacts(short), CompareSettings())
+
+
+def test_a_diverged_draw_counts_only_as_diverged(walk_models):
+    """A trajectory that leaves the data (x20 the training curve) or overflows is excluded from
+    every metric and counted in ``diverged``; the summary says how many were excluded."""
+    from bayes_gpdm.experiment.predict import diverged_draws, metrics_over_draws
+    from bayes_gpdm.experiment.summary import metric_summaries
+    from bayes_gpdm.predictive.feet import decode_latents
+
+    fm = walk_models
+    Z = np.asarray(fm.latents)
+    lat = np.stack([Z, 20.0 * Z, np.where(np.arange(len(Z))[:, None] > 30, np.nan, Z)])
+    pos = decode_latents(fm.latent_map, fm.features.layout, fm.features.origin, lat)
+    div = diverged_draws(fm, lat)
+    assert div.tolist() == [False, True, True]
+    m = metrics_over_draws(fm, lat, np.zeros(lat.shape[:2], int), pos, False, div)
+    assert m["diverged"].tolist() == [0.0, 1.0, 1.0]
+    for name, v in m.items():
+        if name != "diverged":
+            assert np.isnan(v[1:]).all(), name
+    assert np.isfinite(m["foot_skating_ratio"][0]) and np.isfinite(m["cycle_persistence"][0])
+    s = metric_summaries(m, div)
+    assert s["foot_skating_ratio"]["num_diverged"] == 2
+    assert s["foot_skating_ratio"]["num_missing"] == 2
+    assert s["diverged"]["mean"] == 2 / 3 and "num_diverged" not in s["diverged"]

@@ -113,6 +113,34 @@ def test_page_renders_in_chromium_with_every_image_and_no_network(report, tmp_pa
     assert check.text_length > 2000
 
 
+def _page_numbers(html: str) -> list[float]:
+    """Every number in the page's visible text (true minus signs, scientific notation)."""
+    import re
+    from html.parser import HTMLParser
+
+    class Text(HTMLParser):
+        parts: list = []
+
+        def handle_data(self, data):
+            if self.lasttag not in ("style", "script"):
+                self.parts.append(data)
+
+    t = Text()
+    t.parts = []
+    t.feed(html)
+    text = " ".join(t.parts).replace("−", "-")
+    return [float(x) for x in re.findall(r"-?\d+(?:\.\d+)?(?:e[+-]?\d+)?", text)]
+
+
+def test_no_number_on_the_page_is_physically_absurd(report):
+    # a diverged draw counts only in the diverged fraction, so no metric explodes; counts on
+    # this tiny preset are small too
+    numbers = _page_numbers(report.read_text())
+    assert len(numbers) > 200
+    assert max(abs(x) for x in numbers) < 1e6
+    assert _page_numbers("<p>speed 7.43e+140 m/s, −2.5</p>") == [7.43e140, -2.5]
+
+
 def test_same_seed_gives_the_same_numbers(report, tmp_path):
     again = _build(tmp_path / "walk")
     a = json.loads((report.parent / "summary.json").read_text())

@@ -141,17 +141,21 @@ def pc():
         )
         traj = {
             "mean_rollouts": P.Trajectories(mean, st, mpos),
+            "functions": P.Trajectories(sim[::-1], st, spos[::-1]),
             "simulations": P.Trajectories(sim, st, spos),
         }
+        div = {kind: P.diverged_draws(fm, t.latents) for kind, t in traj.items()}
         predictive[name] = P.ModelPredictive(
-            mean=traj["mean_rollouts"],
-            sim=traj["simulations"],
+            levels=traj,
             median=P.Trajectories(loop + noise[0, 0], st[0], mpos[0]),
             bands={kind: foot_bands(t.positions, idx_feet) for kind, t in traj.items()},
             metric_draws={
-                kind: P.metrics_over_draws(fm, t.latents, t.states, t.positions, switched)
+                kind: P.metrics_over_draws(
+                    fm, t.latents, t.states, t.positions, switched, div[kind]
+                )
                 for kind, t in traj.items()
             },
+            diverged=div,
         )
         scores[name] = ModelScores(
             -1.0 + 0.3 * rng.standard_normal((4, 200, X.shape[0])) - 0.1 * k,
@@ -486,7 +490,7 @@ def test_diagnostics_failures_are_flagged_and_clean_runs_are_not(pc):
     assert sec.count('class="fail"') == 1
     assert f"{page.FLAG} 1.200" in sec
     assert "R-hat &gt; 1.01 for log_lengthscale (1.2): fake" in sec
-    assert any("switched (1 failed check)" in s for s in verdict.verdict(bad))
+    assert any("1 convergence check of the switched posterior" in s for s in verdict.verdict(bad))
 
 
 def test_page_rejects_network_downloads_and_missing_images(pc):
@@ -513,7 +517,7 @@ def _post(median, lo, hi):
     return {"mean": median, "median": median, "sd": (hi - lo) / 3.3, "ci90": [lo, hi]}
 
 
-def _summary(*, skate, persist, held, loo, warn=()):
+def _summary(*, skate, persist, held, loo, warn=(), diverged=(0.0, 0.0)):
     """Synthetic summary: ``skate``/``persist`` (u, s) medians with ±0.02 intervals, held-out
     per-transition (u, s), LOO elpd (u, s)."""
     n = 40
@@ -524,6 +528,7 @@ def _summary(*, skate, persist, held, loo, warn=()):
                 "simulations": {
                     "foot_skating_ratio": _post(skate[k], skate[k] - 0.02, skate[k] + 0.02),
                     "cycle_persistence": _post(persist[k], persist[k] - 0.02, persist[k] + 0.02),
+                    "diverged": _post(diverged[k], 0.0, float(diverged[k] > 0)),
                 }
             },
             "heldout": {
@@ -578,9 +583,23 @@ def test_verdict_says_when_the_data_do_not_distinguish_the_models():
     s["switched"]["diagnostics"]["warnings"] = ["R-hat > 1.01 for x (1.1): the chains disagree"]
     v = verdict.verdict(s)
     assert "unreliable for the switched model" in v[3] and "1.30" in v[3]
-    assert "Convergence checks failed for the switched" in v[-1] and "R-hat > 1.01" in v[-1]
+    assert v[-1].startswith("Failed checks:") and "R-hat > 1.01" in v[-1]
+    assert "PSIS-LOO of the switched model (max Pareto k 1.30" in v[-1]
+    assert "trusted" not in v[-1]
     with pytest.raises(BayesGPDMError, match="unswitched"):
         verdict.verdict({"switched": {}})
+
+
+def test_verdict_never_trusts_a_posterior_while_a_check_fails():
+    ok = dict(skate=(0.95, 0.9), persist=(0.9, 0.95), held=(0.1, 0.2), loo=(20.0, 30.0))
+    assert "can be trusted" in verdict.verdict(_summary(**ok))[-1]
+    s = _summary(**ok)
+    s["unswitched"]["loo"].update(reliable=False, max_k=0.9)  # LOO alone fails
+    last = verdict.verdict(s)[-1]
+    assert "trusted" not in last and "PSIS-LOO of the unswitched model" in last
+    last = verdict.verdict(_summary(**ok, diverged=(0.18, 0.0)))[-1]  # divergence alone
+    assert "trusted" not in last and "18 % of the unswitched model's draws diverged" in last
+    assert "can be trusted" in verdict.verdict(_summary(**ok, diverged=(0.02, 0.01)))[-1]
 
 
 # --------------------------------------------------------------------------- animation

@@ -1,12 +1,15 @@
 """Stage 3, predict: the posterior predictive of every model, decoded to world feet and measured.
 
-For the ``num_draws`` draws of :mod:`~bayes_gpdm.experiment.sample`, a mean rollout and a
-function-consistent stochastic simulation of ``num_steps`` steps from the clip's first latent
-point (:func:`~bayes_gpdm.predictive.simulate.rollouts_over_draws`), with the same draw count and
-PRNG keys (stream ``predictive``) for both models; the representative rollout is the mean rollout
-at the posterior median θ with the ML classifier. Every trajectory is decoded to world points,
-summarised as per-time quantile bands of the feet, and measured by every metric of
-:func:`~bayes_gpdm.experiment.fit.rollout_metrics` per draw.
+For the ``num_draws`` draws of :mod:`~bayes_gpdm.experiment.sample`, trajectories of
+``num_steps`` steps from the clip's first latent point at each level of :data:`KINDS` (θ alone,
+θ and the dynamics function, the full process with noise;
+:func:`~bayes_gpdm.predictive.simulate.rollouts_over_draws`), with the same draw count and PRNG
+keys (streams ``predictive/functions`` and ``predictive``) for both models; the representative
+rollout is the mean rollout at the posterior median θ with the ML classifier. Every trajectory is
+decoded to world points; one that leaves the training region is *diverged*
+(:data:`DIVERGED_FACTOR`) and counts only in the ``diverged`` fraction; the others are summarised
+as per-time quantile bands of the feet and measured by every metric of
+:func:`~bayes_gpdm.experiment.fit.rollout_metrics`.
 """
 
 from __future__ import annotations
@@ -17,10 +20,12 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 
+from ..dynamics.model import close_cycles
 from ..errors import BayesGPDMError
 from ..features.pose import PoseFeatures
 from ..kinematics.fk import point_index
 from ..latent.pca import reconstruct
+from ..metrics import left_training_region
 from ..predictive import rollouts_over_draws, transition_set
 from ..predictive.feet import decode_latents, foot_bands
 from ..switching.classifier import state_logits_mean
@@ -28,11 +33,24 @@ from .fit import FittedModels, Rollout, rollout_metrics
 from .sample import ModelDraws, Posteriors
 from .streams import Streams
 
-#: A trajectory has diverged when a latent coordinate is this many training radii from the
-#: training centre (the fraction of diverged draws is the ``diverged`` metric's mean).
-DIVERGED_FACTOR = 10.0
-#: The two kinds of predictive trajectory, in display order.
-KINDS = ("mean_rollouts", "simulations")
+#: A trajectory has diverged when it goes farther from the training latent curve than this many
+#: training amplitudes (:func:`~bayes_gpdm.metrics.left_training_region`); the fraction of
+#: diverged draws is the ``diverged`` metric, and a diverged draw is excluded from every other
+#: metric and from the foot bands.
+DIVERGED_FACTOR = 3.0
+#: The levels of the posterior predictive, in display order; each adds a source of uncertainty:
+#:
+#: * ``mean_rollouts``: θ alone -- the mean rollout ``z_{t+1} = μ_θ(z_t)`` of each θ draw;
+#: * ``functions``: θ and the dynamics function -- a function-consistent GP draw of ``f`` along
+#:   the path, without the process noise;
+#: * ``simulations``: the full generative process -- the same with the noise ``ε_t`` at each step.
+KINDS = ("mean_rollouts", "functions", "simulations")
+#: What each level's figures and tables call it.
+KIND_LABELS = {
+    "mean_rollouts": "θ draws (mean rollouts)",
+    "functions": "function draws (no process noise)",
+    "simulations": "full process (function draws with process noise)",
+}
 
 
 @dataclass(frozen=True)
@@ -51,18 +69,29 @@ class ModelPredictive:
     """One model's posterior predictive.
 
     Attributes:
-        mean: mean rollouts per draw.
-        sim: stochastic simulations per draw.
+        levels: ``{kind: Trajectories}`` for every kind of :data:`KINDS`.
         median: the mean rollout at the posterior median θ (one draw).
-        bands: ``{kind: foot bands}`` (:func:`~bayes_gpdm.predictive.feet.foot_bands`).
+        bands: ``{kind: foot bands}`` (:func:`~bayes_gpdm.predictive.feet.foot_bands`) over the
+            draws that did not diverge.
         metric_draws: ``{kind: {metric: (num_draws,)}}``.
+        diverged: ``{kind: (num_draws,) booleans}``, the draws excluded as diverged.
     """
 
-    mean: Trajectories
-    sim: Trajectories
+    levels: dict
     median: Trajectories
     bands: dict
     metric_draws: dict
+    diverged: dict
+
+    @property
+    def mean(self) -> Trajectories:
+        """The mean rollouts per draw (``levels["mean_rollouts"]``)."""
+        return self.levels["mean_rollouts"]
+
+    @property
+    def sim(self) -> Trajectories:
+        """The full-process simulations per draw (``levels["simulations"]``)."""
+        return self.levels["simulations"]
 
 
 def metric_row(metrics: dict) -> dict[str, float]:
@@ -82,15 +111,24 @@ def metric_row(metrics: dict) -> dict[str, float]:
     return {k: float(np.nan if v is None else v) for k, v in row.items()}
 
 
-def metrics_over_draws(fm: FittedModels, latents, states, positions, switched) -> dict:
-    """``{metric: (num_draws,)}`` of trajectories; an overflowed one is missing and diverged."""
-    centre = fm.latents.mean(axis=0)
-    radius = float(np.max(np.abs(fm.latents - centre)))
+def diverged_draws(fm: FittedModels, latents) -> np.ndarray:
+    """``(num_draws,)`` booleans: the draw's trajectory left the training region (or overflowed)."""
+    return np.asarray(
+        left_training_region(latents, close_cycles([fm.latents], fm.cyclic), DIVERGED_FACTOR),
+        dtype=bool,
+    ).reshape(-1)
+
+
+def metrics_over_draws(fm: FittedModels, latents, states, positions, switched, diverged) -> dict:
+    """``{metric: (num_draws,)}`` of trajectories, ``diverged`` 0/1 for every draw and every
+    other metric ``NaN`` (missing) for a diverged draw: a trajectory that left the data's region
+    counts only in the diverged fraction.
+    """
     rows = []
     names = None
     for m in range(latents.shape[0]):
-        if not (np.isfinite(latents[m]).all() and np.isfinite(positions[m]).all()):
-            rows.append(None)  # overflowed: every metric is missing, and the draw diverged
+        if diverged[m]:
+            rows.append(None)
             continue
         values = np.asarray(reconstruct(fm.latent_map, jnp.asarray(latents[m])))
         ro = Rollout(
@@ -99,14 +137,14 @@ def metrics_over_draws(fm: FittedModels, latents, states, positions, switched) -
             PoseFeatures(values, fm.features.origin, fm.features.layout),
             positions[m],
         )
-        row = metric_row(rollout_metrics(fm, ro))
-        # a trajectory that leaves the training region for good (the linear kernel part
-        # extrapolates): its latents exceed DIVERGED_FACTOR x the training amplitude
-        row["diverged"] = float(np.max(np.abs(latents[m] - centre)) > DIVERGED_FACTOR * radius)
+        row = metric_row(rollout_metrics(fm, ro)) | {"diverged": 0.0}
         rows.append(row)
         names = names or list(row)
     if names is None:
-        raise BayesGPDMError("every predictive trajectory overflowed: no metric can be computed")
+        raise BayesGPDMError(
+            "every predictive trajectory diverged (left the training region): no metric can be "
+            "computed"
+        )
     nan_row = {k: np.nan for k in names} | {"diverged": 1.0}
     rows = [nan_row if r is None else r for r in rows]
     return {k: np.array([r.get(k, np.nan) for r in rows]) for k in names}
@@ -120,7 +158,7 @@ def foot_indices(fm: FittedModels) -> dict[str, int]:
 def predict_model(
     fm: FittedModels, draws: ModelDraws, settings, streams: Streams, progress: bool = False
 ) -> ModelPredictive:
-    """The posterior predictive of one model (see the module docstring)."""
+    """The posterior predictive of one model at every level of :data:`KINDS`."""
     spec = draws.spec
     data = transition_set(spec.per_state)
     common = dict(difference=fm.settings.difference, progress=progress)
@@ -132,18 +170,19 @@ def predict_model(
     clf = dict(
         classifier_params=draws.classifier_params, batched_classifier=draws.batched_classifier
     )
-    mean = rollouts_over_draws(
-        **run, kind="mean", desc=f"{spec.name} mean rollouts", **common, **clf
-    )
-    sim = rollouts_over_draws(
-        **run,
-        kind="simulate",
-        key=streams.key("predictive"),
-        process_noise=settings.process_noise,
-        desc=f"{spec.name} simulations",
-        **common,
-        **clf,
-    )
+    how = {
+        "mean_rollouts": dict(kind="mean"),
+        "functions": dict(
+            kind="simulate", key=streams.key("predictive/functions"), process_noise=False
+        ),
+        "simulations": dict(
+            kind="simulate", key=streams.key("predictive"), process_noise=settings.process_noise
+        ),
+    }
+    runs = {
+        k: rollouts_over_draws(**run, **how[k], desc=f"{spec.name} {k}", **common, **clf)
+        for k in KINDS
+    }
     ml = {} if spec.classifier is None else {"classifier_params": spec.classifier.params}
     med = rollouts_over_draws(
         **{**run, "theta_draws": {k: v[None] for k, v in draws.median_theta.items()}},
@@ -153,23 +192,27 @@ def predict_model(
     )
     layout, origin = fm.features.layout, fm.features.origin
     traj = {
-        kind: Trajectories(
+        k: Trajectories(
             r.latents, r.states, decode_latents(fm.latent_map, layout, origin, r.latents)
         )
-        for kind, r in zip(KINDS, (mean, sim), strict=True)
+        for k, r in runs.items()
     }
     med_pos = decode_latents(fm.latent_map, layout, origin, med.latents)
     feet = foot_indices(fm)
     switched = spec.num_states > 1
+    div = {k: diverged_draws(fm, t.latents) for k, t in traj.items()}
     return ModelPredictive(
-        mean=traj["mean_rollouts"],
-        sim=traj["simulations"],
+        levels=traj,
         median=Trajectories(med.latents[0], med.states[0], med_pos[0]),
-        bands={k: foot_bands(t.positions, feet) for k, t in traj.items()},
-        metric_draws={
-            k: metrics_over_draws(fm, t.latents, t.states, t.positions, switched)
+        bands={
+            k: foot_bands(np.where(div[k][:, None, None, None], np.nan, t.positions), feet)
             for k, t in traj.items()
         },
+        metric_draws={
+            k: metrics_over_draws(fm, t.latents, t.states, t.positions, switched, div[k])
+            for k, t in traj.items()
+        },
+        diverged=div,
     )
 
 
@@ -185,8 +228,10 @@ def predict(post: Posteriors, *, progress: bool = False) -> Mapping[str, ModelPr
 __all__ = [
     "DIVERGED_FACTOR",
     "KINDS",
+    "KIND_LABELS",
     "ModelPredictive",
     "Trajectories",
+    "diverged_draws",
     "foot_indices",
     "metric_row",
     "metrics_over_draws",

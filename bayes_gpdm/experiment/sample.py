@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import BayesGPDMError
 from ..inference import default_priors, sample_switched
 from ..inference.ensemble import EnsembleResult
 from . import MODELS
@@ -40,6 +41,12 @@ class PosteriorSettings:
         sample_classifier: sample the classifier's hyperparameters (else the ML classifier).
         process_noise: simulations add the GP noise at every step.
         classifier_max_steps: most emcee steps of the classifier posterior.
+        verdict_level: the predictive level (a kind of
+            :data:`~bayes_gpdm.experiment.predict.KINDS`) whose metrics the verdict compares.
+            Default ``"mean_rollouts"``: on one walk cycle the function-consistent draws of
+            either model leave the walk (most frames without foot contact; measured in
+            ``docs/predictive-levels.md``), while the per-draw mean rollouts walk like the
+            clip; the page shows every level and says which one the verdict reads.
     """
 
     fit: CompareSettings = field(default_factory=CompareSettings)
@@ -51,6 +58,14 @@ class PosteriorSettings:
     sample_classifier: bool = True
     process_noise: bool = True
     classifier_max_steps: int = 5_000
+    verdict_level: str = "mean_rollouts"
+
+    def __post_init__(self):
+        levels = ("mean_rollouts", "functions", "simulations")  # predict.KINDS (a later stage)
+        if self.verdict_level not in levels:
+            raise BayesGPDMError(
+                f"verdict_level must be one of {levels}, got {self.verdict_level!r}"
+            )
 
 
 #: The CI / smoke-test preset: a few minutes on two cores.

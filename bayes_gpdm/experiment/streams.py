@@ -48,6 +48,7 @@ STREAMS: dict[str, int] = {
     "bench/sbc/emcee": 11,  # posteriors of the SBC replicates (+ model, + replicate, + ensemble)
     "bench/simulated/emcee": 12,  # ... of the simulated-data replicates (same indices)
     "report/corner": 13,  # which draws the report's corner plot scatters
+    "predictive/functions": 14,  # JAX key of the function draws without process noise
 }
 
 

@@ -10,7 +10,9 @@ adds ``report``, ``overview``, ``figure1``, ``training`` and ``verdict``)::
         diagnostics            summarize(ensemble).to_dict() (R-hat, ESS, τ, acceptance...)
         classifier_diagnostics (switched, when its θ_c is sampled)
         theta_posterior        {name: posterior_summary} (a list, one per state, when per state)
-        metrics                {kind: {metric: posterior_summary}}, kind in KINDS
+        metrics                {kind: {metric: posterior_summary}}, kind in KINDS; ``diverged``
+                               is the fraction of draws that left the training region, and
+                               every other metric is over the rest (``num_diverged`` excluded)
         loo                    psis_loo(...) of the LOO pointwise densities
         heldout                elpd_heldout(...) + per_draw_mean_per_transition (with a clip)
 
@@ -35,7 +37,7 @@ from .sample import ModelDraws, Posteriors
 from .score import ModelScores
 
 #: Version of the summary schema above; bump it with any change of keys.
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 
 def theta_summary(draws: dict) -> dict:
@@ -51,6 +53,17 @@ def theta_summary(draws: dict) -> dict:
     return out
 
 
+def metric_summaries(metric_draws: dict, diverged: np.ndarray) -> dict:
+    """``{metric: posterior_summary}``; every metric but ``diverged`` is over the draws that did
+    not diverge, and says how many were excluded (``num_diverged``, within ``num_missing``).
+    """
+    n = int(np.sum(diverged))
+    return {
+        k: posterior_summary(v) | ({} if k == "diverged" else {"num_diverged": n})
+        for k, v in metric_draws.items()
+    }
+
+
 def settings_dict(settings) -> dict:
     d = asdict(settings)
     d["fit"].pop("thresholds", None)
@@ -63,8 +76,7 @@ def model_summary(draws: ModelDraws, pred: ModelPredictive, scores: ModelScores)
         "diagnostics": summarize(draws.ensemble).to_dict(),
         "theta_posterior": theta_summary(draws.theta_draws),
         "metrics": {
-            kind: {k: posterior_summary(v) for k, v in d.items()}
-            for kind, d in pred.metric_draws.items()
+            kind: metric_summaries(d, pred.diverged[kind]) for kind, d in pred.metric_draws.items()
         },
         "loo": psis_loo(scores.loo_pointwise),
     }
@@ -124,7 +136,7 @@ def inference_data(post: Posteriors, name: str, pred: ModelPredictive, scores: M
     idata = draws.ensemble.to_inference_data(state_names=draws.spec.state_names)
     feet = foot_indices(fm)
     ii = list(feet.values())
-    sim, mean = pred.sim, pred.mean
+    sim, mean, func = pred.sim, pred.mean, pred.levels["functions"]
     pp = {
         "latents": sim.latents[None],
         "foot_height": sim.positions[None][..., ii, 1],
@@ -132,10 +144,14 @@ def inference_data(post: Posteriors, name: str, pred: ModelPredictive, scores: M
         "foot_z": sim.positions[None][..., ii, 2],
         "mean_rollout_latents": mean.latents[None],
         "mean_rollout_foot_height": mean.positions[None][..., ii, 1],
+        "function_latents": func.latents[None],
+        "function_foot_height": func.positions[None][..., ii, 1],
+        **{f"diverged_{k}": v[None] for k, v in pred.diverged.items()},
     }
     dims = {
         "latents": ["step", "latent"],
         "mean_rollout_latents": ["step", "latent"],
+        "function_latents": ["step", "latent"],
         **{k: ["step", "foot"] for k in pp if "foot" in k},
         "transition_source": ["transition", "latent"],
         "transition_target": ["transition", "latent"],
@@ -159,6 +175,7 @@ def inference_data(post: Posteriors, name: str, pred: ModelPredictive, scores: M
 __all__ = [
     "SCHEMA_VERSION",
     "inference_data",
+    "metric_summaries",
     "model_section",
     "model_summary",
     "settings_dict",

@@ -22,6 +22,7 @@ from .latent import (
     cycle_persistence,
     distance_to_training_curve,
     latent_amplitude,
+    left_training_region,
     point_to_segments_distance,
 )
 from .predictive import gaussian_log_density, one_step_log_density
@@ -56,6 +57,7 @@ __all__ = [
     "gaussian_log_density",
     "horizontal_speeds",
     "latent_amplitude",
+    "left_training_region",
     "longest_run",
     "one_step_log_density",
     "point_to_segments_distance",

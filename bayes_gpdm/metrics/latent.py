@@ -175,3 +175,38 @@ def distance_to_training_curve(rollout: np.ndarray, training_segments: Sequence[
         "median": stat(np.median),
         "per_point": d,
     }
+
+
+def left_training_region(rollouts, training_segments: Sequence[np.ndarray], factor: float):
+    """Whether each rollout leaves the region of the training data (a *diverged* trajectory).
+
+    A rollout has left when some point is farther from the training latent curve
+    (:func:`distance_to_training_curve`) than ``factor`` times the training amplitude ``A``
+    (:func:`latent_amplitude` of the pooled training frames), or when a value is not finite.
+    Far from the data the GP mean is its extrapolation (the linear kernel part, with no data to
+    correct it), so what such a trajectory decodes to says nothing about the model's fit.
+
+    Args:
+        rollouts: ``(..., num_steps, latent_dim)``.
+        training_segments: the training clips' latent curves.
+        factor: distance threshold in training amplitudes, > 0.
+
+    Returns:
+        Booleans ``(...)`` (a bool for one rollout).
+
+    >>> circle = np.stack([np.cos(np.linspace(0, 6.283, 40)), np.sin(np.linspace(0, 6.283, 40))], 1)
+    >>> bool(left_training_region(0.9 * circle, circle, 2.0))  # near the curve
+    False
+    >>> bool(left_training_region(5.0 * circle, circle, 2.0))  # 4 units off; A = 1
+    True
+    """
+    if not factor > 0:
+        raise BayesGPDMError(f"factor must be > 0, got {factor}")
+    rollouts = _as_points(rollouts, "rollouts", batch=True)
+    segs = _as_segments(training_segments)
+    reference = latent_amplitude(np.concatenate(segs, axis=0))
+    finite = np.isfinite(rollouts).all(axis=(-2, -1))
+    safe = np.where(np.isfinite(rollouts), rollouts, 0.0)
+    far = distance_to_training_curve(safe, segs)["max"] > factor * reference
+    out = ~finite | np.asarray(far)
+    return out.item() if out.ndim == 0 else out

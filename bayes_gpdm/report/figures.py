@@ -30,6 +30,7 @@ from matplotlib.figure import Figure
 
 from ..errors import BayesGPDMError
 from ..experiment import MODELS
+from ..experiment.predict import KIND_LABELS, KINDS
 from ..experiment.streams import Streams
 from .latent_plot import draw_latent_states, latent_pairs
 from .palette import (
@@ -335,7 +336,8 @@ def mean_rollouts(pc, *, max_dims: int = 3) -> Figure:
     """Mean rollouts over time: median-θ rollout and the spread of per-draw mean rollouts.
 
     One row per latent coordinate (up to ``max_dims``), unswitched left and switched right with
-    shared y-limits; bands are the 5-95 % and 25-75 % of the per-draw mean rollouts, the line is
+    shared y-limits; bands are the 5-95 % and 25-75 % of the per-draw mean rollouts that did not
+    diverge, the line is
     the mean rollout at the posterior median θ, the dark grey line the clip itself; a strip at
     the foot of the switched panels shows the median rollout's model state in state colours.
     """
@@ -347,7 +349,9 @@ def mean_rollouts(pc, *, max_dims: int = 3) -> Figure:
     sw_colours = switched_state_colours(pc)
     for c, m in enumerate(MODELS):
         mp = pc.models[m]
-        lat = np.asarray(mp.mean_latents)
+        lat = np.asarray(mp.mean_latents)[~mp.predictive.diverged["mean_rollouts"]]
+        if not lat.size:  # every draw diverged: no band to draw
+            lat = np.full((1, *np.shape(mp.mean_latents)[1:]), np.nan)
         T = lat.shape[1]
         t = np.arange(T) * dt
         q = np.percentile(lat, [5, 25, 50, 75, 95], axis=0)
@@ -399,7 +403,7 @@ def mean_rollouts(pc, *, max_dims: int = 3) -> Figure:
 def foot_bands(
     pc,
     *,
-    kind: str = "simulations",
+    kind: str | None = None,
     feet_names: Sequence[str] | None = None,
     horizontal: Sequence[str] = ("x",),
     max_seconds: float | None = None,
@@ -414,13 +418,15 @@ def foot_bands(
 
     Args:
         pc: the comparison.
-        kind: ``"simulations"`` (function-consistent GP simulations) or ``"mean_rollouts"``.
+        kind: a predictive level of :data:`~bayes_gpdm.experiment.predict.KINDS` (default the
+            verdict's, ``pc.settings.verdict_level``).
         feet_names: effectors drawn (default :func:`feet`).
         horizontal: horizontal coordinates drawn, of ``"x"`` and ``"z"``.
         max_seconds: crop the time axis (``None``: the whole rollout).
     """
-    if kind not in ("simulations", "mean_rollouts"):
-        raise BayesGPDMError(f"kind must be 'simulations' or 'mean_rollouts', got {kind!r}")
+    kind = kind or pc.settings.verdict_level
+    if kind not in KINDS:
+        raise BayesGPDMError(f"kind must be one of {KINDS}, got {kind!r}")
     bad = [h for h in horizontal if h not in ("x", "z")]
     if bad:
         raise BayesGPDMError(f"horizontal coordinates must be 'x' or 'z', got {bad}")
@@ -449,7 +455,7 @@ def foot_bands(
             )  # fmt: skip
             _set_labels(ax, "time (s)", f"{f}\n{lab}")
             if r == 0:
-                ax.set_title(f"{m}: {kind.replace('_', ' ')}", fontsize=10)
+                ax.set_title(f"{m}: {KIND_LABELS[kind]}", fontsize=10)
             if max_seconds is not None:
                 ax.set_xlim(0, max_seconds)
     for r, (f, q, _) in enumerate(rows):
@@ -477,10 +483,11 @@ def _metric_label(name: str) -> str:
     return f"{text}{' (' + state + ')' if state else ''} ({unit})"
 
 
-def metric_names(pc, kind: str = "simulations") -> list[str]:
+def metric_names(pc, kind: str | None = None) -> list[str]:
     """The metrics :func:`metric_posteriors` draws: foot-skating ratio, each label state's
     mean contact duration (present in either model), cycle persistence.
     """
+    kind = kind or pc.settings.verdict_level
     keys = set()
     for m in MODELS:
         keys |= set(pc.models[m].metric_draws[kind])
@@ -495,7 +502,7 @@ def metric_names(pc, kind: str = "simulations") -> list[str]:
 
 
 def metric_posteriors(
-    pc, *, kind: str = "simulations", reference: Mapping[str, float] | None = None
+    pc, *, kind: str | None = None, reference: Mapping[str, float] | None = None
 ) -> Figure:
     """Posterior distributions of per-draw metrics, both models overlaid, 90 % CIs marked.
 
@@ -503,6 +510,7 @@ def metric_posteriors(
     the 90 % central interval of each model is a bar under the histogram; the training clip's
     value (``reference``, default :func:`training_metrics`) a dashed dark-grey line.
     """
+    kind = kind or pc.settings.verdict_level
     names = metric_names(pc, kind)
     if not names:
         raise BayesGPDMError(f"no metrics to draw in metric_draws[{kind!r}]")
@@ -576,7 +584,7 @@ def metric_posteriors(
                 labels.append(lab)
     fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=8)
     fig.suptitle(
-        f"posterior of per-draw metrics ({kind.replace('_', ' ')}); bars under each histogram: "
+        f"posterior of per-draw metrics ({KIND_LABELS[kind]}); bars under each histogram: "
         "90 % CI, dot: median",
         fontsize=10,
     )

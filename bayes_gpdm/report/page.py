@@ -29,6 +29,7 @@ import numpy as np
 
 from ..errors import BayesGPDMError
 from ..experiment import MODELS
+from ..experiment.predict import KIND_LABELS, KINDS
 from ..inference.diagnostics import ACCEPTANCE_BAND, ESS_MIN, RHAT_MAX, TAU_FACTOR
 from .palette import (
     VISIONS,
@@ -38,7 +39,7 @@ from .palette import (
     sequential_ramp,
     state_colours,
 )
-from .verdict import verdict
+from .verdict import verdict, verdict_level
 
 #: ``(id, heading, figure-key prefixes)`` of the page's sections, in order.
 SECTIONS = (
@@ -212,6 +213,26 @@ def _overview(pc) -> str:
     return f'<table class="facts"><tbody>{body}</tbody></table>'
 
 
+def _diverged_note(summary: Mapping, kind: str) -> str:
+    """How many draws of each model diverged and were left out of the other metrics."""
+    parts = []
+    for m in MODELS:
+        d = (summary.get(m, {}).get("metrics", {}).get(kind) or {}).get("diverged")
+        if d is None or d.get("mean") is None:
+            continue
+        n = int(d.get("num_draws", 0)) - int(d.get("num_missing", 0))
+        k = round(float(d["mean"]) * n)
+        parts.append(f"{m} {k} of {n}")
+    if not parts:
+        return ""
+    return (
+        '<p class="note">Diverged draws (their trajectory left the training region: farther '
+        "from the training latent curve than a few training amplitudes), excluded from every "
+        f"metric below except <code>diverged</code> and from the foot bands: {'; '.join(parts)}."
+        "</p>"
+    )
+
+
 def _metrics_table(summary: Mapping, kind: str, reference: Mapping | None) -> str:
     names: list[str] = []
     for m in MODELS:
@@ -227,18 +248,45 @@ def _metrics_table(summary: Mapping, kind: str, reference: Mapping | None) -> st
             first = f'<th rowspan="2">{esc(name)}</th>' if i == 0 else ""
             ref = reference.get(name) if reference else None
             ref_cell = f'<td rowspan="2">{num(ref)}</td>' if i == 0 and reference else ""
-            miss = r.get("num_missing", 0)
+            div = int(r.get("num_diverged", 0))
+            miss = int(r.get("num_missing", 0)) - div
+            used = int(r.get("num_draws", 0)) - div - miss
             rows.append(
                 f'<tr>{first}<td class="model">{_swatch(model_colours()[m])}{m}</td>'
                 f"<td>{num(r.get('mean'))}"
                 f"</td><td>{num(r.get('median'))}</td>"
                 f'<td class="model">{_interval(r.get("ci90"))}</td>'
-                f"<td>{num(r.get('sd'))}</td><td>{miss}</td>{ref_cell}</tr>"
+                f"<td>{num(r.get('sd'))}</td><td>{used}</td><td>{div}</td><td>{miss}</td>"
+                f"{ref_cell}</tr>"
             )
-    header = ["metric", "model", "mean", "median", "90 % CI", "sd", "draws without value"]
+    header = [
+        "metric", "model", "mean", "median", "90 % CI", "sd", "draws used",
+        "excluded: diverged", "draws without value",
+    ]  # fmt: skip
     if reference:
         header.append("training clip")
-    return _table(header, rows, "metrics")
+    return _diverged_note(summary, kind) + _table(header, rows, "metrics")
+
+
+def metrics_html(summary: Mapping, reference: Mapping | None = None) -> str:
+    """The metric tables: the verdict's predictive level first, the other levels folded."""
+    level = verdict_level(summary)
+    kinds = [level] + [k for k in KINDS if k != level]
+    out = []
+    for k in kinds:
+        if not any((summary.get(m, {}).get("metrics") or {}).get(k) for m in MODELS):
+            continue
+        note = (
+            f'<p class="note">Per-draw metrics of the {esc(KIND_LABELS[k])}, one trajectory per '
+            "posterior draw"
+            + (": the level the verdict reads.</p>" if k == level else ".</p>")
+        )
+        table = note + _metrics_table(summary, k, reference)
+        if k == level:
+            out.append(f"<h3>{esc(KIND_LABELS[k])}</h3>" + table)
+        else:
+            out.append(f"<details><summary>{esc(KIND_LABELS[k])}</summary>{table}</details>")
+    return "".join(out)
 
 
 def _diag_entries(summary: Mapping, pc=None) -> list[tuple[str, Mapping]]:
@@ -497,11 +545,7 @@ def render_page(
     for sid, _, prefixes in SECTIONS:
         body[sid] = _figures_html(figures, prefixes, used) if prefixes else ""
     body["overview"] = _overview(pc) + body["overview"]
-    body["metrics"] = (
-        _metrics_table(summary, "simulations", reference_metrics)
-        + '<p class="note">Per-draw metrics of the function-consistent simulations (one '
-        "simulated rollout per posterior draw).</p>" + body["metrics"]
-    )
+    body["metrics"] = metrics_html(summary, reference_metrics) + body["metrics"]
     body["diagnostics"] = diagnostics_html(summary, pc)
     body["comparison"] = comparison_html(summary) + body["comparison"]
     body["verdict"] = (
@@ -542,6 +586,7 @@ def default_figures(pc, *, seed: int, figure1_data: Mapping | None = None) -> di
 
     name = pc.fitted.motion.name
     T = pc.models["unswitched"].mean_latents.shape[1]
+    level = pc.settings.verdict_level
     todo = [
         ("contact_timeline", lambda: F.contact_timeline(pc),
          f"{name}: foot heights above the floor and the contact state of every frame."),
@@ -554,12 +599,17 @@ def default_figures(pc, *, seed: int, figure1_data: Mapping | None = None) -> di
         ("mean_rollouts", lambda: F.mean_rollouts(pc),
          f"Mean rollouts of {T} steps: the spread over posterior draws (bands) and the rollout "
          "at the median θ (line); dashed: the training clip; strip: switched model state."),
-        ("foot_bands", lambda: F.foot_bands(pc),
-         "Posterior predictive bands (5-95 %, 25-75 %, median) of foot height and forward "
-         "position over simulated rollouts; dashed: the training clip."),
+        *[
+            (f"foot_bands_{k}", lambda k=k: F.foot_bands(pc, kind=k),
+             f"Posterior predictive bands (5-95 %, 25-75 %, median) of foot height and forward "
+             f"position, {KIND_LABELS[k]}"
+             + (" (the level the verdict reads)" if k == level else "")
+             + ", over the draws that did not diverge; dashed: the training clip.")
+            for k in [level] + [k for k in KINDS if k != level]
+        ],
         ("metric_posteriors", lambda: F.metric_posteriors(pc, reference=None),
-         "Posterior distributions of the per-draw metrics with 90 % credible intervals; "
-         "dashed: the training clip's value."),
+         f"Posterior distributions of the per-draw metrics ({KIND_LABELS[level]}, the verdict's "
+         "level) with 90 % credible intervals; dashed: the training clip's value."),
         ("corner", lambda: F.corner(pc, seed=seed),
          "Corner plot of the hyperparameter posterior of both models (per-state θ in state "
          "colours)."),
@@ -582,6 +632,7 @@ __all__ = [
     "default_figures",
     "diagnostics_html",
     "esc",
+    "metrics_html",
     "num",
     "render_page",
 ]

@@ -2,9 +2,10 @@
 
 Every sentence takes its direction from the numbers it quotes, never from an expectation:
 
-* **metrics** (foot-skating ratio, cycle persistence): the posterior medians with their 90 %
-  central credible intervals ``[q₀.₀₅, q₀.₉₅]`` over draws; when the two intervals overlap, the
-  sentence says the data do not distinguish the models on that metric;
+* **metrics** (foot-skating ratio, cycle persistence) at the predictive level
+  ``settings.verdict_level`` (:func:`verdict_level`): the posterior medians with their 90 %
+  central credible intervals ``[q₀.₀₅, q₀.₉₅]`` over the draws that did not diverge; when the
+  two intervals overlap, the sentence says the data do not distinguish the models on that metric;
 * **held-out log density** (nats per transition): ``elpd / n`` of each model with its Monte-Carlo
   error ``mc_se / n``; the difference ``Δ = (elpd_s - elpd_u) / n`` is called decisive when
   ``|Δ| > 2 σ_Δ`` with ``σ_Δ² = dse² + mc_se_u² + mc_se_s²`` (all per transition), ``dse`` the
@@ -13,7 +14,9 @@ Every sentence takes its direction from the numbers it quotes, never from an exp
 * **PSIS-LOO**: ``elpd_loo`` of each model with its standard error; the models are ranked only
   when ``|Δ| > 2 √(se_u² + se_s²)`` (unpaired: the two models' transitions are not in the same
   order), and the sentence says whether every Pareto ``k`` is below ArviZ's threshold;
-* **diagnostics**: every failed convergence check is named.
+* **checks**: every failed check is named -- each sampler's convergence checks, PSIS-LOO's Pareto
+  ``k`` and more than :data:`MAX_DIVERGED` diverged draws; the summaries are called trustworthy
+  only when none failed.
 """
 
 from __future__ import annotations
@@ -26,10 +29,13 @@ import numpy as np
 
 from ..errors import BayesGPDMError
 from ..experiment import MODELS
+from ..experiment.predict import KIND_LABELS
 from ..experiment.summary import model_section
 
 #: Multiple of the standard error beyond which a difference is called decisive.
 DECISIVE_SE = 2.0
+#: Largest fraction of diverged predictive draws a model may have and still pass its checks.
+MAX_DIVERGED = 0.02
 
 
 def fmt(x, digits: int = 2, *, signed: bool = False) -> str:
@@ -53,8 +59,16 @@ def _interval(ci) -> str:
     return f"{fmt(ci[0])}–{fmt(ci[1])}"
 
 
-def _metric(summary: Mapping, model: str, name: str, kind: str = "simulations"):
-    m = model_section(summary, model, "metrics", kind, name)  # a missing key fails loudly
+def verdict_level(summary: Mapping) -> str:
+    """The predictive level the verdict reads (``settings.verdict_level``; ``"simulations"`` in
+    summaries written before the setting existed).
+    """
+    return (summary.get("settings") or {}).get("verdict_level", "simulations")
+
+
+def _metric(summary: Mapping, model: str, name: str):
+    # a missing key fails loudly
+    m = model_section(summary, model, "metrics", verdict_level(summary), name)
     if m is None or m.get("median") is None or m.get("ci90") is None:
         return None
     return m
@@ -69,7 +83,7 @@ def _metric_sentence(summary: Mapping, name: str, label: str, better: str) -> st
 
     Args:
         summary: the comparison summary.
-        name: metric key in ``summary[model]["metrics"]["simulations"]``.
+        name: metric key in ``summary[model]["metrics"][level]`` (:func:`verdict_level`).
         label: the metric's name in prose.
         better: ``"lower"`` (smaller is better) or ``"one"`` (closer to 1 is better).
     """
@@ -79,7 +93,8 @@ def _metric_sentence(summary: Mapping, name: str, label: str, better: str) -> st
     mu, ms = u["median"], s["median"]
     quote = (
         f"from {fmt(mu)} [90 % CI {_interval(u['ci90'])}] (unswitched) "
-        f"to {fmt(ms)} [{_interval(s['ci90'])}] (switched)"
+        f"to {fmt(ms)} [{_interval(s['ci90'])}] (switched) over the "
+        f"{KIND_LABELS.get(verdict_level(summary), verdict_level(summary))}"
     )
     if ms == mu:
         head = f"Switching leaves the {label} unchanged, {quote}"
@@ -191,19 +206,51 @@ def diagnostic_failures(summary: Mapping) -> dict[str, list[str]]:
     return out
 
 
-def _diagnostics_sentence(summary: Mapping) -> str:
-    fails = {k: v for k, v in diagnostic_failures(summary).items() if v}
+def failed_checks(summary: Mapping) -> list[str]:
+    """Every check of the posterior comparison that failed, in words (empty when all passed).
+
+    The checks: each sampler's convergence checks (:func:`diagnostic_failures`), PSIS-LOO's
+    Pareto ``k`` of each model (every ``k`` at most ArviZ's ``good_k``), and the fraction of
+    diverged predictive draws of each model at the verdict's level (at most
+    :data:`MAX_DIVERGED`).
+    """
+    kind = verdict_level(summary)
+    out = []
+    for k, v in diagnostic_failures(summary).items():
+        if v:
+            first = re.split(r" \(|: ", v[0], maxsplit=1)[0]
+            n = f"{len(v)} convergence check{'s' if len(v) > 1 else ''}"
+            out.append(f"{n} of the {k} posterior (e.g. “{first}”)")
+    for m in MODELS:
+        loo = model_section(summary, m, "loo")
+        if not loo.get("reliable", True):
+            out.append(
+                f"PSIS-LOO of the {m} model (max Pareto k {fmt(loo.get('max_k'))} above "
+                f"{fmt(loo.get('good_k'))})"
+            )
+    for m in MODELS:
+        d = model_section(summary, m, "metrics", kind, "diverged")
+        if d is not None and d.get("mean") is not None and float(d["mean"]) > MAX_DIVERGED:
+            out.append(
+                f"{100 * float(d['mean']):.0f} % of the {m} model's draws diverged "
+                f"(at most {100 * MAX_DIVERGED:.0f} %)"
+            )
+    return out
+
+
+def _checks_sentence(summary: Mapping) -> str:
+    fails = failed_checks(summary)
     if not fails:
         return (
-            "Every sampler passed its convergence checks (R-hat, ESS, run length against τ and "
-            "acceptance), so the posterior summaries above can be trusted."
+            "Every check passed: each sampler's convergence checks (R-hat, ESS, run length "
+            "against τ and acceptance), every PSIS-LOO Pareto k, and at most "
+            f"{100 * MAX_DIVERGED:.0f} % diverged draws per model; the posterior summaries above "
+            "can be trusted to their stated Monte-Carlo error."
         )
-    parts = [f"{k} ({len(v)} failed check{'s' if len(v) > 1 else ''})" for k, v in fails.items()]
-    # "<what failed> (<values>): <advice>": quote what failed
-    first = re.split(r" \(|: ", next(iter(fails.values()))[0], maxsplit=1)[0]
     return (
-        f"Convergence checks failed for the {', '.join(parts)} posterior, e.g. “{first}”: treat "
-        "the affected numbers as provisional and rerun with more steps."
+        f"Failed checks: {'; '.join(fails)}. Treat the affected numbers as provisional: rerun "
+        "with more steps for a convergence failure, and read a model's metrics with its "
+        "diverged draws in mind."
     )
 
 
@@ -227,9 +274,17 @@ def verdict(summary: Mapping) -> list[str]:
         _metric_sentence(summary, "cycle_persistence", "cycle persistence", "one"),
         _heldout_sentence(summary),
         _loo_sentence(summary),
-        _diagnostics_sentence(summary),
+        _checks_sentence(summary),
     ]
     return [s for s in out if s]
 
 
-__all__ = ["DECISIVE_SE", "diagnostic_failures", "fmt", "verdict"]
+__all__ = [
+    "DECISIVE_SE",
+    "MAX_DIVERGED",
+    "diagnostic_failures",
+    "failed_checks",
+    "fmt",
+    "verdict",
+    "verdict_level",
+]
