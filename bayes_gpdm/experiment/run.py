@@ -170,7 +170,8 @@ def posterior_compare(
     Zh = heldout_latents(fm, heldout) if heldout is not None else None  # checked before sampling
     post = sample(fm, settings, seed=seed, backend_path=backend_path, progress=progress)
     pred = predict(post, progress=progress)
-    return assemble(post, pred, score(post, Zh), heldout)
+    scores = score(post, Zh, backend_path=backend_path, progress=progress)
+    return assemble(post, pred, scores, heldout)
 
 
 __all__ = [

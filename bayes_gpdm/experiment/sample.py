@@ -147,6 +147,27 @@ class Posteriors:
     models: Mapping[str, ModelDraws]
 
 
+def model_priors(spec: ModelSpec):
+    """The model's θ prior: a shared θ's centred on all transitions, a per-state θ's on each
+    state's own (:func:`~bayes_gpdm.inference.default_priors`).
+    """
+    if spec.shared:
+        return default_priors(*spec.pooled)
+    return [default_priors(X, Y) for X, Y in spec.per_state]
+
+
+def emcee_options(settings: PosteriorSettings, backend_path=None, progress: bool = False) -> dict:
+    """The keyword arguments of every emcee run of the experiment."""
+    return dict(
+        num_ensembles=settings.num_ensembles,
+        max_steps=settings.max_steps,
+        check_every=settings.check_every,
+        progress=progress,
+        backend_path=backend_path,
+        warn=False,
+    )
+
+
 def flat_draws(result: EnsembleResult) -> dict[str, np.ndarray]:
     """All draws of an ensemble run, leaves ``(num_ensembles * num_draws, ...)``."""
     th = result.theta_draws()
@@ -179,17 +200,11 @@ def sample_model(
     spec: ModelSpec, settings: PosteriorSettings, streams: Streams, emcee_kw: dict
 ) -> ModelDraws:
     """The posterior of one model (see the module docstring)."""
-    # a shared θ's prior is centred on all transitions, a per-state θ's on the state's own
-    priors = (
-        default_priors(*spec.pooled)
-        if spec.shared
-        else [default_priors(X, Y) for X, Y in spec.per_state]
-    )
     ens = sample_switched(
         list(spec.per_state),
         seed=streams.entropy(f"emcee/{spec.name}"),
         share_hyperparameters=spec.shared,
-        priors=priors,
+        priors=model_priors(spec),
         backend_prefix=f"{spec.name}/",
         **emcee_kw,
     )
@@ -213,14 +228,7 @@ def sample(
     progress: bool = False,
 ) -> Posteriors:
     """Stage 2: sample every model's posterior (``backend_path``: HDF5 chains, resumable)."""
-    emcee_kw = dict(
-        num_ensembles=settings.num_ensembles,
-        max_steps=settings.max_steps,
-        check_every=settings.check_every,
-        progress=progress,
-        backend_path=backend_path,
-        warn=False,
-    )
+    emcee_kw = emcee_options(settings, backend_path, progress)
     streams = Streams(seed)
     specs = model_specs(fm)
     models = {m: sample_model(specs[m], settings, streams, emcee_kw) for m in MODELS}
@@ -233,7 +241,9 @@ __all__ = [
     "ModelSpec",
     "PosteriorSettings",
     "Posteriors",
+    "emcee_options",
     "flat_draws",
+    "model_priors",
     "model_specs",
     "pick_draws",
     "sample",

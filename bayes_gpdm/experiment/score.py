@@ -4,6 +4,9 @@
   conditional ``log p(y_i | y_-i, θ)`` of each state's GP
   (:func:`~bayes_gpdm.inference.comparison.loo_pointwise_switched`; one state unswitched), for
   PSIS-LOO.
+  Where PSIS fails (Pareto ``k`` above :data:`REFIT_K`), the point is refitted exactly
+  (:func:`refit_loo`): the θ posterior is sampled again without that transition and its density
+  averaged over the new draws, as :func:`arviz.reloo` does.
 * **Held out**, at the ``num_draws`` predictive draws: the one-step density of each transition
   of a held-out clip under the GP of its source point's state, the state chosen by that draw's
   classifier (:func:`~bayes_gpdm.inference.comparison.heldout_pointwise_switched`).
@@ -19,13 +22,22 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..dynamics.model import stack_transitions
+from ..inference import sample_switched
 from ..inference.comparison import (
     heldout_pointwise_switched,
     loo_pointwise_switched,
     pointwise_over_draws,
+    psis_loo,
 )
 from ..switching.classifier import state_logits_mean
-from .sample import ModelDraws, Posteriors
+from .sample import ModelDraws, ModelSpec, Posteriors, emcee_options, model_priors
+from .streams import Streams
+
+#: Pareto ``k`` above which PSIS-LOO's estimate of a point is replaced by an exact refit
+#: (Vehtari, Gelman & Gabry 2017: above 0.7 the importance-sampling error is large).
+REFIT_K = 0.7
+#: Most points refitted per model (each is a full emcee run); more bad points stay flagged.
+MAX_REFITS = 10
 
 
 @dataclass(frozen=True)
@@ -35,10 +47,13 @@ class ModelScores:
     Attributes:
         loo_pointwise: ``(num_chains, num_chain_draws, num_transitions)``, in state-major order.
         heldout_pointwise: ``(num_draws, num_heldout_transitions)``, or ``None``.
+        loo: PSIS-LOO (:func:`~bayes_gpdm.inference.comparison.psis_loo`) with the exact refits
+            of :func:`refit_loo`.
     """
 
     loo_pointwise: np.ndarray
     heldout_pointwise: np.ndarray | None
+    loo: dict | None = None
 
 
 def heldout_states(draws: ModelDraws, Xh: np.ndarray) -> np.ndarray:
@@ -68,25 +83,135 @@ def heldout_pointwise_draws(draws: ModelDraws, Xh, Yh, difference: bool) -> np.n
     return np.stack(rows)
 
 
-def score_model(draws: ModelDraws, heldout_latents: np.ndarray | None, difference: bool):
-    """LOO at every posterior draw, and the held-out densities at the predictive draws."""
+def _without(spec: ModelSpec, i: int):
+    """The per-state transitions without transition ``i`` (state-major order), its state ``s``,
+    source ``x_i`` and next point ``z_{t+1}``.
+    """
+    sizes = [len(X) for X, _ in spec.per_state]
+    s = int(np.searchsorted(np.cumsum(sizes), i, side="right"))
+    j = i - int(np.sum(sizes[:s]))
+    X, Y = (np.asarray(a) for a in spec.per_state[s])
+    keep = np.arange(len(X)) != j
+    per = [(np.asarray(a), np.asarray(b)) for a, b in spec.per_state]
+    per[s] = (X[keep], Y[keep])
+    return per, s, X[j : j + 1], Y[j : j + 1]
+
+
+def refit_loo(
+    draws: ModelDraws,
+    loo: dict,
+    difference: bool,
+    emcee_kw: dict,
+    streams: Streams,
+    *,
+    k_thresh: float = REFIT_K,
+) -> dict:
+    """PSIS-LOO with every point of Pareto ``k > k_thresh`` computed exactly by refitting.
+
+    For such a transition ``i``: sample ``p(θ | y_-i)`` again (same prior, sampler settings and
+    stopping rule; stream ``loo/<model>`` with index ``i``), then ``elpd_i = log (1/M) Σ_m
+    p(y_i | y_-i, θ_m)`` over the new draws, the GP's exact one-step density. ``elpd_loo``, its
+    ``se`` (``√(n var_i elpd_i)``) and ``p_loo`` are recomputed as :func:`arviz.reloo` does;
+    ``refitted`` lists the refitted points (their ``k`` is kept for the record), and
+    ``reliable`` then asks that every *other* point's ``k`` is at most ``good_k``. At most
+    :data:`MAX_REFITS` points (those of largest ``k``) are refitted.
+    """
+    from scipy.special import logsumexp
+
+    k = np.asarray(loo["pareto_k"], dtype=np.float64)
+    bad = [int(i) for i in np.argsort(-k) if k[i] > k_thresh][:MAX_REFITS]
+    if not bad:
+        return loo | {"refitted": []}
+    spec = draws.spec
+    loo_i = np.array(loo["per_transition"], dtype=np.float64)
+    lppd = float(loo["p_loo"]) + float(loo["elpd"])
+    for i in bad:
+        per, s, x, y = _without(spec, i)
+        ens = sample_switched(
+            per,
+            seed=streams.entropy(f"loo/{spec.name}", i),
+            share_hyperparameters=spec.shared,
+            priors=model_priors(spec),
+            **{**emcee_kw, "backend_prefix": f"loo/{spec.name}/{i}/"},
+        )
+        z_next = x + y if difference else y  # the density of z_{t+1} (unit Jacobian)
+        ll = pointwise_over_draws(
+            heldout_pointwise_switched,
+            ens.theta_draws(),
+            [(jnp.asarray(a), jnp.asarray(b)) for a, b in per],
+            jnp.asarray(x),
+            jnp.asarray(z_next),
+            jnp.asarray([s], dtype=jnp.int32),
+            draw_axes=2,
+            difference=difference,
+        ).ravel()
+        loo_i[i] = float(logsumexp(ll) - np.log(ll.size))
+    n = loo_i.size
+    elpd = float(loo_i.sum())
+    rest = np.ones(n, dtype=bool)
+    rest[bad] = False
+    return loo | {
+        "elpd": elpd,
+        "se": float(np.sqrt(n * np.var(loo_i))),
+        "p_loo": lppd - elpd,
+        "per_transition": loo_i,
+        "refitted": bad,
+        "reliable": bool(np.all(k[rest] <= float(loo["good_k"]))),
+        "max_k": float(k[rest].max()) if rest.any() else 0.0,
+        "num_k_above_0_7": int(np.sum(k[rest] > 0.7)),
+    }
+
+
+def score_model(
+    draws: ModelDraws,
+    heldout_latents: np.ndarray | None,
+    difference: bool,
+    refit: tuple[dict, Streams] | None = None,
+):
+    """LOO at every posterior draw (exact refits where PSIS fails, when ``refit`` gives the
+    emcee options and streams), and the held-out densities at the predictive draws.
+    """
     data = [(np.asarray(X), np.asarray(Y)) for X, Y in draws.spec.per_state]
-    loo = pointwise_over_draws(
-        loo_pointwise_switched, draws.ensemble.theta_draws(), data, draw_axes=2
-    )
+    theta = draws.ensemble.theta_draws()
+    loo_pw = np.asarray(pointwise_over_draws(loo_pointwise_switched, theta, data, draw_axes=2))
+    loo = psis_loo(loo_pw)
+    if refit is not None:
+        loo = refit_loo(draws, loo, difference, *refit)
     held = None
     if heldout_latents is not None:
         # test targets are next points z_{t+1} whatever the training targets: a difference
         # model predicts z_t + μ(z_t) (scoring differences here was a bug with --difference)
         Xh, Yh = stack_transitions([heldout_latents])
         held = heldout_pointwise_draws(draws, Xh, Yh, difference)
-    return ModelScores(np.asarray(loo), held)
+    return ModelScores(loo_pw, held, loo)
 
 
-def score(post: Posteriors, heldout_latents: np.ndarray | None = None) -> Mapping[str, ModelScores]:
-    """Stage 4: every model's pointwise scores (held out when the clip's latents are given)."""
+def score(
+    post: Posteriors,
+    heldout_latents: np.ndarray | None = None,
+    *,
+    refit: bool = True,
+    backend_path=None,
+    progress: bool = False,
+) -> Mapping[str, ModelScores]:
+    """Stage 4: every model's pointwise scores (held out when the clip's latents are given);
+    ``refit``: exact LOO refits where PSIS fails (emcee chains in ``backend_path``, resumable).
+    """
     diff = post.fitted.settings.difference
-    return {m: score_model(d, heldout_latents, diff) for m, d in post.models.items()}
+    how = (emcee_options(post.settings, backend_path, progress), Streams(post.seed))
+    return {
+        m: score_model(d, heldout_latents, diff, how if refit else None)
+        for m, d in post.models.items()
+    }
 
 
-__all__ = ["ModelScores", "heldout_pointwise_draws", "heldout_states", "score", "score_model"]
+__all__ = [
+    "MAX_REFITS",
+    "REFIT_K",
+    "ModelScores",
+    "heldout_pointwise_draws",
+    "heldout_states",
+    "refit_loo",
+    "score",
+    "score_model",
+]

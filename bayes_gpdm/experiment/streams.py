@@ -49,6 +49,8 @@ STREAMS: dict[str, int] = {
     "bench/simulated/emcee": 12,  # ... of the simulated-data replicates (same indices)
     "report/corner": 13,  # which draws the report's corner plot scatters
     "predictive/functions": 14,  # JAX key of the function draws without process noise
+    "loo/unswitched": 15,  # exact LOO refits of the unswitched model (+ point, + ensemble)
+    "loo/switched": 16,  # ... of the switched model
 }
 
 

@@ -13,7 +13,8 @@ adds ``report``, ``overview``, ``figure1``, ``training`` and ``verdict``)::
         metrics                {kind: {metric: posterior_summary}}, kind in KINDS; ``diverged``
                                is the fraction of draws that left the training region, and
                                every other metric is over the rest (``num_diverged`` excluded)
-        loo                    psis_loo(...) of the LOO pointwise densities
+        loo                    psis_loo(...) of the LOO pointwise densities, with exact refits
+                               where Pareto k > 0.7 (``refitted``: their indices)
         heldout                elpd_heldout(...) + per_draw_mean_per_transition (with a clip)
 
 A ``posterior_summary`` is ``{mean, sd, median, q05, q95, ...}`` of the finite draws
@@ -78,7 +79,7 @@ def model_summary(draws: ModelDraws, pred: ModelPredictive, scores: ModelScores)
         "metrics": {
             kind: metric_summaries(d, pred.diverged[kind]) for kind, d in pred.metric_draws.items()
         },
-        "loo": psis_loo(scores.loo_pointwise),
+        "loo": psis_loo(scores.loo_pointwise) if scores.loo is None else scores.loo,
     }
     if draws.classifier is not None:
         res["classifier_diagnostics"] = summarize(draws.classifier).to_dict()
