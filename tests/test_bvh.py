@@ -100,6 +100,8 @@ def test_cmu_structure_frame_time_and_feet():
     assert effectors == {
         "left_foot": "LeftFoot", "right_foot": "RightFoot",
         "left_toe": "LeftToeBase", "right_toe": "RightToeBase",
+        # virtual heels on the ankles (skeleton.virtual_foot_points)
+        "left_heel": "LeftFoot", "right_heel": "RightFoot",
     }
 
 

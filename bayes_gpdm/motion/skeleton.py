@@ -11,7 +11,26 @@ parent ``parents[j]`` in the rest pose. Its kind says how it may rotate:
 
 An :class:`EndEffector` is a named point rigidly attached to a joint's frame (a foot's sole, a toe,
 a hand). Names follow one vocabulary: ``left_foot``, ``right_foot``, ``left_toe``, ``right_toe``,
-``left_hand``, ``right_hand``; a skeleton may have others.
+``left_heel``, ``right_heel``, ``left_hand``, ``right_hand``; a skeleton may have others.
+
+Skeletons read from files have joints only, and a foot usually has two: the ankle (``left_foot``)
+and the ball of the foot (``left_toe``, CMU ``LeftToeBase``/``ltoes``), or the ankle alone. A heel
+strike with the toes up leaves both above a contact height, so :func:`detect_end_effectors` adds
+*virtual* points rigidly attached to the ankle joint (:func:`virtual_foot_points`): a heel, and a
+toe where the foot has none. They come from the foot's own rest geometry, in the rest pose (every
+joint frame aligned with the world, y up) with adult proportions (Winter, *Biomechanics and Motor
+Control of Human Movement*, 4th ed., fig. 4.1: foot length ``0.152 H``, ankle height
+``0.039 H``, knee-to-ankle ``0.246 H``):
+
+* foot length ``l``: twice the horizontal ankle-to-toe distance (the ball of the foot is about
+  half a foot length ahead of the ankle), or ``0.62`` times the knee-to-ankle length without a toe;
+* forward ``f``: the horizontal ankle-to-toe direction, or without a toe the direction the rest
+  pose faces (``up x (right ankle - left ankle)``);
+* heel = ankle ``- 0.25 l f - 0.26 l up`` (the back of the heel, a quarter foot length behind the
+  ankle, at the sole: ankle height / foot length = 0.039 / 0.152 = 0.26);
+* virtual toe = ankle ``+ 0.5 l f - 0.26 l up`` (the ball of the foot, at the sole).
+
+For a CMU foot (ankle to ball 13.4 cm) the heel sits 6.7 cm behind and 6.9 cm below the ankle.
 """
 
 from __future__ import annotations
@@ -226,7 +245,9 @@ def detect_end_effectors(
 
     Feet, toes and hands are found by the usual joint names (see :func:`find_joint`); ``names``
     maps an end-effector name (``left_foot``, ``right_toe``, ...) to a joint name to override or
-    complete the search. Each end effector sits at its joint's origin. Raises
+    complete the search. Each end effector sits at its joint's origin; when both feet are
+    found, virtual ``{side}_heel`` points (and ``{side}_toe`` for a foot without a toe joint)
+    are added on the ankle joints (:func:`virtual_foot_points`) unless ``names`` names them. Raises
     :class:`EndEffectorNotFoundError` naming the joints when no left or right foot is found and
     ``require_feet`` is true.
     """
@@ -256,7 +277,89 @@ def detect_end_effectors(
             "end_effectors={'left_foot': 'JointName', 'right_foot': 'OtherJoint'}; "
             f"joints are: {', '.join(skeleton.names)}"
         )
-    order = ["left_foot", "right_foot", "left_toe", "right_toe", "left_hand", "right_hand"]
-    keys = [k for k in order if k in found] + [k for k in found if k not in order]
-    effs = [EndEffector(k, found[k], np.zeros(3)) for k in keys]
-    return skeleton.with_end_effectors(effs)
+    effs = {k: EndEffector(k, j, np.zeros(3)) for k, j in found.items()}
+    if "left_foot" in effs and "right_foot" in effs:
+        for e in virtual_foot_points(skeleton, effs):
+            effs.setdefault(e.name, e)
+    order = [
+        "left_foot",
+        "right_foot",
+        "left_toe",
+        "right_toe",
+        "left_heel",
+        "right_heel",
+        "left_hand",
+        "right_hand",
+    ]
+    keys = [k for k in order if k in effs] + [k for k in effs if k not in order]
+    return skeleton.with_end_effectors([effs[k] for k in keys])
+
+
+# --- Virtual heel and toe points (module docstring: proportions and their source) ---------------
+
+#: Foot length per knee-to-ankle length, 0.152 H / 0.246 H (Winter, fig. 4.1).
+FOOT_PER_SHANK = 0.152 / 0.246
+#: Ankle height above the sole per foot length, 0.039 H / 0.152 H.
+ANKLE_HEIGHT_PER_FOOT = 0.039 / 0.152
+#: Back of the heel behind the ankle, and ball of the foot ahead of it, per foot length.
+HEEL_BEHIND_PER_FOOT = 0.25
+BALL_AHEAD_PER_FOOT = 0.5
+
+
+def rest_points(skeleton: Skeleton, end_effectors) -> dict[str, np.ndarray]:
+    """World positions (m) of end effectors in the rest pose (every joint rotation identity)."""
+    world = np.zeros((skeleton.num_joints, 3))
+    for j in range(1, skeleton.num_joints):
+        world[j] = world[skeleton.parents[j]] + skeleton.offsets[j]
+    return {e.name: world[e.joint] + e.offset for e in end_effectors}
+
+
+def _horizontal(v: np.ndarray) -> np.ndarray:
+    return np.array([v[0], 0.0, v[2]])
+
+
+def virtual_foot_points(skeleton: Skeleton, effectors: dict[str, EndEffector]):
+    """A heel per foot, and a toe where a foot has none, on the ankle joint (module docstring).
+
+    Args:
+        skeleton: the skeleton (rest pose upright, y up).
+        effectors: the end effectors found so far by name; needs ``left_foot`` and
+            ``right_foot`` (the ankles), uses ``left_toe``/``right_toe`` when present.
+
+    Returns:
+        ``EndEffector`` points named ``{side}_heel`` (and ``{side}_toe``), offsets in the ankle
+        joint's frame (which the rest pose aligns with the world). None for a degenerate foot
+        (toe straight below the ankle, or feet at one place).
+
+    """
+    rest = rest_points(skeleton, effectors.values())
+    up = np.array([0.0, 1.0, 0.0])
+    out = []
+    for side in ("left", "right"):
+        foot = effectors[f"{side}_foot"]
+        toe = effectors.get(f"{side}_toe")
+        if toe is not None:
+            ahead = _horizontal(rest[toe.name] - rest[foot.name])
+            length = 2.0 * np.linalg.norm(ahead)
+        else:
+            ahead = np.cross(up, rest["right_foot"] - rest["left_foot"])
+            parent = int(skeleton.parents[foot.joint])
+            shank = 0.0 if parent < 0 else np.linalg.norm(skeleton.offsets[foot.joint])
+            length = FOOT_PER_SHANK * shank
+        norm = np.linalg.norm(ahead)
+        if norm < 1e-9 or length < 1e-9:
+            continue
+        f = ahead / norm
+        sole = -ANKLE_HEIGHT_PER_FOOT * length * up
+        out.append(
+            EndEffector(
+                f"{side}_heel", foot.joint, foot.offset + sole - HEEL_BEHIND_PER_FOOT * length * f
+            )
+        )
+        if toe is None:
+            out.append(
+                EndEffector(
+                    f"{side}_toe", foot.joint, foot.offset + sole + BALL_AHEAD_PER_FOOT * length * f
+                )
+            )
+    return out
