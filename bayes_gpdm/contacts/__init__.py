@@ -2,7 +2,9 @@
 
 from .labels import (
     FOOT_STATES,
+    ContactCalibration,
     ContactThresholds,
+    calibrate_contacts,
     contact_effectors,
     contact_signals,
     detect_contacts,
@@ -17,7 +19,9 @@ from .labels import (
 
 __all__ = [
     "FOOT_STATES",
+    "ContactCalibration",
     "ContactThresholds",
+    "calibrate_contacts",
     "contact_effectors",
     "contact_signals",
     "detect_contacts",

@@ -1,22 +1,57 @@
 """Contact labels: which end effectors touch the floor, and the contact state per frame.
 
-An end effector ``e`` is a candidate for contact at frame ``t`` from two signals in physical units:
+The tracked points are the foot-like end effectors (:func:`contact_effectors`): ankle
+(``left_foot``), toe and heel. Skeletons read from files carry virtual heels, and toes where a
+foot has none, on the ankle joints (:func:`~bayes_gpdm.motion.skeleton.virtual_foot_points`), so
+a heel strike with the toes up, or a push-off on the ball of the foot, has a point on the floor.
 
-* height ``h_e(t) = y_e(t) - rest_e``, where ``rest_e`` is the effector's resting height: the
-  ``rest_percentile``-th percentile of its height over the clip (each tracked point — ankle,
-  toe, sole — touches the floor at a different height), or ``floor + clearance`` when the caller
-  knows the floor height;
-* horizontal speed ``v_e(t) = |d(x_e, z_e)/dt|`` by central differences.
+An end effector ``e`` is a candidate for contact at frame ``t`` from two signals in physical units,
+both from its positions smoothed over ``smoothing`` seconds (a quadratic Savitzky-Golay filter,
+``scipy.signal.savgol_filter``; 0.075 s is 3 frames at 30 Hz, which is the central difference,
+and 9 frames at 120 Hz, where frame-to-frame jitter would otherwise break contacts: with 5 mm of
+noise on every point the raw central difference has a standard error of 0.42 m/s per axis,
+above the speed to enter contact, the 9-frame fit 0.08 m/s):
 
-With hysteresis, a point *enters* contact when ``h < height_on`` and ``v < speed_on`` and *stays*
-in contact while ``h < height_off`` and ``v < speed_off``. Then contact runs shorter than
+* height ``h_e(t) = y_e(t) - rest_e`` above the effector's resting height;
+* horizontal speed ``v_e(t) = |d(x_e, z_e)/dt|``.
+
+Calibration (:func:`calibrate_contacts`), per effector from the clip itself: over the frames where
+the point is *slow* (``v_e < speed_on``; a flying foot cannot set its rest), ``rest_e = P_p`` and
+``spread_e = P_(100-p) - P_p`` of its heights, ``p = rest_percentile``; the point's contact height
+is ``on_e = clip(spread_gain * spread_e, height_on, height_max)`` and its release height ``off_e =
+on_e + (height_off - height_on)``. A point that rocks while planted (a CMU ankle is about 8 cm
+above the floor at heel strike, a few cm above its flat-foot rest) gets a margin that covers its
+own planted range instead of one fixed 5 cm; the cap keeps a foot held slowly in the air (the top
+of a backflip: 57 cm of slow toe heights) from counting as planted. On the bundled walks every
+spread is under 6 cm (``on_e`` 5-6.1 cm); some points of crawl, the get-ups, dance_b, spin and
+backflip reach the 10 cm cap. A caller that knows the floor passes ``floor`` (``rest_e = floor +
+clearance_e``, fixed thresholds), and generated motion is judged with the calibration of its
+training clip (``calibration=``), not its own.
+
+With hysteresis, a point *enters* contact when ``h < on_e`` and ``v < speed_on`` and *stays*
+in contact while ``h < off_e`` and ``v < speed_off``. Then contact runs shorter than
 ``min_contact`` seconds are dropped and gaps shorter than ``min_gap`` seconds between contacts are
 filled. A side (left/right) is in contact when any of its tracked points is; the per-frame state
 is ``left``, ``right``, ``both`` or ``none``. States can be renamed or merged (e.g. ``none`` ->
 ``flight`` for running), and read from or written to ``frame,state`` CSV files for hand labels.
 
-Defaults (:class:`ContactThresholds`): ``height_on`` 5 cm, ``height_off`` 7 cm, ``speed_on``
-0.4 m/s, ``speed_off`` 0.8 m/s, ``min_contact`` and ``min_gap`` 0.05 s, ``rest_percentile`` 5.
+Defaults (:class:`ContactThresholds`): ``height_on`` 5 cm, ``height_off`` 7 cm, ``height_max``
+10 cm, ``spread_gain`` 1, ``speed_on`` 0.4 m/s, ``speed_off`` 0.8 m/s, ``min_contact`` and
+``min_gap`` 0.05 s, ``rest_percentile`` 5, ``smoothing`` 0.075 s (a longer window shortens
+each contact at both ends: 0.1 s took the 120 Hz walk's double support from 23 % to 14 %).
+
+Measured on the bundled clips (state fractions left/right/both/none; agreement = frames with the
+state of the clip's own labels, on its URDF sole/toe/heel points):
+
+* walk: 0.36/0.41/0.23/0.00 before and after. Written to BVH and read back (bare ankles):
+  0.49/0.51/0.00/0.00 before (agreement 77 %), now 0.36/0.41/0.23/0.00 (100 %).
+* the five walker clips through BVH: 5-11 % double support before (82-84 %), 24-29 % now
+  (95-100 %); 0walk_forward on its own skeleton lost its 5 % seam "flight".
+* resampled to 120 Hz, through BVH, with 5 mm of noise on every point: the six walks agreed on
+  23-64 % of frames before (34-70 % "none"), 94-99 % now, with no "none" and 20-28 % double
+  support.
+* run: 0.24/0.28/0.00/0.48 on its skeleton, the same through BVH (0.64 "none" before) and 46 %
+  flight at 120 Hz with noise.
 """
 
 from __future__ import annotations
@@ -27,6 +62,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+from scipy.signal import savgol_filter
 
 from ..errors import BayesGPDMError, MotionFileError
 from ..files import write_text
@@ -40,7 +76,15 @@ FOOT_STATES = ("left", "right", "both", "none")
 
 @dataclass(frozen=True)
 class ContactThresholds:
-    """Thresholds of the contact detector, in metres, metres per second and seconds."""
+    """Thresholds of the contact detector, in metres, metres per second and seconds.
+
+    ``height_on``/``height_off``: the least contact and release heights above rest; per point
+    they grow with its planted height spread times ``spread_gain``, up to ``height_max``.
+    ``speed_on``/``speed_off``: horizontal speeds to enter and to stay in contact.
+    ``min_contact``/``min_gap``: shortest contact kept and shortest gap kept open.
+    ``rest_percentile``: percentile of a point's slow-frame heights taken as its rest.
+    ``smoothing``: duration of the Savitzky-Golay window for heights and speeds.
+    """
 
     height_on: float = 0.05
     height_off: float = 0.07
@@ -49,6 +93,9 @@ class ContactThresholds:
     min_contact: float = 0.05
     min_gap: float = 0.05
     rest_percentile: float = 5.0
+    spread_gain: float = 1.0
+    height_max: float = 0.1
+    smoothing: float = 0.075
 
     def __post_init__(self):
         if not (0 < self.height_on <= self.height_off):
@@ -57,6 +104,49 @@ class ContactThresholds:
             raise BayesGPDMError("need 0 < speed_on <= speed_off")
         if self.min_contact < 0 or self.min_gap < 0:
             raise BayesGPDMError("minimum durations must be >= 0")
+        if not 0 <= self.rest_percentile < 50:
+            raise BayesGPDMError("need 0 <= rest_percentile < 50")
+        if self.spread_gain < 0 or self.smoothing < 0:
+            raise BayesGPDMError("spread_gain and smoothing must be >= 0")
+        if self.height_max < self.height_on:
+            raise BayesGPDMError("need height_on <= height_max")
+
+
+@dataclass(frozen=True)
+class ContactCalibration:
+    """Per end effector: resting height and contact heights (m), calibrated on one clip.
+
+    Computed by :func:`calibrate_contacts` on a training clip and passed to
+    :func:`detect_contacts` to judge other motion (a generated one) by the same standard.
+    """
+
+    effectors: tuple[str, ...]
+    rest_heights: np.ndarray
+    height_on: np.ndarray
+    height_off: np.ndarray
+
+    def __post_init__(self):
+        object.__setattr__(self, "effectors", tuple(self.effectors))
+        for name in ("rest_heights", "height_on", "height_off"):
+            a = np.asarray(getattr(self, name), dtype=np.float64)
+            if a.shape != (len(self.effectors),):
+                raise BayesGPDMError(
+                    f"{name} must be ({len(self.effectors)},) for {len(self.effectors)} "
+                    f"effectors, got {a.shape}"
+                )
+            object.__setattr__(self, name, a)
+
+    def take(self, effectors) -> ContactCalibration:
+        """The calibration of ``effectors`` (a subset, in that order)."""
+        missing = [n for n in effectors if n not in self.effectors]
+        if missing:
+            raise BayesGPDMError(
+                f"no contact calibration for {missing}; calibrated: {list(self.effectors)}"
+            )
+        k = [self.effectors.index(n) for n in effectors]
+        return ContactCalibration(
+            tuple(effectors), self.rest_heights[k], self.height_on[k], self.height_off[k]
+        )
 
 
 def contact_effectors(motion: Motion) -> tuple[str, ...]:
@@ -73,19 +163,88 @@ def contact_effectors(motion: Motion) -> tuple[str, ...]:
     return tuple(names)
 
 
-def contact_signals(motion: Motion, effectors=None, *, positions=None):
-    """World heights ``(num_frames, E)`` and horizontal speeds ``(num_frames, E)`` of effectors."""
+def smoothing_frames(smoothing: float, frame_time: float, num_frames: int) -> int:
+    """Savitzky-Golay window (frames): the odd number nearest above ``smoothing / frame_time``.
+
+    At least 3 and at most ``num_frames`` (the largest odd number not above it); 0 when the clip
+    has fewer than 3 frames (no filter). 0.075 s: 3 frames at 30 Hz, 9 at 120 Hz.
+    """
+    w = max(3, int(round(smoothing / frame_time)))
+    w += 1 - w % 2
+    if w > num_frames:
+        w = num_frames - (1 - num_frames % 2)
+    return w if w >= 3 else 0
+
+
+def smoothed_heights_and_speeds(points: np.ndarray, frame_time: float, window: int):
+    """Heights ``y`` and horizontal speeds ``|d(x, z)/dt|`` of ``(num_frames, E, 3)`` points.
+
+    A quadratic Savitzky-Golay filter of ``window`` frames (``scipy.signal.savgol_filter``, the
+    ends fitted by the edge window) gives the height and the velocity; a 3-frame window is
+    exactly the central difference. ``window`` 0: raw heights and ``np.gradient`` velocities.
+    """
+    if points.shape[0] < 2:
+        return points[..., 1].copy(), np.zeros(points.shape[:2])
+    if window >= 3:
+        y = savgol_filter(points[..., 1], window, 2, axis=0, mode="interp")
+        vel = savgol_filter(
+            points[..., [0, 2]], window, 2, deriv=1, delta=frame_time, axis=0, mode="interp"
+        )
+    else:
+        y = points[..., 1].copy()
+        vel = np.gradient(points[..., [0, 2]], frame_time, axis=0)
+    return y, np.linalg.norm(vel, axis=-1)
+
+
+def contact_signals(motion: Motion, effectors=None, *, positions=None, smoothing: float = 0.075):
+    """World heights ``(num_frames, E)`` and horizontal speeds ``(num_frames, E)`` of effectors.
+
+    Both from positions smoothed over ``smoothing`` seconds (:func:`smoothed_heights_and_speeds`
+    with :func:`smoothing_frames`); at 30 Hz the 0.075 s default is the 3-frame central
+    difference, at 120 Hz a 9-frame quadratic fit.
+    """
     effectors = tuple(effectors or contact_effectors(motion))
     if positions is None:
         positions = motion_positions(motion)
     idx = [point_index(motion.skeleton, n) for n in effectors]
-    p = positions[:, idx]
-    y = p[..., 1]
-    if motion.num_frames > 1:
-        v = np.linalg.norm(np.gradient(p[..., [0, 2]], motion.frame_time, axis=0), axis=-1)
-    else:
-        v = np.zeros_like(y)
-    return y, v
+    window = smoothing_frames(smoothing, motion.frame_time, motion.num_frames)
+    return smoothed_heights_and_speeds(positions[:, idx], motion.frame_time, window)
+
+
+def calibrate_heights(y: np.ndarray, v: np.ndarray, thresholds: ContactThresholds):
+    """Rest heights and contact heights ``(E,)`` of each point from its own heights ``(T, E)``.
+
+    Per point, over its *slow* frames (``v < speed_on``; all frames if fewer than 3 are slow):
+    ``rest = P_p(y)`` and ``spread = P_(100-p)(y) - P_p(y)`` with ``p = rest_percentile``, then
+    ``height_on = clip(spread_gain * spread, height_on, height_max)``, and ``height_off`` larger
+    by the same margin as the fixed thresholds (``height_off - height_on``).
+    """
+    th = thresholds
+    p = th.rest_percentile
+    rest = np.empty(y.shape[1])
+    spread = np.empty(y.shape[1])
+    for k in range(y.shape[1]):
+        slow = y[v[:, k] < th.speed_on, k]
+        if slow.size < 3:
+            slow = y[:, k]
+        lo, hi = np.percentile(slow, [p, 100 - p])
+        rest[k], spread[k] = lo, hi - lo
+    on = np.clip(th.spread_gain * spread, th.height_on, th.height_max)
+    return rest, on, on + (th.height_off - th.height_on)
+
+
+def calibrate_contacts(
+    motion: Motion, effectors=None, *, thresholds: ContactThresholds | None = None, positions=None
+) -> ContactCalibration:
+    """Rest and contact heights of each effector calibrated on ``motion`` itself.
+
+    See :func:`calibrate_heights`; pass the result to :func:`detect_contacts` (``calibration``)
+    to label another motion of the same skeleton (a generated one) by this clip's standard.
+    """
+    th = thresholds or ContactThresholds()
+    effectors = tuple(effectors or contact_effectors(motion))
+    y, v = contact_signals(motion, effectors, positions=positions, smoothing=th.smoothing)
+    return ContactCalibration(effectors, *calibrate_heights(y, v, th))
 
 
 def _runs(mask: np.ndarray):
@@ -124,35 +283,49 @@ def detect_contacts(
     floor: float | None = None,
     clearance: dict[str, float] | None = None,
     positions=None,
+    calibration: ContactCalibration | None = None,
 ):
     """Per-effector contact ``(num_frames, E)`` booleans and the effector names.
 
     Args:
         motion: the clip.
-        effectors: end-effector names (default: the feet, toes and heels).
+        effectors: end-effector names (default: the feet, toes and heels; with ``calibration``,
+            its effectors).
         thresholds: detector settings (defaults documented in the module docstring).
-        floor: known floor height (m, world y); with it, ``rest_e = floor + clearance[e]``.
+        floor: known floor height (m, world y); with it, ``rest_e = floor + clearance[e]`` and
+            the fixed ``height_on``/``height_off`` apply to every effector.
         clearance: per-effector height above the floor when planted (m), used with ``floor``;
             default 0.
         positions: precomputed kinematics ``(num_frames, J + E, 3)`` of the motion.
+        calibration: rest and contact heights from another clip (:func:`calibrate_contacts`),
+            e.g. the training clip of a generated motion. Default: calibrated on ``motion``.
 
     """
     th = thresholds or ContactThresholds()
+    if calibration is not None and floor is not None:
+        raise BayesGPDMError("give a floor height or a calibration, not both")
+    if effectors is None and calibration is not None:
+        effectors = calibration.effectors
     effectors = tuple(effectors or contact_effectors(motion))
-    y, v = contact_signals(motion, effectors, positions=positions)
-    if floor is None:
-        rest = np.percentile(y, th.rest_percentile, axis=0)
-    else:
+    y, v = contact_signals(motion, effectors, positions=positions, smoothing=th.smoothing)
+    if calibration is not None:
+        cal = calibration.take(effectors)
+        rest, on, off = cal.rest_heights, cal.height_on, cal.height_off
+    elif floor is not None:
         clearance = clearance or {}
         rest = np.array([floor + clearance.get(n, 0.0) for n in effectors])
+        on = np.full(len(effectors), th.height_on)
+        off = np.full(len(effectors), th.height_off)
+    else:
+        rest, on, off = calibrate_heights(y, v, th)
     h = y - rest[None]
     dt = motion.frame_time
     min_on = int(np.ceil(th.min_contact / dt - 1e-9))
     min_off = int(np.ceil(th.min_gap / dt - 1e-9))
     out = np.zeros(y.shape, dtype=bool)
     for k in range(len(effectors)):
-        enter = (h[:, k] < th.height_on) & (v[:, k] < th.speed_on)
-        stay = (h[:, k] < th.height_off) & (v[:, k] < th.speed_off)
+        enter = (h[:, k] < on[k]) & (v[:, k] < th.speed_on)
+        stay = (h[:, k] < off[k]) & (v[:, k] < th.speed_off)
         out[:, k] = min_durations(hysteresis(enter, stay), min_on, min_off)
     return out, effectors
 

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..contacts import ContactThresholds, contact_effectors, contact_signals, label_contacts
+from ..contacts import ContactCalibration, ContactThresholds, calibrate_contacts, label_contacts
 from ..dynamics.gp import predict
 from ..dynamics.model import DynamicsModel, close_cycles, fit_dynamics, stack_transitions
 from ..dynamics.rollout import rollout_switched
@@ -77,6 +77,7 @@ class FittedModels:
     effectors: tuple[str, ...]
     rest_heights: np.ndarray
     settings: CompareSettings
+    contact_calibration: ContactCalibration | None = None
 
     def model(self, name: str) -> SwitchedDynamics:
         """The model called ``name`` (one of :data:`~bayes_gpdm.experiment.MODELS`)."""
@@ -126,11 +127,20 @@ def fit_models(motion: Motion, labels: ContactLabels, settings: CompareSettings)
         share_hyperparameters=settings.share_hyperparameters,
         theta0=unswitched.models[0].theta,
     )
-    effectors = contact_effectors(motion)
-    y, _ = contact_signals(motion, effectors)
-    rest = np.percentile(y, settings.thresholds.rest_percentile, axis=0)
+    cal = calibrate_contacts(motion, thresholds=settings.thresholds)
     return FittedModels(
-        motion, labels, f, lmap, Z, cyclic, unswitched, switched, effectors, rest, settings
+        motion,
+        labels,
+        f,
+        lmap,
+        Z,
+        cyclic,
+        unswitched,
+        switched,
+        cal.effectors,
+        cal.rest_heights,
+        settings,
+        cal,
     )
 
 
@@ -202,13 +212,16 @@ def rollout_metrics(fm: FittedModels, ro: Rollout) -> dict:
     )
     sides = side_skating_ratio(sk_res["skating"], fm.effectors)
     gen = decode(ro.features, name=f"{fm.motion.name}_rollout")
+    # judged by the training clip's calibration (rest and contact heights), not its own
+    if fm.contact_calibration is not None:
+        judge = {"calibration": fm.contact_calibration}
+    else:
+        judge = {
+            "floor": 0.0,
+            "clearance": dict(zip(fm.effectors, fm.rest_heights.tolist(), strict=True)),
+        }
     labels = label_contacts(
-        gen,
-        fm.effectors,
-        thresholds=fm.settings.thresholds,
-        floor=0.0,
-        clearance=dict(zip(fm.effectors, fm.rest_heights.tolist(), strict=True)),
-        positions=ro.positions,
+        gen, fm.effectors, thresholds=fm.settings.thresholds, positions=ro.positions, **judge
     )
     durs = state_durations(labels.states, dt, len(labels.alphabet))
     out = {

@@ -30,7 +30,8 @@ Control of Human Movement*, 4th ed., fig. 4.1: foot length ``0.152 H``, ankle he
   ankle, at the sole: ankle height / foot length = 0.039 / 0.152 = 0.26);
 * virtual toe = ankle ``+ 0.5 l f - 0.26 l up`` (the ball of the foot, at the sole).
 
-For a CMU foot (ankle to ball 13.4 cm) the heel sits 6.7 cm behind and 6.9 cm below the ankle.
+For a CMU foot (ankle to ball 13.1 cm horizontally) the heel sits 6.6 cm behind and 6.7 cm
+below the ankle.
 """
 
 from __future__ import annotations

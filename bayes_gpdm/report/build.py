@@ -174,23 +174,27 @@ def _write_data_files(pc, labels: ContactLabels, slug: str, folder: Path) -> dic
 def _write_animation(pc: PosteriorComparison, fps: float, path: Path) -> Path:
     """Both models' median rollouts side by side (:func:`~.animation.skeleton_gif`), feet marked.
 
-    A foot counts as in contact below its rest height plus the labeller's ``height_on``.
+    A foot counts as in contact below its rest height plus its calibrated ``height_on``.
     """
     from . import animation, figures
 
     fm = pc.fitted
     sk = fm.features.layout.skeleton
     foot_idx = {e: point_index(sk, e) for e in figures.feet(pc)}
-    rest = dict(zip(fm.effectors, fm.rest_heights.tolist(), strict=True))
+    cal = fm.contact_calibration
+    on = (
+        np.full(len(fm.effectors), fm.settings.thresholds.height_on)
+        if cal is None
+        else cal.height_on
+    )
+    top = dict(zip(fm.effectors, (fm.rest_heights + on).tolist(), strict=True))
     return animation.skeleton_gif(
         {m: pc.models[m].median_positions for m in MODELS},
         animation.point_parents(sk),
         path,
         fps=fps,
         foot_points=foot_idx,
-        contact_heights={
-            f: rest[f] + fm.settings.thresholds.height_on for f in foot_idx if f in rest
-        },
+        contact_heights={f: top[f] for f in foot_idx if f in top},
     )
 
 
