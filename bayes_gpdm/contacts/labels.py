@@ -196,7 +196,13 @@ def smoothed_heights_and_speeds(points: np.ndarray, frame_time: float, window: i
     return y, np.linalg.norm(vel, axis=-1)
 
 
-def contact_signals(motion: Motion, effectors=None, *, positions=None, smoothing: float = 0.075):
+def contact_signals(
+    motion: Motion,
+    effectors=None,
+    *,
+    positions=None,
+    smoothing: float = ContactThresholds.smoothing,
+):
     """World heights ``(num_frames, E)`` and horizontal speeds ``(num_frames, E)`` of effectors.
 
     Both from positions smoothed over ``smoothing`` seconds (:func:`smoothed_heights_and_speeds`
