@@ -104,3 +104,27 @@ def test_a_diverged_draw_counts_only_as_diverged(walk_models):
     assert s["foot_skating_ratio"]["num_diverged"] == 2
     assert s["foot_skating_ratio"]["num_missing"] == 2
     assert s["diverged"]["mean"] == 2 / 3 and "num_diverged" not in s["diverged"]
+
+
+WALKS = ("walk", "walker/0walk_forward", "walker/turn_left0", "walker/turn_left1",
+         "walker/turn_right0", "walker/turn_right1")  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("clip", WALKS)
+def test_both_models_keep_walking_for_1000_steps_at_the_ml_fit(clip):
+    """The paper's Fig. 2: at the ML fit the mean rollouts of both models keep cycling with the
+    training amplitude (persistence >= 0.9) for 1,000 steps, the switched one visiting every
+    state it was trained on (before the frame-19 glitch was treated, the switched rollout fell
+    to a fixed point: persistence 2e-15)."""
+    from bayes_gpdm.motion.deepmimic import load_clip
+
+    motion = load_clip(clip)
+    fm = fit_models(motion, label_contacts(motion), CompareSettings())
+    for model in ("unswitched", "switched"):
+        ro = generate(fm, model, 1000)
+        r = rollout_metrics(fm, ro)
+        assert r["cycle_persistence"] >= 0.9, (clip, model, r["cycle_persistence"])
+        if model == "switched":
+            for state, frac in r["model_state_fraction"].items():
+                assert frac > 0.05, (clip, state, r["model_state_fraction"])

@@ -174,9 +174,9 @@ def score_model(
     data = [(np.asarray(X), np.asarray(Y)) for X, Y in draws.spec.per_state]
     theta = draws.ensemble.theta_draws()
     loo_pw = np.asarray(pointwise_over_draws(loo_pointwise_switched, theta, data, draw_axes=2))
-    loo = psis_loo(loo_pw)
+    loo = None  # without refits the summary computes PSIS-LOO from loo_pointwise
     if refit is not None:
-        loo = refit_loo(draws, loo, difference, *refit)
+        loo = refit_loo(draws, psis_loo(loo_pw), difference, *refit)
     held = None
     if heldout_latents is not None:
         # test targets are next points z_{t+1} whatever the training targets: a difference
