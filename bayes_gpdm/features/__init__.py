@@ -1,5 +1,8 @@
-"""Pose features q_t (root, heading-relative velocities, exp maps) and their exact inverse."""
+"""Pose features q_t (root, heading-relative velocities, exp maps), their exact inverse, and the
+robust despike of their rate columns applied before the models see them.
+"""
 
+from .clean import RATE_COLUMNS, DespikeReport, despike, hampel_outliers
 from .pose import (
     FeatureLayout,
     PoseFeatures,
@@ -11,6 +14,10 @@ from .pose import (
 )
 
 __all__ = [
+    "RATE_COLUMNS",
+    "DespikeReport",
+    "despike",
+    "hampel_outliers",
     "FeatureLayout",
     "PoseFeatures",
     "decode",
