@@ -2,8 +2,12 @@
 
 from .figure1 import foot_error_by_dimension, heading_frame_points
 from .pca import LatentMap, energy_curve, fit_pca, project, reconstruct
+from .scaling import FEATURE_SCALINGS, column_scales, foot_weights
 
 __all__ = [
+    "FEATURE_SCALINGS",
+    "column_scales",
+    "foot_weights",
     "LatentMap",
     "energy_curve",
     "fit_pca",

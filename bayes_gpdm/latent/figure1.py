@@ -35,6 +35,7 @@ def foot_error_by_dimension(
     *,
     effectors=("left_foot", "right_foot"),
     standardize: bool = False,
+    scale=None,
 ) -> dict:
     """Energy and foot error (cm) of PCA reconstructions for each latent dimension in ``dims``.
 
@@ -43,6 +44,7 @@ def foot_error_by_dimension(
         dims: latent dimensions to evaluate.
         effectors: foot points measured.
         standardize: as :func:`fit_pca`.
+        scale: column scales, as :func:`fit_pca` (e.g. the fitted map's).
 
     Returns:
         ``{"dims": [...], "energy": [...], "mean_cm": [...], "two_sd_cm": [...]}``.
@@ -51,7 +53,7 @@ def foot_error_by_dimension(
     pos_fn = feature_kinematics(layout)
     idx = [point_index(layout.skeleton, e) for e in effectors]
     dims = [d for d in dims if d <= min(layout.pose_dim, sum(f.num_frames for f in features))]
-    full = fit_pca([f.values for f in features], max(dims), standardize=standardize)
+    full = fit_pca([f.values for f in features], max(dims), standardize=standardize, scale=scale)
     energy = np.asarray(full.energy)
     out = {"dims": [], "energy": [], "mean_cm": [], "two_sd_cm": []}
     orig = [

@@ -50,7 +50,7 @@ def _stack(values) -> np.ndarray:
     return np.concatenate(arrs, axis=0)
 
 
-def fit_pca(values, latent_dim: int = 3, *, standardize: bool = False) -> LatentMap:
+def fit_pca(values, latent_dim: int = 3, *, standardize: bool = False, scale=None) -> LatentMap:
     """Fit f on feature frames (an array ``(num_frames, pose_dim)`` or a list of clips).
 
     Args:
@@ -58,6 +58,8 @@ def fit_pca(values, latent_dim: int = 3, *, standardize: bool = False) -> Latent
         latent_dim: number of components kept (the paper uses 3).
         standardize: divide each column by its standard deviation before the decomposition
             (columns mix metres, radians and per-second rates); constant columns keep scale 1.
+        scale: explicit column scales ``c`` ``(pose_dim,)`` (e.g. from
+            :func:`~bayes_gpdm.latent.scaling.column_scales`); not with ``standardize``.
 
     >>> import numpy as np
     >>> rng = np.random.default_rng(0)
@@ -81,8 +83,15 @@ def fit_pca(values, latent_dim: int = 3, *, standardize: bool = False) -> Latent
     if not np.all(np.isfinite(Q)):
         raise BayesGPDMError("PCA: features contain non-finite values")
     mean = Q.mean(axis=0)
-    scale = Q.std(axis=0) if standardize else np.ones(D)
-    scale = np.where(scale > 1e-12, scale, 1.0)
+    if scale is not None:
+        if standardize:
+            raise BayesGPDMError("fit_pca: give standardize or scale, not both")
+        scale = np.asarray(scale, dtype=np.float64)
+        if scale.shape != (D,) or not np.all(np.isfinite(scale) & (scale > 0)):
+            raise BayesGPDMError(f"fit_pca: scale must be ({D},) positive finite values")
+    else:
+        scale = Q.std(axis=0) if standardize else np.ones(D)
+        scale = np.where(scale > 1e-12, scale, 1.0)
     _, s, vt = np.linalg.svd((Q - mean) / scale, full_matrices=False)
     # a deterministic sign: the largest-magnitude loading of each component is positive
     signs = np.sign(vt[np.arange(vt.shape[0]), np.argmax(np.abs(vt), axis=1)])
