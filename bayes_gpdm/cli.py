@@ -44,6 +44,39 @@ def _add_source_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--labels", help="state labels from a frame,state CSV instead of contacts")
 
 
+def _latent_dim(text: str):
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or 'auto', got {text!r}") from None
+
+
+def _add_fit_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--latent-dim",
+        type=_latent_dim,
+        default="auto",
+        metavar="N|auto",
+        help="PCA components, or 'auto' (default): the smallest number whose reconstruction "
+        "skates at most 0.1 more than the clip, with 90%% of the energy",
+    )
+    p.add_argument(
+        "--feature-scaling",
+        choices=["none", "std", "feet"],
+        default="feet",
+        help="column scales before PCA: none, std (z-scores) or feet (default: each column "
+        "weighted by how far it moves the feet)",
+    )
+    p.add_argument(
+        "--no-despike",
+        action="store_true",
+        help="keep isolated one-frame glitches of the root's rates (default: replace them by "
+        "their local median, see bayes_gpdm.features.clean)",
+    )
+
+
 def load_source(args):
     """The motion and its labels named by the common source arguments."""
     from .contacts import label_contacts, read_labels_csv
@@ -157,9 +190,15 @@ def _fmt(v):
 def _print_compare(r: dict) -> None:
     print(
         f"{r['clip']}: {r['frames']} frames at {r['frame_rate']:.2f} Hz, states "
-        f"{', '.join(r['states'])}; latent_dim {r['latent']['latent_dim']} captures "
-        f"{r['latent']['energy']:.1%} of the energy; cyclic {r['cyclic']}"
+        f"{', '.join(r['states'])}; latent_dim {r['latent']['latent_dim']}"
+        f"{' (auto)' if r['latent'].get('auto') else ''} captures "
+        f"{r['latent']['energy']:.1%} of the energy (feature scaling "
+        f"{r['latent'].get('feature_scaling')}); cyclic {r['cyclic']}"
     )
+    if r["latent"].get("auto") and not r["latent"]["auto"]["met"]:
+        print(f"  no latent dimension met the rule ({r['latent']['auto']['rule']})")
+    if r.get("despiked"):
+        print(f"  despiked frames: {r['despiked']}")
     rows = [
         ("log-likelihood (train)", lambda d: d.get("log_likelihood")),
         ("foot-skating ratio", lambda d: d["foot_skating_ratio"]),
@@ -220,6 +259,8 @@ def cmd_compare(args) -> int:
         method=args.method,
         difference=args.difference,
         share_hyperparameters=not args.independent_states,
+        despike=not args.no_despike,
+        feature_scaling=args.feature_scaling,
     )
     heldout_name = args.heldout or DEFAULT_HELDOUT.get(args.source)
     heldout = heldout_labels = None
@@ -278,6 +319,8 @@ def cmd_report(args) -> int:
         num_steps=args.steps or base.num_steps,
         share_hyperparameters=not args.independent_states,
         difference=args.difference,
+        despike=not args.no_despike,
+        feature_scaling=args.feature_scaling,
     )
     settings = replace(
         base,
@@ -322,10 +365,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_inspect)
     p = sub.add_parser("compare", help="fit unswitched and switched GP dynamics and compare them")
     _add_source_args(p)
-    p.add_argument("--latent-dim", type=int, default=3, help="PCA components (default 3)")
     p.add_argument("--steps", type=int, default=1000, help="rollout length (default 1000)")
     p.add_argument("--method", choices=["scg", "lbfgs"], default="scg", help="optimiser")
     p.add_argument("--difference", action="store_true", help="GPs predict z_{t+1} - z_t")
+    _add_fit_args(p)
     p.add_argument(
         "--independent-states",
         action="store_true",
@@ -349,10 +392,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="small preset for CI and smoke runs")
     p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
     p.add_argument("--out", metavar="DIR", help="output folder (default reports/<clip>/)")
-    p.add_argument("--latent-dim", type=int, default=3, help="PCA components (default 3)")
     p.add_argument("--draws", type=int, help="posterior predictive draws (default 200; quick 40)")
     p.add_argument("--steps", type=int, help="rollout length (default 1000; quick 300)")
     p.add_argument("--difference", action="store_true", help="GPs predict z_{t+1} - z_t")
+    _add_fit_args(p)
     p.add_argument(
         "--independent-states",
         action="store_true",

@@ -4,15 +4,28 @@ import numpy as np
 import pytest
 
 from bayes_gpdm.cli import main
-from bayes_gpdm.contacts import label_contacts
+from bayes_gpdm.contacts import (
+    ContactThresholds,
+    contact_effectors,
+    contact_signals,
+    label_contacts,
+)
 from bayes_gpdm.errors import BayesGPDMError
 from bayes_gpdm.experiment.fit import (
+    AUTO_MAX_LATENT_DIM,
+    AUTO_SKATING_TOLERANCE,
     CompareSettings,
+    choose_latent_dim,
     compare,
     fit_models,
     generate,
+    model_features,
     rollout_metrics,
 )
+from bayes_gpdm.latent import column_scales
+from bayes_gpdm.motion.deepmimic import list_clips, load_clip
+
+WALKS = ["walk"] + [c for c in list_clips() if c.startswith("walker/")]
 
 METRICS = (
     "foot_skating_ratio",
@@ -46,7 +59,7 @@ def test_training_clip_is_its_own_reference(walk_models):
 @pytest.mark.parametrize("model", ["unswitched", "switched"])
 def test_rollouts_decode_to_finite_walking(walk_models, model):
     ro = generate(walk_models, model, 1000)
-    assert ro.latents.shape == (1000, 3)
+    assert ro.latents.shape == (1000, walk_models.latent_map.latent_dim)
     assert np.all(np.isfinite(ro.positions))
     # the root advances: rollouts integrate a world path
     root = ro.positions[:, 0]
@@ -63,6 +76,40 @@ def test_compare_json_has_both_models_and_every_metric(walk, capsys):
         for k in METRICS:
             assert k in r[model], (model, k)
     json.dumps(r)  # JSON-ready
+    # the default latent dimension: the decoder skates like the clip (within the tolerance)
+    assert r["latent"]["auto"]["met"]
+    d = r["latent"]["latent_dim"]
+    assert r["latent"]["auto"]["tried"][-1]["latent_dim"] == d == r["settings"]["latent_dim"]
+    rec, clip = r["reconstruction"]["foot_skating_ratio"], r["training"]["foot_skating_ratio"]
+    assert rec <= clip + AUTO_SKATING_TOLERANCE
+    assert rec == pytest.approx(r["latent"]["auto"]["tried"][-1]["reconstruction_skating"])
+    assert r["despiked"] == {"heading_rate": [19]}
+
+
+@pytest.mark.parametrize("name", WALKS)
+def test_default_latent_dim_reconstruction_skates_like_the_clip(name):
+    """On every bundled walk, the default (auto, feet-scaled) decoder meets the skating rule."""
+    m = load_clip(name)
+    s = CompareSettings()
+    f, _ = model_features(m, s)
+    eff = contact_effectors(m)
+    y, _ = contact_signals(m, eff)
+    rest = np.percentile(y, ContactThresholds().rest_percentile, axis=0)
+    d, info = choose_latent_dim(
+        f, column_scales(f, s.feature_scaling, eff), eff, rest, s.thresholds
+    )
+    assert info["met"] and d <= AUTO_MAX_LATENT_DIM
+    last = info["tried"][-1]
+    assert last["reconstruction_skating"] <= info["clip_skating"] + AUTO_SKATING_TOLERANCE
+    # the paper's d = 3 does not: the reason for the rule
+    assert info["tried"][2]["reconstruction_skating"] > info["clip_skating"] + 0.2
+
+
+def test_explicit_and_bad_latent_dim(walk):
+    fm = fit_models(walk, label_contacts(walk), CompareSettings(latent_dim=3, method="lbfgs"))
+    assert fm.latent_map.latent_dim == 3 and fm.latent_choice is None
+    with pytest.raises(BayesGPDMError, match="latent_dim"):
+        fit_models(walk, label_contacts(walk), CompareSettings(latent_dim="three"))
 
 
 def test_cli_compare(capsys):

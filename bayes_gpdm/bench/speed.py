@@ -62,7 +62,6 @@ from ..config import require_float64
 from ..dynamics.gp import DEFAULT_JITTER
 from ..dynamics.model import close_cycles, stack_transitions
 from ..errors import BayesGPDMError
-from ..experiment.fit import CompareSettings
 from ..inference.ensemble import INIT_SCALE, autocorr_time, burn_thin, ensemble_start
 from ..inference.latent import (
     initial_log_obs_noise,
@@ -95,8 +94,9 @@ SIZES: dict[str, tuple[str, ...] | None] = {
 NUM_ENSEMBLES = 4
 #: NUTS chains.
 NUM_CHAINS = 4
-#: PCA components: the report's (:class:`~bayes_gpdm.experiment.fit.CompareSettings`).
-LATENT_DIM = CompareSettings().latent_dim
+#: PCA components: the paper's 3 (a fixed problem size; the report chooses its own by
+#: :func:`~bayes_gpdm.experiment.fit.choose_latent_dim`), on unscaled features.
+LATENT_DIM = 3
 #: Smallest bulk ESS taken as a trustworthy estimate.
 ESS_RELIABLE = 100.0
 #: Target of the issue: at least this ESS/s ratio to the numpy baseline on the walk.
@@ -188,21 +188,20 @@ class Problem(NamedTuple):
 def load_problem(clips: Sequence[str], latent_dim: int = LATENT_DIM) -> Problem:
     """Pose features of bundled clips, one PCA on the pooled frames, stacked transitions.
 
-    The steps of :func:`~bayes_gpdm.experiment.fit.fit_models` (with its PCA settings) on the
-    pooled clips: ``Z_i = f(Q_i)`` per clip; cyclic clips get ``z_N -> z_1``
+    The steps of :func:`~bayes_gpdm.experiment.fit.fit_models` (with unscaled features, not
+    despiked: a fixed benchmark problem) on the pooled clips: ``Z_i = f(Q_i)`` per clip; cyclic
+    clips get ``z_N -> z_1``
     (:func:`close_cycles`); ``(X, Y) = stack_transitions(...)``.
     """
     from ..features.pose import encode
     from ..motion.deepmimic import load_clip
-
-    fit = CompareSettings(latent_dim=latent_dim)
 
     if not clips:
         raise BayesGPDMError("a benchmark size needs at least one clip")
     motions = [load_clip(c) for c in clips]
     poses = tuple(np.asarray(encode(m).values, dtype=np.float64) for m in motions)
     cyclic = tuple(bool(m.loop) for m in motions)
-    lmap = fit_pca(list(poses), latent_dim, standardize=fit.standardize)
+    lmap = fit_pca(list(poses), latent_dim)
     latents = [np.asarray(project(lmap, q)) for q in poses]
     X, Y = stack_transitions(close_cycles(latents, list(cyclic)))
     return Problem(tuple(clips), poses, cyclic, lmap, X, Y)

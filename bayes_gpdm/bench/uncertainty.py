@@ -557,7 +557,13 @@ def fit_walk(settings: UncertaintySettings, *, seed: int, log: Callable[[str], N
     from ..switching.classifier import fit_classifier
 
     motion = load_clip(TRAIN_CLIP)
-    cs = CompareSettings(latent_dim=LATENT_DIM, min_transitions=MIN_TRANSITIONS)
+    # a fixed benchmark problem: the paper's unscaled 3-d PCA of the raw features
+    cs = CompareSettings(
+        latent_dim=LATENT_DIM,
+        min_transitions=MIN_TRANSITIONS,
+        feature_scaling="none",
+        despike=False,
+    )
     fm = fit_models(motion, label_contacts(motion), cs)
     sw = fm.switched
     seg, fs, S = close_cycles([fm.latents], fm.cyclic)[0], sw.frame_states[0], len(sw.alphabet)

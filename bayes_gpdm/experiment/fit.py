@@ -1,10 +1,11 @@
 """The paper's experiment: fit unswitched and switched GP dynamics to a clip, roll both out,
 and measure them on equal terms.
 
-Pipeline: motion -> pose features q_t -> PCA latent z_t (f) -> GP dynamics (one GP, or one per
-contact state plus a GP classifier) fitted by maximum likelihood -> mean rollouts
-``z_t = μ(z_{t-1})`` from ``z_0 = f(q_0)`` -> decoded by f⁻¹ -> integrated root path and
-kinematics -> metrics (:mod:`bayes_gpdm.metrics`).
+Pipeline: motion -> pose features q_t (isolated one-frame glitches of the root's rates replaced
+by :func:`~bayes_gpdm.features.clean.despike` unless ``despike=False``) -> PCA latent z_t (f) ->
+GP dynamics (one GP, or one per contact state plus a GP classifier) fitted by maximum likelihood
+-> mean rollouts ``z_t = μ(z_{t-1})`` from ``z_0 = f(q_0)`` -> decoded by f⁻¹ -> integrated root
+path and kinematics -> metrics (:mod:`bayes_gpdm.metrics`).
 
 Contacts on generated motion are judged with the *training clip's* resting heights, by height
 alone for the foot-skating ratio (a point is in contact below 5 cm; a transition skates when the
@@ -14,7 +15,7 @@ labeller as the data (height and speed with hysteresis) for contact-state durati
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import jax
 import jax.numpy as jnp
@@ -25,9 +26,11 @@ from ..dynamics.gp import predict
 from ..dynamics.model import DynamicsModel, close_cycles, fit_dynamics, stack_transitions
 from ..dynamics.rollout import rollout_switched
 from ..errors import BayesGPDMError
+from ..features.clean import DespikeReport, despike
 from ..features.pose import PoseFeatures, decode, encode, feature_kinematics
 from ..kinematics.fk import point_index
 from ..latent.pca import LatentMap, fit_pca, project, reconstruct
+from ..latent.scaling import column_scales
 from ..metrics import (
     cycle_persistence,
     distance_to_training_curve,
@@ -42,19 +45,34 @@ from ..switching.classifier import state_logits_mean
 from ..switching.model import SwitchedDynamics, fit_switched, single_state
 from . import MODELS
 
+#: ``latent_dim="auto"``: the largest dimension tried (capped by the clip's frames and columns).
+AUTO_MAX_LATENT_DIM = 10
+#: ``latent_dim="auto"``: how much more the reconstruction may skate than the clip itself.
+AUTO_SKATING_TOLERANCE = 0.1
+#: ``latent_dim="auto"``: the least energy the components must capture.
+AUTO_MIN_ENERGY = 0.9
+
 
 @dataclass(frozen=True)
 class CompareSettings:
-    """Settings of :func:`compare` (defaults follow the paper)."""
+    """Settings of :func:`compare` (the dynamics' defaults follow the paper).
 
-    latent_dim: int = 3
+    ``latent_dim`` is a number of components or ``"auto"`` (:func:`choose_latent_dim`; the
+    fitted models' settings hold the number chosen). ``feature_scaling`` is one of
+    :data:`~bayes_gpdm.latent.scaling.FEATURE_SCALINGS`: ``"feet"`` (the default) weights each
+    column by how far it moves the feet, chosen because it is the scaling whose reconstruction
+    skates like the clip at the smallest dimension on the bundled walks.
+    """
+
+    latent_dim: int | str = "auto"
     num_steps: int = 1000
     method: str = "scg"
     difference: bool = False
-    standardize: bool = False
+    feature_scaling: str = "feet"
     min_transitions: int = 4
     share_hyperparameters: bool = True
     cyclic: bool | None = None  # None: from the clip (DeepMimic "wrap")
+    despike: bool = True  # replace isolated glitches of the root's rates (features.clean)
     thresholds: ContactThresholds = field(default_factory=ContactThresholds)
 
 
@@ -77,6 +95,8 @@ class FittedModels:
     effectors: tuple[str, ...]
     rest_heights: np.ndarray
     settings: CompareSettings
+    despiked: DespikeReport | None = None
+    latent_choice: dict | None = None
 
     def model(self, name: str) -> SwitchedDynamics:
         """The model called ``name`` (one of :data:`~bayes_gpdm.experiment.MODELS`)."""
@@ -95,6 +115,75 @@ class Rollout:
     positions: np.ndarray
 
 
+def model_features(motion: Motion, settings: CompareSettings):
+    """The features the models see: ``encode(motion)``, despiked when ``settings.despike``.
+
+    Returns ``(features, report)``; the report is ``None`` when despiking is off.
+    """
+    f = encode(motion)
+    if not settings.despike:
+        return f, None
+    return despike(f)
+
+
+def skating_ratio(features: PoseFeatures, values, effectors, rest_heights, thresholds) -> float:
+    """Foot-skating ratio of feature frames ``values`` decoded from ``features.origin``."""
+    layout = features.layout
+    pos = feature_kinematics(layout)(jnp.asarray(values), jnp.asarray(features.origin))
+    idx = [point_index(layout.skeleton, e) for e in effectors]
+    res = foot_skating(
+        np.asarray(pos)[:, idx],
+        layout.frame_time,
+        rest_heights=rest_heights,
+        height_threshold=thresholds.height_on,
+    )
+    return float(res["any_skating_ratio"])
+
+
+def choose_latent_dim(
+    features: PoseFeatures, scale, effectors, rest_heights, thresholds: ContactThresholds
+) -> tuple[int, dict]:
+    """The ``latent_dim="auto"`` rule: the smallest ``d`` whose reconstruction skates like the clip.
+
+    ``d`` is the smallest of ``1 .. min(AUTO_MAX_LATENT_DIM, num_frames, pose_dim)`` with
+
+    * ``skating(f⁻¹(f(Q))) <= skating(Q) + AUTO_SKATING_TOLERANCE`` (the clip through f and
+      f⁻¹ at ``d``, judged as the rollouts are), and
+    * ``energy(d) >= AUTO_MIN_ENERGY``;
+
+    the largest tried when none qualifies. No latent dynamics can skate less than the
+    reconstruction, so below this ``d`` the skating of the models measures the decoder.
+
+    Returns:
+        ``(d, {"rule", "clip_skating", "tried": [{"latent_dim", "energy",
+        "reconstruction_skating"}...], "met"})``.
+    """
+    Q = np.asarray(features.values, dtype=np.float64)
+    top = min(AUTO_MAX_LATENT_DIM, *Q.shape)
+    full = fit_pca(Q, top, scale=scale)
+    clip = skating_ratio(features, Q, effectors, rest_heights, thresholds)
+    tried, chosen = [], None
+    for d in range(1, top + 1):
+        lm = full._replace(components=full.components[:d])
+        rec = np.asarray(reconstruct(lm, project(lm, jnp.asarray(Q))))
+        sk = skating_ratio(features, rec, effectors, rest_heights, thresholds)
+        e = float(full.energy[d - 1])
+        tried.append({"latent_dim": d, "energy": e, "reconstruction_skating": sk})
+        if sk <= clip + AUTO_SKATING_TOLERANCE and e >= AUTO_MIN_ENERGY:
+            chosen = d
+            break
+    info = {
+        "rule": (
+            f"smallest d <= {top} with reconstruction skating <= clip skating + "
+            f"{AUTO_SKATING_TOLERANCE} and energy >= {AUTO_MIN_ENERGY}"
+        ),
+        "clip_skating": clip,
+        "tried": tried,
+        "met": chosen is not None,
+    }
+    return (top if chosen is None else chosen), info
+
+
 def fit_models(motion: Motion, labels: ContactLabels, settings: CompareSettings) -> FittedModels:
     """Fit the latent map and both dynamics models to a clip with per-frame state labels."""
     if labels.num_frames != motion.num_frames:
@@ -107,8 +196,20 @@ def fit_models(motion: Motion, labels: ContactLabels, settings: CompareSettings)
             f"{2 * settings.min_transitions})"
         )
     cyclic = motion.loop if settings.cyclic is None else settings.cyclic
-    f = encode(motion)
-    lmap = fit_pca(f.values, settings.latent_dim, standardize=settings.standardize)
+    f, despiked = model_features(motion, settings)
+    effectors = contact_effectors(motion)
+    y, _ = contact_signals(motion, effectors)
+    rest = np.percentile(y, settings.thresholds.rest_percentile, axis=0)
+    scale = column_scales(f, settings.feature_scaling, effectors)
+    choice = None
+    if settings.latent_dim == "auto":
+        d, choice = choose_latent_dim(f, scale, effectors, rest, settings.thresholds)
+        settings = replace(settings, latent_dim=d)
+    elif not isinstance(settings.latent_dim, int | np.integer) or isinstance(
+        settings.latent_dim, bool
+    ):
+        raise BayesGPDMError(f"latent_dim must be a number or 'auto', got {settings.latent_dim!r}")
+    lmap = fit_pca(f.values, int(settings.latent_dim), scale=scale)
     Z = np.asarray(project(lmap, jnp.asarray(f.values)))
     segs = close_cycles([Z], cyclic)
     X, Y = stack_transitions(segs, difference=settings.difference)
@@ -126,11 +227,20 @@ def fit_models(motion: Motion, labels: ContactLabels, settings: CompareSettings)
         share_hyperparameters=settings.share_hyperparameters,
         theta0=unswitched.models[0].theta,
     )
-    effectors = contact_effectors(motion)
-    y, _ = contact_signals(motion, effectors)
-    rest = np.percentile(y, settings.thresholds.rest_percentile, axis=0)
     return FittedModels(
-        motion, labels, f, lmap, Z, cyclic, unswitched, switched, effectors, rest, settings
+        motion,
+        labels,
+        f,
+        lmap,
+        Z,
+        cyclic,
+        unswitched,
+        switched,
+        effectors,
+        rest,
+        settings,
+        despiked,
+        choice,
     )
 
 
@@ -245,7 +355,7 @@ def rollout_metrics(fm: FittedModels, ro: Rollout) -> dict:
 
 def heldout_latents(fm: FittedModels, heldout: Motion) -> np.ndarray:
     """A held-out clip's latents ``f(q_t)`` under the fitted map ``(num_frames, latent_dim)``."""
-    f = encode(heldout)
+    f, _ = model_features(heldout, fm.settings)
     if f.layout.columns != fm.features.layout.columns:
         raise BayesGPDMError(
             f"held-out clip {heldout.name!r} has another skeleton or feature layout"
@@ -311,7 +421,9 @@ def compare(
     """Fit both models, roll them out and measure them; a JSON-ready dict.
 
     :func:`compare_fitted` of :func:`fit_models`. Keys: ``clip``, ``settings``, ``latent``
-    (energy captured), two references -- ``training`` (the clip itself) and ``reconstruction``
+    (energy captured), ``despiked`` (frames replaced in each rate column, or ``None`` when
+    despiking is off), two references -- ``training`` (the clip itself, as the models see it:
+    despiked) and ``reconstruction``
     (the clip through f and f⁻¹, which bounds what any latent dynamics can do at this latent
     dimension) -- and ``unswitched`` / ``switched``, each with every metric.
     """
@@ -334,8 +446,13 @@ def compare_fitted(
         "latent": {
             "latent_dim": settings.latent_dim,
             "energy": float(fm.latent_map.energy[settings.latent_dim - 1]),
+            "feature_scaling": settings.feature_scaling,
+            "auto": fm.latent_choice,
         },
         "cyclic": fm.cyclic,
+        "despiked": None
+        if fm.despiked is None
+        else {k: list(v) for k, v in fm.despiked.replaced.items()},
         "training": rollout_metrics(fm, train_ro),
         "reconstruction": rollout_metrics(fm, _decode_rollout(fm, fm.latents, None)),
     }

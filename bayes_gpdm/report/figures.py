@@ -285,13 +285,18 @@ def figure1(pc, data: Mapping | None = None) -> Figure:
     Args:
         pc: the comparison (its clip and chosen ``latent_dim``).
         data: :func:`~bayes_gpdm.latent.foot_error_by_dimension` output (``dims``, ``energy``,
-            ``mean_cm``, ``two_sd_cm``); computed from the clip's features when ``None``.
+            ``mean_cm``, ``two_sd_cm``); computed from the clip's features, with the fitted
+            map's column scales, when ``None``.
     """
     if data is None:
         from ..latent import foot_error_by_dimension
 
         eff = [e for e in pc.fitted.effectors if e.endswith("_foot")] or list(pc.fitted.effectors)
-        data = foot_error_by_dimension([pc.fitted.features], effectors=tuple(eff))
+        data = foot_error_by_dimension(
+            [pc.fitted.features],
+            effectors=tuple(eff),
+            scale=np.asarray(pc.fitted.latent_map.scale),
+        )
     d = np.asarray(data["dims"])
     chosen = int(pc.fitted.settings.latent_dim)
     dark = sequential_ramp(3)[2]
