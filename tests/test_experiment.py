@@ -62,7 +62,8 @@ def test_per_state_theta_has_a_state_axis_in_every_stage(pc):
     assert isinstance(theta, list) and len(theta) == S
     assert pc.summary["schema_version"] == SCHEMA_VERSION
     for m in MODELS:
-        assert pc.models[m].sim_latents.shape == (M, PER_STATE.num_steps, 3)
+        d = pc.fitted.latent_map.latent_dim  # chosen by the auto rule
+        assert pc.models[m].sim_latents.shape == (M, PER_STATE.num_steps, d)
 
 
 def test_per_state_figures_show_one_group_per_state(pc):

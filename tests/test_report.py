@@ -93,7 +93,8 @@ def test_summary_holds_both_models_and_matches_the_netcdf(report):
                 row["mean"], float(idata.posterior[name].mean()), rtol=1e-10, atol=1e-12
             )
         pp = idata.posterior_predictive
-        assert pp["latents"].shape[1:] == (TINY.num_draws, TINY.num_steps, 3)
+        d = s["overview"]["latent_dim"]  # chosen by the auto rule
+        assert pp["latents"].shape[1:] == (TINY.num_draws, TINY.num_steps, d)
     assert s["overview"]["frames"] == 39 and s["verdict"]
 
 

@@ -444,8 +444,8 @@ def compare_fitted(
         "states": list(labels.alphabet),
         "settings": {k: v for k, v in asdict(settings).items() if k != "thresholds"},
         "latent": {
-            "latent_dim": settings.latent_dim,
-            "energy": float(fm.latent_map.energy[settings.latent_dim - 1]),
+            "latent_dim": fm.latent_map.latent_dim,
+            "energy": float(fm.latent_map.energy[fm.latent_map.latent_dim - 1]),
             "feature_scaling": settings.feature_scaling,
             "auto": fm.latent_choice,
         },

@@ -102,7 +102,7 @@ class PosteriorComparison:
 def references(fm: FittedModels) -> References:
     """The clip's metrics, Figure 1 and the data overview (see :class:`References`)."""
     ro = Rollout(fm.latents, None, fm.features, training_positions(fm))
-    lab, d = fm.labels, fm.settings.latent_dim
+    lab, d = fm.labels, fm.latent_map.latent_dim
     overview = {
         "clip": fm.motion.name,
         "frames": int(fm.motion.num_frames),
@@ -120,7 +120,9 @@ def references(fm: FittedModels) -> References:
     }
     return References(
         training=metric_row(rollout_metrics(fm, ro)),
-        figure1=foot_error_by_dimension([fm.features], effectors=tuple(fm.effectors)),
+        figure1=foot_error_by_dimension(
+            [fm.features], effectors=tuple(fm.effectors), scale=np.asarray(fm.latent_map.scale)
+        ),
         overview=overview,
     )
 

@@ -298,7 +298,7 @@ def figure1(pc, data: Mapping | None = None) -> Figure:
             scale=np.asarray(pc.fitted.latent_map.scale),
         )
     d = np.asarray(data["dims"])
-    chosen = int(pc.fitted.settings.latent_dim)
+    chosen = pc.fitted.latent_map.latent_dim
     dark = sequential_ramp(3)[2]
     fig = new_figure(3.4)
     a, b = fig.subplots(1, 2)

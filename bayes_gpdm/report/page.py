@@ -180,7 +180,7 @@ def _overview(pc) -> str:
     fm = pc.fitted
     s = pc.summary
     labels = fm.labels
-    d = int(fm.settings.latent_dim)
+    d = fm.latent_map.latent_dim
     energy = float(np.asarray(fm.latent_map.energy)[d - 1])
     frames = int(s.get("frames", fm.motion.num_frames))
     rate = float(s.get("frame_rate", fm.motion.frame_rate))
