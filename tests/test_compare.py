@@ -23,7 +23,7 @@ from bayes_gpdm.experiment.fit import (
     rollout_metrics,
 )
 from bayes_gpdm.latent import column_scales
-from bayes_gpdm.motion.deepmimic import list_clips, load_clip
+from bayes_gpdm.motion.deepmimic import WALK_CLIPS, list_clips, load_clip
 
 WALKS = ["walk"] + [c for c in list_clips() if c.startswith("walker/")]
 
@@ -153,12 +153,10 @@ def test_a_diverged_draw_counts_only_as_diverged(walk_models):
     assert s["diverged"]["mean"] == 2 / 3 and "num_diverged" not in s["diverged"]
 
 
-WALKS = ("walk", "walker/0walk_forward", "walker/turn_left0", "walker/turn_left1",
-         "walker/turn_right0", "walker/turn_right1")  # fmt: skip
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("clip", WALKS)
+@pytest.mark.parametrize("clip", WALK_CLIPS)
 def test_the_switched_model_keeps_walking_for_1000_steps_at_the_ml_fit(clip):
     """The paper's Fig. 2: at the ML fit the switched model's mean rollout keeps cycling with the
     training amplitude (persistence >= 0.9) for 1,000 steps, visiting every state it was trained

@@ -13,15 +13,9 @@ from bayes_gpdm.contacts import (
 )
 from bayes_gpdm.contacts.labels import hysteresis, min_durations
 from bayes_gpdm.errors import BayesGPDMError, MotionFileError
+from bayes_gpdm.motion.deepmimic import WALK_CLIPS
 
-WALKS = [
-    "walk",
-    "walker/0walk_forward",
-    "walker/turn_left0",
-    "walker/turn_left1",
-    "walker/turn_right0",
-    "walker/turn_right1",
-]
+WALKS = list(WALK_CLIPS)
 
 
 def _cyclic_runs(states, value):

@@ -28,19 +28,13 @@ from bayes_gpdm.contacts.labels import (
 )
 from bayes_gpdm.kinematics.fk import motion_positions, point_index
 from bayes_gpdm.motion.bvh import read_bvh, write_bvh
+from bayes_gpdm.motion.deepmimic import WALK_CLIPS
 from bayes_gpdm.motion.resample import resample
 from bayes_gpdm.motion.skeleton import Skeleton
 
 DATA = Path(__file__).parent / "data"
 
-WALKS = [
-    "walk",
-    "walker/0walk_forward",
-    "walker/turn_left0",
-    "walker/turn_left1",
-    "walker/turn_right0",
-    "walker/turn_right1",
-]
+WALKS = list(WALK_CLIPS)
 BOTH, NONE = FOOT_STATES.index("both"), FOOT_STATES.index("none")
 #: Frame-to-frame positional noise added at 120 Hz (m, per point and axis): the order of a
 #: joint centre solved from markers.

@@ -7,7 +7,7 @@ from scipy.special import logsumexp
 import bayes_gpdm  # noqa: F401
 from bayes_gpdm.dynamics.model import stack_transitions
 from bayes_gpdm.experiment.sample import ModelDraws, ModelSpec, model_priors
-from bayes_gpdm.experiment.score import _without, refit_loo
+from bayes_gpdm.experiment.score import refit_loo, without_transition
 from bayes_gpdm.experiment.streams import Streams
 from bayes_gpdm.inference import sample_switched
 from bayes_gpdm.inference.comparison import (
@@ -33,7 +33,7 @@ def test_without_removes_one_transition_in_state_major_order():
     a = (np.arange(6.0).reshape(3, 2), np.arange(6.0).reshape(3, 2) + 10)
     b = (np.arange(4.0).reshape(2, 2) + 100, np.arange(4.0).reshape(2, 2) + 200)
     spec = ModelSpec("switched", (a, b), ("p", "q"), True, a)
-    per, s, x, y = _without(spec, 4)  # the second transition of state 1
+    per, s, x, y = without_transition(spec, 4)  # the second transition of state 1
     assert s == 1 and x.tolist() == [[102.0, 103.0]] and y.tolist() == [[202.0, 203.0]]
     assert per[0][0].shape == (3, 2) and per[1][0].tolist() == [[100.0, 101.0]]
 

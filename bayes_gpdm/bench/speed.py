@@ -71,19 +71,13 @@ from ..inference.latent import (
 )
 from ..inference.priors import LogNormalPrior, default_priors, log_prior
 from ..latent.pca import LatentMap, fit_pca, project
+from ..motion.deepmimic import WALK_CLIPS
 from ..serialize import to_jsonable as _jsonable
 from .baseline import NumpyGPDMPosterior
 from .table import fmt, header, show, write_json_atomic
 
 #: The six bundled walking clips.
-WALKS = (
-    "walk",
-    "walker/0walk_forward",
-    "walker/turn_left0",
-    "walker/turn_left1",
-    "walker/turn_right0",
-    "walker/turn_right1",
-)
+WALKS = WALK_CLIPS
 #: Data sizes: name -> clip names (``None``: every bundled clip).
 SIZES: dict[str, tuple[str, ...] | None] = {
     "walk": ("walk",),

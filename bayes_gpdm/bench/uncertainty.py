@@ -147,6 +147,7 @@ from ..metrics.calibration import (
     spread_draws,
 )
 from ..metrics.scoring import DEFAULT_LEVELS, coverage, crps_ensemble, sharpness
+from ..motion.deepmimic import WALK_CLIPS
 from ..predictive.simulate import TransitionSet, simulate, state_of, training_gram
 from ..serialize import to_jsonable as _jsonable
 from .table import fmt, show, write_file, write_json_atomic
@@ -157,13 +158,7 @@ VERSION = 1
 #: Training clip of the real-data parts.
 TRAIN_CLIP = "walk"
 #: Held-out clips (same skeleton as the walk).
-HELDOUT_CLIPS = (
-    "walker/0walk_forward",
-    "walker/turn_left0",
-    "walker/turn_left1",
-    "walker/turn_right0",
-    "walker/turn_right1",
-)
+HELDOUT_CLIPS = tuple(c for c in WALK_CLIPS if c != TRAIN_CLIP)
 #: Latent dimension of the PCA map.
 LATENT_DIM = 3
 #: Central interval levels.

@@ -83,7 +83,7 @@ def heldout_pointwise_draws(draws: ModelDraws, Xh, Yh, difference: bool) -> np.n
     return np.stack(rows)
 
 
-def _without(spec: ModelSpec, i: int):
+def without_transition(spec: ModelSpec, i: int):
     """The per-state transitions without transition ``i`` (state-major order), its state ``s``,
     source ``x_i`` and next point ``z_{t+1}``.
     """
@@ -126,7 +126,7 @@ def refit_loo(
     loo_i = np.array(loo["per_transition"], dtype=np.float64)
     lppd = float(loo["p_loo"]) + float(loo["elpd"])
     for i in bad:
-        per, s, x, y = _without(spec, i)
+        per, s, x, y = without_transition(spec, i)
         ens = sample_switched(
             per,
             seed=streams.entropy(f"loo/{spec.name}", i),
@@ -212,6 +212,7 @@ __all__ = [
     "heldout_pointwise_draws",
     "heldout_states",
     "refit_loo",
+    "without_transition",
     "score",
     "score_model",
 ]

@@ -23,7 +23,7 @@ import numpy as np
 from ..errors import MotionFileError, UnknownClipError
 from .motion import Motion
 from .rotations import from_axis_angle
-from .skeleton import EndEffector, Skeleton
+from .skeleton import EFFECTOR_ORDER, EndEffector, Skeleton
 from .urdf import read_urdf
 
 #: DeepMimic humanoid global scale (URDF units to metres).
@@ -71,6 +71,18 @@ def list_clips() -> list[str]:
     return list(_clip_files())
 
 
+#: The bundled walking clips: the humanoid walk and the five ``walker/`` walks (one gait cycle
+#: each, the same skeleton).
+WALK_CLIPS = (
+    "walk",
+    "walker/0walk_forward",
+    "walker/turn_left0",
+    "walker/turn_left1",
+    "walker/turn_right0",
+    "walker/turn_right1",
+)
+
+
 def clip_path(name: str) -> Path:
     """File of a bundled clip."""
     files = _clip_files()
@@ -98,17 +110,7 @@ def humanoid_skeleton() -> Skeleton:
         effs.append(EndEffector(f"{side}_heel", sk.index(ankle), sole - [sx / 2, 0.0, 0.0]))
     for side in ("left", "right"):
         effs.append(EndEffector(f"{side}_hand", sk.index(f"{side}_wrist"), np.zeros(3)))
-    order = [
-        "left_foot",
-        "right_foot",
-        "left_toe",
-        "right_toe",
-        "left_heel",
-        "right_heel",
-        "left_hand",
-        "right_hand",
-    ]
-    effs.sort(key=lambda e: order.index(e.name))
+    effs.sort(key=lambda e: EFFECTOR_ORDER.index(e.name))
     return sk.with_end_effectors(effs)
 
 

@@ -190,6 +190,18 @@ _PART_PATTERNS = {
 }
 
 
+#: The order of the named end effectors on a skeleton (others follow in their own order).
+EFFECTOR_ORDER = (
+    "left_foot",
+    "right_foot",
+    "left_toe",
+    "right_toe",
+    "left_heel",
+    "right_heel",
+    "left_hand",
+    "right_hand",
+)
+
 def _canonical(name: str) -> str:
     name = name.split(":")[-1]  # namespaces such as mixamorig:
     return re.sub(r"[^a-z0-9]", "", name.lower())
@@ -282,17 +294,7 @@ def detect_end_effectors(
     if "left_foot" in effs and "right_foot" in effs:
         for e in virtual_foot_points(skeleton, effs):
             effs.setdefault(e.name, e)
-    order = [
-        "left_foot",
-        "right_foot",
-        "left_toe",
-        "right_toe",
-        "left_heel",
-        "right_heel",
-        "left_hand",
-        "right_hand",
-    ]
-    keys = [k for k in order if k in effs] + [k for k in effs if k not in order]
+    keys = [k for k in EFFECTOR_ORDER if k in effs] + [k for k in effs if k not in EFFECTOR_ORDER]
     return skeleton.with_end_effectors([effs[k] for k in keys])
 
 
