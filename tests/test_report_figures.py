@@ -600,6 +600,12 @@ def test_verdict_never_trusts_a_posterior_while_a_check_fails():
     last = verdict.verdict(_summary(**ok, diverged=(0.18, 0.0)))[-1]  # divergence alone
     assert "trusted" not in last and "18 % of the unswitched model's draws diverged" in last
     assert "can be trusted" in verdict.verdict(_summary(**ok, diverged=(0.02, 0.01)))[-1]
+    # a level the verdict does not read may diverge: said, not failed
+    s = _summary(**ok)
+    s["unswitched"]["metrics"]["functions"] = {"diverged": {"mean": 0.7}}
+    v = verdict.verdict(s)
+    assert "can be trusted" in v[-1]
+    assert "function draws (no process noise): 70 % (unswitched)" in v[-2]
 
 
 # --------------------------------------------------------------------------- animation

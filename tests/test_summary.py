@@ -10,7 +10,13 @@ from bayes_gpdm.report import verdict
 def _summary():
     post = {"median": 0.5, "ci90": [0.4, 0.6]}
     model = {
-        "metrics": {"simulations": {"foot_skating_ratio": post, "cycle_persistence": post}},
+        "metrics": {
+            "simulations": {
+                "foot_skating_ratio": post,
+                "cycle_persistence": post,
+                "diverged": {"mean": 0.0, "median": 0.0, "ci90": [0.0, 0.0]},
+            }
+        },
         "loo": {"elpd": -1.0, "se": 1.0, "max_k": 0.2, "good_k": 0.7, "reliable": True},
         "diagnostics": {"warnings": []},
     }

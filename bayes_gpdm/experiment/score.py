@@ -36,8 +36,9 @@ from .streams import Streams
 #: Pareto ``k`` above which PSIS-LOO's estimate of a point is replaced by an exact refit
 #: (Vehtari, Gelman & Gabry 2017: above 0.7 the importance-sampling error is large).
 REFIT_K = 0.7
-#: Most points refitted per model (each is a full emcee run); more bad points stay flagged.
-MAX_REFITS = 10
+#: Most points refitted per model (each is a full emcee run, minutes): the largest-k ones; any
+#: other point above the threshold stays flagged and the LOO check fails.
+MAX_REFITS = 8
 
 
 @dataclass(frozen=True)

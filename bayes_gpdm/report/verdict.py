@@ -238,14 +238,40 @@ def failed_checks(summary: Mapping) -> list[str]:
     return out
 
 
+def _other_levels_sentence(summary: Mapping) -> str | None:
+    """The diverged fractions of the levels the verdict does not read, when any is above
+    :data:`MAX_DIVERGED` (they are on the page, not compared).
+    """
+    level, parts = verdict_level(summary), []
+    for kind, label in KIND_LABELS.items():
+        if kind == level:
+            continue
+        fr = {}
+        for m in MODELS:
+            d = ((summary.get(m) or {}).get("metrics") or {}).get(kind, {}).get("diverged")
+            if d is not None and d.get("mean") is not None:
+                fr[m] = float(d["mean"])
+        if fr and max(fr.values()) > MAX_DIVERGED:
+            each = ", ".join(f"{100 * v:.0f} % ({m})" for m, v in fr.items())
+            parts.append(f"{label}: {each}")
+    if not parts:
+        return None
+    return (
+        f"At the levels the verdict does not compare, draws diverged (left the training "
+        f"region): {'; '.join(parts)}. The data do not determine the dynamics function away from "
+        "the training curve, so those levels are shown but not compared."
+    )
+
+
 def _checks_sentence(summary: Mapping) -> str:
     fails = failed_checks(summary)
     if not fails:
         return (
             "Every check passed: each sampler's convergence checks (R-hat, ESS, run length "
             "against τ and acceptance), every PSIS-LOO Pareto k, and at most "
-            f"{100 * MAX_DIVERGED:.0f} % diverged draws per model; the posterior summaries above "
-            "can be trusted to their stated Monte-Carlo error."
+            f"{100 * MAX_DIVERGED:.0f} % diverged draws per model at the verdict's level "
+            f"({KIND_LABELS.get(verdict_level(summary), verdict_level(summary))}); the posterior "
+            "summaries above can be trusted to their stated Monte-Carlo error."
         )
     return (
         f"Failed checks: {'; '.join(fails)}. Treat the affected numbers as provisional: rerun "
@@ -255,7 +281,7 @@ def _checks_sentence(summary: Mapping) -> str:
 
 
 def verdict(summary: Mapping) -> list[str]:
-    """3-6 plain sentences quoting the summary's numbers and their uncertainty.
+    """3-7 plain sentences quoting the summary's numbers and their uncertainty.
 
     Args:
         summary: :attr:`~bayes_gpdm.experiment.run.PosteriorComparison.summary` (or the same
@@ -274,6 +300,7 @@ def verdict(summary: Mapping) -> list[str]:
         _metric_sentence(summary, "cycle_persistence", "cycle persistence", "one"),
         _heldout_sentence(summary),
         _loo_sentence(summary),
+        _other_levels_sentence(summary),
         _checks_sentence(summary),
     ]
     return [s for s in out if s]
