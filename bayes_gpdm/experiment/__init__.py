@@ -8,5 +8,8 @@ in the order every table and figure shows them.
 #: The models of the experiment, in display order: one state (the paper's GPDM) and one GP per
 #: contact state with a classifier choosing the state.
 MODELS = ("unswitched", "switched")
+#: The levels of the posterior predictive, in display order (see
+#: :mod:`~bayes_gpdm.experiment.predict`): θ draws, function draws, the full process.
+KINDS = ("mean_rollouts", "functions", "simulations")
 
-__all__ = ["MODELS"]
+__all__ = ["KINDS", "MODELS"]

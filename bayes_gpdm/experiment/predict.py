@@ -29,6 +29,7 @@ from ..metrics import left_training_region
 from ..predictive import rollouts_over_draws, transition_set
 from ..predictive.feet import decode_latents, foot_bands
 from ..switching.classifier import state_logits_mean
+from . import KINDS
 from .fit import FittedModels, Rollout, rollout_metrics
 from .sample import ModelDraws, Posteriors
 from .streams import Streams
@@ -38,14 +39,13 @@ from .streams import Streams
 #: diverged draws is the ``diverged`` metric, and a diverged draw is excluded from every other
 #: metric and from the foot bands.
 DIVERGED_FACTOR = 3.0
-#: The levels of the posterior predictive, in display order; each adds a source of uncertainty:
-#:
-#: * ``mean_rollouts``: θ alone -- the mean rollout ``z_{t+1} = μ_θ(z_t)`` of each θ draw;
-#: * ``functions``: θ and the dynamics function -- a function-consistent GP draw of ``f`` along
-#:   the path, without the process noise;
-#: * ``simulations``: the full generative process -- the same with the noise ``ε_t`` at each step.
-KINDS = ("mean_rollouts", "functions", "simulations")
-#: What each level's figures and tables call it.
+# The levels of the posterior predictive (KINDS, from the package); each adds a source of
+# uncertainty:
+# * mean_rollouts: θ alone -- the mean rollout z_{t+1} = μ_θ(z_t) of each θ draw;
+# * functions: θ and the dynamics function -- a function-consistent GP draw of f along the path,
+#   without the process noise;
+# * simulations: the full generative process -- the same with the noise ε_t at each step.
+#: What each level of :data:`~bayes_gpdm.experiment.KINDS` is called in figures and tables.
 KIND_LABELS = {
     "mean_rollouts": "θ draws (mean rollouts)",
     "functions": "function draws (no process noise)",

@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import BayesGPDMError
 from ..inference import default_priors, sample_switched
 from ..inference.ensemble import EnsembleResult
-from . import MODELS
+from . import KINDS, MODELS
 from .fit import CompareSettings, FittedModels
 from .streams import Streams
 
@@ -61,10 +61,9 @@ class PosteriorSettings:
     verdict_level: str = "mean_rollouts"
 
     def __post_init__(self):
-        levels = ("mean_rollouts", "functions", "simulations")  # predict.KINDS (a later stage)
-        if self.verdict_level not in levels:
+        if self.verdict_level not in KINDS:
             raise BayesGPDMError(
-                f"verdict_level must be one of {levels}, got {self.verdict_level!r}"
+                f"verdict_level must be one of {KINDS}, got {self.verdict_level!r}"
             )
 
 
