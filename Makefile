@@ -6,6 +6,9 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= reports/walk
+# test processes (pytest-xdist): one per core of the 2-core CI machine; each test file runs
+# whole in one process, so a module's fixtures (the tiny report) are built once
+TEST_WORKERS ?= 2
 # one OpenBLAS thread for JAX CPU LAPACK calls on small matrices (see bayes_gpdm/__init__.py)
 export OPENBLAS_NUM_THREADS ?= 1
 
@@ -22,7 +25,7 @@ $(STAMP): pyproject.toml
 test: $(STAMP)
 	$(BIN)/ruff check bayes_gpdm tests scripts
 	$(BIN)/python scripts/check_imports.py
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile --durations=25
 
 report: $(STAMP)
 	$(BIN)/bayes-gpdm report walk --out $(OUT)

@@ -12,9 +12,20 @@ import os
 # while loops with gradients (the GP classifier's implicit gradient hit it): every XLA thread
 # idles and the call never returns. Turn it off unless the user already chose; this only takes
 # effect when bayes_gpdm is imported before JAX starts its CPU backend.
-_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler"
-if _FLAG not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" {_FLAG}=false").strip()
+XLA_CPU_FLAGS = ("--xla_cpu_enable_concurrency_optimized_scheduler=false",)
+for _flag in XLA_CPU_FLAGS:
+    if _flag.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" {_flag}").strip()
+
+# One thread in XLA's CPU intra-op pool (``PJRT_NPROC``; by default one per core) unless the
+# user chose. jaxlib 0.10's batched LAPACK kernels (the Cholesky of a batch of posterior draws)
+# split a large batch into tasks on that same pool and block until they finish, while XLA runs
+# independent thunks side by side on the pool: when every pool thread is such a waiting kernel,
+# nothing is left to run the tasks and the call never returns. The tiny report hung so in
+# leave-one-out on the 2-core machine (gdb: both pool threads in ``ParallelBatchMap`` under
+# ``lapack_dpotrf_ffi``, several states' factorisations side by side). With one pool thread the
+# kernels run their batch inline. Read when JAX creates its CPU client (the first computation).
+os.environ.setdefault("PJRT_NPROC", "1")
 
 # JAX's CPU Cholesky and triangular solves call LAPACK through scipy's OpenBLAS, once per small
 # matrix (a batch of posterior draws is a loop of such calls). OpenBLAS's own threads make these
@@ -31,6 +42,7 @@ from .errors import BayesGPDMError, MotionFileError  # noqa: E402
 from .motion import ContactLabels, EndEffector, Motion, Skeleton  # noqa: E402
 
 __all__ = [
+    "XLA_CPU_FLAGS",
     "BayesGPDMError",
     "ContactLabels",
     "EndEffector",

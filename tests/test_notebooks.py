@@ -19,7 +19,7 @@ import jupytext
 import nbformat
 import pytest
 
-import bayes_gpdm  # noqa: F401  (float64 and the XLA flag, as for every test)
+import bayes_gpdm  # float64 and the XLA flags, as for every test
 
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
 NAMES = (
@@ -28,7 +28,6 @@ NAMES = (
     "03_latent_trajectory_posterior",
     "04_your_own_data",
 )
-XLA_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
 #: Seconds any one cell may run under the ci preset (a loaded 2-core machine).
 CELL_TIMEOUT_S = 600
 #: Figures each notebook draws (PNG outputs), at least.
@@ -87,7 +86,8 @@ def _execute(name: str, tmp_path: Path):
         "BAYES_GPDM_NOTEBOOK_PRESET": "ci",
         # headless, and figures still land in the outputs (Agg would display nothing)
         "MPLBACKEND": "module://matplotlib_inline.backend_inline",
-        "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {XLA_FLAG}".strip(),
+        # the flags bayes_gpdm needs (its import above put them in os.environ)
+        "XLA_FLAGS": " ".join([os.environ.get("XLA_FLAGS", ""), *bayes_gpdm.XLA_CPU_FLAGS]),
         "TMPDIR": str(tmp_path),
         "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
     }
