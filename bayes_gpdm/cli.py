@@ -53,6 +53,16 @@ def _latent_dim(text: str):
         raise argparse.ArgumentTypeError(f"expected a number or 'auto', got {text!r}") from None
 
 
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {value}")
+    return value
+
+
 def _add_fit_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--latent-dim",
@@ -327,6 +337,7 @@ def cmd_report(args) -> int:
         fit=fit,
         num_draws=args.draws or base.num_draws,
         num_steps=args.steps or base.num_steps,
+        max_refits=base.max_refits if args.max_refits is None else args.max_refits,
     )
     heldout = _heldout_motion(args)
     out = args.out or f"reports/{clip_slug(motion.name)}"
@@ -405,6 +416,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--heldout", help="clip or file for held-out scores ('none' to skip)")
     p.add_argument("--rename", action="append", metavar="OLD=NEW", help="rename or merge states")
+    p.add_argument(
+        "--max-refits",
+        type=_non_negative_int,
+        metavar="N",
+        help="most exact LOO refits per model where Pareto k > 0.7 (default 8; 0: none)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_report)
     from .bench import add_bench_parser

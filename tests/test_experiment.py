@@ -28,6 +28,7 @@ PER_STATE = PosteriorSettings(
     max_steps=200,
     check_every=100,
     sample_classifier=False,
+    max_refits=1,
 )
 
 
@@ -64,6 +65,15 @@ def test_per_state_theta_has_a_state_axis_in_every_stage(pc):
     for m in MODELS:
         d = pc.fitted.latent_map.latent_dim  # chosen by the auto rule
         assert pc.models[m].sim_latents.shape == (M, PER_STATE.num_steps, d)
+
+
+def test_at_most_max_refits_exact_loo_refits_per_model(pc):
+    for m in MODELS:
+        loo = pc.summary[m]["loo"]
+        assert len(loo["refitted"]) <= PER_STATE.max_refits, m
+        # a point above k = 0.7 beyond the limit stays flagged: LOO is then not reliable
+        if loo["num_k_above_0_7"]:
+            assert not loo["reliable"]
 
 
 def test_per_state_figures_show_one_group_per_state(pc):

@@ -25,6 +25,7 @@ TINY = PosteriorSettings(
     max_steps=300,
     check_every=100,
     classifier_max_steps=200,
+    max_refits=2,  # the refit path runs; tests/test_loo_refit.py checks it against NUTS
 )
 
 

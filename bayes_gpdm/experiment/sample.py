@@ -26,6 +26,11 @@ from . import KINDS, MODELS
 from .fit import CompareSettings, FittedModels
 from .streams import Streams
 
+#: Default of :attr:`PosteriorSettings.max_refits`: most points refitted exactly per model (the
+#: largest-``k`` ones; each is a full emcee run, minutes); any other point above the threshold
+#: stays flagged and the LOO check fails. The bundled walk needed 5 and 6.
+MAX_REFITS = 8
+
 
 @dataclass(frozen=True)
 class PosteriorSettings:
@@ -41,6 +46,8 @@ class PosteriorSettings:
         sample_classifier: sample the classifier's hyperparameters (else the ML classifier).
         process_noise: simulations add the GP noise at every step.
         classifier_max_steps: most emcee steps of the classifier posterior.
+        max_refits: most exact leave-one-out refits per model where PSIS fails (Pareto
+            ``k > 0.7``; each is a full emcee run); points beyond it stay flagged.
         verdict_level: the predictive level (a kind of
             :data:`~bayes_gpdm.experiment.predict.KINDS`) whose metrics the verdict compares.
             Default ``"mean_rollouts"``: on one walk cycle the function-consistent draws of
@@ -58,9 +65,12 @@ class PosteriorSettings:
     sample_classifier: bool = True
     process_noise: bool = True
     classifier_max_steps: int = 5_000
+    max_refits: int = MAX_REFITS
     verdict_level: str = "mean_rollouts"
 
     def __post_init__(self):
+        if self.max_refits < 0:
+            raise BayesGPDMError(f"max_refits must be >= 0, got {self.max_refits}")
         if self.verdict_level not in KINDS:
             raise BayesGPDMError(
                 f"verdict_level must be one of {KINDS}, got {self.verdict_level!r}"
@@ -235,6 +245,7 @@ def sample(
 
 
 __all__ = [
+    "MAX_REFITS",
     "QUICK",
     "ModelDraws",
     "ModelSpec",

@@ -30,15 +30,19 @@ from ..inference.comparison import (
     psis_loo,
 )
 from ..switching.classifier import state_logits_mean
-from .sample import ModelDraws, ModelSpec, Posteriors, emcee_options, model_priors
+from .sample import (
+    MAX_REFITS,
+    ModelDraws,
+    ModelSpec,
+    Posteriors,
+    emcee_options,
+    model_priors,
+)
 from .streams import Streams
 
 #: Pareto ``k`` above which PSIS-LOO's estimate of a point is replaced by an exact refit
 #: (Vehtari, Gelman & Gabry 2017: above 0.7 the importance-sampling error is large).
 REFIT_K = 0.7
-#: Most points refitted per model (each is a full emcee run, minutes): the largest-k ones; any
-#: other point above the threshold stays flagged and the LOO check fails.
-MAX_REFITS = 8
 
 
 @dataclass(frozen=True)
@@ -106,6 +110,7 @@ def refit_loo(
     streams: Streams,
     *,
     k_thresh: float = REFIT_K,
+    max_refits: int = MAX_REFITS,
 ) -> dict:
     """PSIS-LOO with every point of Pareto ``k > k_thresh`` computed exactly by refitting.
 
@@ -115,12 +120,12 @@ def refit_loo(
     ``se`` (``√(n var_i elpd_i)``) and ``p_loo`` are recomputed as :func:`arviz.reloo` does;
     ``refitted`` lists the refitted points (their ``k`` is kept for the record), and
     ``reliable`` then asks that every *other* point's ``k`` is at most ``good_k``. At most
-    :data:`MAX_REFITS` points (those of largest ``k``) are refitted.
+    ``max_refits`` points (those of largest ``k``) are refitted.
     """
     from scipy.special import logsumexp
 
     k = np.asarray(loo["pareto_k"], dtype=np.float64)
-    bad = [int(i) for i in np.argsort(-k) if k[i] > k_thresh][:MAX_REFITS]
+    bad = [int(i) for i in np.argsort(-k) if k[i] > k_thresh][: max(0, int(max_refits))]
     if not bad:
         return loo | {"refitted": []}
     spec = draws.spec
@@ -168,6 +173,7 @@ def score_model(
     heldout_latents: np.ndarray | None,
     difference: bool,
     refit: tuple[dict, Streams] | None = None,
+    max_refits: int = MAX_REFITS,
 ):
     """LOO at every posterior draw (exact refits where PSIS fails, when ``refit`` gives the
     emcee options and streams), and the held-out densities at the predictive draws.
@@ -177,7 +183,7 @@ def score_model(
     loo_pw = np.asarray(pointwise_over_draws(loo_pointwise_switched, theta, data, draw_axes=2))
     loo = None  # without refits the summary computes PSIS-LOO from loo_pointwise
     if refit is not None:
-        loo = refit_loo(draws, psis_loo(loo_pw), difference, *refit)
+        loo = refit_loo(draws, psis_loo(loo_pw), difference, *refit, max_refits=max_refits)
     held = None
     if heldout_latents is not None:
         # test targets are next points z_{t+1} whatever the training targets: a difference
@@ -201,7 +207,7 @@ def score(
     diff = post.fitted.settings.difference
     how = (emcee_options(post.settings, backend_path, progress), Streams(post.seed))
     return {
-        m: score_model(d, heldout_latents, diff, how if refit else None)
+        m: score_model(d, heldout_latents, diff, how if refit else None, post.settings.max_refits)
         for m, d in post.models.items()
     }
 
