@@ -4,7 +4,7 @@ import sys
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from bayes_gpdm.features import decode, encode, feature_kinematics
@@ -30,6 +30,7 @@ def test_features_motion_features_is_identity(name, all_clips):
 
 @settings(max_examples=15)
 @given(st.integers(0, 2**31 - 1))
+@example(1868)
 def test_random_features_round_trip(walk, seed):
     """Smooth random feature trajectories (not from any clip) survive decode -> encode."""
     layout = encode(walk).layout
@@ -41,11 +42,16 @@ def test_random_features_round_trip(walk, seed):
     values[:, 3] *= 0.5  # heading rate up to a few rad/s at 30 Hz: |step| < pi
     origin = rng.normal(size=3)
     f = PoseFeatures(values, origin, layout)
-    # rotation columns on the principal branch at the first frame, as encode produces
-    for _, c in layout.spherical:
-        r = values[0, c : c + 3]
+    # rotation columns on the principal branch at the first frame, as encode produces: every
+    # joint's rotation vector and the root's tilt (columns root_tilt_x, root_tilt_z; hypothesis
+    # found seed 1868, a first tilt of norm 3.15 that encode writes as its antipode)
+    tilt = layout.columns.index("root_tilt_x")
+    assert layout.columns[tilt + 1] == "root_tilt_z"
+    blocks = [(c, c + 3) for _, c in layout.spherical] + [(tilt, tilt + 2)]
+    for a, b in blocks:
+        r = values[0, a:b]
         if np.linalg.norm(r) > np.pi:
-            values[:, c : c + 3] *= 0.9 * np.pi / np.linalg.norm(r)
+            values[:, a:b] *= 0.9 * np.pi / np.linalg.norm(r)
     f2 = encode(decode(f), origin=origin)
     np.testing.assert_allclose(f2.values, values, atol=1e-9)
 
