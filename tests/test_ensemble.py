@@ -29,6 +29,7 @@ from bayes_gpdm.inference import (
     summarize,
 )
 from bayes_gpdm.inference import ensemble as ens
+from bayes_gpdm.inference.diagnostics import walker_major
 
 # --------------------------------------------------------------------------- a known Gaussian
 
@@ -438,3 +439,35 @@ def test_summarize_flags_disagreeing_chains_and_nuts_statistics():
     assert "R-hat" in text and "divergent" in text and "E-BFMI" in text
     good = az.from_dict(posterior={"x": rng.normal(size=(4, 500))})
     assert summarize(good).warnings == []
+
+
+def _ar1_ensembles(phi, chains, steps, walkers, rng):
+    """Independent stationary AR(1) walkers, stored as ensembles are: ``draw = step · W + w``."""
+    x = np.empty((chains, steps, walkers))
+    x[:, 0] = rng.normal(size=(chains, walkers))
+    noise = rng.normal(size=(chains, steps, walkers)) * np.sqrt(1.0 - phi**2)
+    for t in range(1, steps):
+        x[:, t] = phi * x[:, t - 1] + noise[:, t]
+    return x.reshape(chains, steps * walkers)
+
+
+def test_ess_of_ensembles_treats_the_walkers_as_time_series():
+    # AR(1) with coefficient φ: integrated autocorrelation time τ = (1 + φ) / (1 - φ), so the
+    # true ESS of C·W walkers of T steps is C·W·T / τ (closed form)
+    phi, C, T, W = 0.9, 4, 2000, 16
+    x = _ar1_ensembles(phi, C, T, W, np.random.default_rng(5))
+    truth = C * W * T * (1 - phi) / (1 + phi)
+    idata = az.from_dict(posterior={"x": x}, sample_stats={"lp": np.zeros_like(x)})
+    idata.sample_stats.attrs["num_walkers"] = W
+    honest = summarize(idata).table["x"]["ess_bulk"]
+    assert honest == pytest.approx(truth, rel=0.15)
+    # the estimator read along the stored, interleaved order: several times too high
+    interleaved = float(az.ess(az.from_dict(posterior={"x": x}), method="bulk")["x"])
+    assert interleaved > 3 * truth
+    # walker_major: each walker's steps contiguous, as an array and as a Dataset
+    wm = walker_major(x, W)
+    np.testing.assert_array_equal(wm[2, 5 * T : 6 * T], x[2].reshape(T, W)[:, 5])
+    ds = walker_major(idata.posterior, W)
+    np.testing.assert_array_equal(ds["x"].values, wm)
+    with pytest.raises(ValueError, match="whole number"):
+        walker_major(x[:, :-1], W)

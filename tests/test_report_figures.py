@@ -37,6 +37,7 @@ class _Chains:
 
     def __init__(self, idata):
         self.idata = idata
+        self.num_walkers = int(idata.sample_stats.attrs["num_walkers"])
 
     def to_inference_data(self, state_names=None):
         return self.idata

@@ -30,7 +30,9 @@ Definitions::
     ratio = ESS/s (JAX) / ESS/s (numpy baseline)
 
 ``ESS_bulk`` is arviz's rank-normalised bulk ESS over the independent chains (ensembles for
-emcee: the walkers of one ensemble are interleaved into one chain), R-hat arviz's rank-normalised
+emcee, each read as its walkers concatenated one after another,
+:func:`~bayes_gpdm.inference.diagnostics.walker_major`: read in the stored, interleaved order
+the estimator overstates the ESS several-fold), R-hat arviz's rank-normalised
 split R-hat (the maximum over parameters is reported). An ESS below :data:`ESS_RELIABLE` is
 flagged ``ess_reliable: false``: the estimate itself is then too noisy to trust.
 
@@ -62,6 +64,7 @@ from ..config import require_float64
 from ..dynamics.gp import DEFAULT_JITTER
 from ..dynamics.model import close_cycles, stack_transitions
 from ..errors import BayesGPDMError
+from ..inference.diagnostics import walker_major
 from ..inference.ensemble import INIT_SCALE, autocorr_time, burn_thin, ensemble_start
 from ..inference.latent import (
     initial_log_obs_noise,
@@ -275,17 +278,26 @@ def time_per_call(fn: Callable[[], Any], *, min_time_s: float, min_repeats: int 
     return float(np.median(times))
 
 
-def chain_diagnostics(chains: np.ndarray, names: Sequence[str]) -> dict[str, Any]:
+def chain_diagnostics(
+    chains: np.ndarray, names: Sequence[str], num_walkers: int | None = None
+) -> dict[str, Any]:
     """Minimum bulk ESS and maximum rank-normalised split R-hat over coordinates (arviz).
 
     Args:
         chains: ``(num_chains, num_draws, dim)`` draws (independent chains or ensembles).
         names: one name per coordinate.
+        num_walkers: for ensembles (draws step-major, walker-minor): the ESS is computed with
+            each ensemble's walkers concatenated
+            (:func:`~bayes_gpdm.inference.diagnostics.walker_major`; the interleaved order
+            overstates it several-fold).
     """
     import arviz as az
 
     idata = az.from_dict(posterior={"x": chains})  # one variable with a coordinate axis
-    ess = np.asarray(az.ess(idata, method="bulk")["x"].values, dtype=float)
+    series = chains if not num_walkers else walker_major(chains, num_walkers)
+    ess = np.asarray(
+        az.ess(az.from_dict(posterior={"x": series}), method="bulk")["x"].values, dtype=float
+    )
     rhat = np.asarray(az.rhat(idata, method="rank")["x"].values, dtype=float)
     j = int(np.nanargmin(ess))
     return {
@@ -422,7 +434,7 @@ def _jax_emcee(X, Y, priors, theta_map, *, steps: int, seed: int):
     cpu0 = time.process_time()
     res = run(steps)
     row = _sampler_row(
-        chain_diagnostics(res.chains, res.names),
+        chain_diagnostics(res.chains, res.names, res.num_walkers),
         wall_s=res.wall_time,
         cpu_s=time.process_time() - cpu0,
         compile_s=compile_s,
@@ -443,7 +455,7 @@ def _numpy_emcee(baseline: NumpyGPDMPosterior, x_map, *, walkers: int, steps: in
     cpu_s = time.process_time() - cpu0
     draws, burn, thin, tau = _burned(run["chains"])
     return _sampler_row(
-        chain_diagnostics(draws, baseline.names),
+        chain_diagnostics(draws, baseline.names, walkers),
         wall_s=run["wall_s"],
         cpu_s=cpu_s,
         compile_s=0.0,
@@ -589,7 +601,7 @@ def latent_benchmark(
             check_every=steps,
             warn=False,
         )
-        diag = chain_diagnostics(res.chains, res.names)
+        diag = chain_diagnostics(res.chains, res.names, res.num_walkers)
         diag.pop("posterior_mean"), diag.pop("posterior_sd")
         out["emcee_jax"] = {
             "run": True,

@@ -183,7 +183,14 @@ def score_model(
     loo_pw = np.asarray(pointwise_over_draws(loo_pointwise_switched, theta, data, draw_axes=2))
     loo = None  # without refits the summary computes PSIS-LOO from loo_pointwise
     if refit is not None:
-        loo = refit_loo(draws, psis_loo(loo_pw), difference, *refit, max_refits=max_refits)
+        walkers = draws.ensemble.num_walkers
+        loo = refit_loo(
+            draws,
+            psis_loo(loo_pw, num_walkers=walkers),
+            difference,
+            *refit,
+            max_refits=max_refits,
+        )
     held = None
     if heldout_latents is not None:
         # test targets are next points z_{t+1} whatever the training targets: a difference

@@ -79,7 +79,11 @@ def model_summary(draws: ModelDraws, pred: ModelPredictive, scores: ModelScores)
         "metrics": {
             kind: metric_summaries(d, pred.diverged[kind]) for kind, d in pred.metric_draws.items()
         },
-        "loo": psis_loo(scores.loo_pointwise) if scores.loo is None else scores.loo,
+        "loo": (
+            psis_loo(scores.loo_pointwise, num_walkers=draws.ensemble.num_walkers)
+            if scores.loo is None
+            else scores.loo
+        ),
     }
     if draws.classifier is not None:
         res["classifier_diagnostics"] = summarize(draws.classifier).to_dict()

@@ -37,6 +37,7 @@ from ..dynamics.kernels import gpdm_kernel
 from ..dynamics.solver import LOG_2PI, factorize
 from ..dynamics.theta import by_state, for_state
 from ..errors import BayesGPDMError
+from .diagnostics import walker_major
 
 # --------------------------------------------------------------------------- checks
 
@@ -455,7 +456,7 @@ def _likelihood_reff(ll3: np.ndarray) -> float:
     return float(np.nanmean(ess) / (ll3.shape[0] * ll3.shape[1]))
 
 
-def psis_loo(log_lik, *, reff: float | None = None) -> dict:
+def psis_loo(log_lik, *, reff: float | None = None, num_walkers: int | None = None) -> dict:
     """PSIS-LOO (Vehtari, Gelman & Gabry 2017) of pointwise log-likelihoods, by :func:`arviz.loo`.
 
     ``elpd_loo = Σ_i log Σ_m w_im p(y_i | θ_m) / Σ_m w_im`` with Pareto-smoothed importance
@@ -475,6 +476,10 @@ def psis_loo(log_lik, *, reff: float | None = None) -> dict:
         reff: relative efficiency of the draws (ESS / S) used by PSIS; default the mean over
             transitions of the relative ESS of ``exp(ℓ_i)`` (as the ``loo`` R package does per
             point; ArviZ takes one number).
+        num_walkers: for emcee ensembles (draws step-major, walker-minor): the ESS behind the
+            default ``reff`` is computed with each ensemble's walkers concatenated
+            (:func:`~bayes_gpdm.inference.diagnostics.walker_major`); the interleaved order
+            overstates it.
 
     Returns:
         dict with ``elpd`` (``elpd_loo``), ``se`` (``√n sd_i``), ``p_loo``, ``per_transition``
@@ -492,7 +497,8 @@ def psis_loo(log_lik, *, reff: float | None = None) -> dict:
     if not np.all(np.isfinite(ll)):
         raise BayesGPDMError("PSIS-LOO needs finite log densities (drop draws with -inf)")
     if reff is None:
-        reff = _likelihood_reff(ll)
+        series = ll if not num_walkers else walker_major(ll, num_walkers)
+        reff = _likelihood_reff(series)
     idata = az.from_dict(
         log_likelihood={"transition": ll}, dims={"transition": ["transition_index"]}
     )

@@ -6,7 +6,18 @@ split R-hat (Vehtari et al. 2021, :func:`arviz.rhat`), bulk and tail effective s
 (:func:`arviz.ess`) and the Monte Carlo standard error of the mean; for emcee runs also the
 integrated autocorrelation time τ and the acceptance fraction, for NUTS runs E-BFMI and
 divergences. :func:`diagnostic_warnings` turns a plain dict of such statistics into messages, so
-that any sampler can reuse the checks:
+that any sampler can reuse the checks.
+
+ESS of emcee runs. An ensemble's draws are stored step by step, the walkers of one step side by
+side (:class:`~bayes_gpdm.inference.ensemble.EnsembleResult`). Read as one time series, that
+order puts nearly independent walkers next to each other, and arviz's estimator, which reads
+the autocorrelation of neighbouring draws, then finds almost none: on an AR(1) target it reports
+several times the true ESS (tests/test_ensemble.py). Every ESS and MCSE here is therefore
+computed on the draws in walker-major order (:func:`walker_major`: each walker's kept steps one
+after another, the walkers of an ensemble concatenated), where neighbours are successive states
+of one walker. This treats the walkers of an ensemble as the dependent series they are; it is
+the estimator one gets by giving arviz each ensemble as one chain of concatenated walkers.
+R-hat is unchanged by the order (rank-normalised split R-hat compares whole chains).
 
 =====================  ==========================================  =========================
 check                  fails when                                   default threshold
@@ -86,7 +97,7 @@ def diagnostic_warnings(
             * ``"r_hat"``: ``{name: value}``;
             * ``"ess_bulk"``: ``{name: value}``;
             * ``"ess_tau"``: ``{name: value}``, emcee's ESS ``walkers · kept steps / τ`` (checked
-              like ``ess_bulk``; the bulk ESS of interleaved walkers can come out too high);
+              like ``ess_bulk``);
             * ``"tau"``: ``{name: value}`` (steps; for emcee pooled over ensembles) with
               ``"chain_length"``
               (steps per chain, burn-in included);
@@ -170,6 +181,29 @@ def _flat(dataset) -> dict[str, float]:
     return out
 
 
+def walker_major(draws, num_walkers: int):
+    """Reorder an ensemble's draws from step-major to walker-major along the ``draw`` axis.
+
+    ``draws``: an array ``(num_chains, num_draws, ...)`` or an :class:`xarray.Dataset` with
+    ``chain`` and ``draw`` dimensions, in which ``draw = step * num_walkers + walker``. Returns
+    the same values with ``draw = walker * num_steps + step`` (each walker's steps contiguous).
+    """
+    w = int(num_walkers)
+    if hasattr(draws, "data_vars"):  # an xarray Dataset (e.g. idata.posterior)
+        n = draws.sizes["draw"]
+        if w < 1 or n % w:
+            raise ValueError(f"{n} draws are not a whole number of steps of {w} walkers")
+        order = np.arange(n).reshape(n // w, w).T.ravel()
+        out = draws.isel(draw=order)
+        return out.assign_coords(draw=np.arange(n))
+    a = np.asarray(draws)
+    n = a.shape[1]
+    if w < 1 or n % w:
+        raise ValueError(f"{n} draws are not a whole number of steps of {w} walkers")
+    a = a.reshape(a.shape[0], n // w, w, *a.shape[2:])
+    return np.swapaxes(a, 1, 2).reshape(a.shape[0], n, *a.shape[3:])
+
+
 def summarize(obj, **thresholds) -> Summary:
     """Posterior summary and convergence checks of an MCMC run.
 
@@ -192,9 +226,12 @@ def summarize(obj, **thresholds) -> Summary:
     mean = _flat(post.mean(dim=("chain", "draw")))
     sd = _flat(post.std(dim=("chain", "draw"), ddof=1))
     r_hat = _flat(az.rhat(idata, method="rank"))
-    ess_bulk = _flat(az.ess(idata, method="bulk"))
-    ess_tail = _flat(az.ess(idata, method="tail"))
-    mcse = _flat(az.mcse(idata, method="mean"))
+    ss = idata.get("sample_stats")
+    walkers = int(ss.attrs["num_walkers"]) if ss is not None and "num_walkers" in ss.attrs else 0
+    series = walker_major(post, walkers) if walkers > 1 else post  # see the module docstring
+    ess_bulk = _flat(az.ess(series, method="bulk"))
+    ess_tail = _flat(az.ess(series, method="tail"))
+    mcse = _flat(az.mcse(series, method="mean"))
     table = {
         n: {
             "mean": mean[n],
@@ -207,7 +244,6 @@ def summarize(obj, **thresholds) -> Summary:
         for n in mean
     }
     stats: dict[str, Any] = {"r_hat": r_hat, "ess_bulk": ess_bulk}
-    ss = idata.get("sample_stats")
     if ss is not None:
         attrs = ss.attrs
         taus = {n: float(attrs[f"tau_{n}"]) for n in table if f"tau_{n}" in attrs}

@@ -171,9 +171,11 @@ class EnsembleResult:
     are taken in order and, at each, the walkers ``0 .. num_walkers - 1``, i.e.
     ``draw = step_index * num_walkers + walker``. Thinned by ``τ/2`` after a burn-in of ``2τ``,
     successive draws of one walker are weakly correlated (about ``e^{-1/2}`` for an AR(1)-like
-    chain) and the walkers of one step nearly independent; ESS estimates from these interleaved
-    draws can therefore come out up to about twice too high, and :attr:`ess_tau` gives emcee's
-    estimate ``num_ensembles · num_walkers · (num_steps - burn) / τ`` beside them.
+    chain) and the walkers of one step nearly independent. An ESS estimator read along this
+    order sees neighbouring walkers and overstates the ESS, so
+    :func:`~bayes_gpdm.inference.diagnostics.summarize` computes every ESS on the walker-major
+    order (:func:`~bayes_gpdm.inference.diagnostics.walker_major`); :attr:`ess_tau` gives
+    emcee's estimate ``num_ensembles · num_walkers · (num_steps - burn) / τ`` beside it.
 
     Attributes:
         names: one name per flat coordinate (``ravel_pytree`` order).
