@@ -469,5 +469,5 @@ def test_ess_of_ensembles_treats_the_walkers_as_time_series():
     np.testing.assert_array_equal(wm[2, 5 * T : 6 * T], x[2].reshape(T, W)[:, 5])
     ds = walker_major(idata.posterior, W)
     np.testing.assert_array_equal(ds["x"].values, wm)
-    with pytest.raises(ValueError, match="whole number"):
+    with pytest.raises(BayesGPDMError, match="whole number"):
         walker_major(x[:, :-1], W)

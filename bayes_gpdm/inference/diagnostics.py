@@ -17,7 +17,8 @@ computed on the draws in walker-major order (:func:`walker_major`: each walker's
 after another, the walkers of an ensemble concatenated), where neighbours are successive states
 of one walker. This treats the walkers of an ensemble as the dependent series they are; it is
 the estimator one gets by giving arviz each ensemble as one chain of concatenated walkers.
-R-hat is unchanged by the order (rank-normalised split R-hat compares whole chains).
+R-hat stays on the stored order: each half of a split chain is then a stretch of steps of
+all its walkers, so split R-hat still detects drift over the run.
 
 =====================  ==========================================  =========================
 check                  fails when                                   default threshold
@@ -39,6 +40,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from ..errors import BayesGPDMError
 from ..serialize import to_jsonable
 
 RHAT_MAX = 1.01
@@ -192,14 +194,14 @@ def walker_major(draws, num_walkers: int):
     if hasattr(draws, "data_vars"):  # an xarray Dataset (e.g. idata.posterior)
         n = draws.sizes["draw"]
         if w < 1 or n % w:
-            raise ValueError(f"{n} draws are not a whole number of steps of {w} walkers")
+            raise BayesGPDMError(f"{n} draws are not a whole number of steps of {w} walkers")
         order = np.arange(n).reshape(n // w, w).T.ravel()
         out = draws.isel(draw=order)
         return out.assign_coords(draw=np.arange(n))
     a = np.asarray(draws)
     n = a.shape[1]
     if w < 1 or n % w:
-        raise ValueError(f"{n} draws are not a whole number of steps of {w} walkers")
+        raise BayesGPDMError(f"{n} draws are not a whole number of steps of {w} walkers")
     a = a.reshape(a.shape[0], n // w, w, *a.shape[2:])
     return np.swapaxes(a, 1, 2).reshape(a.shape[0], n, *a.shape[3:])
 
