@@ -12,10 +12,9 @@ import os
 # while loops with gradients (the GP classifier's implicit gradient hit it): every XLA thread
 # idles and the call never returns. Turn it off unless the user already chose; this only takes
 # effect when bayes_gpdm is imported before JAX starts its CPU backend.
-XLA_CPU_FLAGS = ("--xla_cpu_enable_concurrency_optimized_scheduler=false",)
-for _flag in XLA_CPU_FLAGS:
-    if _flag.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
-        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" {_flag}").strip()
+_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler"
+if _FLAG not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" {_FLAG}=false").strip()
 
 # One thread in XLA's CPU intra-op pool (``PJRT_NPROC``; by default one per core) unless the
 # user chose. jaxlib 0.10's batched LAPACK kernels (the Cholesky of a batch of posterior draws)
@@ -42,7 +41,6 @@ from .errors import BayesGPDMError, MotionFileError  # noqa: E402
 from .motion import ContactLabels, EndEffector, Motion, Skeleton  # noqa: E402
 
 __all__ = [
-    "XLA_CPU_FLAGS",
     "BayesGPDMError",
     "ContactLabels",
     "EndEffector",

@@ -19,7 +19,8 @@ import jupytext
 import nbformat
 import pytest
 
-import bayes_gpdm  # float64 and the XLA flags, as for every test
+# float64, and XLA_FLAGS / PJRT_NPROC in os.environ, which the notebook kernels inherit
+import bayes_gpdm  # noqa: F401
 
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
 NAMES = (
@@ -86,8 +87,6 @@ def _execute(name: str, tmp_path: Path):
         "BAYES_GPDM_NOTEBOOK_PRESET": "ci",
         # headless, and figures still land in the outputs (Agg would display nothing)
         "MPLBACKEND": "module://matplotlib_inline.backend_inline",
-        # the flags bayes_gpdm needs (its import above put them in os.environ)
-        "XLA_FLAGS": " ".join([os.environ.get("XLA_FLAGS", ""), *bayes_gpdm.XLA_CPU_FLAGS]),
         "TMPDIR": str(tmp_path),
         "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
     }

@@ -191,19 +191,14 @@ def walker_major(draws, num_walkers: int):
     the same values with ``draw = walker * num_steps + step`` (each walker's steps contiguous).
     """
     w = int(num_walkers)
-    if hasattr(draws, "data_vars"):  # an xarray Dataset (e.g. idata.posterior)
-        n = draws.sizes["draw"]
-        if w < 1 or n % w:
-            raise BayesGPDMError(f"{n} draws are not a whole number of steps of {w} walkers")
-        order = np.arange(n).reshape(n // w, w).T.ravel()
-        out = draws.isel(draw=order)
-        return out.assign_coords(draw=np.arange(n))
-    a = np.asarray(draws)
-    n = a.shape[1]
+    is_dataset = hasattr(draws, "data_vars")  # an xarray Dataset (e.g. idata.posterior)
+    n = draws.sizes["draw"] if is_dataset else np.shape(draws)[1]
     if w < 1 or n % w:
         raise BayesGPDMError(f"{n} draws are not a whole number of steps of {w} walkers")
-    a = a.reshape(a.shape[0], n // w, w, *a.shape[2:])
-    return np.swapaxes(a, 1, 2).reshape(a.shape[0], n, *a.shape[3:])
+    order = np.arange(n).reshape(n // w, w).T.ravel()  # walker 0's steps, walker 1's, ...
+    if is_dataset:
+        return draws.isel(draw=order).assign_coords(draw=np.arange(n))
+    return np.asarray(draws)[:, order]
 
 
 def summarize(obj, **thresholds) -> Summary:
