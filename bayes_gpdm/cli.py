@@ -338,6 +338,7 @@ def cmd_report(args) -> int:
         num_draws=args.draws or base.num_draws,
         num_steps=args.steps or base.num_steps,
         max_refits=base.max_refits if args.max_refits is None else args.max_refits,
+        simulation=args.simulation,
     )
     heldout = _heldout_motion(args)
     out = args.out or f"reports/{clip_slug(motion.name)}"
@@ -421,6 +422,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=_non_negative_int,
         metavar="N",
         help="most exact LOO refits per model where Pareto k > 0.7 (default 8; 0: none)",
+    )
+    p.add_argument(
+        "--simulation",
+        choices=("pathwise", "exact"),
+        default="pathwise",
+        help="how function draws are simulated: pathwise conditioning (default, linear in the "
+        "steps) or exact sequential conditioning (the reference, quadratic)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_report)

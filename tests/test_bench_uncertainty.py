@@ -22,7 +22,7 @@ from bayes_gpdm.dynamics.kernels import GPDM_PARAMS, gpdm_kernel
 from bayes_gpdm.dynamics.theta import by_state
 from bayes_gpdm.experiment import MODELS
 from bayes_gpdm.inference import LogNormalPrior, gpdm_log_posterior
-from bayes_gpdm.predictive.simulate import TransitionSet
+from bayes_gpdm.predictive.transitions import TransitionSet
 
 THETA = {
     "log_rbf_variance": -0.3,

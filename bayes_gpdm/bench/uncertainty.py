@@ -148,7 +148,8 @@ from ..metrics.calibration import (
 )
 from ..metrics.scoring import DEFAULT_LEVELS, coverage, crps_ensemble, sharpness
 from ..motion.deepmimic import WALK_CLIPS
-from ..predictive.simulate import TransitionSet, simulate, state_of, training_gram
+from ..predictive.simulate import simulate
+from ..predictive.transitions import TransitionSet, state_of, training_gram
 from ..serialize import to_jsonable as _jsonable
 from .table import fmt, show, write_file, write_json_atomic
 
@@ -286,7 +287,7 @@ def prequential(theta_s, data: TransitionSet, jitter: float = DEFAULT_JITTER):
     """Each row's GP predictive given the rows before it, from one Cholesky factorisation.
 
     With ``K = L Lᵀ`` the block-diagonal Gram matrix of all rows (noise and jitter on the
-    diagonal, :func:`~bayes_gpdm.predictive.simulate.training_gram`) and ``E = L⁻¹ Y``, row
+    diagonal, :func:`~bayes_gpdm.predictive.transitions.training_gram`) and ``E = L⁻¹ Y``, row
     ``i`` given rows ``< i`` is ``N(μ_i, σ_i² I_d)`` with ``σ_i² = L_ii²`` and
     ``μ_i = y_i - L_ii E_i`` (``y_i = μ_i + L_ii E_i``, ``E_i ~ N(0, I)``); its log density is
     ``-1/2 Σ_c [log(2π σ_i²) + E_ic²]``; their sum is the block GP's log marginal likelihood
@@ -390,7 +391,7 @@ def block_log_posterior(theta, X, Y, states, priors, *, num_states: int):
 
     ``log p(θ | Z) = Σ_s log N(Y_s; 0, K_θ(X_s) + (σ² + jitter) I) + log p(θ)``: the joint
     Gaussian of all rows with ``K_ij = δ_{s_i s_j} k_θ(x_i, x_j)``
-    (:func:`~bayes_gpdm.predictive.simulate.training_gram`), whose log density is the sum
+    (:func:`~bayes_gpdm.predictive.transitions.training_gram`), whose log density is the sum
     over states; equals :func:`~bayes_gpdm.inference.gpdm_log_posterior` of the per-state
     sets. The states are data (traced), so every split of a fixed number of rows shares one
     compilation. ``-inf`` where the Cholesky factorisation fails (:func:`prequential`).

@@ -161,7 +161,12 @@ def predict_model(
     """The posterior predictive of one model at every level of :data:`KINDS`."""
     spec = draws.spec
     data = transition_set(spec.per_state)
-    common = dict(difference=fm.settings.difference, progress=progress)
+    common = dict(
+        difference=fm.settings.difference,
+        progress=progress,
+        method=settings.simulation,
+        num_frequencies=settings.num_frequencies,
+    )
     if spec.num_states > 1:
         common["classify"] = state_logits_mean
     run = dict(

@@ -22,6 +22,8 @@ import numpy as np
 from ..errors import BayesGPDMError
 from ..inference import default_priors, sample_switched
 from ..inference.ensemble import EnsembleResult
+from ..predictive.pathwise import NUM_FREQUENCIES
+from ..predictive.simulate import METHODS
 from . import KINDS, MODELS
 from .fit import CompareSettings, FittedModels
 from .streams import Streams
@@ -45,6 +47,10 @@ class PosteriorSettings:
         check_every: emcee steps between τ checks.
         sample_classifier: sample the classifier's hyperparameters (else the ML classifier).
         process_noise: simulations add the GP noise at every step.
+        simulation: how function draws are made, one of
+            :data:`~bayes_gpdm.predictive.simulate.METHODS`: ``"pathwise"`` (the default,
+            linear in the steps) or ``"exact"`` (sequential conditioning, the reference).
+        num_frequencies: random Fourier frequencies of a pathwise function draw.
         classifier_max_steps: most emcee steps of the classifier posterior.
         max_refits: most exact leave-one-out refits per model where PSIS fails (Pareto
             ``k > 0.7``; each is a full emcee run); points beyond it stay flagged.
@@ -67,8 +73,14 @@ class PosteriorSettings:
     classifier_max_steps: int = 5_000
     max_refits: int = MAX_REFITS
     verdict_level: str = "mean_rollouts"
+    simulation: str = "pathwise"
+    num_frequencies: int = NUM_FREQUENCIES
 
     def __post_init__(self):
+        if self.simulation not in METHODS:
+            raise BayesGPDMError(f"simulation must be one of {METHODS}, got {self.simulation!r}")
+        if self.num_frequencies < 1:
+            raise BayesGPDMError(f"num_frequencies must be >= 1, got {self.num_frequencies}")
         if self.max_refits < 0:
             raise BayesGPDMError(f"max_refits must be >= 0, got {self.max_refits}")
         if self.verdict_level not in KINDS:

@@ -15,12 +15,18 @@ logits, switched). Two kinds of trajectory per draw:
   one-step marginal at every step instead (independent noise per step) would forget the path
   and make spread grow like a random walk.
 
-The switched model is one GP over state-augmented inputs ``(z, s)`` with the kernel
-``k((z, s), (z', s')) = δ_{ss'} k_{θ_s}(z, z')``: the states' functions are independent, each
-conditioned on its own training transitions (block-diagonal Gram matrix) and on the values
-drawn in that state. The unswitched model is the case of one state.
+The switched model is one GP over state-augmented inputs ``(z, s)``
+(:mod:`.transitions`): the states' functions are independent, each conditioned on its own
+training transitions and on the values drawn in that state. The unswitched model is the case
+of one state.
 
-Algorithm (exact sequential conditioning). With ``K`` the Gram matrix of all conditioning
+Two methods draw the function (``method=`` of :func:`rollouts_over_draws`):
+
+* ``"pathwise"`` (the default): one posterior function drawn whole by pathwise conditioning
+  (:mod:`.pathwise`), ``O(T·(N + J·d))`` per trajectory;
+* ``"exact"``: the sequential conditioning below, ``O(T²·(N + T))``, the reference.
+
+Exact sequential conditioning. With ``K`` the Gram matrix of all conditioning
 points (training transitions with their noise ``σ²_s + jitter`` on the diagonal, then the drawn
 path points with a small nugget ``ν_t``) and ``L`` its Cholesky factor, the carry holds
 ``L⁻¹`` and ``w = L⁻¹ y`` in a buffer of ``num_transitions + num_steps`` rows (unused rows are
@@ -43,8 +49,7 @@ Shapes use ``num_draws``, ``num_steps``, ``latent_dim`` (= ``d``, the output col
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
 from functools import partial
 from typing import Any, NamedTuple
 
@@ -54,100 +59,29 @@ import numpy as np
 
 from ..config import require_float64
 from ..dynamics.gp import DEFAULT_JITTER
-from ..dynamics.kernels import GPDM_PARAMS, gpdm_kernel
+from ..dynamics.kernels import GPDM_PARAMS
 from ..dynamics.solver import factorize
-from ..dynamics.theta import by_state, for_state
 from ..errors import BayesGPDMError
+from .pathwise import NUM_FREQUENCIES, simulate_pathwise
+from .transitions import (
+    TransitionSet,
+    cross_covariance,
+    draws_by_state,
+    next_point,
+    state_kernel,
+    state_of,
+    training_gram,
+)
 
 #: Default relative nugget on drawn function values (``ν_t = NUGGET · k(z_t, z_t)``).
 NUGGET = 1e-8
 #: Draws per compiled batch (bounds the memory of the ``(num_draws, B, B)`` buffers).
 CHUNK = 16
-
-
-@partial(
-    jax.tree_util.register_dataclass,
-    data_fields=["X", "Y", "states"],
-    meta_fields=["num_states"],
-)
-@dataclass(frozen=True)
-class TransitionSet:
-    """Training transitions of the (state-augmented) dynamics GP (a pytree; ``num_states`` is
-    static).
-
-    Attributes:
-        X: sources ``Z₋`` ``(num_transitions, latent_dim)``.
-        Y: targets ``Z₊`` (or differences) ``(num_transitions, latent_dim)``.
-        states: state of each source ``(num_transitions,)`` (all 0 unswitched).
-        num_states: states of the model.
-    """
-
-    X: jax.Array
-    Y: jax.Array
-    states: jax.Array
-    num_states: int
-
-
-def transition_set(per_state: Sequence[tuple[Any, Any]]) -> TransitionSet:
-    """Stack per-state transition sets ``[(X_s, Y_s), ...]`` into one :class:`TransitionSet`.
-
-    One pair is the unswitched model. States with no transitions are allowed (their GP is the
-    prior).
-    """
-    if not per_state:
-        raise BayesGPDMError("no transition sets given")
-    Xs, Ys, ss = [], [], []
-    for s, (X, Y) in enumerate(per_state):
-        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
-        Y = np.asarray(Y, dtype=np.float64).reshape(X.shape[0], -1)
-        Xs.append(X)
-        Ys.append(Y)
-        ss.append(np.full(X.shape[0], s, dtype=np.int32))
-    X, Y = np.concatenate(Xs), np.concatenate(Ys)
-    if Y.shape[1] != X.shape[1]:
-        raise BayesGPDMError(
-            f"targets have {Y.shape[1]} columns for {X.shape[1]}-dimensional latents; rollouts "
-            "need Z₊ in the latent space"
-        )
-    return TransitionSet(jnp.asarray(X), jnp.asarray(Y), jnp.asarray(np.concatenate(ss)), len(Xs))
-
-
-def _draws_by_state(theta_draws: Mapping[str, Any], num_states: int) -> dict[str, jax.Array]:
-    """Draws as ``(num_draws, num_states)`` leaves (:mod:`bayes_gpdm.dynamics.theta`)."""
-    missing = [k for k in GPDM_PARAMS if k not in theta_draws]
-    if missing:
-        raise BayesGPDMError(f"theta draws lack {missing}")
-    return by_state({k: theta_draws[k] for k in GPDM_PARAMS}, num_states, draw_axes=1)
+#: Draws per compiled batch of pathwise simulation (no buffer; one ``N × N`` solve per draw).
+PATHWISE_CHUNK = 64
 
 
 # ----------------------------------------------------------------------------- kernel pieces
-
-
-def _state_kernel(theta_s: Mapping[str, jax.Array], s):
-    """The GPDM kernel of state ``s`` from per-state θ (leaves ``(num_states,)``)."""
-    return gpdm_kernel(for_state(theta_s, s))
-
-
-def _cross(theta_s, z, s, P, ps, mask):
-    """``δ(s, p_j) k_{θ_s}(z, P_j)`` masked, ``(len(P),)``."""
-    kern = _state_kernel(theta_s, s)
-    return jnp.where((ps == s) & mask, kern(z[None], P)[0], 0.0)
-
-
-def training_gram(theta_s, data: TransitionSet, jitter) -> jax.Array:
-    """Block-diagonal training Gram matrix (one block per state).
-
-    ``K_ij = δ_{s_i s_j} k_{θ_{s_i}}(x_i, x_j) + (σ²_{s_i} + jitter) δ_ij``.
-    """
-    X, st = data.X, data.states
-    n = X.shape[0]
-
-    def row(x, s):
-        return _cross(theta_s, x, s, X, st, jnp.ones(n, bool))
-
-    K = jax.vmap(row)(X, st)
-    noise = jnp.exp(theta_s["log_noise_variance"])[st]
-    return K + jnp.diag(noise + jitter)
 
 
 def _alpha(theta_s, data, jitter):
@@ -156,17 +90,7 @@ def _alpha(theta_s, data, jitter):
     return jnp.where(solver.ok, solver.solve(data.Y), jnp.nan)
 
 
-def _next(z, f, difference):
-    return z + f if difference else f
-
-
 # ----------------------------------------------------------------------------- mean rollouts
-
-
-def state_of(classify, params, z, num_states):
-    if classify is None or num_states == 1:
-        return jnp.zeros((), jnp.int32)
-    return jnp.argmax(classify(params, z)).astype(jnp.int32)
 
 
 def mean_rollout(
@@ -201,6 +125,7 @@ def mean_rollout(
 
     >>> import jax.numpy as jnp
     >>> from bayes_gpdm.dynamics.theta import by_state
+    >>> from bayes_gpdm.predictive import transition_set
     >>> t = jnp.linspace(0.0, 2 * jnp.pi, 41)
     >>> Z = jnp.stack([jnp.cos(t), jnp.sin(t)], axis=1)
     >>> data = transition_set([(Z[:-1], Z[1:])])  # one (Z₋, Z₊) pair: one state
@@ -213,13 +138,11 @@ def mean_rollout(
     (True, True)
     """
     alpha = _alpha(theta_s, data, jitter)
-    n = data.X.shape[0]
-    mask = jnp.ones(n, bool)
 
     def step(z, _):
         s = state_of(classify, classifier_params, z, data.num_states)
-        k = _cross(theta_s, z, s, data.X, data.states, mask)
-        nxt = _next(z, k @ alpha, difference)
+        k = cross_covariance(theta_s, z, s, data.X, data.states)
+        nxt = next_point(z, k @ alpha, difference)
         return nxt, (nxt, s)
 
     z0 = jnp.asarray(z0, jnp.float64)
@@ -255,10 +178,10 @@ def _initial_buffer(theta_s, data: TransitionSet, num_steps: int, jitter) -> _Bu
 def _draw_value(theta_s, buf: _Buffer, z, s, xi, nugget):
     """Draw ``f_s(z)`` given every conditioning point and append it (see the module docstring)."""
     B = buf.P.shape[0]
-    k = _cross(theta_s, z, s, buf.P, buf.ps, jnp.arange(B) < buf.n)
+    k = cross_covariance(theta_s, z, s, buf.P, buf.ps, jnp.arange(B) < buf.n)
     v = buf.Linv @ k
     mean = v @ buf.w
-    prior = _state_kernel(theta_s, s).diag(z[None])[0]
+    prior = state_kernel(theta_s, s).diag(z[None])[0]
     var = jnp.maximum(prior - v @ v, 0.0)
     ell = jnp.sqrt(var + nugget * prior + 1e-300)
     f = mean + ell * xi
@@ -350,7 +273,7 @@ def simulate(
         xi, eta = inp
         s = state_of(classify, classifier_params, z, data.num_states)
         f, buf = _draw_value(theta_s, buf, z, s, xi, nugget)
-        nxt = _next(z, f, difference)
+        nxt = next_point(z, f, difference)
         if process_noise:
             nxt = nxt + sd[s] * eta
         return (nxt, buf), (nxt, s)
@@ -362,6 +285,19 @@ def simulate(
 
 
 # ----------------------------------------------------------------------------- over draws
+
+#: The ways :func:`rollouts_over_draws` draws the function of a stochastic simulation.
+METHODS = ("pathwise", "exact")
+
+
+class _Options(NamedTuple):
+    """Static options of one compiled batch (hashable)."""
+
+    process_noise: bool
+    nugget: float
+    jitter: float
+    method: str
+    num_frequencies: int
 
 
 @partial(
@@ -394,7 +330,21 @@ def _batch(
                 classify=classify,
                 classifier_params=cp,
                 difference=difference,
-                jitter=opts[2],
+                jitter=opts.jitter,
+            )
+        if opts.method == "pathwise":
+            return simulate_pathwise(
+                key,
+                th,
+                data,
+                z0,
+                num_steps,
+                classify=classify,
+                classifier_params=cp,
+                difference=difference,
+                process_noise=opts.process_noise,
+                num_frequencies=opts.num_frequencies,
+                jitter=opts.jitter,
             )
         return simulate(
             key,
@@ -405,9 +355,9 @@ def _batch(
             classify=classify,
             classifier_params=cp,
             difference=difference,
-            process_noise=opts[0],
-            nugget=opts[1],
-            jitter=opts[2],
+            process_noise=opts.process_noise,
+            nugget=opts.nugget,
+            jitter=opts.jitter,
         )
 
     return jax.vmap(one, in_axes=(0, 0, cp_axis))(keys, theta_draws, classifier_params)
@@ -438,9 +388,11 @@ def rollouts_over_draws(
     batched_classifier: bool = False,
     difference: bool = False,
     process_noise: bool = True,
+    method: str = "pathwise",
+    num_frequencies: int = NUM_FREQUENCIES,
     nugget: float = NUGGET,
     jitter: float = DEFAULT_JITTER,
-    chunk: int = CHUNK,
+    chunk: int | None = None,
     progress: bool = False,
     desc: str | None = None,
 ) -> PredictiveDraws:
@@ -460,9 +412,14 @@ def rollouts_over_draws(
         batched_classifier: ``classifier_params`` leaves have a leading ``num_draws`` axis.
         difference: difference targets.
         process_noise: add the GP noise at every step (simulate only).
-        nugget: relative nugget (simulate only).
+        method: how a simulation draws the function, one of :data:`METHODS`: ``"pathwise"``
+            (:func:`~bayes_gpdm.predictive.pathwise.simulate_pathwise`, linear in the steps)
+            or ``"exact"`` (:func:`simulate`, sequential conditioning, the reference).
+        num_frequencies: random Fourier frequencies of a pathwise prior draw.
+        nugget: relative nugget (exact simulation only).
         jitter: training jitter.
-        chunk: draws per compiled batch.
+        chunk: draws per compiled batch (default :data:`CHUNK`; pathwise simulation
+            :data:`PATHWISE_CHUNK`, whose draws need no ``(N + T)²`` buffer).
         progress: a tqdm bar over chunks.
         desc: the bar's label.
 
@@ -472,6 +429,10 @@ def rollouts_over_draws(
     require_float64()
     if kind not in ("mean", "simulate"):
         raise BayesGPDMError(f"kind must be 'mean' or 'simulate', got {kind!r}")
+    if method not in METHODS:
+        raise BayesGPDMError(f"method must be one of {METHODS}, got {method!r}")
+    if int(num_frequencies) < 1:
+        raise BayesGPDMError(f"num_frequencies must be >= 1, got {num_frequencies}")
     if kind == "simulate" and key is None:
         raise BayesGPDMError("a PRNG key is required for stochastic simulation")
     if data.num_states > 1 and classify is None:
@@ -484,13 +445,15 @@ def rollouts_over_draws(
         n = jax.eval_shape(classify, one, z).shape[-1]
         if n != data.num_states:
             raise BayesGPDMError(f"the classifier has {n} states, the dynamics {data.num_states}")
-    theta = _draws_by_state(theta_draws, data.num_states)
+    theta = draws_by_state(theta_draws, data.num_states)
     M = int(theta[GPDM_PARAMS[0]].shape[0])
     # mean rollouts use no randomness: any fixed key stands in for the unused argument
     base = key if key is not None else jax.random.key(0)
     keys = jax.vmap(lambda m: jax.random.fold_in(base, m))(jnp.arange(M))
-    opts = (bool(process_noise), float(nugget), float(jitter))
+    opts = _Options(bool(process_noise), float(nugget), float(jitter), method, int(num_frequencies))
     lat, sts = [], []
+    if chunk is None:
+        chunk = PATHWISE_CHUNK if kind == "simulate" and method == "pathwise" else CHUNK
     chunk = max(1, int(chunk))
     starts = range(0, M, chunk)
     if progress:
