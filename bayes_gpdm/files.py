@@ -1,4 +1,9 @@
-"""Atomic file writing: a file appears complete or not at all.
+"""File I/O at the library's edge: atomic writing, and opening inputs with the library's errors.
+
+Every input file the library reads goes through :func:`read_input` or :func:`read_input_text`:
+an operating-system or decoding error (a folder, a missing or unreadable file, bytes that are not
+UTF-8) becomes a :class:`~bayes_gpdm.errors.MotionFileError` naming the file and what was
+expected there, instead of a traceback.
 
 Every file the library writes goes through :func:`atomic_path`: the content is written to a
 temporary file in the destination folder, which is renamed over the destination only when the
@@ -19,6 +24,8 @@ import os
 import secrets
 from collections.abc import Iterator
 from pathlib import Path
+
+from .errors import MotionFileError
 
 
 @contextlib.contextmanager
@@ -52,4 +59,45 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> None:
         tmp.write_bytes(data)
 
 
-__all__ = ["atomic_path", "write_bytes", "write_text"]
+def read_input(path: str | os.PathLike, what: str) -> bytes:
+    """The bytes of the input file ``path``, which should hold ``what`` (e.g. ``"a BVH motion"``).
+
+    Raises:
+        MotionFileError: ``path`` is missing, a folder, not readable or otherwise cannot be
+            read; the message names the file, the reason and ``what``.
+
+    """
+    try:
+        with open(path, "rb") as f:
+            return f.read()
+    except FileNotFoundError:
+        raise MotionFileError(path, f"no such file (expected {what})") from None
+    except IsADirectoryError:
+        raise MotionFileError(path, f"is a folder, expected a file: {what}") from None
+    except PermissionError:
+        raise MotionFileError(path, f"permission denied (expected {what}, readable)") from None
+    except OSError as e:
+        raise MotionFileError(path, f"cannot read it ({e.strerror}); expected {what}") from None
+
+
+def read_input_text(path: str | os.PathLike, what: str) -> str:
+    """The text of the UTF-8 input file ``path`` (a leading byte-order mark dropped).
+
+    Raises:
+        MotionFileError: as :func:`read_input`, and for bytes that are not UTF-8 (the message
+            names the line and the byte).
+
+    """
+    data = read_input(path, what)
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        bad = data[e.start]
+        raise MotionFileError(
+            path,
+            f"not UTF-8 text (byte 0x{bad:02x}); expected {what} in UTF-8",
+            line=data.count(b"\n", 0, e.start) + 1,
+        ) from None
+
+
+__all__ = ["atomic_path", "read_input", "read_input_text", "write_bytes", "write_text"]

@@ -65,7 +65,7 @@ import numpy as np
 from scipy.signal import savgol_filter
 
 from ..errors import BayesGPDMError, MotionFileError
-from ..files import write_text
+from ..files import read_input_text, write_text
 from ..kinematics.fk import motion_positions, point_index
 from ..motion.motion import ContactLabels, Motion
 from ..motion.skeleton import FOOT_EFFECTORS
@@ -437,10 +437,7 @@ def read_labels_csv(path: str | Path, num_frames: int, alphabet=None) -> Contact
 
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except OSError as e:
-        raise MotionFileError(path, f"cannot read label file: {e.strerror}") from None
+    text = read_input_text(path, "a frame,state label CSV")
     rows = list(csv.reader(io.StringIO(text)))
     if not rows or [c.strip().lower() for c in rows[0]] != ["frame", "state"]:
         raise MotionFileError(path, "expected the header 'frame,state'", line=1)

@@ -67,6 +67,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import BayesGPDMError, MotionFileError, UnknownJointError
+from ..files import read_input
 from . import rotations as rot
 from .motion import Motion
 from .skeleton import Skeleton, detect_end_effectors
@@ -211,9 +212,9 @@ class _Line:
         return self.tokens[1:]
 
 
-def _read_lines(path: Path) -> tuple[list[_Line], int]:
-    """The non-blank lines of a file and its number of lines."""
-    raw = path.read_text(encoding="utf-8-sig", errors="replace").splitlines()
+def _read_lines(path: Path, what: str) -> tuple[list[_Line], int]:
+    """The non-blank lines of a file that should hold ``what``, and its number of lines."""
+    raw = read_input(path, what).decode("utf-8-sig", errors="replace").splitlines()
     lines = []
     for number, text in enumerate(raw, start=1):
         tokens = text.split("#", 1)[0].translate(_SEPARATORS).split()
@@ -553,7 +554,7 @@ def read_asf(path: str | Path) -> AcclaimSkeleton:
 
     """
     path = Path(path)
-    lines, n_lines = _read_lines(path)
+    lines, n_lines = _read_lines(path, "an Acclaim skeleton (.asf)")
     sections = _split_sections(path, lines)
     for key in _REQUIRED_SECTIONS:
         if key not in sections:
@@ -590,7 +591,7 @@ def _parse_amc(
     path: Path, channels: dict[str, tuple[str, ...]]
 ) -> tuple[list[dict[str, tuple[float, ...]]], bool | None]:
     """The values of every frame by line name, and whether the header says degrees (or None)."""
-    lines, n_lines = _read_lines(path)
+    lines, n_lines = _read_lines(path, "an Acclaim motion (.amc)")
     frames: list[dict[str, tuple[float, ...]]] = []
     degrees = None
     number = -1

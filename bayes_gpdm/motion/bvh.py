@@ -39,7 +39,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import BayesGPDMError, MotionFileError
-from ..files import write_text
+from ..files import read_input, write_text
 from . import rotations as rot
 from .motion import Motion
 from .skeleton import Skeleton, detect_end_effectors
@@ -183,7 +183,7 @@ def read_bvh(
             f"position_channels must be one of {_POSITION_MODES}, got {position_channels!r}"
         )
     metres = _given_scale(scale, units)
-    rows = _split_lines(_decode(path.read_bytes()))
+    rows = _split_lines(_decode(read_input(path, "a BVH motion (.bvh)")))
     hierarchy, motion_rows, motion_line = _split_sections(rows, str(path))
     nodes, num_columns = _parse_hierarchy(hierarchy, str(path), motion_line)
     if motion_line is None:
@@ -194,7 +194,8 @@ def read_bvh(
     if drop_first_frame:
         if data.shape[0] < 2:
             raise MotionFileError(
-                str(path), "drop_first_frame leaves no frames: the file has one frame",
+                str(path),
+                "drop_first_frame leaves no frames: the file has one frame",
                 line=motion_line,
             )
         data = data[1:]
@@ -214,9 +215,9 @@ def read_bvh(
     skeleton = detect_end_effectors(
         skeleton, end_effectors, source=str(path), require_feet=require_feet
     )
-    translations = np.stack(
-        [_translations(n, data, position_channels) for n in nodes], axis=1
-    ) * metres
+    translations = (
+        np.stack([_translations(n, data, position_channels) for n in nodes], axis=1) * metres
+    )
     animated = any(_has_positions(n) for n in nodes[1:])
     return Motion(
         skeleton=skeleton,
@@ -256,8 +257,10 @@ def guess_bvh_scale(offsets: np.ndarray, parents: np.ndarray) -> UnitGuess:
         return UnitGuess("m", 1.0, 0.0)
     lo, hi = PLAUSIBLE_HEIGHT
     plausible = [u for u, s in UNITS.items() if lo <= extent * s <= hi]
-    unit = plausible[0] if plausible else min(
-        UNITS, key=lambda u: abs(math.log(extent * UNITS[u] / _TYPICAL_HEIGHT))
+    unit = (
+        plausible[0]
+        if plausible
+        else min(UNITS, key=lambda u: abs(math.log(extent * UNITS[u] / _TYPICAL_HEIGHT)))
     )
     return UnitGuess(unit, UNITS[unit], extent * UNITS[unit])
 
@@ -584,7 +587,10 @@ def _guessed_scale(offsets: np.ndarray, parents: np.ndarray, path: str) -> float
     guess = guess_bvh_scale(offsets, parents)
     logger.info(
         "%s: guessed length unit %r (%g m per unit), rest skeleton %.2f m",
-        path, guess.unit, guess.scale, guess.height,
+        path,
+        guess.unit,
+        guess.scale,
+        guess.height,
     )
     lo, hi = PLAUSIBLE_HEIGHT
     if not lo <= guess.height <= hi:
@@ -759,5 +765,3 @@ def _bvh_names(names: tuple[str, ...]) -> list[str]:
 def _clean(values: np.ndarray, precision: int) -> np.ndarray:
     """Values rounded to ``precision`` decimals, without negative zeros."""
     return np.round(values, precision) + 0.0
-
-

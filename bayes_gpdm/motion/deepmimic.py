@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MotionFileError, UnknownClipError
+from ..files import read_input_text
 from .motion import Motion
 from .rotations import from_axis_angle
 from .skeleton import EFFECTOR_ORDER, EndEffector, Skeleton
@@ -117,10 +118,7 @@ def humanoid_skeleton() -> Skeleton:
 def read_deepmimic(path: str | Path, *, name: str | None = None) -> Motion:
     """Read a DeepMimic humanoid motion file (JSON with ``Loop`` and ``Frames``)."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise MotionFileError(path, f"cannot read: {e.strerror}") from None
+    text = read_input_text(path, "a DeepMimic motion (JSON with Loop and Frames)")
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as e:

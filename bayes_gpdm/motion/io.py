@@ -65,4 +65,6 @@ def load_motion(
         raise BayesGPDMError(f"{p}: an AMC motion needs its ASF skeleton (asf=... / --asf)")
     if suffix in (".txt", ".json"):
         return read_deepmimic(p)
+    if p.is_dir():
+        raise MotionFileError(p, "is a folder, expected a motion file (.bvh, .amc, .txt, .json)")
     raise MotionFileError(p, f"unknown motion format {suffix!r} (expected .bvh, .amc, .txt, .json)")

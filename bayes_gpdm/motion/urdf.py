@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MotionFileError
+from ..files import read_input
 from .skeleton import Skeleton
 
 _KIND = {
@@ -62,10 +63,11 @@ def read_urdf(path: str | Path, *, scale: float = 1.0, name: str | None = None):
 
     """
     path = Path(path)
+    data = read_input(path, "a URDF robot description (XML)")
     try:
         # some URDFs (the bundled humanoid among them) end in stray NUL bytes after </robot>
-        root = ET.fromstring(path.read_bytes().rstrip(b"\x00 \t\r\n"))
-    except (ET.ParseError, OSError) as e:
+        root = ET.fromstring(data.rstrip(b"\x00 \t\r\n"))
+    except ET.ParseError as e:
         raise MotionFileError(path, f"not a readable URDF (XML) file: {e}") from None
     links = {link.get("name"): link for link in root.findall("link")}
     joints = root.findall("joint")

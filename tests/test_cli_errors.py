@@ -1,0 +1,138 @@
+"""Bad input through the command line: exit status 2 and one ``error: ...`` line naming the file
+and what was expected, never a traceback. Every case here fails before any fitting."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from bayes_gpdm.cli import main
+from conftest import DATA
+
+ASF = str(DATA / "acclaim_walk.asf")
+AMC = str(DATA / "acclaim_walk.amc")
+BVH = str(DATA / "bvh_studio.bvh")
+
+
+def cli_error(capsys, *argv) -> str:
+    """Run the CLI in-process; require exit 2 and a one-line error on stderr; return the line."""
+    assert main(list(argv)) == 2
+    err = capsys.readouterr().err
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    return lines[0]
+
+
+def test_the_bundled_inputs_load(capsys):
+    """The negative controls: the files the cases below break are themselves fine."""
+    assert main(["inspect", AMC, "--asf", ASF, "--json"]) == 0
+    assert main(["inspect", BVH, "--json"]) == 0
+    capsys.readouterr()
+
+
+# --- a folder where a file is expected ---------------------------------------------------------
+
+
+def test_folder_as_bvh(tmp_path, capsys):
+    d = tmp_path / "clip.bvh"
+    d.mkdir()
+    msg = cli_error(capsys, "inspect", str(d))
+    assert str(d) in msg and "is a folder" in msg and "BVH" in msg
+
+
+def test_folder_without_suffix(tmp_path, capsys):
+    msg = cli_error(capsys, "inspect", str(tmp_path))
+    assert str(tmp_path) in msg and "is a folder" in msg and "motion file" in msg
+
+
+def test_folder_as_asf(tmp_path, capsys):
+    msg = cli_error(capsys, "inspect", AMC, "--asf", str(tmp_path))
+    assert str(tmp_path) in msg and "is a folder" in msg and "Acclaim skeleton" in msg
+
+
+def test_folder_as_amc(tmp_path, capsys):
+    d = tmp_path / "walk.amc"
+    d.mkdir()
+    msg = cli_error(capsys, "inspect", str(d), "--asf", ASF)
+    assert str(d) in msg and "is a folder" in msg and "Acclaim motion" in msg
+
+
+def test_folder_as_label_csv(tmp_path, capsys):
+    msg = cli_error(capsys, "inspect", "walk", "--labels", str(tmp_path))
+    assert str(tmp_path) in msg and "is a folder" in msg and "label CSV" in msg
+
+
+def test_folder_as_deepmimic_json(tmp_path, capsys):
+    d = tmp_path / "clip.json"
+    d.mkdir()
+    msg = cli_error(capsys, "inspect", str(d))
+    assert str(d) in msg and "is a folder" in msg and "DeepMimic" in msg
+
+
+def test_folder_as_heldout_clip(tmp_path, capsys):
+    d = tmp_path / "held.bvh"
+    d.mkdir()
+    msg = cli_error(capsys, "compare", "walk", "--heldout", str(d))
+    assert str(d) in msg and "is a folder" in msg
+
+
+# --- a file that does not exist ----------------------------------------------------------------
+
+
+def test_missing_asf(tmp_path, capsys):
+    missing = tmp_path / "none.asf"
+    msg = cli_error(capsys, "inspect", AMC, "--asf", str(missing))
+    assert str(missing) in msg and "no such file" in msg and "Acclaim skeleton" in msg
+
+
+def test_missing_amc(tmp_path, capsys):
+    missing = tmp_path / "none.amc"
+    msg = cli_error(capsys, "inspect", str(missing), "--asf", ASF)
+    assert str(missing) in msg and "no such file" in msg and "Acclaim motion" in msg
+
+
+def test_missing_label_csv(tmp_path, capsys):
+    missing = tmp_path / "labels.csv"
+    msg = cli_error(capsys, "inspect", "walk", "--labels", str(missing))
+    assert str(missing) in msg and "no such file" in msg
+
+
+# --- bytes that are not UTF-8 ------------------------------------------------------------------
+
+
+def test_label_csv_not_utf8(tmp_path, capsys):
+    p = tmp_path / "labels.csv"
+    p.write_bytes(b"frame,state\n0,left\n1,gauche\xe9\n")
+    msg = cli_error(capsys, "inspect", "walk", "--labels", str(p))
+    assert f"{p}, line 3" in msg and "not UTF-8" in msg and "0xe9" in msg
+
+
+def test_deepmimic_json_not_utf8(tmp_path, capsys):
+    p = tmp_path / "clip.json"
+    p.write_bytes(b'{"Loop": "wrap",\n "Frames": [\xff]}')
+    msg = cli_error(capsys, "inspect", str(p))
+    assert f"{p}, line 2" in msg and "not UTF-8" in msg and "DeepMimic" in msg
+
+
+# --- a file that cannot be read ----------------------------------------------------------------
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root reads a file whatever its permissions")
+def test_unreadable_bvh(tmp_path, capsys):
+    p = tmp_path / "clip.bvh"
+    p.write_bytes(open(BVH, "rb").read())
+    p.chmod(0)
+    msg = cli_error(capsys, "inspect", str(p))
+    assert str(p) in msg and "permission denied" in msg
+
+
+def test_no_traceback_from_the_installed_command(tmp_path):
+    """The same through ``python -m bayes_gpdm`` (what a user runs)."""
+    r = subprocess.run(
+        [sys.executable, "-m", "bayes_gpdm", "inspect", AMC, "--asf", str(tmp_path)],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.startswith("error: ") and len(r.stderr.splitlines()) == 1
