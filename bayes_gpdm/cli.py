@@ -2,27 +2,41 @@
 
 Subcommands: ``inspect`` (a motion's frames, skeleton, contacts and foot heights) and ``compare``
 (fit unswitched and switched GP dynamics, roll both out, print every metric). Bad input ends with
-a one-line ``error: ...`` on stderr and exit status 2.
+a one-line ``error: ...`` on stderr and exit status 2. Every option is checked before any file
+is read or any model fitted: numbers by their argparse types, the rest by :func:`check_options`.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from dataclasses import replace
+from pathlib import Path
 
 from .errors import BayesGPDMError
 
 
-def _end_effector_map(pairs):
+def _pairs(pairs, option: str, form: str) -> dict[str, str]:
+    """``["A=B", ...]`` of a repeatable ``option`` as ``{"A": "B"}``; both sides non-empty."""
     out = {}
     for p in pairs or []:
-        if "=" not in p:
-            raise BayesGPDMError(f"--end-effector expects NAME=JOINT, got {p!r}")
-        k, v = p.split("=", 1)
-        out[k.strip()] = v.strip()
+        k, eq, v = (s.strip() for s in p.partition("="))
+        if not (eq and k and v):
+            raise BayesGPDMError(f"{option} expects {form}, got {p!r}")
+        if k in out:
+            raise BayesGPDMError(f"{option} names {k!r} twice")
+        out[k] = v
     return out
+
+
+def _end_effector_map(pairs) -> dict[str, str]:
+    return _pairs(pairs, "--end-effector", "NAME=JOINT")
+
+
+def _rename_map(pairs) -> dict[str, str]:
+    return _pairs(pairs, "--rename", "OLD=NEW")
 
 
 def _add_source_args(p: argparse.ArgumentParser) -> None:
@@ -31,10 +45,12 @@ def _add_source_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--asf", help="ASF skeleton for an AMC motion")
     p.add_argument("--units", choices=["m", "cm", "mm", "inch", "cmu"], help="BVH length unit")
-    p.add_argument("--scale", type=float, help="BVH length factor to metres (overrides --units)")
+    p.add_argument(
+        "--scale", type=_positive_float, help="BVH length factor to metres (instead of --units)"
+    )
     p.add_argument("--drop-first-frame", action="store_true", help="drop a T-pose first frame")
-    p.add_argument("--amc-rate", type=float, default=120.0, help="AMC frame rate (default 120)")
-    p.add_argument("--fps", type=float, help="resample to this frame rate")
+    p.add_argument("--amc-rate", type=_positive_float, help="AMC frame rate (default 120)")
+    p.add_argument("--fps", type=_positive_float, help="resample to this frame rate")
     p.add_argument(
         "--end-effector",
         action="append",
@@ -48,19 +64,95 @@ def _latent_dim(text: str):
     if text == "auto":
         return text
     try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number or 'auto', got {text!r}") from None
-
-
-def _non_negative_int(text: str) -> int:
-    try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {value}")
+        raise argparse.ArgumentTypeError(f"expected a number or 'auto', got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a number >= 1 or 'auto', got {value}")
     return value
+
+
+def _int_at_least(minimum: int, maximum: int | None = None):
+    """An argparse type: a whole number ``>= minimum`` (and ``<= maximum`` if given)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if value < minimum or (maximum is not None and value > maximum):
+            bound = f">= {minimum}" if maximum is None else f"from {minimum} to {maximum}"
+            raise argparse.ArgumentTypeError(f"expected a number {bound}, got {value}")
+        return value
+
+    return parse
+
+
+_non_negative_int = _int_at_least(0)
+#: A seed feeds numpy's SeedSequence (>= 0) and a JAX key (a signed 64-bit number).
+_seed = _int_at_least(0, 2**63 - 1)
+_positive_int = _int_at_least(1)
+#: A rollout needs two steps: speeds and contacts are differences of frames.
+_rollout_steps = _int_at_least(2)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text}")
+    return value
+
+
+def check_options(args) -> None:
+    """Every option that argparse's types cannot check alone, before any file is read.
+
+    Raises:
+        BayesGPDMError: naming the option, what it got and what it expects.
+    """
+    from .motion.skeleton import EFFECTOR_ORDER
+
+    source = Path(args.source)
+    suffix = source.suffix.lower()
+    for name in _end_effector_map(args.end_effector):
+        if name not in EFFECTOR_ORDER:
+            raise BayesGPDMError(
+                f"--end-effector {name}=...: unknown end effector {name!r}; expected one of "
+                f"{', '.join(EFFECTOR_ORDER)}"
+            )
+    if args.units is not None and args.scale is not None:
+        raise BayesGPDMError("give --units or --scale, not both")
+    if (args.units is not None or args.scale is not None) and suffix != ".bvh":
+        raise BayesGPDMError(
+            f"--units and --scale apply to a .bvh file only, not to {args.source!r}"
+        )
+    if args.asf is not None and suffix != ".amc":
+        raise BayesGPDMError(f"--asf goes with an .amc motion, not with {args.source!r}")
+    if args.amc_rate is not None and args.asf is None:
+        raise BayesGPDMError("--amc-rate applies to an .amc motion (with --asf) only")
+    _rename_map(getattr(args, "rename", None))
+    plot = getattr(args, "plot", None)
+    if plot:
+        _check_plot_path(Path(plot))
+
+
+def _check_plot_path(path: Path) -> None:
+    """``--plot``: a file name with an image suffix matplotlib writes, in an existing folder."""
+    from matplotlib.figure import Figure
+
+    kinds = Figure().canvas.get_supported_filetypes()
+    if path.suffix.lower().lstrip(".") not in kinds:
+        raise BayesGPDMError(
+            f"--plot {path}: expected an image file name ending in one of "
+            f"{', '.join('.' + k for k in sorted(kinds))}"
+        )
+    parent = path.parent
+    if not parent.is_dir():
+        raise BayesGPDMError(f"--plot {path}: the folder {parent} does not exist")
+    if path.is_dir():
+        raise BayesGPDMError(f"--plot {path}: is a folder, expected an image file name")
 
 
 def _add_fit_args(p: argparse.ArgumentParser) -> None:
@@ -100,9 +192,9 @@ def load_source(args):
         bvh_units=args.units,
         bvh_scale=args.scale,
         drop_first_frame=args.drop_first_frame,
-        amc_frame_rate=args.amc_rate,
+        amc_frame_rate=120.0 if args.amc_rate is None else args.amc_rate,
     )
-    if args.fps:
+    if args.fps is not None:
         m = resample(m, args.fps)
     auto = label_contacts(m)
     labels = read_labels_csv(args.labels, m.num_frames) if args.labels else auto
@@ -262,7 +354,7 @@ def cmd_compare(args) -> int:
     motion, auto = load_source(args)
     labels = motion.contacts
     if args.rename:
-        labels = rename_states(labels, _end_effector_map(args.rename))
+        labels = rename_states(labels, _rename_map(args.rename))
     settings = CompareSettings(
         latent_dim=args.latent_dim,
         num_steps=args.steps,
@@ -276,7 +368,7 @@ def cmd_compare(args) -> int:
     heldout = heldout_labels = None
     if heldout_name and heldout_name != "none":
         heldout = load_motion(heldout_name)
-        if args.fps:
+        if args.fps is not None:
             heldout = resample(heldout, args.fps)
         heldout_labels = label_contacts(heldout)
     fm = fit_models(motion.with_contacts(labels), labels, settings)
@@ -308,7 +400,7 @@ def _heldout_motion(args):
     if not name or name == "none":
         return None
     h = load_motion(name)
-    return resample(h, args.fps) if args.fps else h
+    return resample(h, args.fps) if args.fps is not None else h
 
 
 def cmd_report(args) -> int:
@@ -322,11 +414,11 @@ def cmd_report(args) -> int:
     motion, _ = load_source(args)
     labels = motion.contacts
     if args.rename:
-        labels = rename_states(labels, _end_effector_map(args.rename))
+        labels = rename_states(labels, _rename_map(args.rename))
     base = QUICK if args.quick else PosteriorSettings()
     fit = CompareSettings(
         latent_dim=args.latent_dim,
-        num_steps=args.steps or base.num_steps,
+        num_steps=base.num_steps if args.steps is None else args.steps,
         share_hyperparameters=not args.independent_states,
         difference=args.difference,
         despike=not args.no_despike,
@@ -335,8 +427,8 @@ def cmd_report(args) -> int:
     settings = replace(
         base,
         fit=fit,
-        num_draws=args.draws or base.num_draws,
-        num_steps=args.steps or base.num_steps,
+        num_draws=base.num_draws if args.draws is None else args.draws,
+        num_steps=base.num_steps if args.steps is None else args.steps,
         max_refits=base.max_refits if args.max_refits is None else args.max_refits,
     )
     heldout = _heldout_motion(args)
@@ -378,7 +470,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_inspect)
     p = sub.add_parser("compare", help="fit unswitched and switched GP dynamics and compare them")
     _add_source_args(p)
-    p.add_argument("--steps", type=int, default=1000, help="rollout length (default 1000)")
+    p.add_argument(
+        "--steps", type=_rollout_steps, default=1000, help="rollout length (default 1000)"
+    )
     p.add_argument("--method", choices=["scg", "lbfgs"], default="scg", help="optimiser")
     p.add_argument("--difference", action="store_true", help="GPs predict z_{t+1} - z_t")
     _add_fit_args(p)
@@ -403,10 +497,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_source_args(p)
     p.add_argument("--quick", action="store_true", help="small preset for CI and smoke runs")
-    p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
+    p.add_argument(
+        "--seed",
+        type=_seed,
+        default=0,
+        help="seed of every random choice (default 0)",
+    )
     p.add_argument("--out", metavar="DIR", help="output folder (default reports/<clip>/)")
-    p.add_argument("--draws", type=int, help="posterior predictive draws (default 200; quick 40)")
-    p.add_argument("--steps", type=int, help="rollout length (default 1000; quick 300)")
+    p.add_argument(
+        "--draws", type=_positive_int, help="posterior predictive draws (default 200; quick 40)"
+    )
+    p.add_argument("--steps", type=_rollout_steps, help="rollout length (default 1000; quick 300)")
     p.add_argument("--difference", action="store_true", help="GPs predict z_{t+1} - z_t")
     _add_fit_args(p)
     p.add_argument(
@@ -434,6 +535,8 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if hasattr(args, "source"):
+            check_options(args)
         return args.func(args)
     except BayesGPDMError as e:
         print(f"error: {e}", file=sys.stderr)

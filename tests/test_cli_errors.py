@@ -1,6 +1,7 @@
 """Bad input through the command line: exit status 2 and one ``error: ...`` line naming the file
 and what was expected, never a traceback. Every case here fails before any fitting."""
 
+import json
 import os
 import subprocess
 import sys
@@ -136,3 +137,74 @@ def test_no_traceback_from_the_installed_command(tmp_path):
     )
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert r.stderr.startswith("error: ") and len(r.stderr.splitlines()) == 1
+
+
+# --- every option checked before any work -------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("argv", "option", "expected"),
+    [
+        (["compare", "walk", "--steps", "0"], "--steps", "expected a number >= 2"),
+        (["compare", "walk", "--steps", "-5"], "--steps", "expected a number >= 2"),
+        (["report", "walk", "--steps", "0"], "--steps", "expected a number >= 2"),
+        (["report", "walk", "--draws", "0"], "--draws", "expected a number >= 1"),
+        (["report", "walk", "--draws", "-3"], "--draws", "expected a number >= 1"),
+        (["report", "walk", "--seed", "-1"], "--seed", "from 0 to"),
+        (["report", "walk", "--seed", str(2**64)], "--seed", "from 0 to"),
+        (["inspect", "walk", "--fps", "0"], "--fps", "expected a finite number > 0"),
+        (["inspect", "walk", "--fps", "-30"], "--fps", "expected a finite number > 0"),
+        (["inspect", "walk", "--fps", "nan"], "--fps", "expected a finite number > 0"),
+        (["inspect", AMC, "--asf", ASF, "--amc-rate", "0"], "--amc-rate", "> 0"),
+        (["inspect", BVH, "--scale", "inf"], "--scale", "> 0"),
+        (["compare", "walk", "--latent-dim", "0"], "--latent-dim", "expected a number >= 1"),
+    ],
+)
+def test_bad_numbers_stop_at_parsing(argv, option, expected, capsys):
+    """argparse rejects them (exit 2, usage and the option) before the command starts."""
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument {option}" in err and expected in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["inspect", "walk", "--end-effector", "left_foot=NoSuchJoint"], ["'NoSuchJoint'"]),
+        (["inspect", BVH, "--end-effector", "left_foot=NoSuchJoint"], ["'NoSuchJoint'"]),
+        (["inspect", "walk", "--end-effector", "left_fot=left_ankle"], ["'left_fot'"]),
+        (["inspect", "walk", "--end-effector", "left_foot"], ["--end-effector", "NAME=JOINT"]),
+        (["inspect", "walk", "--end-effector", "=left_ankle"], ["--end-effector", "NAME=JOINT"]),
+        (["compare", "walk", "--rename", "none"], ["--rename", "OLD=NEW"]),
+        (["compare", "walk", "--rename", "none=a", "--rename", "none=b"], ["--rename", "twice"]),
+        (["inspect", "walk", "--units", "cm"], ["--units", "'walk'"]),
+        (["inspect", BVH, "--units", "cm", "--scale", "0.01"], ["--units or --scale"]),
+        (["inspect", BVH, "--asf", ASF], ["--asf", ".amc"]),
+        (["inspect", "walk", "--amc-rate", "60"], ["--amc-rate", "--asf"]),
+        (["compare", "walk", "--plot", "/no/such/dir/x.png"], ["/no/such/dir", "does not exist"]),
+        (["compare", "walk", "--plot", "latent.txt"], ["--plot", ".png"]),
+    ],
+)
+def test_bad_options_are_one_line_errors(argv, words, capsys):
+    msg = cli_error(capsys, *argv)
+    assert all(w in msg for w in words), msg
+
+
+def test_plot_into_a_missing_folder_creates_nothing(tmp_path, capsys):
+    target = tmp_path / "new" / "deeper" / "x.png"
+    cli_error(capsys, "compare", "walk", "--plot", str(target))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_end_effector_on_a_bundled_clip_is_applied(capsys):
+    assert main(["inspect", "walk", "--end-effector", "left_foot=left_knee", "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["end_effectors"]["left_foot"] == "left_knee"
+    assert s["end_effectors"]["right_foot"] == "right_ankle"  # the others keep their joints
+
+
+def test_drop_first_frame_on_a_bundled_clip(capsys):
+    assert main(["inspect", "walk", "--drop-first-frame", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["frames"] == 38

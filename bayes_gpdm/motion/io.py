@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
+
+import numpy as np
 
 from ..errors import BayesGPDMError, MotionFileError, UnknownClipError
 from .deepmimic import list_clips, load_clip, read_deepmimic
 from .motion import Motion
+from .skeleton import EFFECTOR_ORDER, EndEffector
 
 
 def load_motion(
@@ -26,11 +30,13 @@ def load_motion(
         source: clip name (see :func:`bayes_gpdm.motion.deepmimic.list_clips`) or file path.
         asf: the ASF skeleton file, required for an AMC motion.
         end_effectors: map end-effector names (``left_foot``...) to joint names, for file
-            skeletons whose joints do not carry the usual names.
+            skeletons whose joints do not carry the usual names. On a bundled or DeepMimic
+            clip each named end effector moves to the origin of that joint (the others keep
+            the humanoid's sole points); an unknown joint is an error for every source.
         bvh_units: BVH length unit (``m``, ``cm``, ``mm``, ``inch``, ``cmu``); guessed from
             the skeleton's size when neither this nor ``bvh_scale`` is given.
         bvh_scale: BVH length factor to metres (instead of ``bvh_units``).
-        drop_first_frame: drop a converter's T-pose first frame (BVH, AMC).
+        drop_first_frame: drop the first frame (a converter's T-pose), for every source.
         amc_frame_rate: AMC frame rate (the format does not store it; CMU is 120 Hz).
 
     """
@@ -43,7 +49,7 @@ def load_motion(
     p = Path(s)
     suffix = p.suffix.lower()
     if s in list_clips():
-        return load_clip(s)
+        return _deepmimic_options(load_clip(s), end_effectors, drop_first_frame)
     if not p.exists():
         if suffix in (".bvh", ".amc", ".asf", ".txt", ".json"):
             raise MotionFileError(p, "no such file")
@@ -64,7 +70,29 @@ def load_motion(
     if suffix == ".amc":
         raise BayesGPDMError(f"{p}: an AMC motion needs its ASF skeleton (asf=... / --asf)")
     if suffix in (".txt", ".json"):
-        return read_deepmimic(p)
+        return _deepmimic_options(read_deepmimic(p), end_effectors, drop_first_frame)
     if p.is_dir():
         raise MotionFileError(p, "is a folder, expected a motion file (.bvh, .amc, .txt, .json)")
     raise MotionFileError(p, f"unknown motion format {suffix!r} (expected .bvh, .amc, .txt, .json)")
+
+
+def _deepmimic_options(
+    motion: Motion, end_effectors: dict[str, str] | None, drop_first_frame: bool
+) -> Motion:
+    """A DeepMimic clip with the named end effectors moved to their joints, first frame dropped."""
+    if end_effectors:
+        sk = motion.skeleton
+        effs = {e.name: e for e in sk.end_effectors}
+        for name, joint in end_effectors.items():
+            if name not in EFFECTOR_ORDER:
+                raise BayesGPDMError(
+                    f"unknown end effector {name!r}; expected one of {', '.join(EFFECTOR_ORDER)}"
+                )
+            effs[name] = EndEffector(name, sk.index(joint), np.zeros(3))
+        ordered = sorted(effs.values(), key=lambda e: EFFECTOR_ORDER.index(e.name))
+        motion = replace(motion, skeleton=sk.with_end_effectors(ordered))
+    if drop_first_frame:
+        if motion.num_frames < 2:
+            raise BayesGPDMError(f"{motion.name}: drop_first_frame leaves no frames")
+        motion = motion.slice(1)
+    return motion

@@ -202,6 +202,7 @@ EFFECTOR_ORDER = (
     "right_hand",
 )
 
+
 def _canonical(name: str) -> str:
     name = name.split(":")[-1]  # namespaces such as mixamorig:
     return re.sub(r"[^a-z0-9]", "", name.lower())
@@ -267,6 +268,10 @@ def detect_end_effectors(
     names = dict(names or {})
     found: dict[str, int] = {}
     for key, joint_name in names.items():
+        if key not in EFFECTOR_ORDER:
+            raise BayesGPDMError(
+                f"unknown end effector {key!r}; expected one of {', '.join(EFFECTOR_ORDER)}"
+            )
         found[key] = skeleton.index(joint_name)
     for side in ("left", "right"):
         for part in ("foot", "toe", "hand"):

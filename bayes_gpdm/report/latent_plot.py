@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from ..errors import BayesGPDMError
 from ..files import atomic_path
 from .palette import model_colours, neutral_colour, state_colours
 
@@ -36,7 +37,7 @@ def plot_latent_states(
         latents: training latents ``(num_frames, latent_dim)``.
         states: state index per frame.
         alphabet: state names.
-        path: output image; the format follows its suffix.
+        path: output image in an existing folder; the format follows its suffix.
         rollouts: optional ``{name: (num_steps, latent_dim)}`` mean rollouts drawn as lines, in
             :func:`~bayes_gpdm.report.palette.model_colours` for ``"unswitched"`` and
             ``"switched"`` (``OTHER_ROLLOUT_COLOUR`` otherwise) and a line style per rollout.
@@ -45,10 +46,11 @@ def plot_latent_states(
         title: figure title.
     """
     path = Path(path)
+    if not path.parent.is_dir():  # never mkdir -p: a typo would create folders anywhere
+        raise BayesGPDMError(f"{path}: the folder {path.parent} does not exist")
     fig = latent_states_figure(
         latents, states, alphabet, rollouts=rollouts, colors=colors, title=title
     )
-    path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=LATENT_DPI)
     return path
