@@ -47,6 +47,22 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         tmp.unlink(missing_ok=True)
 
 
+def new_folder(parent: str | os.PathLike, prefix: str) -> Path:
+    """Create a new empty folder ``parent/<prefix><random hex>`` and return its path.
+
+    Its permissions are those of a plain ``mkdir`` (``0o777`` less the umask), so that a folder
+    renamed into place later is readable as the user's umask says (:func:`tempfile.mkdtemp`
+    would give ``0o700``).
+    """
+    while True:
+        path = Path(parent) / f"{prefix}{secrets.token_hex(8)}"
+        try:
+            os.mkdir(path, 0o777)
+        except FileExistsError:
+            continue
+        return path
+
+
 def write_text(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` (UTF-8, newline line ends on every platform) to ``path`` atomically."""
     with atomic_path(path) as tmp:
@@ -100,4 +116,11 @@ def read_input_text(path: str | os.PathLike, what: str) -> str:
         ) from None
 
 
-__all__ = ["atomic_path", "read_input", "read_input_text", "write_bytes", "write_text"]
+__all__ = [
+    "atomic_path",
+    "new_folder",
+    "read_input",
+    "read_input_text",
+    "write_bytes",
+    "write_text",
+]

@@ -3,8 +3,10 @@ and what was expected, never a traceback. Every case here fails before any fitti
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -208,3 +210,56 @@ def test_end_effector_on_a_bundled_clip_is_applied(capsys):
 def test_drop_first_frame_on_a_bundled_clip(capsys):
     assert main(["inspect", "walk", "--drop-first-frame", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["frames"] == 38
+
+
+# --- small things: a BVH without hierarchy, empty Acclaim files, Ctrl-C -------------------------
+
+
+def test_bvh_starting_with_motion(tmp_path, capsys):
+    p = tmp_path / "motion_only.bvh"
+    p.write_text("MOTION\nFrames: 1\nFrame Time: 0.0333\n0 0 0\n")
+    msg = cli_error(capsys, "inspect", str(p))
+    assert f"{p}, line 1" in msg and "found MOTION" in msg and "hierarchy" in msg
+
+
+@pytest.mark.parametrize("text", ["", "\n\n", "# only a comment\n"])
+def test_empty_asf(tmp_path, capsys, text):
+    p = tmp_path / "empty.asf"
+    p.write_text(text)
+    msg = cli_error(capsys, "inspect", AMC, "--asf", str(p))
+    assert str(p) in msg and "line 0" not in msg and "no content" in msg
+
+
+@pytest.mark.parametrize("text", ["", "\n\n", "# only a comment\n"])
+def test_empty_amc(tmp_path, capsys, text):
+    p = tmp_path / "empty.amc"
+    p.write_text(text)
+    msg = cli_error(capsys, "inspect", str(p), "--asf", ASF)
+    assert str(p) in msg and "line 0" not in msg and "no content" in msg
+
+
+def test_ctrl_c_is_a_short_message_and_exit_130(tmp_path):
+    """SIGINT while the command reads its input (a FIFO that never ends): no traceback."""
+    fifo = tmp_path / "stream.bvh"
+    os.mkfifo(fifo)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bayes_gpdm", "inspect", str(fifo)],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while True:  # a writer opens without blocking only once the command has the FIFO open
+            try:
+                writer = os.open(fifo, os.O_WRONLY | os.O_NONBLOCK)
+                break
+            except OSError:
+                assert proc.poll() is None and time.monotonic() < deadline
+                time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        os.close(writer)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130
+    assert err.strip() == "interrupted; rerun the same command to resume"

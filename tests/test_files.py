@@ -4,7 +4,7 @@ import os
 
 import pytest
 
-from bayes_gpdm.files import atomic_path, write_bytes, write_text
+from bayes_gpdm.files import atomic_path, new_folder, write_bytes, write_text
 
 
 def test_write_text_and_bytes_create_and_replace(tmp_path):
@@ -65,3 +65,14 @@ def test_permissions_are_those_of_a_plain_open(tmp_path):
         os.umask(old)
     assert (tmp_path / "a.txt").stat().st_mode == (tmp_path / "b.txt").stat().st_mode
     assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o640
+
+
+def test_new_folders_follow_the_umask(tmp_path):
+    """Report folders are made by new_folder: readable by others when the umask says so."""
+    old = os.umask(0o022)
+    try:
+        a, b = new_folder(tmp_path, ".out.tmp-"), new_folder(tmp_path, ".out.tmp-")
+    finally:
+        os.umask(old)
+    assert a != b and a.name.startswith(".out.tmp-") and a.is_dir() and not any(a.iterdir())
+    assert a.stat().st_mode & 0o777 == 0o755

@@ -555,6 +555,12 @@ def read_asf(path: str | Path) -> AcclaimSkeleton:
     """
     path = Path(path)
     lines, n_lines = _read_lines(path, "an Acclaim skeleton (.asf)")
+    if not lines:
+        raise MotionFileError(
+            path,
+            "no content (empty, or only comments): expected an Acclaim skeleton with "
+            ":root, :bonedata and :hierarchy sections",
+        )
     sections = _split_sections(path, lines)
     for key in _REQUIRED_SECTIONS:
         if key not in sections:
@@ -592,6 +598,12 @@ def _parse_amc(
 ) -> tuple[list[dict[str, tuple[float, ...]]], bool | None]:
     """The values of every frame by line name, and whether the header says degrees (or None)."""
     lines, n_lines = _read_lines(path, "an Acclaim motion (.amc)")
+    if not lines:
+        raise MotionFileError(
+            path,
+            "no content (empty, or only comments): expected Acclaim motion frames "
+            "(a frame number line, then one line per bone)",
+        )
     frames: list[dict[str, tuple[float, ...]]] = []
     degrees = None
     number = -1

@@ -301,8 +301,14 @@ def _parse_hierarchy(
     end_line = motion_line if motion_line is not None else (tokens[-1].line if tokens else 1)
     cur = _Cursor(tokens, path, end_line)
     first = cur.next()
+    if first is None and motion_line is not None:
+        raise cur.error(
+            "not a BVH file: expected HIERARCHY first, found MOTION (the skeleton's hierarchy "
+            "section is missing)",
+            motion_line,
+        )
     if first is None or first.text.upper() != "HIERARCHY":
-        found = "nothing" if first is None else repr(first.text)
+        found = "an empty file" if first is None else repr(first.text)
         raise cur.error(
             f"not a BVH file: expected HIERARCHY first, found {found}",
             None if first is None else first.line,

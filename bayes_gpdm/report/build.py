@@ -28,7 +28,6 @@ import hashlib
 import json
 import os
 import shutil
-import tempfile
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -42,7 +41,7 @@ from ..experiment import MODELS
 from ..experiment.run import PosteriorComparison, posterior_compare
 from ..experiment.sample import PosteriorSettings
 from ..features.pose import PoseFeatures, decode
-from ..files import write_text
+from ..files import new_folder, write_text
 from ..kinematics.fk import point_index
 from ..latent.pca import reconstruct
 from ..motion.bvh import write_bvh
@@ -114,7 +113,7 @@ def build_report(
     key = _run_key(motion, labels, settings, seed, heldout)
     work = out.parent / f".{out.name}.work-{key}"
     work.mkdir(exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    tmp = new_folder(out.parent, f".{out.name}.tmp-")
     t0 = time.perf_counter()
     try:
         pc = posterior_compare(
