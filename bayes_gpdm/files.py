@@ -22,10 +22,12 @@ from __future__ import annotations
 import contextlib
 import os
 import secrets
+import socket
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from .errors import MotionFileError
+from .errors import BayesGPDMError, MotionFileError
 
 
 @contextlib.contextmanager
@@ -61,6 +63,102 @@ def new_folder(parent: str | os.PathLike, prefix: str) -> Path:
         except FileExistsError:
             continue
         return path
+
+
+#: A lock file younger than this whose owner line cannot be read yet is being written, not stale.
+LOCK_GRACE_S = 10.0
+
+
+@contextlib.contextmanager
+def hold_lock(path: str | os.PathLike, what: str) -> Iterator[None]:
+    """Hold the lock file ``path`` for the block; ``what`` names the locked thing in errors.
+
+    The lock file is created exclusively and holds ``"<pid> <host>"`` of its owner; it is
+    removed when the block ends, whatever happens. A lock left by a process that is gone (the
+    PID no longer exists on this host; killed with SIGKILL, say) is stale: it is removed and
+    taken. A lock whose owner still runs, or runs on another host (which cannot be checked),
+    raises at once.
+
+    Raises:
+        BayesGPDMError: ``what`` is locked by another run; the message names its PID and host
+            and the lock file.
+    """
+    path = Path(path)
+    mine = _take_lock(path, what)
+    try:
+        yield
+    finally:
+        if _lock_owner(path) == mine:
+            path.unlink(missing_ok=True)
+
+
+def _take_lock(path: Path, what: str) -> tuple[int, str]:
+    mine = (os.getpid(), socket.gethostname())
+    for _ in range(10):
+        try:
+            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        except FileExistsError:
+            pass
+        except OSError as e:
+            raise BayesGPDMError(
+                f"{what}: cannot create the lock file {path}: {e.strerror}"
+            ) from None
+        else:
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                f.write(f"{mine[0]} {mine[1]}\n")
+            return mine
+        owner = _lock_owner(path)
+        if owner is None:  # unreadable: gone meanwhile, being written, or garbage
+            try:
+                age = time.time() - path.stat().st_mtime
+            except FileNotFoundError:
+                continue
+            if age < LOCK_GRACE_S:
+                raise BayesGPDMError(f"{what}: locked by another run that is starting ({path})")
+        elif _alive(*owner):
+            raise BayesGPDMError(
+                f"{what}: in use by another run (PID {owner[0]} on {owner[1]}); wait for it to "
+                f"end or stop it (if it is gone, remove the lock file {path})"
+            )
+        _remove_stale_lock(path, owner)
+    raise BayesGPDMError(f"{what}: could not take the lock file {path}")
+
+
+def _lock_owner(path: Path) -> tuple[int, str] | None:
+    """``(pid, host)`` written in a lock file, or None if it is missing or not such a line."""
+    try:
+        pid, host = path.read_text(encoding="utf-8").split()
+        return int(pid), host
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+
+
+def _alive(pid: int, host: str) -> bool:
+    """Whether process ``pid`` may still run (True for another host: it cannot be checked)."""
+    if host != socket.gethostname():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by another user
+        return True
+    except (OverflowError, ValueError):  # not a PID at all
+        return False
+    return True
+
+
+def _remove_stale_lock(path: Path, owner: tuple[int, str] | None) -> None:
+    """Remove a stale lock, unless another run replaced it since ``owner`` was read."""
+    aside = path.with_name(f"{path.name}.stale-{secrets.token_hex(8)}")
+    try:
+        os.rename(path, aside)
+    except FileNotFoundError:
+        return
+    if _lock_owner(aside) != owner:  # a fresh lock taken meanwhile: put it back
+        with contextlib.suppress(FileExistsError):
+            os.link(aside, path)
+    aside.unlink(missing_ok=True)
 
 
 def write_text(path: str | os.PathLike, text: str) -> None:
@@ -117,7 +215,9 @@ def read_input_text(path: str | os.PathLike, what: str) -> str:
 
 
 __all__ = [
+    "LOCK_GRACE_S",
     "atomic_path",
+    "hold_lock",
     "new_folder",
     "read_input",
     "read_input_text",

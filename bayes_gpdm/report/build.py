@@ -13,22 +13,28 @@
     animation.gif         both rollouts side by side
     labels.csv            the state labels used (editable, reusable with --labels)
 
-Atomicity and resuming. Everything is written into a temporary sibling folder that is renamed
-over ``out`` only when complete, so a crash leaves no half-written report (the previous report,
-if any, stays until the new one replaces it). The emcee chains go to an HDF5 file in a hidden
-work folder keyed by the run's inputs (``.<out>.work-<hash>``): rerunning the same command
-after an interruption resumes the chains where they stopped; the folder is removed once the
-report is written. The same seed gives the same numbers.
+Atomicity and resuming (:func:`staged_output`). Everything is written into a temporary sibling
+folder that is renamed over ``out`` only when complete, so a crash leaves no half-written report
+(the previous report, if any, stays until the new one replaces it). The emcee chains go to an
+HDF5 file in a hidden work folder keyed by the run's inputs (``.<out>.work-<hash>``): rerunning
+the same command after an interruption resumes the chains where they stopped; the folder is
+removed once the report is written. The same seed gives the same numbers.
+
+One run per folder. A lock file ``.<out>.lock`` beside ``out`` holds the running report's PID
+(:func:`~bayes_gpdm.files.hold_lock`): a second run on the same ``out`` fails at once, and a lock
+left by a killed run is taken over.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
 import os
 import shutil
 import time
+from collections.abc import Iterator
 from dataclasses import asdict
 from pathlib import Path
 
@@ -41,7 +47,7 @@ from ..experiment import MODELS
 from ..experiment.run import PosteriorComparison, posterior_compare
 from ..experiment.sample import PosteriorSettings
 from ..features.pose import PoseFeatures, decode
-from ..files import new_folder, write_text
+from ..files import hold_lock, new_folder, write_text
 from ..kinematics.fk import point_index
 from ..latent.pca import reconstruct
 from ..motion.bvh import write_bvh
@@ -108,14 +114,9 @@ def build_report(
 
     settings = settings or PosteriorSettings()
     out = Path(out)
-    check_replaceable(out)  # before any work: a user's folder is never replaced
-    out.parent.mkdir(parents=True, exist_ok=True)
     key = _run_key(motion, labels, settings, seed, heldout)
-    work = out.parent / f".{out.name}.work-{key}"
-    work.mkdir(exist_ok=True)
-    tmp = new_folder(out.parent, f".{out.name}.tmp-")
     t0 = time.perf_counter()
-    try:
+    with staged_output(out, key) as (tmp, work):
         pc = posterior_compare(
             motion,
             labels,
@@ -137,14 +138,40 @@ def build_report(
             pc, figs, animation_path=gif, extra_files=downloads, reference_metrics=reference
         )
         write_text(tmp / "index.html", html)
-        _swap_in(tmp, out, key)
-        shutil.rmtree(work, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        if not (work / "chains.h5").exists():  # nothing to resume from
-            shutil.rmtree(work, ignore_errors=True)
-        raise
     return out / "index.html"
+
+
+@contextlib.contextmanager
+def staged_output(out: str | os.PathLike, key: str) -> Iterator[tuple[Path, Path]]:
+    """Yield ``(tmp, work)``: an empty folder to fill and the work folder of run ``key``.
+
+    Before anything is created, ``out`` must be replaceable (:func:`check_replaceable`); the
+    parents of ``out`` are created and the lock ``.<out>.lock`` taken
+    (:func:`~bayes_gpdm.files.hold_lock`; another live run on ``out`` raises at once), then
+    ``out`` is checked again under the lock. When the block succeeds ``tmp`` is renamed over
+    ``out`` and the work folder removed. When it fails ``tmp`` is removed, the work folder too
+    unless it holds ``chains.h5`` to resume from. Folders follow the umask.
+
+    Raises:
+        BayesGPDMError: ``out`` holds files that are not a report, or another run holds it.
+    """
+    out = Path(out)
+    check_replaceable(out)  # before any work: a user's folder is never replaced
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with hold_lock(out.parent / f".{out.name}.lock", f"--out {out}"):
+        check_replaceable(out)
+        work = out.parent / f".{out.name}.work-{key}"
+        work.mkdir(exist_ok=True)
+        tmp = new_folder(out.parent, f".{out.name}.tmp-")
+        try:
+            yield tmp, work
+            _swap_in(tmp, out, key)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            if not (work / "chains.h5").exists():  # nothing to resume from
+                shutil.rmtree(work, ignore_errors=True)
+            raise
+        shutil.rmtree(work, ignore_errors=True)
 
 
 def _write_data_files(pc, labels: ContactLabels, slug: str, folder: Path) -> dict:
@@ -270,4 +297,11 @@ def _swap_in(tmp: Path, out: Path, key: str) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
-__all__ = ["REPORT_FILES", "build_report", "check_replaceable", "clip_slug", "rollout_motion"]
+__all__ = [
+    "REPORT_FILES",
+    "build_report",
+    "check_replaceable",
+    "clip_slug",
+    "rollout_motion",
+    "staged_output",
+]
