@@ -1,4 +1,5 @@
-"""The report's output folder without a fit: one run per folder (a PID lock file).
+"""The report's output folder without a fit: one run per folder (a PID lock file), the leftovers of
+killed runs removed, nothing created outside the folder kept after a failure, the umask obeyed.
 
 The CLI cases fail inside the fit at once (a clip too short to fit), so they show what happens
 before the fit and after a failure without running one.
@@ -110,3 +111,52 @@ def test_a_lock_from_another_host_is_not_taken(tmp_path):
     with pytest.raises(BayesGPDMError, match="another-host.invalid"):
         with hold_lock(lock, "--out out"):
             pass
+
+
+# --- leftovers ---------------------------------------------------------------------------------
+
+
+def test_a_success_removes_what_killed_runs_left_and_follows_the_umask(tmp_path):
+    (tmp_path / ".out.tmp-0123").mkdir()  # SIGKILL before anything was written
+    (tmp_path / ".out.tmp-4567").mkdir()
+    (tmp_path / ".out.tmp-4567" / "labels.csv").write_text("frame,state\n")
+    (tmp_path / ".out.old-89ab").mkdir()
+    (tmp_path / ".other.tmp-cdef").mkdir()  # another output's: not ours to remove
+    old = os.umask(0o022)
+    try:
+        with staged_output(tmp_path / "out", "k") as (tmp, work):
+            assert work.is_dir() and tmp.is_dir() and not any(tmp.iterdir())
+            (tmp / "index.html").write_text("<html></html>")
+    finally:
+        os.umask(old)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".other.tmp-cdef", "out"]
+    assert [p.name for p in (tmp_path / "out").iterdir()] == ["index.html"]
+    assert (tmp_path / "out").stat().st_mode & 0o777 == 0o755
+
+
+def test_a_failure_removes_the_parent_folders_it_created(tmp_path):
+    with pytest.raises(RuntimeError, match="fit failed"):
+        with staged_output(tmp_path / "a" / "b" / "out", "k"):
+            raise RuntimeError("fit failed")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failure_keeps_chains_to_resume_from_and_their_folders(tmp_path):
+    with pytest.raises(KeyboardInterrupt):
+        with staged_output(tmp_path / "a" / "out", "k") as (_, work):
+            (work / "chains.h5").write_bytes(b"chains")
+            raise KeyboardInterrupt
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == [".out.work-k"]
+
+
+def test_a_failed_report_leaves_no_folder_it_created(tmp_path, short_clip, capsys):
+    err = report_error(capsys, short_clip, tmp_path / "new" / "deeper" / "out")
+    assert "too short" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_out_below_a_file_is_an_error(tmp_path, short_clip, capsys):
+    (tmp_path / "file").write_text("x")
+    err = report_error(capsys, short_clip, tmp_path / "file" / "out")
+    assert "not a folder" in err or "cannot create" in err
+    assert [p.name for p in tmp_path.iterdir()] == ["file"]

@@ -22,13 +22,16 @@ removed once the report is written. The same seed gives the same numbers.
 
 One run per folder. A lock file ``.<out>.lock`` beside ``out`` holds the running report's PID
 (:func:`~bayes_gpdm.files.hold_lock`): a second run on the same ``out`` fails at once, and a lock
-left by a killed run is taken over.
+left by a killed run is taken over. A successful run removes the temporary folders that killed
+runs left (``.<out>.tmp-*``); a failed one removes the folders it created, parents of ``out``
+included (a work folder with chains to resume from stays).
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
+import glob
 import hashlib
 import json
 import os
@@ -146,32 +149,69 @@ def staged_output(out: str | os.PathLike, key: str) -> Iterator[tuple[Path, Path
     """Yield ``(tmp, work)``: an empty folder to fill and the work folder of run ``key``.
 
     Before anything is created, ``out`` must be replaceable (:func:`check_replaceable`); the
-    parents of ``out`` are created and the lock ``.<out>.lock`` taken
+    missing parents of ``out`` are created and the lock ``.<out>.lock`` taken
     (:func:`~bayes_gpdm.files.hold_lock`; another live run on ``out`` raises at once), then
     ``out`` is checked again under the lock. When the block succeeds ``tmp`` is renamed over
-    ``out`` and the work folder removed. When it fails ``tmp`` is removed, the work folder too
-    unless it holds ``chains.h5`` to resume from. Folders follow the umask.
+    ``out``, the work folder and the ``.<out>.tmp-*`` and ``.<out>.old-*`` folders of killed
+    runs are removed. When it fails ``tmp`` is removed, the work folder too unless it holds
+    ``chains.h5`` to resume from, and then every parent folder this call created that is empty.
+    Folders follow the umask.
 
     Raises:
         BayesGPDMError: ``out`` holds files that are not a report, or another run holds it.
     """
     out = Path(out)
     check_replaceable(out)  # before any work: a user's folder is never replaced
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with hold_lock(out.parent / f".{out.name}.lock", f"--out {out}"):
-        check_replaceable(out)
-        work = out.parent / f".{out.name}.work-{key}"
-        work.mkdir(exist_ok=True)
-        tmp = new_folder(out.parent, f".{out.name}.tmp-")
+    created = _make_parents(out.parent)
+    try:
+        if not out.parent.is_dir():
+            raise BayesGPDMError(f"--out {out}: {out.parent} is not a folder")
+        with hold_lock(out.parent / f".{out.name}.lock", f"--out {out}"):
+            check_replaceable(out)
+            work = out.parent / f".{out.name}.work-{key}"
+            work.mkdir(exist_ok=True)
+            tmp = new_folder(out.parent, f".{out.name}.tmp-")
+            try:
+                yield tmp, work
+                _swap_in(tmp, out, key)
+            except BaseException:
+                shutil.rmtree(tmp, ignore_errors=True)
+                if not (work / "chains.h5").exists():  # nothing to resume from
+                    shutil.rmtree(work, ignore_errors=True)
+                raise
+            shutil.rmtree(work, ignore_errors=True)
+            for pattern in (".tmp-*", ".old-*"):  # left by killed runs
+                for stale in out.parent.glob(f".{glob.escape(out.name)}{pattern}"):
+                    if stale.is_dir() and not stale.is_symlink():
+                        shutil.rmtree(stale, ignore_errors=True)
+    except BaseException:
+        for folder in reversed(created):  # innermost first; only empty ones
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        raise
+
+
+def _make_parents(folder: Path) -> list[Path]:
+    """Create ``folder`` and its missing parents; return those created, outermost first."""
+    missing = []
+    while not folder.exists():
+        missing.append(folder)
+        if folder.parent == folder:
+            break
+        folder = folder.parent
+    created = []
+    for f in reversed(missing):
         try:
-            yield tmp, work
-            _swap_in(tmp, out, key)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            if not (work / "chains.h5").exists():  # nothing to resume from
-                shutil.rmtree(work, ignore_errors=True)
-            raise
-        shutil.rmtree(work, ignore_errors=True)
+            f.mkdir()
+        except FileExistsError:
+            continue
+        except OSError as e:
+            for c in reversed(created):
+                with contextlib.suppress(OSError):
+                    c.rmdir()
+            raise BayesGPDMError(f"cannot create the folder {f}: {e.strerror}") from None
+        created.append(f)
+    return created
 
 
 def _write_data_files(pc, labels: ContactLabels, slug: str, folder: Path) -> dict:
