@@ -50,6 +50,11 @@ def _add_source_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--drop-first-frame", action="store_true", help="drop a T-pose first frame")
     p.add_argument("--amc-rate", type=_positive_float, help="AMC frame rate (default 120)")
+    p.add_argument(
+        "--amc-missing",
+        choices=["error", "zero"],
+        help="an AMC frame without a line for a bone: error (default) or zero (warns)",
+    )
     p.add_argument("--fps", type=_positive_float, help="resample to this frame rate")
     p.add_argument(
         "--end-effector",
@@ -130,8 +135,9 @@ def check_options(args) -> None:
         )
     if args.asf is not None and suffix != ".amc":
         raise BayesGPDMError(f"--asf goes with an .amc motion, not with {args.source!r}")
-    if args.amc_rate is not None and args.asf is None:
-        raise BayesGPDMError("--amc-rate applies to an .amc motion (with --asf) only")
+    for option, value in (("--amc-rate", args.amc_rate), ("--amc-missing", args.amc_missing)):
+        if value is not None and args.asf is None:
+            raise BayesGPDMError(f"{option} applies to an .amc motion (with --asf) only")
     _rename_map(getattr(args, "rename", None))
     plot = getattr(args, "plot", None)
     if plot:
@@ -193,6 +199,7 @@ def load_source(args):
         bvh_scale=args.scale,
         drop_first_frame=args.drop_first_frame,
         amc_frame_rate=120.0 if args.amc_rate is None else args.amc_rate,
+        amc_missing_bones=args.amc_missing or "error",
     )
     if args.fps is not None:
         m = resample(m, args.fps)

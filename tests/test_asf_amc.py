@@ -139,7 +139,7 @@ WALK_ROOT = {
     "position": (0, 0, 0),
     "orientation": (0, 0, 0),
 }
-# acclaim_walk.amc typed in again (frame 2 has no lwrist line: zeros)
+# acclaim_walk.amc typed in again
 WALK_FRAMES = [
     {
         "root": (1.5, 16.2, -3.0, -4.0, 12.0, 2.5),
@@ -162,6 +162,7 @@ WALK_FRAMES = [
         "lowerback": (4.0, -2.5, 2.5),
         "lhumerus": (-18.0, 30.0, 12.0),
         "lradius": (45.0,),
+        "lwrist": (0.0,),
         "lhand": (-5.0, 25.0),
         "lfemur": (-20.0, 4.0, 7.0),
         "ltibia": (35.0,),
@@ -458,6 +459,7 @@ CMU_HIERARCHY = {
 }
 
 
+@pytest.mark.filterwarnings("ignore:.*frames lack bone lines")  # root-only AMC: zero-filled
 def test_full_cmu_skeleton_names(tmp_path):
     bones = [b for kids in CMU_HIERARCHY.values() for b in kids]
     blocks = "".join(
@@ -472,7 +474,7 @@ def test_full_cmu_skeleton_names(tmp_path):
         f":bonedata\n{blocks}:hierarchy\n  begin\n{hierarchy}  end\n",
     )
     amc = write(tmp_path / "root.amc", "1\nroot 0 0 0 0 0 0\n")
-    sk = read_amc(amc, asf).skeleton
+    sk = read_amc(amc, asf, missing_bones="zero").skeleton
     leaf_bones = [b for b in bones if b not in CMU_HIERARCHY]
     assert len(bones) == 30 and sk.num_joints == 1 + 30 + len(leaf_bones)
     found = {e.name: sk.names[e.joint] for e in sk.end_effectors}
@@ -486,27 +488,49 @@ def test_full_cmu_skeleton_names(tmp_path):
     assert found["right_hand"] in ("rwrist", "rhand")
 
 
+@pytest.mark.filterwarnings("ignore:.*frames lack bone lines")  # root-only AMC: zero-filled
 def test_cmu_hand_without_wrist(tmp_path):
     asf = write(tmp_path / "nowrist.asf", WALK_ASF.read_text().replace("lwrist", "lcarpus"))
     amc = write(tmp_path / "root.amc", "1\nroot 0 0 0 0 0 0\n")
-    sk = read_amc(amc, asf).skeleton
+    sk = read_amc(amc, asf, missing_bones="zero").skeleton
     assert sk.names[sk.end_effector("left_hand").joint] == "lhand"
 
 
+@pytest.mark.filterwarnings("ignore:.*frames lack bone lines")  # root-only AMC: zero-filled
 def test_missing_feet(tmp_path):
     asf = write(tmp_path / "paws.asf", WALK_ASF.read_text().replace("lfoot", "lpaw"))
     amc = write(tmp_path / "root.amc", "1\nroot 0 0 0 0 0 0\n")
     with pytest.raises(EndEffectorNotFoundError, match="left_foot"):
-        read_amc(amc, asf)
-    assert "left_foot" not in read_amc(amc, asf, require_feet=False).skeleton.end_effector_names
-    sk = read_amc(amc, asf, end_effectors={"left_foot": "lpaw"}).skeleton
+        read_amc(amc, asf, missing_bones="zero")
+    assert (
+        "left_foot"
+        not in read_amc(
+            amc, asf, missing_bones="zero", require_feet=False
+        ).skeleton.end_effector_names
+    )
+    sk = read_amc(amc, asf, missing_bones="zero", end_effectors={"left_foot": "lpaw"}).skeleton
     assert sk.names[sk.end_effector("left_foot").joint] == "lpaw"
 
 
-def test_bones_absent_from_a_frame_are_zero(tmp_path):
-    amc = write(tmp_path / "partial.amc", "1\nroot 0 0 0 0 0 0\nlfemur 0 0 0\n")
-    motion = read_amc(amc, WALK_ASF)
+def test_a_frame_without_a_bone_line_is_an_error_naming_file_and_line(tmp_path):
+    text = WALK_AMC.read_text().replace("lwrist 0.0\n", "")  # frame 2 loses its lwrist line
+    amc = write(tmp_path / "partial.amc", text)
+    line = text.splitlines().index("2") + 1
+    with pytest.raises(MotionFileError) as err:
+        read_amc(amc, WALK_ASF)
+    assert err.value.line == line and err.value.frame == 1
+    assert f"{amc}, line {line}, frame 1: frame 2 has no line for 'lwrist'" in str(err.value)
+    assert "1 of 3 frames lack bone lines" in str(err.value)
+
+
+def test_missing_bone_lines_zero_filled_on_request_with_a_count(tmp_path):
+    frame = "root 0 0 0 0 0 0\nlfemur 0 0 0\n"
+    amc = write(tmp_path / "partial.amc", f"1\n{frame}2\n{frame}")
+    with pytest.warns(UserWarning, match=r"2 of 2 frames lack bone lines .*set to zero"):
+        motion = read_amc(amc, WALK_ASF, missing_bones="zero")
     np.testing.assert_allclose(np.abs(motion.rotations[..., 0]), 1.0, atol=1e-12)
+    with pytest.raises(BayesGPDMError, match="missing_bones must be one of"):
+        read_amc(amc, WALK_ASF, missing_bones="ignore")
 
 
 def test_bone_dataclass_vector():

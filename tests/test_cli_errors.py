@@ -263,3 +263,15 @@ def test_ctrl_c_is_a_short_message_and_exit_130(tmp_path):
         proc.kill()
     assert proc.returncode == 130
     assert err.strip() == "interrupted; rerun the same command to resume"
+
+
+def test_amc_frame_without_a_bone_line(tmp_path, capsys):
+    p = tmp_path / "partial.amc"
+    text = open(AMC).read().replace("lwrist 0.0\n", "")
+    p.write_text(text)
+    msg = cli_error(capsys, "inspect", str(p), "--asf", ASF)
+    line = text.splitlines().index("2") + 1
+    assert f"{p}, line {line}" in msg and "'lwrist'" in msg and "--amc-missing zero" in msg
+    with pytest.warns(UserWarning, match="1 of 3 frames lack bone lines"):
+        assert main(["inspect", str(p), "--asf", ASF, "--amc-missing", "zero", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["frames"] == 3

@@ -148,3 +148,16 @@ def test_labels_that_do_not_fit_the_motion(walk):
     lab = label_contacts(walk)
     with pytest.raises(BayesGPDMError, match="contact labels have 5 frames"):
         walk.with_contacts(lab.take(np.arange(5)))
+
+
+def test_a_clip_far_above_the_floor_warns(walk):
+    import dataclasses
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the negative control: the clip on the floor is quiet
+        reference = label_contacts(walk)
+    lifted = dataclasses.replace(walk, root_translation=walk.root_translation + [0.0, 28.0, 0.0])
+    with pytest.warns(UserWarning, match=r"rests \+28\.\d\d m from the floor y = 0"):
+        labels = label_contacts(lifted)
+    np.testing.assert_array_equal(labels.states, reference.states)  # found all the same

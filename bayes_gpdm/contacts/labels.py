@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import csv
 import io
+import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -217,6 +218,10 @@ def contact_signals(
     return smoothed_heights_and_speeds(positions[:, idx], motion.frame_time, window)
 
 
+#: A clip whose lowest foot rests further than this (m) from the world floor ``y = 0`` warns.
+FLOOR_DISTANCE_WARNING = 1.0
+
+
 def calibrate_heights(y: np.ndarray, v: np.ndarray, thresholds: ContactThresholds):
     """Rest heights and contact heights ``(E,)`` of each point from its own heights ``(T, E)``.
 
@@ -224,6 +229,10 @@ def calibrate_heights(y: np.ndarray, v: np.ndarray, thresholds: ContactThreshold
     ``rest = P_p(y)`` and ``spread = P_(100-p)(y) - P_p(y)`` with ``p = rest_percentile``, then
     ``height_on = clip(spread_gain * spread, height_on, height_max)``, and ``height_off`` larger
     by the same margin as the fixed thresholds (``height_off - height_on``).
+
+    Contacts are relative to each point's own rest, so they are found whatever the floor's
+    height; when the lowest rest is more than :data:`FLOOR_DISTANCE_WARNING` from ``y = 0`` (a
+    clip lifted 28 m, a wrong length unit) a warning says so.
     """
     th = thresholds
     p = th.rest_percentile
@@ -236,6 +245,14 @@ def calibrate_heights(y: np.ndarray, v: np.ndarray, thresholds: ContactThreshold
         lo, hi = np.percentile(slow, [p, 100 - p])
         rest[k], spread[k] = lo, hi - lo
     on = np.clip(th.spread_gain * spread, th.height_on, th.height_max)
+    lowest = float(rest.min()) if rest.size else 0.0
+    if abs(lowest) > FLOOR_DISTANCE_WARNING:
+        warnings.warn(
+            f"the lowest foot point rests {lowest:+.2f} m from the floor y = 0 (more than "
+            f"{FLOOR_DISTANCE_WARNING:g} m): contacts are found relative to each foot's own "
+            "resting height; check the clip's length unit and root height",
+            stacklevel=2,
+        )
     return rest, on, on + (th.height_off - th.height_on)
 
 

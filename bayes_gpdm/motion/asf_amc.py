@@ -53,14 +53,17 @@ needs ``name``, ``direction`` and ``length``; ``axis`` defaults to ``0 0 0 XYZ``
 hang from the root in ``:hierarchy``. An AMC holds header lines (``:FULLY-SPECIFIED``,
 ``:DEGREES``...), then frames: a line holding only the frame number (consecutive numbers), then
 one line ``bone v1 v2 ...`` per bone with exactly one value per dof (the ``order`` tokens for the
-``root``). A bone absent from a frame has all its values zero, except in the last frame: a last
-frame with fewer bone lines than the frame before it is taken for a truncated file and rejected.
+``root``). Every bone with dofs (and the root) needs its line in every frame: a frame that lacks
+one is an error naming the frame's line and the bones, unless ``missing_bones="zero"``, which
+fills them with zeros and warns with the number of frames filled. A last frame with fewer bone
+lines than the frame before it is taken for a truncated file and rejected either way.
 Malformed input raises :class:`~bayes_gpdm.errors.MotionFileError` naming the file and the line.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -594,7 +597,7 @@ def _is_frame_number(ln: _Line) -> bool:
 
 
 def _parse_amc(
-    path: Path, channels: dict[str, tuple[str, ...]]
+    path: Path, channels: dict[str, tuple[str, ...]], missing_bones: str
 ) -> tuple[list[dict[str, tuple[float, ...]]], bool | None]:
     """The values of every frame by line name, and whether the header says degrees (or None)."""
     lines, n_lines = _read_lines(path, "an Acclaim motion (.amc)")
@@ -605,6 +608,7 @@ def _parse_amc(
             "(a frame number line, then one line per bone)",
         )
     frames: list[dict[str, tuple[float, ...]]] = []
+    heads: list[_Line] = []  # each frame's number line
     degrees = None
     number = -1
     for ln in lines:
@@ -625,6 +629,7 @@ def _parse_amc(
                 )
             number = int(ln.tokens[0])
             frames.append({})
+            heads.append(ln)
             continue
         if not frames:
             raise MotionFileError(
@@ -665,13 +670,48 @@ def _parse_amc(
             line=n_lines,
             frame=len(frames) - 1,
         )
+    _check_missing_bones(path, frames, heads, channels, missing_bones)
     return frames, degrees
+
+
+#: What :func:`read_amc` does with a frame that lacks a bone line.
+MISSING_BONES = ("error", "zero")
+
+
+def _check_missing_bones(path, frames, heads, channels, missing_bones: str) -> None:
+    """Raise on frames without a line for a bone with dofs, or warn that they are zero-filled."""
+    required = [name for name, ch in channels.items() if ch]
+    short = [(t, [b for b in required if b not in f]) for t, f in enumerate(frames)]
+    short = [(t, bones) for t, bones in short if bones]
+    if not short:
+        return
+    t, bones = short[0]
+    count = f"{len(short)} of {len(frames)} frames lack bone lines"
+    names = ", ".join(repr(b) for b in bones[:4]) + (
+        f" and {len(bones) - 4} more" if len(bones) > 4 else ""
+    )
+    if missing_bones == "error":
+        raise MotionFileError(
+            path,
+            f"frame {heads[t].tokens[0]} has no line for {names} ({count}); every bone with "
+            "dofs needs a line "
+            "in every frame (missing_bones='zero', --amc-missing zero: fill them with zeros)",
+            line=heads[t].number,
+            frame=t,
+        )
+    warnings.warn(
+        f"{path}: {count} (the first, frame {heads[t].tokens[0]} on line {heads[t].number}, "
+        f"lacks {names}); their values are set to zero",
+        stacklevel=4,
+    )
 
 
 def _value_arrays(
     frames: list[dict[str, tuple[float, ...]]], channels: dict[str, tuple[str, ...]]
 ) -> dict[str, np.ndarray]:
-    """``(num_frames, num_channels)`` values per line name, zero where a frame lacks the line."""
+    """``(num_frames, num_channels)`` values per line name, zero where a frame lacks the line
+    (which :func:`_check_missing_bones` allowed).
+    """
     out = {name: np.zeros((len(frames), len(ch))) for name, ch in channels.items()}
     for t, frame in enumerate(frames):
         for name, values in frame.items():
@@ -820,6 +860,7 @@ def read_amc(
     require_feet: bool = True,
     name: str | None = None,
     frame_rate: float = 120.0,
+    missing_bones: str = "error",
 ) -> Motion:
     """Read an Acclaim motion (AMC) file played on an ASF skeleton.
 
@@ -832,6 +873,8 @@ def read_amc(
         require_feet: raise if no left or right foot is found.
         name: the motion's name; the AMC file stem by default.
         frame_rate: frames per second (an AMC does not say; CMU clips are 120 Hz).
+        missing_bones: a frame without a line for a bone with dofs is an error (``"error"``),
+            or ``"zero"``: those values are zero, with a warning counting the frames.
 
     Returns:
         The clip, in metres and radians, y up (see the module docstring for the joints).
@@ -843,11 +886,13 @@ def read_amc(
     """
     if not (math.isfinite(frame_rate) and frame_rate > 0):
         raise BayesGPDMError(f"frame_rate must be positive, got {frame_rate}")
+    if missing_bones not in MISSING_BONES:
+        raise BayesGPDMError(f"missing_bones must be one of {MISSING_BONES}, got {missing_bones!r}")
     path = Path(path)
     if not isinstance(asf, AcclaimSkeleton):
         asf = read_asf(asf)
     channels = _channels(asf)
-    frames, degrees = _parse_amc(path, channels)
+    frames, degrees = _parse_amc(path, channels, missing_bones)
     values = _value_arrays(frames, channels)
     skeleton = detect_end_effectors(
         skeleton_from_asf(asf), end_effectors, source=asf.path, require_feet=require_feet

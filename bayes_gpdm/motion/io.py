@@ -22,6 +22,7 @@ def load_motion(
     bvh_scale: float | None = None,
     drop_first_frame: bool = False,
     amc_frame_rate: float = 120.0,
+    amc_missing_bones: str = "error",
 ) -> Motion:
     """Load a motion from a bundled clip name, a ``.bvh`` file, an ``.amc`` file (with ``asf``)
     or a DeepMimic ``.txt``/``.json`` file.
@@ -38,13 +39,22 @@ def load_motion(
         bvh_scale: BVH length factor to metres (instead of ``bvh_units``).
         drop_first_frame: drop the first frame (a converter's T-pose), for every source.
         amc_frame_rate: AMC frame rate (the format does not store it; CMU is 120 Hz).
+        amc_missing_bones: an AMC frame without a line for a bone with dofs is an error
+            (``"error"``) or zero-filled with a warning (``"zero"``); see
+            :func:`~bayes_gpdm.motion.asf_amc.read_amc`.
 
     """
     s = str(source)
     if asf is not None:
         from .asf_amc import read_asf_amc
 
-        m = read_asf_amc(asf, s, end_effectors=end_effectors, frame_rate=amc_frame_rate)
+        m = read_asf_amc(
+            asf,
+            s,
+            end_effectors=end_effectors,
+            frame_rate=amc_frame_rate,
+            missing_bones=amc_missing_bones,
+        )
         return m.slice(1) if drop_first_frame else m
     p = Path(s)
     suffix = p.suffix.lower()
