@@ -131,7 +131,7 @@ def test_loo_and_heldout_on_bundled_walks_match_dense_references(walks):
 def test_failed_cholesky_gives_minus_inf_not_nan(toy):
     X, Y, theta = toy
     Xdup = np.concatenate([X[:4], X[:4]])  # repeated inputs, no noise, no jitter: K singular
-    bad = dict(theta, log_noise_variance=jnp.asarray(-800.0), log_linear_variance=jnp.asarray(2.0))
+    bad = dict(theta, log_noise_variance=jnp.asarray(-140.0), log_linear_variance=jnp.asarray(2.0))
     loo = np.asarray(loo_pointwise(bad, Xdup, np.concatenate([Y[:4], Y[4:8]]), jitter=0.0))
     assert np.all(loo == -np.inf)
     nan_theta = dict(theta, log_lengthscale=jnp.asarray(np.nan))

@@ -259,13 +259,14 @@ def test_non_finite_log_posterior_is_minus_inf_never_nan(gp_data):
     args = (((jnp.asarray(X), jnp.asarray(Y)),), priors, {}, jnp.asarray(1e-8))
     good = np.array([TRUE_THETA[k] for k in sorted(TRUE_THETA)])
     rows = np.stack([good, good, good, good])
-    rows[1, 3] = 800.0  # exp overflows: K is infinite, the Cholesky fails
+    rows[1, 3] = 800.0  # outside LOG_BOUND (e^800 would overflow): -inf
     rows[2, 0] = np.nan  # a NaN hyperparameter
-    rows[3, 2] = -800.0  # noise 0 and ...
-    rows[3, 3] = -800.0  # ... no RBF term: K = a X Xᵀ + jitter I has rank 2 + 1e-8 (fine)
+    rows[3, 2] = -140.0  # noise ~0 (e^-140, inside LOG_BOUND) and ...
+    rows[3, 3] = -140.0  # ... no RBF term: K = a X Xᵀ + jitter I has rank 2 + 1e-8 (fine)
     out = ens.evaluate_walkers(batched, rows, args)
     assert out.dtype == np.float64 and not np.any(np.isnan(out))
     assert np.isfinite(out[0]) and out[1] == -np.inf and out[2] == -np.inf
+    assert np.isfinite(out[3])
     # the Cholesky failure itself: an indefinite K (negative noise cannot be written in log
     # space, so build one directly) gives -inf from the likelihood
     bad = jax.jit(log_marginal_likelihood)(gpdm_kernel(theta), jnp.asarray(X) * np.nan, Y)

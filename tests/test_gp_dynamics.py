@@ -1,5 +1,6 @@
 """GP dynamics core against independent references (scikit-learn, scipy, dense numpy)."""
 
+import itertools
 import warnings
 
 import jax
@@ -14,6 +15,7 @@ from sklearn.gaussian_process.kernels import ConstantKernel, DotProduct, WhiteKe
 import bayes_gpdm  # noqa: F401  (turns on float64)
 from bayes_gpdm.dynamics import (
     DEFAULT_JITTER,
+    GPDM_PARAMS,
     RBF,
     GPPosterior,
     WhiteNoise,
@@ -24,6 +26,7 @@ from bayes_gpdm.dynamics import (
     predict,
     transitions,
 )
+from bayes_gpdm.dynamics.kernels import LOG_BOUND
 from bayes_gpdm.errors import Float64Required
 
 RBF_VAR, LENGTHSCALE, LIN_VAR, NOISE = 1.3, 0.7, 0.4, 0.05
@@ -224,7 +227,7 @@ def test_failed_cholesky_gives_minus_inf_not_nan(case):
         # a linear kernel on 2-D inputs has rank 2 < 8: with zero jitter the Gram is singular,
         # and with the inputs' rounding it is indefinite
         X = np.repeat(X[:4], 2, axis=0)
-        kernel = gpdm_kernel(_theta(rbf=1e-300, noise=1e-300))
+        kernel = gpdm_kernel(_theta(rbf=1e-60, noise=1e-60))  # inside LOG_BOUND
         jitter = 0.0
     else:
         Y[3, 1] = np.nan
@@ -238,6 +241,40 @@ def test_failed_cholesky_gives_minus_inf_not_nan(case):
             kernel, jnp.asarray(X)
         )
         assert all(np.all(np.isfinite(g)) for g in jax.tree_util.tree_leaves(grads))
+
+
+EXTREME = [700.0, -700.0, 800.0, -800.0, 1e4, -1e4, np.inf, -np.inf, np.nan]
+
+
+@pytest.mark.parametrize("name", GPDM_PARAMS)
+def test_extreme_theta_gives_finite_gradients_or_minus_inf(data, name):
+    """Outside |log θ| <= LOG_BOUND (or not finite) the likelihood is -inf with a zero gradient;
+    at the bound and inside it the value and the gradient are finite. Before, 20 of these 36
+    settings gave a NaN gradient (log lengthscale 800: a finite value and a NaN gradient)."""
+    X, Y, _ = data
+    value_and_grad = jax.jit(
+        jax.value_and_grad(lambda th: log_marginal_likelihood(gpdm_kernel(th), X, Y))
+    )
+    for v in EXTREME:
+        value, grad = value_and_grad({**_theta(), name: jnp.asarray(v)})
+        assert value == -np.inf, (name, v, value)
+        assert all(float(g) == 0.0 for g in grad.values()), (name, v, grad)
+    for v in (LOG_BOUND, -LOG_BOUND):
+        value, grad = value_and_grad({**_theta(), name: jnp.asarray(v)})
+        assert np.isfinite(value) or value == -np.inf, (name, v, value)  # a singular K is -inf
+        assert all(np.isfinite(g) for g in grad.values()), (name, v, grad)
+
+
+def test_every_corner_of_the_support_has_a_finite_gradient(data):
+    X, Y, _ = data
+    value_and_grad = jax.jit(
+        jax.value_and_grad(lambda th: log_marginal_likelihood(gpdm_kernel(th), X, Y))
+    )
+    for signs in itertools.product([-1.0, 1.0], repeat=len(GPDM_PARAMS)):
+        theta = {k: jnp.asarray(s * LOG_BOUND) for k, s in zip(GPDM_PARAMS, signs, strict=True)}
+        value, grad = value_and_grad(theta)
+        assert np.isfinite(value) or value == -np.inf, (signs, value)
+        assert all(np.isfinite(g) for g in grad.values()), (signs, grad)
 
 
 def test_transitions_two_segments_have_no_cross_transition():

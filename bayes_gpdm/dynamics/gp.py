@@ -44,6 +44,7 @@ from .solver import CholeskySolver, factorize
 #: Absolute jitter added to the diagonal of training Gram matrices (see the module docstring).
 DEFAULT_JITTER = 1e-8
 
+
 def transitions(
     segments: Sequence[jax.Array] | jax.Array, *, difference: bool = False
 ) -> tuple[jax.Array, jax.Array]:
@@ -118,9 +119,11 @@ def log_marginal_likelihood(
 
     Pure and jittable; differentiable in the kernel's hyperparameters (a pytree), in ``X`` and in
     ``Y``. Returns ``-inf`` (never NaN, and with finite zero gradients) when the Cholesky
-    factorisation fails; any other non-finite result also becomes ``-inf``. It does not check
-    float64 itself (it is meant to run inside jitted code): use :func:`make_log_likelihood` or
-    check with :func:`bayes_gpdm.config.require_float64`.
+    factorisation fails; any other non-finite result also becomes ``-inf``. A ``theta`` outside
+    :func:`~bayes_gpdm.dynamics.kernels.gpdm_kernel`'s support (not finite, or
+    ``|log θ| > LOG_BOUND``) gives such a kernel, so the same ``-inf`` and zero gradient. It
+    does not check float64 itself (it is meant to run inside jitted code): use
+    :func:`make_log_likelihood` or check with :func:`bayes_gpdm.config.require_float64`.
 
     Args:
         kernel: covariance kernel (including its white noise).

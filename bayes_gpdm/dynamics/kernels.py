@@ -122,16 +122,31 @@ class WhiteNoise(Kernel):
 #: Names (and order) of the GPDM kernel's log hyperparameters.
 GPDM_PARAMS = ("log_rbf_variance", "log_lengthscale", "log_linear_variance", "log_noise_variance")
 
+#: The support of every log hyperparameter: ``|log θ| <= LOG_BOUND``. ``e^±150`` is far outside
+#: any scale of latent coordinates of order one, and keeps every intermediate of the kernel and of
+#: its derivatives finite in float64 (the RBF's derivative in ``l`` divides by ``l⁴ >= e^-600``).
+LOG_BOUND = 150.0
+
 
 def gpdm_kernel(theta: dict[str, jax.Array]) -> Kernel:
     """The GPDM kernel RBF + linear + white noise from log hyperparameters ``theta``.
+
+    A ``theta`` outside the support (a value that is not finite, or ``|log θ| > LOG_BOUND``)
+    gives a kernel whose training Gram matrix is not finite (a NaN noise variance), so the
+    likelihood is ``-inf`` by the solver's failure policy (:mod:`~bayes_gpdm.dynamics.solver`),
+    and its gradient is finite (zero): the exponentials are taken of ``0`` instead, never of the
+    extreme value (``e^800`` would overflow, and ``0 · ∞`` in the chain rule is NaN even in a
+    branch that ``where`` does not select).
 
     Args:
         theta: mapping with the keys of :data:`GPDM_PARAMS` (natural logs of the RBF variance,
             the RBF lengthscale, the linear variance and the noise variance).
     """
+    logs = [jnp.asarray(theta[k]) for k in GPDM_PARAMS]
+    ok = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v) & (jnp.abs(v) <= LOG_BOUND)) for v in logs]))
+    rbf, lengthscale, linear, noise = (jnp.exp(jnp.where(ok, v, 0.0)) for v in logs)
     return (
-        RBF(jnp.exp(theta["log_rbf_variance"]), jnp.exp(theta["log_lengthscale"]))
-        + Linear(jnp.exp(theta["log_linear_variance"]))
-        + WhiteNoise(jnp.exp(theta["log_noise_variance"]))
+        RBF(rbf, lengthscale)
+        + Linear(linear)
+        + WhiteNoise(jnp.where(ok, noise, jnp.nan))  # outside the support: K not finite
     )
