@@ -11,6 +11,7 @@ import time
 import pytest
 
 from bayes_gpdm.cli import main
+from bayes_gpdm.motion.io import load_motion
 from conftest import DATA
 
 ASF = str(DATA / "acclaim_walk.asf")
@@ -210,6 +211,7 @@ def test_end_effector_on_a_bundled_clip_is_applied(capsys):
 def test_drop_first_frame_on_a_bundled_clip(capsys):
     assert main(["inspect", "walk", "--drop-first-frame", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["frames"] == 38
+    assert load_motion("walk").loop and not load_motion("walk", drop_first_frame=True).loop
 
 
 # --- small things: a BVH without hierarchy, empty Acclaim files, Ctrl-C -------------------------

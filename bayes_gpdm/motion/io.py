@@ -37,7 +37,8 @@ def load_motion(
         bvh_units: BVH length unit (``m``, ``cm``, ``mm``, ``inch``, ``cmu``); guessed from
             the skeleton's size when neither this nor ``bvh_scale`` is given.
         bvh_scale: BVH length factor to metres (instead of ``bvh_units``).
-        drop_first_frame: drop the first frame (a converter's T-pose), for every source.
+        drop_first_frame: drop the first frame (a converter's T-pose), for every source; a
+            cyclic DeepMimic clip is then no longer cyclic (its last frame led into the first).
         amc_frame_rate: AMC frame rate (the format does not store it; CMU is 120 Hz).
         amc_missing_bones: an AMC frame without a line for a bone with dofs is an error
             (``"error"``) or zero-filled with a warning (``"zero"``); see
@@ -104,5 +105,6 @@ def _deepmimic_options(
     if drop_first_frame:
         if motion.num_frames < 2:
             raise BayesGPDMError(f"{motion.name}: drop_first_frame leaves no frames")
-        motion = motion.slice(1)
+        # a cyclic clip's last frame runs on into the frame dropped: no longer a seamless loop
+        motion = replace(motion.slice(1), loop=False)
     return motion
