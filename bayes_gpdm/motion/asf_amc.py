@@ -53,20 +53,24 @@ needs ``name``, ``direction`` and ``length``; ``axis`` defaults to ``0 0 0 XYZ``
 hang from the root in ``:hierarchy``. An AMC holds header lines (``:FULLY-SPECIFIED``,
 ``:DEGREES``...), then frames: a line holding only the frame number (consecutive numbers), then
 one line ``bone v1 v2 ...`` per bone with exactly one value per dof (the ``order`` tokens for the
-``root``). A bone absent from a frame has all its values zero, except in the last frame: a last
-frame with fewer bone lines than the frame before it is taken for a truncated file and rejected.
+``root``). Every bone with dofs (and the root) needs its line in every frame: a frame that lacks
+one is an error naming the frame's line and the bones, unless ``missing_bones="zero"``, which
+fills them with zeros and warns with the number of frames filled. A last frame with fewer bone
+lines than the frame before it is taken for a truncated file and rejected either way.
 Malformed input raises :class:`~bayes_gpdm.errors.MotionFileError` naming the file and the line.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import BayesGPDMError, MotionFileError, UnknownJointError
+from ..files import read_input
 from . import rotations as rot
 from .motion import Motion
 from .skeleton import Skeleton, detect_end_effectors
@@ -211,9 +215,9 @@ class _Line:
         return self.tokens[1:]
 
 
-def _read_lines(path: Path) -> tuple[list[_Line], int]:
-    """The non-blank lines of a file and its number of lines."""
-    raw = path.read_text(encoding="utf-8-sig", errors="replace").splitlines()
+def _read_lines(path: Path, what: str) -> tuple[list[_Line], int]:
+    """The non-blank lines of a file that should hold ``what``, and its number of lines."""
+    raw = read_input(path, what).decode("utf-8-sig", errors="replace").splitlines()
     lines = []
     for number, text in enumerate(raw, start=1):
         tokens = text.split("#", 1)[0].translate(_SEPARATORS).split()
@@ -553,7 +557,13 @@ def read_asf(path: str | Path) -> AcclaimSkeleton:
 
     """
     path = Path(path)
-    lines, n_lines = _read_lines(path)
+    lines, n_lines = _read_lines(path, "an Acclaim skeleton (.asf)")
+    if not lines:
+        raise MotionFileError(
+            path,
+            "no content (empty, or only comments): expected an Acclaim skeleton with "
+            ":root, :bonedata and :hierarchy sections",
+        )
     sections = _split_sections(path, lines)
     for key in _REQUIRED_SECTIONS:
         if key not in sections:
@@ -587,11 +597,18 @@ def _is_frame_number(ln: _Line) -> bool:
 
 
 def _parse_amc(
-    path: Path, channels: dict[str, tuple[str, ...]]
+    path: Path, channels: dict[str, tuple[str, ...]], missing_bones: str
 ) -> tuple[list[dict[str, tuple[float, ...]]], bool | None]:
     """The values of every frame by line name, and whether the header says degrees (or None)."""
-    lines, n_lines = _read_lines(path)
+    lines, n_lines = _read_lines(path, "an Acclaim motion (.amc)")
+    if not lines:
+        raise MotionFileError(
+            path,
+            "no content (empty, or only comments): expected Acclaim motion frames "
+            "(a frame number line, then one line per bone)",
+        )
     frames: list[dict[str, tuple[float, ...]]] = []
+    heads: list[_Line] = []  # each frame's number line
     degrees = None
     number = -1
     for ln in lines:
@@ -612,6 +629,7 @@ def _parse_amc(
                 )
             number = int(ln.tokens[0])
             frames.append({})
+            heads.append(ln)
             continue
         if not frames:
             raise MotionFileError(
@@ -652,13 +670,48 @@ def _parse_amc(
             line=n_lines,
             frame=len(frames) - 1,
         )
+    _check_missing_bones(path, frames, heads, channels, missing_bones)
     return frames, degrees
+
+
+#: What :func:`read_amc` does with a frame that lacks a bone line.
+MISSING_BONES = ("error", "zero")
+
+
+def _check_missing_bones(path, frames, heads, channels, missing_bones: str) -> None:
+    """Raise on frames without a line for a bone with dofs, or warn that they are zero-filled."""
+    required = [name for name, ch in channels.items() if ch]
+    short = [(t, [b for b in required if b not in f]) for t, f in enumerate(frames)]
+    short = [(t, bones) for t, bones in short if bones]
+    if not short:
+        return
+    t, bones = short[0]
+    count = f"{len(short)} of {len(frames)} frames lack bone lines"
+    names = ", ".join(repr(b) for b in bones[:4]) + (
+        f" and {len(bones) - 4} more" if len(bones) > 4 else ""
+    )
+    if missing_bones == "error":
+        raise MotionFileError(
+            path,
+            f"frame {heads[t].tokens[0]} has no line for {names} ({count}); every bone with "
+            "dofs needs a line "
+            "in every frame (missing_bones='zero', --amc-missing zero: fill them with zeros)",
+            line=heads[t].number,
+            frame=t,
+        )
+    warnings.warn(
+        f"{path}: {count} (the first, frame {heads[t].tokens[0]} on line {heads[t].number}, "
+        f"lacks {names}); their values are set to zero",
+        stacklevel=4,
+    )
 
 
 def _value_arrays(
     frames: list[dict[str, tuple[float, ...]]], channels: dict[str, tuple[str, ...]]
 ) -> dict[str, np.ndarray]:
-    """``(num_frames, num_channels)`` values per line name, zero where a frame lacks the line."""
+    """``(num_frames, num_channels)`` values per line name, zero where a frame lacks the line
+    (which :func:`_check_missing_bones` allowed).
+    """
     out = {name: np.zeros((len(frames), len(ch))) for name, ch in channels.items()}
     for t, frame in enumerate(frames):
         for name, values in frame.items():
@@ -807,6 +860,7 @@ def read_amc(
     require_feet: bool = True,
     name: str | None = None,
     frame_rate: float = 120.0,
+    missing_bones: str = "error",
 ) -> Motion:
     """Read an Acclaim motion (AMC) file played on an ASF skeleton.
 
@@ -819,6 +873,8 @@ def read_amc(
         require_feet: raise if no left or right foot is found.
         name: the motion's name; the AMC file stem by default.
         frame_rate: frames per second (an AMC does not say; CMU clips are 120 Hz).
+        missing_bones: a frame without a line for a bone with dofs is an error (``"error"``),
+            or ``"zero"``: those values are zero, with a warning counting the frames.
 
     Returns:
         The clip, in metres and radians, y up (see the module docstring for the joints).
@@ -830,11 +886,13 @@ def read_amc(
     """
     if not (math.isfinite(frame_rate) and frame_rate > 0):
         raise BayesGPDMError(f"frame_rate must be positive, got {frame_rate}")
+    if missing_bones not in MISSING_BONES:
+        raise BayesGPDMError(f"missing_bones must be one of {MISSING_BONES}, got {missing_bones!r}")
     path = Path(path)
     if not isinstance(asf, AcclaimSkeleton):
         asf = read_asf(asf)
     channels = _channels(asf)
-    frames, degrees = _parse_amc(path, channels)
+    frames, degrees = _parse_amc(path, channels, missing_bones)
     values = _value_arrays(frames, channels)
     skeleton = detect_end_effectors(
         skeleton_from_asf(asf), end_effectors, source=asf.path, require_feet=require_feet
