@@ -51,6 +51,7 @@ STREAMS: dict[str, int] = {
     "predictive/functions": 14,  # JAX key of the function draws without process noise
     "loo/unswitched": 15,  # exact LOO refits of the unswitched model (+ point, + ensemble)
     "loo/switched": 16,  # ... of the switched model
+    "bench/simulation": 17,  # JAX key of the simulation speed benchmark
 }
 
 
