@@ -186,13 +186,16 @@ fig.tight_layout()
 # so it adapts to correlated and badly scaled posteriors without tuning. Because the walkers
 # of one ensemble are coupled, they are **not** independent chains. `sample_gpdm` therefore
 # runs **four independent ensembles** (each from its own random ball around the MAP, each with
-# its own seed) and treats each ensemble as one chain for R-hat.
+# its own seed) and treats each ensemble as one chain for R-hat. The four ensembles are one
+# emcee sampler whose move draws each walker's partner from its own ensemble only, so every call
+# of the log density evaluates half of all 64 walkers at once while the ensembles never mix.
 #
 # **How long to run.** Each run is measured by the integrated autocorrelation time $\tau$: the
-# number of steps after which a walker has "forgotten" where it was. Following emcee's recipe,
-# sampling continues in chunks until the run is longer than $50\,\tau$ and $\tau$ has
-# stabilised (within 1 % between checks), then the first $2\tau$ steps are discarded as
-# burn-in and every $\tau/2$-th step is kept.
+# number of steps after which a walker has "forgotten" where it was. Sampling continues in
+# chunks until, for every hyperparameter, R-hat over the ensembles is at most 1.01, the bulk
+# ESS (each ensemble's walkers read one after another) is at least 400, $\tau$ has stabilised
+# (within 5 % between checks) and the run is at least $10\,\tau$ long; then the first $2\tau$
+# steps are discarded as burn-in and every $\tau/2$-th step is kept.
 
 # %%
 result = sample_gpdm(
@@ -207,7 +210,7 @@ result = sample_gpdm(
 print(
     f"{result.num_ensembles} ensembles x {result.num_walkers} walkers, "
     f"{result.num_steps} steps each (burn {result.burn}, thin {result.thin}), "
-    f"tau rule met: {result.converged}; {result.chains.shape[1]} draws per ensemble kept"
+    f"stopping rule met: {result.converged}; {result.chains.shape[1]} draws per ensemble kept"
 )
 print(f"sampling {result.wall_time:.1f} s, compiling {result.compile_time:.1f} s")
 

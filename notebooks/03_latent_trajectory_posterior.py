@@ -40,8 +40,8 @@
 #
 # `BAYES_GPDM_NOTEBOOK_PRESET` is read once, here. Unset (or `full`): 4 chains of 1,000 warmup
 # and 1,000 kept NUTS steps, 200 posterior predictive draws of 1,000 steps, and an emcee run
-# of the fixed-latent posterior by the τ rule. `ci`: tiny chains that only check the notebook
-# runs; their diagnostics are expected to fail.
+# of the fixed-latent posterior by its stopping rule. `ci`: tiny chains that only check the
+# notebook runs; their diagnostics are expected to fail.
 
 # %%
 import os

@@ -38,10 +38,10 @@
 # ## Preset
 #
 # `BAYES_GPDM_NOTEBOOK_PRESET` is read once, here. Unset (or `full`): 1,000-step rollouts and
-# the report's default settings (200 posterior predictive draws of 1,000 steps, emcee by the
-# τ rule, up to 8 exact leave-one-out refits per model; this takes a while on a laptop). `ci`: a
-# tiny report that only checks the notebook runs; its numbers and its verdict are not meant to
-# be read.
+# the report's default settings (200 posterior predictive draws of 1,000 steps, emcee by its
+# stopping rule, up to 8 exact leave-one-out refits per model; this takes a while on a
+# laptop). `ci`: a tiny report that only checks the notebook runs; its numbers and its verdict
+# are not meant to be read.
 
 # %%
 import os

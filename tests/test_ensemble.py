@@ -29,7 +29,7 @@ from bayes_gpdm.inference import (
     summarize,
 )
 from bayes_gpdm.inference import ensemble as ens
-from bayes_gpdm.inference.diagnostics import walker_major
+from bayes_gpdm.inference.diagnostics import TAU_FACTOR, walker_major
 
 # --------------------------------------------------------------------------- a known Gaussian
 
@@ -100,13 +100,16 @@ def test_negative_control_wrong_target_fails():
     assert _moments_agree(wrong, np.zeros(2), COV / 2)  # it is right about its own target
 
 
-def test_run_stops_at_max_steps_with_a_warning_when_the_tau_rule_fails():
+def test_run_stops_at_max_steps_with_a_warning_when_the_rule_fails():
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        res = _run_gaussian(gaussian, seed=103, num_ensembles=2, max_steps=300, warn=True)
-    assert not res.converged and res.num_steps == 300
+        res = _run_gaussian(
+            gaussian, seed=103, num_ensembles=2, max_steps=100, tau_factor=50.0, warn=True
+        )
+    assert not res.converged and res.num_steps == 100
     messages = [str(w.message) for w in caught if issubclass(w.category, ConvergenceWarning)]
-    assert any("autocorrelation times" in m for m in messages), messages
+    assert any("50 autocorrelation times" in m for m in messages), messages  # its tau_factor
+    assert any("ESS" in m for m in messages), messages  # 100 steps: too few draws as well
 
 
 def test_progress_bar(capsys):
@@ -157,14 +160,15 @@ def gp_run(gp_data):
     return sample_gpdm([gp_data], seed=2, num_ensembles=4, max_steps=6000, warn=False)
 
 
-def test_gp_run_stops_by_the_tau_rule(gp_run):
+def test_gp_run_stops_by_the_rule(gp_run):
     res = gp_run
     assert res.names == tuple(sorted(GPDM_PARAMS))
     assert res.converged and res.num_steps < 6000
-    assert res.num_steps > 50 * res.tau.max()
+    assert res.num_steps >= TAU_FACTOR * res.tau.max()
     assert res.burn == int(2 * res.tau.max()) and res.thin == max(1, int(res.tau.min() / 2))
     assert res.chains.shape == (4, res.chains.shape[1], 4)
-    assert res.chains.shape[1] % res.num_walkers == 0 and res.num_walkers == 16
+    assert res.chains.shape[1] % res.num_walkers == 0
+    assert res.num_walkers == max(ens.WALKERS_FACTOR * 4, ens.MIN_WALKERS)
     assert res.compile_time > 0 and res.wall_time > 0
     assert np.all(np.isfinite(res.log_prob))
     draws = res.theta_draws()  # back to the theta dict, ravel_pytree (sorted) order
@@ -284,7 +288,7 @@ def test_a_second_ensemble_and_a_second_run_do_not_recompile(gp_data):
     theta_map = {k: jnp.asarray(v) for k, v in TRUE_THETA.items()}
     run = dict(theta_map=theta_map, num_ensembles=3, max_steps=50, warn=False)
     first = sample_hyperparameters(counted, args=(((X, Y),), priors, {}, 1e-8), seed=1, **run)
-    assert len(traces) == 2  # one trace per batch shape (all walkers, half of them), 3 ensembles
+    assert len(traces) == 2  # one trace per batch shape (all walkers, half), all 3 ensembles
     Y2 = Y + 0.01  # new data of the same shapes
     second = sample_hyperparameters(counted, args=(((X, Y2),), priors, {}, 1e-8), seed=2, **run)
     assert len(traces) == 2
@@ -295,8 +299,10 @@ def test_a_second_ensemble_and_a_second_run_do_not_recompile(gp_data):
 # --------------------------------------------------------------------------- HDF5 resuming
 
 
-def _raw_chain(path, k):
-    return emcee.backends.HDFBackend(str(path), name=f"ensemble_{k}", read_only=True).get_chain()
+def _raw_chain(path, prefix=""):
+    return emcee.backends.HDFBackend(
+        str(path), name=f"{prefix}ensembles", read_only=True
+    ).get_chain()
 
 
 def test_interrupted_run_resumes_from_the_backend_and_loses_nothing(gp_data, tmp_path, monkeypatch):
@@ -305,13 +311,14 @@ def test_interrupted_run_resumes_from_the_backend_and_loses_nothing(gp_data, tmp
     run = dict(seed=9, num_ensembles=2, max_steps=200, check_every=100, warn=False)
     theta_map = {k: float(v) for k, v in TRUE_THETA.items()}
 
-    # "interrupt": the log density raises KeyboardInterrupt part-way through ensemble 0's 2nd chunk
+    # "interrupt": the log density raises KeyboardInterrupt part-way through the 2nd chunk
+    # (calls: two warm-up shapes, the start, emcee's first evaluation, then two per step)
     calls = {"n": 0}
     evaluate = ens.evaluate_walkers
 
     def interrupting(*a):
         calls["n"] += 1
-        if calls["n"] > 480:
+        if calls["n"] > 4 + 2 * 150:
             raise KeyboardInterrupt
         return evaluate(*a)
 
@@ -319,14 +326,13 @@ def test_interrupted_run_resumes_from_the_backend_and_loses_nothing(gp_data, tmp
     with pytest.raises(KeyboardInterrupt):
         sample_gpdm([(X, Y)], theta_map=theta_map, backend_path=path, **run)
     monkeypatch.setattr(ens, "evaluate_walkers", evaluate)
-    before = [_raw_chain(path, k) for k in range(2)]
-    assert 100 < before[0].shape[0] < 200 and before[1].shape[0] == 100  # mid-chunk
+    before = _raw_chain(path)
+    assert before.shape[0] == 150  # mid-chunk, every ensemble at the same step
 
     resumed = sample_gpdm([(X, Y)], theta_map=theta_map, backend_path=path, **run)
-    after = [_raw_chain(path, k) for k in range(2)]
-    assert resumed.num_steps == 200 and all(a.shape[0] == 200 for a in after)
-    for b, a in zip(before, after, strict=True):
-        np.testing.assert_array_equal(a[: b.shape[0]], b)  # stored samples are unchanged
+    after = _raw_chain(path)
+    assert resumed.num_steps == 200 and after.shape[0] == 200
+    np.testing.assert_array_equal(after[:150], before)  # stored samples are unchanged
 
     # the resumed run is the very chain an uninterrupted run gives
     reference = sample_gpdm([(X, Y)], theta_map=theta_map, **run)
@@ -335,7 +341,7 @@ def test_interrupted_run_resumes_from_the_backend_and_loses_nothing(gp_data, tmp
 
     # calling again on a finished run adds nothing and restarts nothing
     again = sample_gpdm([(X, Y)], theta_map=theta_map, backend_path=path, **run)
-    assert again.num_steps == 200 and _raw_chain(path, 0).shape[0] == 200
+    assert again.num_steps == 200 and _raw_chain(path).shape[0] == 200
     np.testing.assert_array_equal(again.chains, resumed.chains)
 
 
@@ -358,7 +364,7 @@ def test_independent_states_are_one_run_with_a_state_axis(gp_data, tmp_path):
     draws = res.theta_draws()
     assert res.num_steps == 60 and all(v.shape[2:] == (2,) for v in draws.values())
     assert not np.allclose(draws["log_lengthscale"][..., 0], draws["log_lengthscale"][..., 1])
-    assert emcee.backends.HDFBackend(str(path), name="ensemble_0", read_only=True).iteration == 60
+    assert emcee.backends.HDFBackend(str(path), name="ensembles", read_only=True).iteration == 60
     # the joint density is the sum of the states' own posteriors (it factorises)
     priors = [default_priors(Xs, Ys) for Xs, Ys in states]
     one = {k: v[0, 0] for k, v in draws.items()}
@@ -411,7 +417,7 @@ def test_diagnostic_warnings_pass_a_healthy_run_and_name_each_failure():
         "r_hat": ({"a": 1.05}, "R-hat"),
         "ess_bulk": ({"a": 120.0}, "bulk ESS"),
         "ess_tau": ({"a": 120.0}, "ESS from τ"),
-        "chain_length": (800, "autocorrelation times"),
+        "chain_length": (150, "autocorrelation times"),  # 150 < 10 τ
         "acceptance": ([0.3, 0.05], "acceptance"),
         "ebfmi": ([0.1], "E-BFMI"),
         "divergences": (3, "divergent"),
@@ -471,3 +477,266 @@ def test_ess_of_ensembles_treats_the_walkers_as_time_series():
     np.testing.assert_array_equal(ds["x"].values, wm)
     with pytest.raises(BayesGPDMError, match="whole number"):
         walker_major(x[:, :-1], W)
+
+
+# --------------------------------------------------------------------------- the grouped move
+
+
+def _tagged_run(moves, K=4, W=6, steps=40, seed=0):
+    """An emcee run over K·W walkers in 3-D whose coordinate 0 tags the group: walker k·W + w
+    starts at x₀ = k. A stretch move q = c + z (s - c) keeps x₀ = k exactly when c is of the
+    same group (c₀ = s₀), and lands between tags otherwise. Records every batch evaluated."""
+    batches = []
+
+    def log_prob(x):
+        batches.append(x.copy())
+        return -0.5 * np.sum(x[:, 1:] ** 2, axis=1)  # x₀ is free (flat)
+
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(K * W, 3))
+    x[:, 0] = np.repeat(np.arange(K), W)
+    sampler = emcee.EnsembleSampler(K * W, 3, log_prob, vectorize=True, moves=moves)
+    sampler.random_state = np.random.RandomState(seed).get_state()
+    sampler.run_mcmc(x, steps)
+    return sampler, batches
+
+
+def test_grouped_move_never_mixes_the_groups_and_evaluates_all_in_one_call():
+    K, W, steps = 4, 6, 40
+    sampler, batches = _tagged_run(ens.GroupedStretchMove(K), K, W, steps)
+    chain = sampler.get_chain()  # (steps, K·W, 3)
+    tags = np.repeat(np.arange(K), W)
+    np.testing.assert_array_equal(chain[..., 0], np.broadcast_to(tags, (steps, K * W)))
+    # every proposal ever evaluated has an integer tag: no complement from another group
+    proposals = np.concatenate(batches[1:])
+    np.testing.assert_array_equal(proposals[:, 0], np.round(proposals[:, 0]))
+    # one call per half-sweep, with half of every group in it (K·W/2 rows, W/2 per tag)
+    assert len(batches) == 1 + 2 * steps
+    for b in batches[1:]:
+        assert b.shape == (K * W // 2, 3)
+        np.testing.assert_array_equal(np.bincount(b[:, 0].astype(int)), [W // 2] * K)
+    assert np.all(np.ptp(chain[..., 1:], axis=0) > 0)  # the free coordinates did move
+    assert 0.2 < sampler.acceptance_fraction.mean() < 0.95
+
+
+def test_negative_control_emcee_stretch_move_mixes_the_groups():
+    """The same run with emcee's own move over all walkers mixes the tags at once."""
+    sampler, batches = _tagged_run(emcee.moves.StretchMove())
+    proposals = np.concatenate(batches[1:])
+    assert np.mean(proposals[:, 0] != np.round(proposals[:, 0])) > 0.5
+
+
+def test_grouped_move_rejects_walkers_that_are_not_whole_groups():
+    sampler = emcee.EnsembleSampler(
+        10, 3, lambda x: -np.sum(x**2, axis=1), vectorize=True, moves=ens.GroupedStretchMove(2)
+    )
+    with pytest.raises(ValueError, match="groups"):  # 2 groups of 5: W must be even
+        sampler.run_mcmc(np.random.default_rng(0).normal(size=(10, 3)), 1)
+
+
+def test_one_group_is_emcee_stretch_move_in_distribution():
+    """K = 1: the same target sampled by both moves agrees within Monte Carlo error."""
+    K1 = ens.GroupedStretchMove(1)
+    draws = {}
+    for name, move in (("grouped", K1), ("emcee", emcee.moves.StretchMove())):
+        sampler = emcee.EnsembleSampler(
+            16, 2, lambda x: -0.5 * np.sum(x**2 / np.array([1.0, 4.0]), axis=1),
+            vectorize=True, moves=move,
+        )  # fmt: skip
+        sampler.random_state = np.random.RandomState(3).get_state()
+        sampler.run_mcmc(np.random.default_rng(3).normal(size=(16, 2)) * 0.1, 3000)
+        draws[name] = sampler.get_chain(discard=500, thin=10).reshape(-1, 2)
+    for name, d in draws.items():
+        ess = d.shape[0] / 4.0  # thinned by 10, τ ≈ 30-40 steps: a conservative ESS
+        se = np.sqrt(np.array([1.0, 4.0]) / ess)
+        assert np.all(np.abs(d.mean(axis=0)) < 4 * se), (name, d.mean(axis=0))
+        assert np.all(np.abs(d.var(axis=0) / np.array([1.0, 4.0]) - 1) < 4 * np.sqrt(2 / ess))
+
+
+# --------------------------------------------------------------------------- the stopping rule
+
+
+def test_autocorr_time_is_emcees_estimator():
+    rng = np.random.default_rng(1)
+    walk = np.cumsum(rng.normal(size=(700, 12, 3)), axis=0) * 0.05 + rng.normal(size=(700, 12, 3))
+    for chain in (walk, rng.normal(size=(300, 8, 2)), walk[:37]):
+        expected = emcee.autocorr.integrated_time(chain, tol=0, quiet=True)
+        np.testing.assert_allclose(ens.autocorr_time(chain), expected, rtol=1e-10)
+    stuck = rng.normal(size=(50, 4, 2))
+    stuck[:, 1] = 0.0  # a walker that never moved: τ undefined
+    assert np.all(np.isinf(ens.autocorr_time(stuck)))
+
+
+def _ar1_chain(phi, steps, K, W, dim, rng, offset=None):
+    """Stationary AR(1) walkers, ``(steps, K·W, dim)``, τ = (1 + φ)/(1 - φ); ``offset`` (K,)
+    shifts each ensemble's mean (R-hat must then fail)."""
+    x = np.empty((steps, K * W, dim))
+    x[0] = rng.normal(size=(K * W, dim))
+    e = rng.normal(size=(steps, K * W, dim)) * np.sqrt(1 - phi**2)
+    for t in range(1, steps):
+        x[t] = phi * x[t - 1] + e[t]
+    if offset is not None:
+        x += np.repeat(np.asarray(offset, dtype=float), W)[None, :, None]
+    return x
+
+
+def _rule_by_hand(chain, K, check_every, rule):
+    """The rule of sample_hyperparameters' docstring, from emcee's and arviz's own functions."""
+    n, walkers, dim = chain.shape
+    tau = emcee.autocorr.integrated_time(chain, tol=0, quiet=True)
+    if n <= check_every:
+        return False
+    tau_prev = emcee.autocorr.integrated_time(chain[: n - check_every], tol=0, quiet=True)
+    burn, thin = ens.burn_thin(tau, n)
+    W = walkers // K
+    kept = chain[burn + thin - 1 :: thin]  # (steps, K·W, dim) -> each ensemble's draws
+    draws = np.stack([kept[:, k * W : (k + 1) * W].reshape(-1, dim) for k in range(K)])
+    idata = az.from_dict(
+        posterior={f"p{j}": draws[..., j] for j in range(dim)},
+        sample_stats={"lp": np.zeros(draws.shape[:2])},
+    )
+    idata.sample_stats.attrs["num_walkers"] = W
+    table = summarize(idata).table  # R-hat on the stored order, ESS walker-major
+    return bool(
+        np.all(n >= rule.tau_factor * tau)
+        and np.all(np.abs(tau - tau_prev) <= rule.tau_rtol * tau)
+        and np.all(walkers * (n - burn) / tau >= rule.ess_target)
+        and all(r["r_hat"] <= rule.rhat_max and r["ess_bulk"] >= rule.ess_target
+                for r in table.values())
+    )  # fmt: skip
+
+
+def test_stopping_rule_stops_when_its_conditions_hold_and_not_before():
+    K, W, every = 4, 8, 50
+    rule = ens.StoppingRule()  # the defaults: R-hat 1.01, ESS 400, τ 5 % and 10 τ
+    assert rule == (1.01, 400.0, 10.0, 0.05)
+    chain = _ar1_chain(0.9, 1500, K, W, 2, np.random.default_rng(2))  # τ = 19
+    decisions = []
+    for n in range(every, 1501, every):
+        check = ens.check_stopping(chain[:n], K, every, rule)
+        assert check.stop == _rule_by_hand(chain[:n], K, every, rule), n
+        decisions.append(check.stop)
+    first = decisions.index(True)  # it does stop, and not at once
+    assert first >= 3 and not any(decisions[:first])
+    n = (first + 1) * every
+    check = ens.check_stopping(chain[:n], K, every, rule)
+    assert np.all(check.r_hat <= 1.01) and np.all(check.ess_bulk >= 400)
+    assert check.long_enough and check.tau_stable and n >= 10 * check.tau.max()
+
+
+def test_each_condition_of_the_stopping_rule_can_stop_it_alone():
+    K, W, every = 4, 8, 50
+    rng = np.random.default_rng(3)
+    chain = _ar1_chain(0.8, 1200, K, W, 2, rng)  # τ = 9: the defaults are met
+    base = ens.StoppingRule()
+    assert ens.check_stopping(chain, K, every, base).stop
+    fails = {
+        "tau_factor": base._replace(tau_factor=200.0),  # 1200 steps < 200 τ
+        "tau_rtol": base._replace(tau_rtol=0.0),  # τ always changes a little
+        "ess_target": base._replace(ess_target=1e6),
+        "rhat_max": base._replace(rhat_max=0.9),
+    }
+    for name, rule in fails.items():
+        assert not ens.check_stopping(chain, K, every, rule).stop, name
+    # an ensemble stuck elsewhere: R-hat fails although τ and the pooled ESS look fine
+    shifted = _ar1_chain(0.8, 1200, K, W, 2, rng, offset=[0.0, 0.0, 0.0, 0.3])
+    check = ens.check_stopping(shifted, K, every, base)
+    assert check.long_enough and check.tau_stable and np.all(check.ess_tau >= 400)
+    assert not check.stop and np.max(check.r_hat) > 1.01
+
+
+def test_the_sampler_stops_at_the_first_check_that_passes(tmp_path):
+    """On the stored chain: every earlier check fails, the last passes, and the result's
+    diagnostics then pass too (summarize uses the same estimators)."""
+    path = tmp_path / "g.h5"
+    res = _run_gaussian(gaussian, seed=105, backend_path=path, check_every=50)
+    assert res.converged and res.num_steps % 50 == 0
+    chain = _raw_chain(path)
+    assert chain.shape == (res.num_steps, 4 * res.num_walkers, 2)
+    for n in range(50, res.num_steps, 50):
+        assert not ens.check_stopping(chain[:n], 4, 50).stop, n
+    assert ens.check_stopping(chain, 4, 50).stop
+    summary = summarize(res)
+    assert not [w for w in summary.warnings if "acceptance" not in w]
+    assert all(r["r_hat"] <= 1.01 and r["ess_bulk"] >= 400 for r in summary.table.values())
+    # the result is the stored chain, burned, thinned and split into its ensembles
+    burn, thin = res.burn, res.thin
+    W = res.num_walkers
+    kept = chain[burn + thin - 1 :: thin]
+    np.testing.assert_array_equal(res.chains[1], kept[:, W : 2 * W].reshape(-1, 2))
+
+
+def test_a_run_stopped_by_the_rule_resumes_into_the_same_chain(tmp_path, monkeypatch):
+    path = tmp_path / "resume.h5"
+    run = dict(seed=106, num_ensembles=2, check_every=50, max_steps=4000)
+    reference = _run_gaussian(gaussian, **run)
+    assert reference.converged and reference.num_steps >= 150
+    calls = {"n": 0}
+    evaluate = ens.evaluate_walkers
+
+    def interrupting(*a):
+        calls["n"] += 1
+        if calls["n"] > 4 + 2 * 125:  # in the third chunk
+            raise KeyboardInterrupt
+        return evaluate(*a)
+
+    monkeypatch.setattr(ens, "evaluate_walkers", interrupting)
+    with pytest.raises(KeyboardInterrupt):
+        _run_gaussian(gaussian, backend_path=path, **run)
+    monkeypatch.undo()
+    assert _raw_chain(path).shape[0] == 125
+    resumed = _run_gaussian(gaussian, backend_path=path, **run)
+    assert resumed.num_steps == reference.num_steps and resumed.converged
+    np.testing.assert_array_equal(resumed.chains, reference.chains)
+    np.testing.assert_array_equal(resumed.log_prob, reference.log_prob)
+    np.testing.assert_array_equal(resumed.acceptance, reference.acceptance)
+    np.testing.assert_array_equal(resumed.tau, reference.tau)
+
+
+def test_start_is_one_seeded_ball_per_ensemble_evaluated_in_one_call():
+    calls = []
+
+    def evaluate(x):
+        calls.append(x.shape)
+        return np.where(x[:, 0] > 0.0, 0.0, -np.inf)  # half the ball is redrawn
+
+    x_map = np.array([0.0, 1.0])
+    x, state = ens.ensembles_start(evaluate, x_map, 3, 4, 1.0, [7, 8])
+    assert x.shape == (12, 2) and np.all(x[:, 0] > 0)
+    assert all(c == (12, 2) for c in calls) and len(calls) > 1
+    again, state2 = ens.ensembles_start(evaluate, x_map, 3, 4, 1.0, [7, 8])
+    np.testing.assert_array_equal(x, again)
+    np.testing.assert_array_equal(state[1], state2[1])
+    # ensemble k's ball comes from SeedSequence([*seed, k]) alone (adding ensembles moves none)
+    more, _ = ens.ensembles_start(evaluate, x_map, 4, 4, 1.0, [7, 8])
+    np.testing.assert_array_equal(more[:12], x)
+
+
+def test_gp_posterior_agrees_with_plain_emcee(gp_run, gp_data):
+    """The reference: emcee's own stretch move on the same log density (one sampler per
+    ensemble, as before the grouped move) gives the same posterior within Monte Carlo error."""
+    X, Y = gp_data
+    priors = default_priors(X, Y)
+    names = gp_run.names
+    _, treedef = jax.tree_util.tree_flatten({n: 0.0 for n in names})
+    batched = ens.batched_log_density(gpdm_log_posterior, treedef, ((),) * 4)
+    args = (((jnp.asarray(X), jnp.asarray(Y)),), priors, {}, jnp.asarray(DEFAULT_JITTER))
+    centre = gp_run.chains.reshape(-1, 4).mean(axis=0)
+    chains = []
+    for k in range(4):
+        sampler = emcee.EnsembleSampler(
+            16, 4, lambda x: ens.evaluate_walkers(batched, x, args), vectorize=True
+        )
+        rng = np.random.default_rng([31, k])
+        sampler.random_state = np.random.RandomState(k).get_state()
+        sampler.run_mcmc(centre + 0.01 * rng.standard_normal((16, 4)), 3000)
+        chains.append(sampler.get_chain(discard=500))
+    ref = np.concatenate(chains, axis=1).reshape(-1, 4)
+    ref_ess = 4 * 16 * 2500 / emcee.autocorr.integrated_time(np.concatenate(chains, 1), tol=0)
+    table = summarize(gp_run).table
+    for j, name in enumerate(names):
+        row = table[name]
+        se = np.hypot(row["mcse_mean"], np.std(ref[:, j]) / np.sqrt(ref_ess[j]))
+        assert abs(row["mean"] - ref[:, j].mean()) < 4 * se, (name, row, ref[:, j].mean())
+        rel_se = np.sqrt(0.5 / row["ess_bulk"] + 0.5 / ref_ess[j])  # of a Gaussian's sd ratio
+        assert abs(row["sd"] / np.std(ref[:, j]) - 1) < 4 * rel_se, (name, row)

@@ -26,7 +26,7 @@ check                  fails when                                   default thre
 R-hat                  ``r_hat > rhat_max``                         1.01
 bulk ESS               ``ess_bulk < ess_min``                       400
 ESS from τ (emcee)     ``ess_tau < ess_min``                        400
-run length             ``chain_length < tau_factor · τ``            50
+run length             ``chain_length < tau_factor · τ``            10
 acceptance (emcee)     outside ``acceptance_band``                  [0.1, 0.8]
 E-BFMI (NUTS)          ``ebfmi < ebfmi_min``                        0.3
 divergences (NUTS)     ``divergences > 0``                          0
@@ -45,7 +45,14 @@ from ..serialize import to_jsonable
 
 RHAT_MAX = 1.01
 ESS_MIN = 400.0
-TAU_FACTOR = 50.0
+#: Shortest run in autocorrelation times. emcee's advice of 50 τ is for τ from one walker; τ
+#: here averages the autocorrelation of every walker of every ensemble (64-128 series), and
+#: the run is judged by R-hat and the bulk ESS besides (the stopping rule of
+#: :func:`~bayes_gpdm.inference.ensemble.sample_hyperparameters`), so 10 τ suffices for a
+#: stable estimate; the rule also asks τ to have settled (:data:`TAU_RTOL`).
+TAU_FACTOR = 10.0
+#: Largest relative change of τ between two checks of the stopping rule.
+TAU_RTOL = 0.05
 #: emcee's stretch move: Foreman-Mackey et al. (2013) quote 0.2-0.5 as a rule of thumb for
 #: moderate dimensions, but on a well-behaved target of a few dimensions (the GPDM's four log
 #: hyperparameters) healthy runs accept 0.55-0.7; only fractions near 0 (stuck walkers) or 1
@@ -109,7 +116,7 @@ def diagnostic_warnings(
             * ``"divergences"``: total number of divergent transitions.
         rhat_max: largest acceptable R-hat.
         ess_min: smallest acceptable bulk ESS.
-        tau_factor: a chain must be longer than ``tau_factor · τ``.
+        tau_factor: a chain must be at least ``tau_factor · τ`` long.
         acceptance_band: acceptable ``(low, high)`` acceptance fractions.
         ebfmi_min: smallest acceptable E-BFMI.
 
@@ -134,7 +141,7 @@ def diagnostic_warnings(
         )
     if "tau" in stats and "chain_length" in stats:
         length = stats["chain_length"]
-        bad = {n: v for n, v in stats["tau"].items() if not length > tau_factor * v}
+        bad = {n: v for n, v in stats["tau"].items() if not length >= tau_factor * v}
         if bad:
             out.append(
                 f"chain of {length} steps is shorter than {tau_factor:g} autocorrelation times "
@@ -199,6 +206,25 @@ def walker_major(draws, num_walkers: int):
     if is_dataset:
         return draws.isel(draw=order).assign_coords(draw=np.arange(n))
     return np.asarray(draws)[:, order]
+
+
+def rhat_ess(draws: np.ndarray, num_walkers: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Rank-normalised split R-hat and bulk ESS per coordinate of ``(num_chains, num_draws, dim)``.
+
+    The estimators of :func:`summarize` (:func:`arviz.rhat`, :func:`arviz.ess`) on an array: R-hat
+    on the stored order, the ESS on the walker-major order (:func:`walker_major`) when
+    ``num_walkers > 1`` (ensemble draws, ``draw = step * num_walkers + walker``).
+
+    Returns:
+        ``(r_hat, ess_bulk)``, each ``(dim,)``.
+    """
+    import arviz as az
+
+    draws = np.asarray(draws, dtype=np.float64)
+    r_hat = az.rhat(az.convert_to_dataset(draws), method="rank")["x"].values
+    series = walker_major(draws, num_walkers) if num_walkers > 1 else draws
+    ess = az.ess(az.convert_to_dataset(series), method="bulk")["x"].values
+    return np.asarray(r_hat, dtype=np.float64), np.asarray(ess, dtype=np.float64)
 
 
 def summarize(obj, **thresholds) -> Summary:

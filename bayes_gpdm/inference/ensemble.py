@@ -9,23 +9,28 @@ numpy array, non-finite values as ``-inf``), chooses the run length, stores chai
 builds :class:`arviz.InferenceData`.
 
 Ensembles and chains. The walkers of one ensemble move together (each proposal uses the others),
-so they are not independent chains: convergence is judged from the integrated autocorrelation
-time τ (emcee's estimator, averaged over walkers) and from R-hat over several independent
-ensembles, each started from its own random ball around the MAP with its own seed.
+so they are not independent chains: convergence is judged from R-hat over ``K`` independent
+ensembles, each started from its own random ball around the MAP, from the honest bulk ESS (each
+ensemble's walkers read one after another) and from the integrated autocorrelation time τ
+(emcee's estimator, averaged over walkers). The ``K`` ensembles of ``W`` walkers are one
+:class:`emcee.EnsembleSampler` over ``K · W`` walkers whose move, :class:`GroupedStretchMove`
+(emcee's documented extension point, a :class:`~emcee.moves.StretchMove`), draws each walker's
+complementary walker from its own ensemble only: the ensembles stay independent Markov chains
+while every call of the vectorised log density evaluates all of them (``K · W / 2`` walkers),
+and one HDF5 group stores them.
 
-Run length (the emcee recipe). The ensembles advance in lockstep chunks of ``check_every``
-steps. After each chunk ``τ_j`` of every parameter is estimated from the walkers of all ensembles
-pooled (every ensemble targets the same τ; pooling makes the estimate, and so the rule, less
-noisy than one ensemble's), and sampling stops when ``n > tau_factor · max_j τ_j`` (default 50)
-and every ``τ_j`` changed by less than ``tau_rtol`` (1 %) since the previous check, or when
-``n = max_steps``. Then ``burn = ⌊2 max_j τ_j⌋`` steps are discarded and every
-``thin = max(1, ⌊min_j τ_j / 2⌋)``-th step is kept.
+Run length. The sampler advances in chunks of ``check_every`` steps; after each, the stopping
+rule (:func:`check_stopping`, stated in :func:`sample_hyperparameters`) is checked on the stored
+chain: split R-hat ``≤ 1.01``, bulk ESS ``≥ 400`` and τ stable (``5 %`` between checks, a run of
+at least ``10 τ``), or ``n = max_steps``. Then ``burn = ⌊2 max_j τ_j⌋`` steps are discarded and
+every ``thin = max(1, ⌊min_j τ_j / 2⌋)``-th step is kept, τ pooled over all walkers.
 
-Resuming. With ``backend_path`` each ensemble is an :class:`emcee.backends.HDFBackend` group
-``{backend_prefix}ensemble_{k}`` of one HDF5 file, written after every step. Calling again with
-the same path continues every ensemble from its last stored state and random state (emcee's
-``run_mcmc(None, n)``): stored samples are kept as they are and an interrupted run continues the
-same Markov chain it would have run without the interruption.
+Resuming. With ``backend_path`` the chain is an :class:`emcee.backends.HDFBackend` group
+``{backend_prefix}ensembles`` of one HDF5 file, written after every step. Calling again with
+the same path continues from the last stored state and random state (emcee's
+``run_mcmc(None, n)``): stored samples are kept as they are, and since the stopping rule is a
+function of the stored chain alone, an interrupted run continues, and stops at, the same Markov
+chain it would have run without the interruption.
 
 Switched dynamics. Given the state labels, transitions split into per-state sets
 ``(Z₋^s, Z₊^s)`` and the log posterior is ``Σ_s log p(Z₊^s | Z₋^s, θ_s) + log p(θ)``
@@ -59,11 +64,23 @@ from ..dynamics.theta import by_state, for_state, is_per_state, stack_states, st
 from ..errors import BayesGPDMError
 from ..files import atomic_path
 from ..optim.fit import fit_hyperparameters
-from .diagnostics import ConvergenceWarning, summarize
+from .diagnostics import (
+    ESS_MIN,
+    RHAT_MAX,
+    TAU_FACTOR,
+    TAU_RTOL,
+    ConvergenceWarning,
+    rhat_ess,
+    summarize,
+)
 from .priors import LogNormalPrior, default_priors, log_prior
 
-#: Default smallest walkers-to-dimension ratio (emcee's advice: at least twice, better more).
+#: Default walkers per ensemble as a multiple of the dimension (emcee's advice: at least twice).
 WALKERS_FACTOR = 4
+#: Default fewest walkers per ensemble.
+MIN_WALKERS = 0
+#: Default steps between checks of the stopping rule.
+CHECK_EVERY = 50
 #: Default standard deviation of the starting ball about the MAP, in log-hyperparameter units.
 INIT_SCALE = 1e-2
 #: Tries at redrawing a start point whose log density is not finite.
@@ -295,73 +312,148 @@ def load_netcdf(path: str | os.PathLike):
     return idata
 
 
+# --------------------------------------------------------------------------- the grouped move
+
+
+class GroupedStretchMove(emcee.moves.StretchMove):
+    """emcee's stretch move on ``num_groups`` groups of walkers that never mix.
+
+    The walkers ``g·W .. (g+1)·W - 1`` of an ``EnsembleSampler`` over ``num_groups · W`` walkers
+    form group ``g``. As in :class:`emcee.moves.RedBlueMove`, each group is split at random into
+    two halves of ``W/2``; the first halves of all groups move, then the second halves. A moving
+    walker ``s`` of group ``g`` proposes (Goodman & Weare 2010)
+
+    ``q = c + z (s - c)``, ``c`` drawn uniformly from the *other half of group g*,
+    ``p(z) ∝ 1/√z`` on ``[1/a, a]``, accepted with probability
+    ``min(1, z^(dim-1) p(q) / p(s))``,
+
+    so every group is its own emcee ensemble, an independent Markov chain of its walkers (R-hat
+    across groups stays meaningful), while one call of the vectorised log density evaluates the
+    proposals of every group at once (``num_groups · W/2`` rows). With ``num_groups = 1`` this
+    is emcee's stretch move (the same distribution; the random numbers are drawn in another
+    order).
+
+    Args:
+        num_groups: number of groups ``K``; the sampler's walkers must be ``K · W`` with ``W``
+            even and ``≥ 2 dim``.
+        a: the stretch scale (emcee's default 2).
+    """
+
+    def __init__(self, num_groups: int, a: float = 2.0):
+        super().__init__(a=a)
+        if int(num_groups) < 1:
+            raise ValueError(f"num_groups must be >= 1; got {num_groups}")
+        self.num_groups = int(num_groups)
+
+    def propose(self, model, state):
+        """One sweep over both halves of every group; ``(new state, accepted)`` (emcee's API)."""
+        nwalkers, ndim = state.coords.shape
+        K = self.num_groups
+        W = nwalkers // K
+        if W * K != nwalkers or W % 2 or W < 2 * ndim:
+            raise ValueError(
+                f"{nwalkers} walkers are not {K} groups of an even number >= 2 dim = {2 * ndim}"
+            )
+        half = W // 2
+        order = np.argsort(model.random.rand(K, W), axis=1)  # a random split of each group
+        index = order + W * np.arange(K)[:, None]  # (K, W) walker indices, group by group
+        accepted = np.zeros(nwalkers, dtype=bool)
+        for moving, fixed in (
+            (index[:, :half], index[:, half:]),
+            (index[:, half:], index[:, :half]),
+        ):
+            s, c = state.coords[moving], state.coords[fixed]  # (K, W/2, dim) each
+            z = ((self.a - 1.0) * model.random.rand(K, half) + 1.0) ** 2 / self.a
+            pick = model.random.randint(half, size=(K, half))  # complement from the own group
+            cj = np.take_along_axis(c, pick[..., None], axis=1)
+            q = cj - (cj - s) * z[..., None]
+            rows = np.argsort(moving.ravel())  # emcee's update wants ascending walker order
+            walkers = moving.ravel()[rows]
+            q = q.reshape(-1, ndim)[rows]
+            factors = (ndim - 1.0) * np.log(z.ravel()[rows])
+            new_log_probs, new_blobs = model.compute_log_prob_fn(q)
+            lnpdiff = factors + new_log_probs - state.log_prob[walkers]
+            accepted[walkers] = lnpdiff > np.log(model.random.rand(walkers.size))
+            subset = np.zeros(nwalkers, dtype=bool)
+            subset[walkers] = True
+            new_state = emcee.State(q, log_prob=new_log_probs, blobs=new_blobs)
+            state = self.update(state, new_state, accepted, subset)
+        return state, accepted
+
+
 # --------------------------------------------------------------------------- sampler
 
 
 def _num_walkers(dim: int, walkers_factor: int, num_walkers: int | None) -> int:
-    """``num_walkers`` or the smallest even number ``≥ walkers_factor · dim`` (and ``≥ 2 dim``)."""
+    """``num_walkers``, or the smallest even number ``≥ walkers_factor · dim``, ``≥ 2 dim`` and
+    ``≥`` :data:`MIN_WALKERS`.
+    """
     if num_walkers is None:
-        num_walkers = max(walkers_factor, 2) * dim
+        num_walkers = max(max(walkers_factor, 2) * dim, MIN_WALKERS)
         num_walkers += num_walkers % 2
     if num_walkers < 2 * dim or num_walkers % 2:
         raise ValueError(f"need an even number of walkers >= 2 dim = {2 * dim}; got {num_walkers}")
     return num_walkers
 
 
-def ensemble_start(evaluate, x_map, num_walkers: int, scale: float, seed, k: int) -> tuple:
-    """Fresh start of ensemble ``k`` (``seed``: an int or ints): walkers, emcee's random state.
+def ensembles_start(
+    evaluate, x_map, num_ensembles: int, num_walkers: int, scale: float, seed
+) -> tuple[np.ndarray, tuple]:
+    """Fresh start of ``num_ensembles`` ensembles: ``(K · W, dim)`` walkers, emcee's random state.
 
-    Both come from ``SeedSequence([*seed, k])``: walkers ``x_map + scale ε``, ``ε ~ N(0, I)``
-    from its generator (those where ``evaluate``, a batch of rows -> log densities, is not
-    finite are redrawn), emcee's ``RandomState`` from an MT19937 on its first child.
+    Ensemble ``k``'s walkers ``x_map + scale ε``, ``ε ~ N(0, I)``, come from the generator of
+    ``SeedSequence([*seed, k])`` (``seed``: an int or ints; the entropy the named streams of
+    :mod:`bayes_gpdm.experiment.streams` expect); rows where ``evaluate``, a batch of rows -> log
+    densities, is not finite are redrawn from the same generator, all ensembles evaluated in one
+    call. emcee's ``RandomState`` is an MT19937 on the first child of ``SeedSequence([*seed,
+    0])``. Walker ``k · W + w`` is walker ``w`` of ensemble ``k``.
 
     Raises:
         BayesGPDMError: still a non-finite density after ``_MAX_INIT_TRIES`` redraws.
     """
-    seq = np.random.SeedSequence([*np.atleast_1d(np.asarray(seed, dtype=np.int64)).tolist(), k])
-    rng = np.random.default_rng(seq)
-    state = np.random.RandomState(np.random.MT19937(seq.spawn(1)[0])).get_state()
-    x = x_map + scale * rng.standard_normal((num_walkers, x_map.size))
+    entropy = np.atleast_1d(np.asarray(seed, dtype=np.int64)).tolist()
+    seqs = [np.random.SeedSequence([*entropy, k]) for k in range(num_ensembles)]
+    rngs = [np.random.default_rng(q) for q in seqs]
+    state = np.random.RandomState(np.random.MT19937(seqs[0].spawn(1)[0])).get_state()
+    dim = x_map.size
+    x = np.stack([x_map + scale * rng.standard_normal((num_walkers, dim)) for rng in rngs])
     for _ in range(_MAX_INIT_TRIES):
-        bad = ~np.isfinite(evaluate(x))
+        bad = ~np.isfinite(evaluate(x.reshape(-1, dim))).reshape(num_ensembles, num_walkers)
         if not bad.any():
-            return x, state
-        x[bad] = x_map + scale * rng.standard_normal((int(bad.sum()), x_map.size))
+            return x.reshape(-1, dim), state
+        for k, rng in enumerate(rngs):
+            if bad[k].any():
+                x[k, bad[k]] = x_map + scale * rng.standard_normal((int(bad[k].sum()), dim))
     raise BayesGPDMError(
         "could not start the walkers: the log density is not finite about theta_map "
         f"(ball sd {scale}); check theta_map and the data"
     )
 
 
-def autocorr_time(chain: np.ndarray) -> np.ndarray:
+def autocorr_time(chain: np.ndarray, c: float = 5.0) -> np.ndarray:
     """Integrated autocorrelation time per parameter of a ``(steps, walkers, dim)`` chain.
 
-    emcee's estimator (autocorrelation averaged over walkers, automatic window); ``inf`` where
-    it is undefined.
+    emcee's estimator (:func:`emcee.autocorr.integrated_time`, ``tol=0``), vectorised: the
+    normalised autocorrelation ``ρ_w(t)`` of every walker by FFT, averaged over walkers,
+    ``τ(M) = 2 Σ_{t≤M} ρ̄(t) - 1`` at the smallest window ``M ≥ c τ(M)``; ``inf`` where it is
+    undefined (e.g. a walker that never moved).
     """
+    steps, walkers, dim = chain.shape
+    n = 2 ** int(np.ceil(np.log2(max(steps, 1))))
+    x = (chain - chain.mean(axis=0)).reshape(steps, walkers * dim)
+    acf = np.empty((steps, walkers * dim))
+    block = max(1, (1 << 22) // (2 * n))  # columns per FFT: about 64 MiB of complex numbers
     with np.errstate(invalid="ignore", divide="ignore"):
-        tau = emcee.autocorr.integrated_time(chain, tol=0)
+        for j in range(0, walkers * dim, block):
+            f = np.fft.rfft(x[:, j : j + block], n=2 * n, axis=0)
+            a = np.fft.irfft(f * np.conj(f), n=2 * n, axis=0)[:steps]
+            acf[:, j : j + block] = a / a[0]
+        rho = acf.reshape(steps, walkers, dim).mean(axis=1)  # (steps, dim)
+        taus = 2.0 * np.cumsum(rho, axis=0) - 1.0
+        small = np.arange(steps)[:, None] < c * taus
+        window = np.where(small.all(axis=0), steps - 1, np.argmin(small, axis=0))
+        tau = taus[window, np.arange(dim)]
     return np.where(np.isfinite(tau), tau, np.inf)
-
-
-def _check(chains: list[np.ndarray], check_every: int, tau_factor: float, tau_rtol: float):
-    """τ pooled over ensembles, τ per ensemble, and whether the τ rule is met.
-
-    The pooled estimate treats the walkers of all ensembles as one set (emcee's estimator averages
-    the autocorrelation function over walkers); every ensemble targets the same τ, and pooling
-    makes the estimate, and so the stopping rule, less noisy than any single ensemble's.
-    """
-    n = chains[0].shape[0]
-    pooled = np.concatenate(chains, axis=1)  # (steps, num_ensembles * num_walkers, dim)
-    tau = autocorr_time(pooled)
-    tau_each = np.stack([autocorr_time(c) for c in chains])
-    if n <= check_every:
-        return tau, tau_each, False
-    old = autocorr_time(pooled[: n - check_every])
-    long_enough = bool(np.all(n > tau_factor * tau))
-    with np.errstate(invalid="ignore"):
-        stable = bool(np.all(np.abs(old - tau) < tau_rtol * tau))
-    return tau, tau_each, long_enough and stable
 
 
 def burn_thin(tau: np.ndarray, num_steps: int) -> tuple[int, int]:
@@ -374,6 +466,102 @@ def burn_thin(tau: np.ndarray, num_steps: int) -> tuple[int, int]:
     return burn, thin
 
 
+def kept_draws(chain: np.ndarray, num_ensembles: int, burn: int, thin: int) -> np.ndarray:
+    """The draws of a ``(steps, K · W, dim)`` chain after burn-in and thinning, per ensemble.
+
+    Returns ``(K, kept · W, dim)``, ``draw = step_index · W + walker`` (the layout of
+    :class:`EnsembleResult`); the kept steps are emcee's ``get_chain(discard=burn, thin=thin)``.
+    """
+    kept = chain[burn + thin - 1 :: thin]
+    steps, walkers, dim = kept.shape
+    grouped = kept.reshape(steps, num_ensembles, walkers // num_ensembles, dim)
+    return grouped.transpose(1, 0, 2, 3).reshape(num_ensembles, -1, dim)
+
+
+class StoppingRule(NamedTuple):
+    """The numbers of the run-length rule (see :func:`sample_hyperparameters`).
+
+    Attributes:
+        rhat_max: largest rank-normalised split R-hat over the ensembles, every parameter.
+        ess_target: smallest honest bulk ESS (walker-major) and τ-based ESS, every parameter.
+        tau_factor: the run must be at least ``tau_factor · max τ`` steps long.
+        tau_rtol: largest relative change of every τ since the check ``check_every`` steps
+            earlier.
+    """
+
+    rhat_max: float = RHAT_MAX
+    ess_target: float = ESS_MIN
+    tau_factor: float = TAU_FACTOR
+    tau_rtol: float = TAU_RTOL
+
+
+#: The default stopping rule: R-hat ≤ 1.01, ESS ≥ 400, τ within 5 % between checks, n ≥ 10 τ.
+DEFAULT_RULE = StoppingRule()
+
+
+class StopCheck(NamedTuple):
+    """One check of the stopping rule on a stored chain (:func:`check_stopping`).
+
+    Attributes:
+        stop: every condition holds.
+        tau: ``(dim,)`` τ of the whole chain, all walkers pooled.
+        tau_previous: ``(dim,)`` τ of the chain without its last ``check_every`` steps.
+        burn, thin: the burn-in and thinning of these τ (:func:`burn_thin`).
+        r_hat: ``(dim,)`` split R-hat over the ensembles (``None``: not computed, the τ
+            conditions failed first).
+        ess_bulk: ``(dim,)`` honest bulk ESS (``None`` likewise).
+        ess_tau: ``(dim,)`` ``K · W · (steps - burn) / τ``.
+        long_enough, tau_stable: the τ conditions.
+    """
+
+    stop: bool
+    tau: np.ndarray
+    tau_previous: np.ndarray
+    burn: int
+    thin: int
+    r_hat: np.ndarray | None
+    ess_bulk: np.ndarray | None
+    ess_tau: np.ndarray
+    long_enough: bool
+    tau_stable: bool
+
+
+def check_stopping(
+    chain: np.ndarray, num_ensembles: int, check_every: int, rule: StoppingRule = DEFAULT_RULE
+) -> StopCheck:
+    """Whether a ``(steps, K · W, dim)`` chain of ``K`` ensembles meets the stopping rule.
+
+    With ``n`` steps, τ of the whole chain and τ' of its first ``n - check_every`` steps (both
+    :func:`autocorr_time`, all walkers pooled), ``burn, thin = burn_thin(τ, n)``, and the kept
+    draws (:func:`kept_draws`), stop when
+
+    1. ``n ≥ tau_factor · max_j τ_j`` and ``|τ_j - τ'_j| ≤ tau_rtol · τ_j`` for every ``j``;
+    2. ``K · W · (n - burn) / τ_j ≥ ess_target`` for every ``j``;
+    3. split R-hat of the kept draws over the ``K`` ensembles ``≤ rhat_max`` and their honest
+       bulk ESS ``≥ ess_target`` for every ``j`` (:func:`~bayes_gpdm.inference.diagnostics.
+       rhat_ess`, the estimators :func:`~bayes_gpdm.inference.diagnostics.summarize` reports).
+
+    Condition 3 (arviz, the costly part) is evaluated only when 1 and 2 hold. A pure function of
+    the chain, so an interrupted and resumed run checks, and stops, exactly where the
+    uninterrupted run does.
+    """
+    n, walkers, _ = chain.shape
+    tau = autocorr_time(chain)
+    tau_prev = autocorr_time(chain[: max(n - check_every, 1)])
+    burn, thin = burn_thin(tau, n)
+    ess_tau = walkers * (n - burn) / tau
+    long_enough = bool(n > check_every and np.all(n >= rule.tau_factor * tau))
+    with np.errstate(invalid="ignore"):
+        stable = bool(np.all(np.abs(tau - tau_prev) <= rule.tau_rtol * tau))
+    r_hat = ess_bulk = None
+    stop = long_enough and stable and bool(np.all(ess_tau >= rule.ess_target))
+    if stop:
+        draws = kept_draws(chain, num_ensembles, burn, thin)
+        r_hat, ess_bulk = rhat_ess(draws, walkers // num_ensembles)
+        stop = bool(np.all(r_hat <= rule.rhat_max) and np.all(ess_bulk >= rule.ess_target))
+    return StopCheck(stop, tau, tau_prev, burn, thin, r_hat, ess_bulk, ess_tau, long_enough, stable)
+
+
 def sample_hyperparameters(
     logdensity_fn: Callable[..., jax.Array],
     *,
@@ -384,9 +572,11 @@ def sample_hyperparameters(
     walkers_factor: int = WALKERS_FACTOR,
     num_walkers: int | None = None,
     max_steps: int = 20_000,
-    check_every: int = 100,
-    tau_factor: float = 50.0,
-    tau_rtol: float = 0.01,
+    check_every: int = CHECK_EVERY,
+    tau_factor: float = TAU_FACTOR,
+    tau_rtol: float = TAU_RTOL,
+    ess_target: float = ESS_MIN,
+    rhat_max: float = RHAT_MAX,
     init_scale: float = INIT_SCALE,
     backend_path: str | os.PathLike | None = None,
     backend_prefix: str = "",
@@ -395,7 +585,24 @@ def sample_hyperparameters(
 ) -> EnsembleResult:
     """Sample ``p(θ) ∝ exp(logdensity_fn(θ, *args))`` with independent emcee ensembles.
 
-    See the module docstring for the run-length rule, burn-in, thinning and resuming.
+    See the module docstring for the layout, burn-in, thinning and resuming. The ``K =
+    num_ensembles`` ensembles of ``W`` walkers are one :class:`emcee.EnsembleSampler` over
+    ``K · W`` walkers with :class:`GroupedStretchMove` (the groups never mix), so each call of
+    the jitted ``vmap`` evaluates ``K · W / 2`` walkers.
+
+    Stopping rule. Every ``check_every`` steps the stored chain of ``n`` steps is checked
+    (:func:`check_stopping`) and sampling stops at the first check where, for every parameter
+    ``j``,
+
+    * split R-hat over the ``K`` ensembles ``≤ rhat_max`` (1.01),
+    * honest bulk ESS (each ensemble's walkers concatenated) ``≥ ess_target`` (400), and the
+      τ-based ESS ``K · W · (n - burn) / τ_j ≥ ess_target`` too,
+    * τ is stable: ``|τ_j(n) - τ_j(n - check_every)| ≤ tau_rtol · τ_j(n)`` (5 %), and the run
+      is long enough to trust it: ``n ≥ tau_factor · max_j τ_j`` (10),
+
+    R-hat and ESS on the draws the result keeps (after ``burn = 2 max τ``, thinned by
+    ``min τ / 2``), τ pooled over all walkers; or when ``n = max_steps`` (``converged`` is then
+    false).
 
     Args:
         logdensity_fn: pure JAX ``(theta, *args) -> scalar``, the unnormalised log density of a
@@ -403,22 +610,26 @@ def sample_hyperparameters(
             function object: pass the same object to reuse them.
         theta_map: a point of high density (e.g. the MAP, or ``fit_dynamics(...).theta``); gives
             the pytree structure and the centre of the starting balls.
-        seed: seed of the run; ensemble ``k`` uses ``numpy.random.SeedSequence([*seed, k])`` for
-            its starting ball and for emcee's random state. Only ensembles that start afresh use
-            it: resumed ones continue with the random state stored in the backend.
+        seed: seed of the run: ``numpy.random.SeedSequence(seed)``'s children give each
+            ensemble's starting ball and emcee's random state (:func:`ensembles_start`). Only a
+            fresh run uses it: a resumed one continues with the random state stored in the
+            backend.
         args: data arguments of ``logdensity_fn``, traced (new values of the same shapes reuse the
             compiled function).
-        num_ensembles: independent ensembles (chains of R-hat); at least 1.
-        walkers_factor: walkers per ensemble as a multiple of the dimension (made even).
+        num_ensembles: independent ensembles ``K`` (chains of R-hat); at least 1.
+        walkers_factor: walkers per ensemble as a multiple of the dimension (made even), at
+            least :data:`MIN_WALKERS`.
         num_walkers: walkers per ensemble, overriding ``walkers_factor`` (even, ``≥ 2 dim``).
-        max_steps: most steps per ensemble, burn-in and earlier runs on the backend included.
-        check_every: steps between τ checks.
-        tau_factor: the run must be longer than ``tau_factor · τ``.
+        max_steps: most steps, burn-in and earlier runs on the backend included.
+        check_every: steps between checks of the stopping rule.
+        tau_factor: the run must be at least ``tau_factor · max τ`` steps long.
         tau_rtol: largest relative change of τ between checks.
+        ess_target: smallest bulk ESS (honest and τ-based) of every parameter.
+        rhat_max: largest split R-hat of every parameter.
         init_scale: sd of the starting ball about ``theta_map`` (log units).
-        backend_path: HDF5 file to store (and resume) the chains; ``None`` keeps them in memory.
-        backend_prefix: prefix of the ensembles' group names in that file.
-        progress: show a tqdm progress bar over all ensembles' steps.
+        backend_path: HDF5 file to store (and resume) the chain; ``None`` keeps it in memory.
+        backend_prefix: prefix of the group name ``{backend_prefix}ensembles`` in that file.
+        progress: show a tqdm progress bar over the steps.
         warn: issue a :class:`~bayes_gpdm.inference.diagnostics.ConvergenceWarning` for every
             failed diagnostic (R-hat, ESS, run length, acceptance).
 
@@ -436,19 +647,20 @@ def sample_hyperparameters(
             "num_ensembles, max_steps and check_every must be >= 1; got "
             f"{num_ensembles}, {max_steps}, {check_every}"
         )
+    rule = StoppingRule(rhat_max, ess_target, tau_factor, tau_rtol)
     theta_map, x_map, unravel, evaluate = _flat_target(logdensity_fn, theta_map, args)
     n_walk = _num_walkers(x_map.size, walkers_factor, num_walkers)
-    compile_time = _warm_up(evaluate, x_map, n_walk)
+    compile_time = _warm_up(evaluate, x_map, num_ensembles * n_walk)
     t0 = time.perf_counter()
-    opened = [
-        _open_ensemble(k, evaluate, x_map, n_walk, seed, init_scale, backend_path, backend_prefix)
-        for k in range(num_ensembles)
-    ]
-    samplers, starts = [s for s, _ in opened], [x for _, x in opened]
-    run = _run_lockstep(samplers, starts, max_steps, check_every, tau_factor, tau_rtol, progress)
-    result = _result(samplers, run, theta_map, unravel, time.perf_counter() - t0, compile_time)
+    sampler, start = _open_sampler(
+        evaluate, x_map, num_ensembles, n_walk, seed, init_scale, backend_path, backend_prefix
+    )
+    check = _run(sampler, start, num_ensembles, max_steps, check_every, rule, progress)
+    result = _result(
+        sampler, check, num_ensembles, theta_map, unravel, time.perf_counter() - t0, compile_time
+    )
     if warn:
-        for message in summarize(result).warnings:
+        for message in summarize(result, tau_factor=tau_factor).warnings:
             warnings.warn(message, ConvergenceWarning, stacklevel=2)
     return result
 
@@ -482,87 +694,75 @@ def _warm_up(evaluate, x_map: np.ndarray, num_walkers: int) -> float:
     return time.perf_counter() - t0
 
 
-def _open_ensemble(k, evaluate, x_map, walkers, seed, init_scale, backend_path, prefix):
-    """The sampler of ensemble ``k`` and its start.
+def _open_sampler(evaluate, x_map, num_ensembles, walkers, seed, init_scale, backend_path, prefix):
+    """The one sampler of all ensembles and its start.
 
-    Fresh (nothing stored): a seeded ball about ``x_map`` and a seeded emcee random state, both
-    from :func:`ensemble_start`. Resumed: ``None``, so emcee continues from the backend group's
+    Fresh (nothing stored): seeded balls about ``x_map`` and a seeded emcee random state, both
+    from :func:`ensembles_start`. Resumed: ``None``, so emcee continues from the backend group's
     stored last state and random state.
     """
     backend = None
     if backend_path is not None:
-        backend = emcee.backends.HDFBackend(os.fspath(backend_path), name=f"{prefix}ensemble_{k}")
-    sampler = emcee.EnsembleSampler(walkers, x_map.size, evaluate, vectorize=True, backend=backend)
+        backend = emcee.backends.HDFBackend(os.fspath(backend_path), name=f"{prefix}ensembles")
+    sampler = emcee.EnsembleSampler(
+        num_ensembles * walkers,
+        x_map.size,
+        evaluate,
+        vectorize=True,
+        backend=backend,
+        moves=GroupedStretchMove(num_ensembles),
+    )
     if sampler.iteration > 0:
         return sampler, None
-    start, sampler.random_state = ensemble_start(evaluate, x_map, walkers, init_scale, seed, k)
+    start, sampler.random_state = ensembles_start(
+        evaluate, x_map, num_ensembles, walkers, init_scale, seed
+    )
     return sampler, start
 
 
-class _Run(NamedTuple):
-    """Where the lockstep run stopped: τ pooled and per ensemble, the rule, the steps."""
+def _run(sampler, start, num_ensembles, max_steps, check_every, rule, progress) -> StopCheck:
+    """Advance in chunks up to the next multiple of ``check_every`` until the rule stops the run.
 
-    tau: np.ndarray
-    tau_each: np.ndarray
-    converged: bool
-    num_steps: int
-
-
-def _run_lockstep(samplers, starts, max_steps, check_every, tau_factor, tau_rtol, progress):
-    """Advance the ensembles in lockstep chunks until the τ rule or ``max_steps`` stops them.
-
-    τ is checked (:func:`_check`) only when every ensemble stands at the same step, so an
-    interrupted run first brings the ensembles that fell behind up to the others. Returns a
-    :class:`_Run`.
+    Checks (:func:`check_stopping`) happen at multiples of ``check_every`` and at ``max_steps``,
+    on the stored chain only, so a resumed run first completes the interrupted chunk. Returns
+    the last :class:`StopCheck` (its ``stop`` false when ``max_steps`` ended the run).
     """
     from tqdm.auto import tqdm
 
-    iters = [s.iteration for s in samplers]
-    with tqdm(total=len(samplers) * max_steps, initial=sum(iters), disable=not progress) as bar:
+    with tqdm(total=max_steps, initial=sampler.iteration, disable=not progress) as bar:
         while True:
-            iters = [s.iteration for s in samplers]
-            if iters[0] > 0 and min(iters) == max(iters):
-                tau, tau_each, converged = _check(
-                    [s.get_chain() for s in samplers], check_every, tau_factor, tau_rtol
-                )
-                bar.set_postfix(tau=f"{np.max(tau):.1f}")
-                if converged or iters[0] >= max_steps:
-                    return _Run(tau, tau_each, converged, iters[0])
-            target = min(max_steps, (max(iters) // check_every + 1) * check_every)
-            _advance_to(samplers, starts, max(target, max(iters)), bar)
-
-
-def _advance_to(samplers, starts, target: int, bar) -> None:
-    """Run every ensemble up to step ``target``.
-
-    A start is used once; afterwards (``None``) emcee continues from the sampler's (or
-    backend's) last state.
-    """
-    for k, sampler in enumerate(samplers):
-        steps = target - sampler.iteration
-        if steps > 0:
-            sampler.run_mcmc(starts[k], steps)
-            starts[k] = None
+            n = sampler.iteration
+            if n > 0 and (n % check_every == 0 or n >= max_steps):
+                check = check_stopping(sampler.get_chain(), num_ensembles, check_every, rule)
+                bar.set_postfix(tau=f"{np.max(check.tau):.1f}")
+                if check.stop or n >= max_steps:
+                    return check
+            steps = min(max_steps, (n // check_every + 1) * check_every) - n
+            sampler.run_mcmc(start, steps)
+            start = None  # afterwards emcee continues from its (or the backend's) last state
             bar.update(steps)
 
 
-def _result(samplers, run: _Run, theta_map, unravel, wall_time, compile_time) -> EnsembleResult:
-    """The :class:`EnsembleResult`: the chains after :func:`burn_thin`'s burn-in and thinning."""
-    burn, thin = burn_thin(run.tau, run.num_steps)
-    chains = np.stack([s.get_chain(discard=burn, thin=thin) for s in samplers])
-    log_prob = np.stack([s.get_log_prob(discard=burn, thin=thin) for s in samplers])
+def _result(sampler, check: StopCheck, num_ensembles, theta_map, unravel, wall_time, compile_time):
+    """The :class:`EnsembleResult`: the chains after the last check's burn-in and thinning."""
+    chain = sampler.get_chain()
+    n, walkers, dim = chain.shape
+    log_prob = sampler.get_log_prob()[..., None]
+    w = walkers // num_ensembles
     return EnsembleResult(
         names=_leaf_names(theta_map),
-        chains=chains.reshape(len(samplers), -1, samplers[0].ndim),
-        log_prob=log_prob.reshape(len(samplers), -1),
-        tau=run.tau,
-        tau_ensembles=run.tau_each,
-        acceptance=np.stack([s.acceptance_fraction for s in samplers]),
-        num_walkers=samplers[0].nwalkers,
-        num_steps=int(run.num_steps),
-        burn=burn,
-        thin=thin,
-        converged=bool(run.converged),
+        chains=kept_draws(chain, num_ensembles, check.burn, check.thin),
+        log_prob=kept_draws(log_prob, num_ensembles, check.burn, check.thin)[..., 0],
+        tau=check.tau,
+        tau_ensembles=np.stack(
+            [autocorr_time(chain[:, k * w : (k + 1) * w]) for k in range(num_ensembles)]
+        ),
+        acceptance=sampler.acceptance_fraction.reshape(num_ensembles, w),
+        num_walkers=w,
+        num_steps=int(n),
+        burn=check.burn,
+        thin=check.thin,
+        converged=bool(check.stop),
         wall_time=wall_time,
         compile_time=compile_time,
         unravel=unravel,
