@@ -21,7 +21,8 @@ import numpy as np
 
 from ..errors import BayesGPDMError
 from ..inference import default_priors, sample_switched
-from ..inference.ensemble import EnsembleResult
+from ..inference.diagnostics import ESS_MIN
+from ..inference.ensemble import CHECK_EVERY, EnsembleResult
 from . import KINDS, MODELS
 from .fit import CompareSettings, FittedModels
 from .streams import Streams
@@ -40,9 +41,17 @@ class PosteriorSettings:
         fit: the paper's settings (latent dimension, optimiser, thresholds...).
         num_draws: posterior draws of the predictive (the issue's M).
         num_steps: rollout length (the paper's 1,000).
-        num_ensembles: independent emcee ensembles (R-hat chains).
-        max_steps: most emcee steps per ensemble (the τ rule usually stops earlier).
-        check_every: emcee steps between τ checks.
+        num_ensembles: independent emcee ensembles ``K`` (R-hat chains), run as one emcee
+            sampler whose move keeps them apart
+            (:class:`~bayes_gpdm.inference.ensemble.GroupedStretchMove`).
+        max_steps: most emcee steps (the stopping rule usually stops earlier).
+        check_every: emcee steps between checks of the stopping rule
+            (:func:`~bayes_gpdm.inference.ensemble.sample_hyperparameters`): a run stops at the
+            first check where, for every parameter, split R-hat over the ensembles ``≤ 1.01``,
+            the honest bulk ESS (each ensemble's walkers concatenated) and the τ-based ESS
+            ``≥ ess_target``, τ changed by ``≤ 5 %`` since the previous check and the run is at
+            least ``10 τ`` long; else at ``max_steps``.
+        ess_target: the bulk ESS of every parameter the stopping rule asks for (default 400).
         sample_classifier: sample the classifier's hyperparameters (else the ML classifier).
         process_noise: simulations add the GP noise at every step.
         classifier_max_steps: most emcee steps of the classifier posterior.
@@ -61,7 +70,8 @@ class PosteriorSettings:
     num_steps: int = 1000
     num_ensembles: int = 4
     max_steps: int = 20_000
-    check_every: int = 100
+    check_every: int = CHECK_EVERY
+    ess_target: float = ESS_MIN
     sample_classifier: bool = True
     process_noise: bool = True
     classifier_max_steps: int = 5_000
@@ -69,6 +79,8 @@ class PosteriorSettings:
     verdict_level: str = "mean_rollouts"
 
     def __post_init__(self):
+        if not self.ess_target > 0:
+            raise BayesGPDMError(f"ess_target must be > 0, got {self.ess_target}")
         if self.max_refits < 0:
             raise BayesGPDMError(f"max_refits must be >= 0, got {self.max_refits}")
         if self.verdict_level not in KINDS:
@@ -78,9 +90,7 @@ class PosteriorSettings:
 
 
 #: The CI / smoke-test preset: a few minutes on two cores.
-QUICK = PosteriorSettings(
-    num_draws=40, num_steps=300, max_steps=2_000, check_every=100, classifier_max_steps=1_000
-)
+QUICK = PosteriorSettings(num_draws=40, num_steps=300, max_steps=2_000, classifier_max_steps=1_000)
 
 
 @dataclass(frozen=True)
@@ -171,6 +181,7 @@ def emcee_options(settings: PosteriorSettings, backend_path=None, progress: bool
         num_ensembles=settings.num_ensembles,
         max_steps=settings.max_steps,
         check_every=settings.check_every,
+        ess_target=settings.ess_target,
         progress=progress,
         backend_path=backend_path,
         warn=False,
