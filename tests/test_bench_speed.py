@@ -188,7 +188,9 @@ def test_parser_and_atomic_json(tmp_path):
 @pytest.fixture(scope="module")
 def smoke():
     settings = {
-        "walk": SizeSettings(hyper_steps=30, map_max_iter=30, eval_min_time_s=0.0),
+        "walk": SizeSettings(
+            hyper_steps=30, map_max_iter=30, eval_min_time_s=0.0, rule_max_steps=60
+        ),
     }
     return run_speed_benchmark(
         quick=True, seed=0, progress=False, _sizes=("walk",), _settings=settings
@@ -209,6 +211,17 @@ def test_smoke_run_keys_and_values(smoke):
         assert row["ess_per_s"] > 0 and row["min_bulk_ess"] > 0 and row["wall_s"] > 0
         assert row["steps"] == 30 and row["walkers"] == 16 and row["ensembles"] == 4
         assert isinstance(row["ess_reliable"], bool)
+    # plain emcee on the jitted vmap: its own walkers, the same steps
+    vmap = hyper["vmap_emcee"]
+    assert vmap["steps"] == 30 and vmap["walkers"] == 32 and vmap["min_bulk_ess"] > 0
+    assert hyper["ratio_to_vmap"] > 0
+    # the run to the stopping rule (capped here): its length is the rule's, not hyper_steps
+    rule = hyper["jax_emcee_rule"]
+    assert rule["steps"] in (50, 60)  # a check (every 50 steps) stopped it, or max_steps
+    assert isinstance(rule["converged"], bool) and isinstance(rule["warnings"], list)
+    times = hyper["time_to_ess_target_s"]
+    assert set(times) == {"jax_emcee_rule", "jax_emcee", "numpy_emcee", "vmap_emcee"}
+    assert times["jax_emcee_rule"] == rule["wall_s"]
     assert hyper["ratio_to_baseline"] > 0
     # same starts, same random states, same density: both samplers draw the same chains
     assert hyper["max_mean_difference_in_sd"] < 1e-6
@@ -233,3 +246,4 @@ def test_format_table_has_every_size(smoke):
     for name in SIZES:
         assert sum(line.startswith(name + " ") for line in lines) >= 3, name  # three tables
     assert "ratio" in table and "not run" in table
+    assert "time to ESS 400" in table and "emcee+vmap" in table

@@ -7,14 +7,22 @@ each clip its own segment, cyclic clips closed with the wrap transition, one PCA
 ``latent_dim = 3`` fitted on the pooled pose features of the size's clips):
 
 * **Hyperparameter posterior** ``p(θ | Z)`` (the latents ``Z`` fixed at the PCA projection):
-  :func:`~bayes_gpdm.inference.sample_gpdm` (emcee, one jitted ``vmap`` call per
-  half-ensemble) against :class:`~bayes_gpdm.bench.baseline.NumpyGPDMPosterior` driving
-  ``emcee.EnsembleSampler(vectorize=False)``, one walker per call. Both run the **same fixed
-  number of steps** (no τ stopping rule), the same walkers, :data:`NUM_ENSEMBLES` independent
-  ensembles, the same starting balls about the same MAP and the same emcee random states, so
-  both draw (up to rounding) the same chains and the ESS ratio is a ratio of speeds. Both get
-  the same burn-in and thinning (``burn = 2 max τ``, ``thin = min τ / 2``, τ pooled over
-  ensembles, the rule of :mod:`bayes_gpdm.inference.ensemble`).
+  :func:`~bayes_gpdm.inference.sample_gpdm` (emcee, :data:`NUM_ENSEMBLES` ensembles as one
+  sampler with :class:`~bayes_gpdm.inference.ensemble.GroupedStretchMove`, one jitted ``vmap``
+  call per half of every ensemble) against two baselines:
+
+  - :class:`~bayes_gpdm.bench.baseline.NumpyGPDMPosterior` driving the same sampler with
+    ``vectorize=False``, one walker per call: the same fixed number of steps (no stopping
+    rule), the same walkers, starting balls, MAP and emcee random state, so both draw (up to
+    rounding) the same chains and the ESS ratio is a ratio of speeds;
+  - plain emcee driving the same jitted ``vmap`` log density: one ``EnsembleSampler`` with
+    emcee's own stretch move per ensemble, :data:`VMAP_WALKERS` walkers each, the same steps.
+
+  All get the same burn-in and thinning (``burn = 2 max τ``, ``thin = min τ / 2``, τ pooled
+  over ensembles, the rule of :mod:`bayes_gpdm.inference.ensemble`). Then the time to a
+  result: ``sample_gpdm`` at its defaults, its stopping rule (R-hat, bulk ESS, τ) deciding the
+  length, beside the time each fixed-length run would need for a bulk ESS of 400 at its
+  measured ESS/s (``time_to_ess_target_s``).
 * **Latent posterior** ``p(X, θ, log σ_q² | Q)`` (all latent coordinates sampled):
   BlackJAX NUTS (:func:`~bayes_gpdm.inference.latent.sample_latent_posterior`) where it fits
   the time budget, emcee with the JAX log density on the walk (a negative example: emcee's
@@ -64,8 +72,14 @@ from ..config import require_float64
 from ..dynamics.gp import DEFAULT_JITTER
 from ..dynamics.model import close_cycles, stack_transitions
 from ..errors import BayesGPDMError
-from ..inference.diagnostics import walker_major
-from ..inference.ensemble import INIT_SCALE, autocorr_time, burn_thin, ensemble_start
+from ..inference.diagnostics import ESS_MIN, walker_major
+from ..inference.ensemble import (
+    INIT_SCALE,
+    GroupedStretchMove,
+    autocorr_time,
+    burn_thin,
+    ensembles_start,
+)
 from ..inference.latent import (
     initial_log_obs_noise,
     latent_map_point,
@@ -89,6 +103,8 @@ SIZES: dict[str, tuple[str, ...] | None] = {
 }
 #: Independent emcee ensembles (chains of R-hat) for both samplers.
 NUM_ENSEMBLES = 4
+#: Walkers per ensemble of the plain emcee + jax.vmap baseline (the issue's reference run).
+VMAP_WALKERS = 32
 #: NUTS chains.
 NUM_CHAINS = 4
 #: PCA components: the paper's 3 (a fixed problem size; the report chooses its own by
@@ -120,6 +136,8 @@ class SizeSettings:
         latent_emcee_steps: steps of emcee on the latent posterior (JAX log density).
         latent_map_max_iter: L-BFGS iterations of the latent MAP (start of NUTS and emcee).
         eval_min_time_s: each per-evaluation timing repeats calls for at least this long.
+        rule_max_steps: ``max_steps`` of the run to the stopping rule (``None``: the sampler's
+            default).
     """
 
     hyper_steps: int
@@ -129,6 +147,7 @@ class SizeSettings:
     latent_emcee_steps: int | None = None
     latent_map_max_iter: int = 500
     eval_min_time_s: float = 0.5
+    rule_max_steps: int | None = None
 
 
 #: Settings of the full benchmark (about 15 minutes on 2 cores).
@@ -347,11 +366,12 @@ def run_numpy_emcee(
     num_ensembles: int = NUM_ENSEMBLES,
     init_scale: float = INIT_SCALE,
 ) -> dict[str, Any]:
-    """Plain emcee, one walker per call, started as :func:`~bayes_gpdm.inference.sample_gpdm`.
+    """One walker per call, the ensembles of :func:`~bayes_gpdm.inference.sample_gpdm` in emcee.
 
-    Ensemble ``k`` starts as in :func:`~bayes_gpdm.inference.sample_hyperparameters`
-    (:func:`~bayes_gpdm.inference.ensemble.ensemble_start`: walkers and emcee's random state
-    from ``SeedSequence([seed, k])``) and runs ``num_steps`` steps.
+    One ``EnsembleSampler(vectorize=False)`` over ``num_ensembles · num_walkers`` walkers with
+    :class:`~bayes_gpdm.inference.ensemble.GroupedStretchMove`, started by
+    :func:`~bayes_gpdm.inference.ensemble.ensembles_start` (walkers and emcee's random state
+    from ``seed``): the same chains as the JAX sampler, up to rounding, ``num_steps`` steps.
 
     Returns:
         ``{"chains": (num_ensembles, num_steps, num_walkers, dim), "acceptance":
@@ -359,16 +379,51 @@ def run_numpy_emcee(
     """
     dim = x_map.size
     t0 = time.perf_counter()
-    chains, acceptance = [], []
 
     def evaluate(rows):
         return np.array([log_prob(r) for r in rows])
 
+    x, state = ensembles_start(evaluate, x_map, num_ensembles, num_walkers, init_scale, seed)
+    sampler = emcee.EnsembleSampler(
+        num_ensembles * num_walkers, dim, log_prob, moves=GroupedStretchMove(num_ensembles)
+    )
+    sampler.random_state = state
+    sampler.run_mcmc(x, num_steps)
+    chain = sampler.get_chain().reshape(num_steps, num_ensembles, num_walkers, dim)
+    return {
+        "chains": chain.transpose(1, 0, 2, 3),
+        "acceptance": sampler.acceptance_fraction.reshape(num_ensembles, num_walkers),
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def run_vmap_emcee(
+    evaluate: Callable[[np.ndarray], np.ndarray],
+    x_map: np.ndarray,
+    *,
+    num_walkers: int,
+    num_steps: int,
+    seed: int,
+    num_ensembles: int = NUM_ENSEMBLES,
+    init_scale: float = INIT_SCALE,
+) -> dict[str, Any]:
+    """Plain emcee driving a batched log density: one ``EnsembleSampler`` per ensemble.
+
+    Each of ``num_ensembles`` ensembles is its own ``EnsembleSampler(num_walkers, dim,
+    evaluate, vectorize=True)`` with emcee's stretch move (one call per half-ensemble), started
+    from the same balls as :func:`~bayes_gpdm.inference.ensemble.ensembles_start` and emcee's
+    random state of ``SeedSequence([seed, k])``'s first child, run one after another for
+    ``num_steps`` steps. Returns what :func:`run_numpy_emcee` returns.
+    """
+    dim = x_map.size
+    t0 = time.perf_counter()
+    x, _ = ensembles_start(evaluate, x_map, num_ensembles, num_walkers, init_scale, seed)
+    chains, acceptance = [], []
     for k in range(num_ensembles):
-        x, state = ensemble_start(evaluate, x_map, num_walkers, init_scale, seed, k)
-        sampler = emcee.EnsembleSampler(num_walkers, dim, log_prob, vectorize=False)
-        sampler.random_state = state
-        sampler.run_mcmc(x, num_steps)
+        seq = np.random.SeedSequence([*np.atleast_1d(seed).tolist(), k])
+        sampler = emcee.EnsembleSampler(num_walkers, dim, evaluate, vectorize=True)
+        sampler.random_state = np.random.RandomState(np.random.MT19937(seq.spawn(1)[0])).get_state()
+        sampler.run_mcmc(x[k * num_walkers : (k + 1) * num_walkers], num_steps)
         chains.append(sampler.get_chain())
         acceptance.append(sampler.acceptance_fraction)
     return {
@@ -448,6 +503,66 @@ def _jax_emcee(X, Y, priors, theta_map, *, steps: int, seed: int):
     return res, row
 
 
+def _jax_emcee_rule(X, Y, priors, theta_map, *, seed: int, max_steps: int | None):
+    """:func:`~bayes_gpdm.inference.sample_gpdm` at its defaults, its stopping rule deciding the
+    length (compiled already by :func:`_jax_emcee`): the time to a result; its row.
+    """
+    from ..inference import sample_gpdm, summarize
+
+    cpu0 = time.process_time()
+    kw = {} if max_steps is None else {"max_steps": max_steps}
+    res = sample_gpdm([(X, Y)], seed=seed, priors=priors, theta_map=theta_map, warn=False, **kw)
+    row = _sampler_row(
+        chain_diagnostics(res.chains, res.names, res.num_walkers),
+        wall_s=res.wall_time,
+        cpu_s=time.process_time() - cpu0,
+        compile_s=res.compile_time,
+        ess_tau=float(np.min(res.ess_tau)),
+        steps=res.num_steps,
+        walkers=res.num_walkers,
+        burn=res.burn,
+        thin=res.thin,
+        acceptance=float(np.mean(res.acceptance)),
+        converged=bool(res.converged),
+        warnings=summarize(res).warnings,
+    )
+    return row
+
+
+def _vmap_emcee(X, Y, priors, names, x_map, *, walkers: int, steps: int, seed: int):
+    """:func:`run_vmap_emcee` on the batched JAX log density, burned and thinned alike; its row."""
+    from ..inference import gpdm_log_posterior
+    from ..inference.ensemble import as_data, batched_log_density, evaluate_walkers
+
+    leaves, treedef = jax.tree_util.tree_flatten({n: jnp.zeros(()) for n in names})
+    batched = batched_log_density(gpdm_log_posterior, treedef, tuple(x.shape for x in leaves))
+    args = jax.tree_util.tree_map(jnp.asarray, (as_data([(X, Y)]), priors, {}, DEFAULT_JITTER))
+
+    def evaluate(rows):
+        return evaluate_walkers(batched, rows, args)
+
+    tc = time.perf_counter()
+    for rows in (NUM_ENSEMBLES * walkers, walkers, walkers // 2):  # every batch shape it uses
+        evaluate(np.tile(x_map, (rows, 1)))
+    compile_s = time.perf_counter() - tc
+    cpu0 = time.process_time()
+    run = run_vmap_emcee(evaluate, x_map, num_walkers=walkers, num_steps=steps, seed=seed)
+    cpu_s = time.process_time() - cpu0
+    draws, burn, thin, tau = _burned(run["chains"])
+    return _sampler_row(
+        chain_diagnostics(draws, names, walkers),
+        wall_s=run["wall_s"],
+        cpu_s=cpu_s,
+        compile_s=compile_s,
+        ess_tau=float(np.min(NUM_ENSEMBLES * walkers * (steps - burn) / tau)),
+        steps=steps,
+        walkers=walkers,
+        burn=burn,
+        thin=thin,
+        acceptance=float(np.mean(run["acceptance"])),
+    )
+
+
 def _numpy_emcee(baseline: NumpyGPDMPosterior, x_map, *, walkers: int, steps: int, seed: int):
     """:func:`run_numpy_emcee` on the baseline, burned and thinned as the JAX run; its row."""
     cpu0 = time.process_time()
@@ -469,10 +584,11 @@ def _numpy_emcee(baseline: NumpyGPDMPosterior, x_map, *, walkers: int, steps: in
 
 
 def _per_eval_times(X, Y, priors, theta_map, baseline, *, walkers: int, min_time_s: float):
-    """Seconds per evaluation outside the samplers: JAX per half-ensemble call, numpy per walker.
+    """Seconds per evaluation outside the samplers: JAX per call, numpy per walker.
 
     The JAX call is the one emcee makes (:func:`~bayes_gpdm.inference.ensemble.
-    batched_log_density` of :func:`~bayes_gpdm.inference.gpdm_log_posterior`).
+    batched_log_density` of :func:`~bayes_gpdm.inference.gpdm_log_posterior`), half the walkers
+    of every ensemble.
     """
     from ..inference import gpdm_log_posterior
     from ..inference.ensemble import as_data, batched_log_density, evaluate_walkers
@@ -481,7 +597,7 @@ def _per_eval_times(X, Y, priors, theta_map, baseline, *, walkers: int, min_time
     batched = batched_log_density(gpdm_log_posterior, treedef, tuple(x.shape for x in leaves))
     args = jax.tree_util.tree_map(jnp.asarray, (as_data([(X, Y)]), priors, {}, DEFAULT_JITTER))
     x_map = np.array([float(theta_map[n]) for n in baseline.names])
-    batch = np.tile(x_map, (walkers // 2, 1))
+    batch = np.tile(x_map, (NUM_ENSEMBLES * walkers // 2, 1))
     t_batch = time_per_call(lambda: evaluate_walkers(batched, batch, args), min_time_s=min_time_s)
     return {
         "jax_batch_call": t_batch,
@@ -509,6 +625,12 @@ def hyperparameter_benchmark(
     x_map = np.array([float(theta_map[n]) for n in names])
     log(f"hyperparameters: numpy emcee, {steps} steps x {NUM_ENSEMBLES} ensembles")
     np_row = _numpy_emcee(baseline, x_map, walkers=walkers, steps=steps, seed=seed)
+    log(f"hyperparameters: plain emcee + jax vmap, {steps} steps x {NUM_ENSEMBLES} ensembles")
+    vmap_row = _vmap_emcee(X, Y, priors, names, x_map, walkers=VMAP_WALKERS, steps=steps, seed=seed)
+    log("hyperparameters: JAX emcee to its stopping rule (time to result)")
+    rule_row = _jax_emcee_rule(
+        X, Y, priors, theta_map, seed=seed, max_steps=settings.rule_max_steps
+    )
     sd = np.array([np_row["posterior_sd"][n] for n in names])
     diff = np.array([jax_row["posterior_mean"][n] - np_row["posterior_mean"][n] for n in names])
     log("per-evaluation timings (hyperparameters)")
@@ -516,10 +638,25 @@ def hyperparameter_benchmark(
         X, Y, priors, theta_map, baseline, walkers=walkers, min_time_s=settings.eval_min_time_s
     )
     jax_rate, np_rate = jax_row["ess_per_s"], np_row["ess_per_s"]
+    vmap_rate = vmap_row["ess_per_s"]
     return {
         "jax_emcee": jax_row,
         "numpy_emcee": np_row,
+        "vmap_emcee": vmap_row,
+        "jax_emcee_rule": rule_row,
         "ratio_to_baseline": jax_rate / np_rate if jax_rate and np_rate else None,
+        "ratio_to_vmap": jax_rate / vmap_rate if jax_rate and vmap_rate else None,
+        "time_to_ess_target_s": {
+            "jax_emcee_rule": rule_row["wall_s"],
+            **{
+                k: ESS_MIN / r["ess_per_s"] if r["ess_per_s"] else None
+                for k, r in (
+                    ("jax_emcee", jax_row),
+                    ("numpy_emcee", np_row),
+                    ("vmap_emcee", vmap_row),
+                )
+            },
+        },
         "wall_ratio": np_row["wall_s"] / jax_row["wall_s"],
         "cpu_ratio": np_row["cpu_s"] / jax_row["cpu_s"],
         "max_mean_difference_in_sd": float(np.max(np.abs(diff) / sd)),
@@ -820,7 +957,7 @@ def format_table(result: Mapping[str, Any]) -> str:
         f"{m.get('blas_threads')}, load {fmt((m.get('load_average_start') or [None])[0])}"
     )
     lines.append("")
-    lines.append("hyperparameter posterior p(θ | Z), emcee, same steps / walkers / seeds")
+    lines.append("hyperparameter posterior p(θ | Z), emcee (jax and numpy: the same chains)")
     head = (
         f"{'size':<10} {'N':>5} {'sampler':<12} {'steps':>6} {'walk.':>5} {'min ESS':>8} "
         f"{'R-hat':>6} {'wall s':>8} {'comp. s':>7} {'ESS/s':>9} {'ratio':>7}"
@@ -828,7 +965,15 @@ def format_table(result: Mapping[str, Any]) -> str:
     lines += header(head)
     for size, r in result["sizes"].items():
         h = r["hyperparameters"]
-        for key, label in (("jax_emcee", "jax"), ("numpy_emcee", "numpy")):
+        labels = (
+            ("jax_emcee", "jax"),
+            ("numpy_emcee", "numpy"),
+            ("vmap_emcee", "emcee+vmap"),
+            ("jax_emcee_rule", "jax (rule)"),
+        )
+        for key, label in labels:
+            if key not in h:
+                continue
             row = h[key]
             ratio = fmt(h.get("ratio_to_baseline"), ".1f") + "x" if key == "jax_emcee" else ""
             lines.append(
@@ -837,6 +982,17 @@ def format_table(result: Mapping[str, Any]) -> str:
                 f"{row['steps']:>6} {row['walkers']:>5} {_sampler_cells(row, 6)} {ratio:>7}"
             )
     lines.append(f"  * ESS < {ESS_RELIABLE:.0f}: not a trustworthy estimate")
+    lines.append(
+        "  jax (rule): sample_gpdm at its defaults, stopped by its rule (R-hat, ESS, τ): the "
+        "time to a result"
+    )
+    for size, r in result["sizes"].items():
+        times = r["hyperparameters"].get("time_to_ess_target_s", {})
+        if times:
+            lines.append(
+                f"  time to ESS {ESS_MIN:.0f} on {size} (s; fixed runs: at their ESS/s): "
+                + ", ".join(f"{k} {fmt(v, '.3g')}" for k, v in times.items())
+            )
     lines.append("")
     lines.append("latent posterior p(X, θ, log σ_q² | Q)")
     head = (
