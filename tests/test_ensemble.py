@@ -168,7 +168,7 @@ def test_gp_run_stops_by_the_rule(gp_run):
     assert res.burn == int(2 * res.tau.max()) and res.thin == max(1, int(res.tau.min() / 2))
     assert res.chains.shape == (4, res.chains.shape[1], 4)
     assert res.chains.shape[1] % res.num_walkers == 0
-    assert res.num_walkers == max(ens.WALKERS_FACTOR * 4, ens.MIN_WALKERS)
+    assert res.num_walkers == ens.WALKERS_FACTOR * 4
     assert res.compile_time > 0 and res.wall_time > 0
     assert np.all(np.isfinite(res.log_prob))
     draws = res.theta_draws()  # back to the theta dict, ravel_pytree (sorted) order
@@ -565,6 +565,9 @@ def test_autocorr_time_is_emcees_estimator():
     stuck = rng.normal(size=(50, 4, 2))
     stuck[:, 1] = 0.0  # a walker that never moved: τ undefined
     assert np.all(np.isinf(ens.autocorr_time(stuck)))
+    assert np.all(np.isinf(ens.autocorr_time(walk[:1]))) and ens.autocorr_time(walk[:0]).shape == (
+        3,
+    )
 
 
 def _ar1_chain(phi, steps, K, W, dim, rng, offset=None):
@@ -616,6 +619,9 @@ def test_stopping_rule_stops_when_its_conditions_hold_and_not_before():
         check = ens.check_stopping(chain[:n], K, every, rule)
         assert check.stop == _rule_by_hand(chain[:n], K, every, rule), n
         decisions.append(check.stop)
+        # the sampler passes the previous check's τ instead of recomputing it: the same check
+        given = ens.check_stopping(chain[:n], K, every, rule, ens.autocorr_time(chain[: n - every]))
+        assert given.stop == check.stop and np.array_equal(given.tau_previous, check.tau_previous)
     first = decisions.index(True)  # it does stop, and not at once
     assert first >= 3 and not any(decisions[:first])
     n = (first + 1) * every

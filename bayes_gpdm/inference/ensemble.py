@@ -76,9 +76,13 @@ from .diagnostics import (
 from .priors import LogNormalPrior, default_priors, log_prior
 
 #: Default walkers per ensemble as a multiple of the dimension (emcee's advice: at least twice).
+#: Measured on the walk's 4-D hyperparameter posterior (``bench speed``'s problem, 4 ensembles,
+#: 2 shared cores, median of 4 seeds): W = 8/16/24/32/64 walkers per ensemble gave 90/150/244/
+#: 246/251 ESS/s over 500 steps, but a result by the stopping rule (ESS 400) in 5.8/3.7/4.7/
+#: 6.0/11.4 s: the rule's τ conditions count steps, so past W = 16 the extra walkers buy ESS
+#: beyond the target at a higher cost per step. 4 · dim (16 here) gives the shortest time to a
+#: result; ask for more walkers (``walkers_factor`` 6-8) when far more than 400 ESS is wanted.
 WALKERS_FACTOR = 4
-#: Default fewest walkers per ensemble.
-MIN_WALKERS = 0
 #: Default steps between checks of the stopping rule.
 CHECK_EVERY = 50
 #: Default standard deviation of the starting ball about the MAP, in log-hyperparameter units.
@@ -385,11 +389,9 @@ class GroupedStretchMove(emcee.moves.StretchMove):
 
 
 def _num_walkers(dim: int, walkers_factor: int, num_walkers: int | None) -> int:
-    """``num_walkers``, or the smallest even number ``≥ walkers_factor · dim``, ``≥ 2 dim`` and
-    ``≥`` :data:`MIN_WALKERS`.
-    """
+    """``num_walkers`` or the smallest even number ``≥ walkers_factor · dim`` (and ``≥ 2 dim``)."""
     if num_walkers is None:
-        num_walkers = max(max(walkers_factor, 2) * dim, MIN_WALKERS)
+        num_walkers = max(walkers_factor, 2) * dim
         num_walkers += num_walkers % 2
     if num_walkers < 2 * dim or num_walkers % 2:
         raise ValueError(f"need an even number of walkers >= 2 dim = {2 * dim}; got {num_walkers}")
@@ -439,7 +441,9 @@ def autocorr_time(chain: np.ndarray, c: float = 5.0) -> np.ndarray:
     undefined (e.g. a walker that never moved).
     """
     steps, walkers, dim = chain.shape
-    n = 2 ** int(np.ceil(np.log2(max(steps, 1))))
+    if steps < 2:
+        return np.full(dim, np.inf)
+    n = 2 ** int(np.ceil(np.log2(steps)))
     x = (chain - chain.mean(axis=0)).reshape(steps, walkers * dim)
     acf = np.empty((steps, walkers * dim))
     block = max(1, (1 << 22) // (2 * n))  # columns per FFT: about 64 MiB of complex numbers
@@ -527,7 +531,11 @@ class StopCheck(NamedTuple):
 
 
 def check_stopping(
-    chain: np.ndarray, num_ensembles: int, check_every: int, rule: StoppingRule = DEFAULT_RULE
+    chain: np.ndarray,
+    num_ensembles: int,
+    check_every: int,
+    rule: StoppingRule = DEFAULT_RULE,
+    tau_previous: np.ndarray | None = None,
 ) -> StopCheck:
     """Whether a ``(steps, K · W, dim)`` chain of ``K`` ensembles meets the stopping rule.
 
@@ -543,11 +551,14 @@ def check_stopping(
 
     Condition 3 (arviz, the costly part) is evaluated only when 1 and 2 hold. A pure function of
     the chain, so an interrupted and resumed run checks, and stops, exactly where the
-    uninterrupted run does.
+    uninterrupted run does. ``tau_previous``: τ' when the caller has it already (the ``tau`` of
+    the check ``check_every`` steps earlier, the same numbers), else computed here.
     """
     n, walkers, _ = chain.shape
     tau = autocorr_time(chain)
-    tau_prev = autocorr_time(chain[: max(n - check_every, 1)])
+    if tau_previous is None:
+        tau_previous = autocorr_time(chain[: n - check_every])
+    tau_prev = tau_previous
     burn, thin = burn_thin(tau, n)
     ess_tau = walkers * (n - burn) / tau
     long_enough = bool(n > check_every and np.all(n >= rule.tau_factor * tau))
@@ -617,8 +628,8 @@ def sample_hyperparameters(
         args: data arguments of ``logdensity_fn``, traced (new values of the same shapes reuse the
             compiled function).
         num_ensembles: independent ensembles ``K`` (chains of R-hat); at least 1.
-        walkers_factor: walkers per ensemble as a multiple of the dimension (made even), at
-            least :data:`MIN_WALKERS`.
+        walkers_factor: walkers per ensemble as a multiple of the dimension (made even; the
+            default from measurements, see :data:`WALKERS_FACTOR`).
         num_walkers: walkers per ensemble, overriding ``walkers_factor`` (even, ``≥ 2 dim``).
         max_steps: most steps, burn-in and earlier runs on the backend included.
         check_every: steps between checks of the stopping rule.
@@ -729,11 +740,15 @@ def _run(sampler, start, num_ensembles, max_steps, check_every, rule, progress) 
     """
     from tqdm.auto import tqdm
 
+    taus = {}  # τ at each check, reused as τ' by the next one (the same numbers, computed once)
     with tqdm(total=max_steps, initial=sampler.iteration, disable=not progress) as bar:
         while True:
             n = sampler.iteration
             if n > 0 and (n % check_every == 0 or n >= max_steps):
-                check = check_stopping(sampler.get_chain(), num_ensembles, check_every, rule)
+                check = check_stopping(
+                    sampler.get_chain(), num_ensembles, check_every, rule, taus.get(n - check_every)
+                )
+                taus[n] = check.tau
                 bar.set_postfix(tau=f"{np.max(check.tau):.1f}")
                 if check.stop or n >= max_steps:
                     return check
