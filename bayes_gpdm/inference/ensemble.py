@@ -659,6 +659,8 @@ def sample_hyperparameters(
             f"{num_ensembles}, {max_steps}, {check_every}"
         )
     rule = StoppingRule(rhat_max, ess_target, tau_factor, tau_rtol)
+    import arviz  # noqa: F401  (the rule's R-hat and ESS: a first import, seconds, is not sampling)
+
     theta_map, x_map, unravel, evaluate = _flat_target(logdensity_fn, theta_map, args)
     n_walk = _num_walkers(x_map.size, walkers_factor, num_walkers)
     compile_time = _warm_up(evaluate, x_map, num_ensembles * n_walk)
