@@ -479,7 +479,7 @@ def _jax_emcee(X, Y, priors, theta_map, *, steps: int, seed: int):
             priors=priors,
             theta_map=theta_map,
             max_steps=num_steps,
-            check_every=num_steps,  # one chunk of exactly num_steps: the τ rule never stops it
+            check_every=num_steps,  # one chunk of exactly num_steps: the rule never stops it
             num_ensembles=num_ensembles,
             warn=False,
         )

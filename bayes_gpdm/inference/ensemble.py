@@ -4,9 +4,9 @@ Scope. The target is ``p(θ | Z) ∝ p(θ) Π_s p(Z₊^s | Z₋^s, θ)`` over th
 with the latent trajectories ``Z`` held fixed (the latents get their own sampler, see the NUTS
 module). The log density is a pure JAX function of a pytree ``theta``; this module is the impure
 shell around it: it flattens ``theta`` (:func:`jax.flatten_util.ravel_pytree`, only here), hands
-emcee one batched call per half-ensemble (``vectorize=True`` over a jitted ``vmap`` returning a
-numpy array, non-finite values as ``-inf``), chooses the run length, stores chains in HDF5 and
-builds :class:`arviz.InferenceData`.
+emcee one batched call per half-sweep of all ensembles (``vectorize=True`` over a jitted
+``vmap`` returning a numpy array, non-finite values as ``-inf``), chooses the run length, stores
+chains in HDF5 and builds :class:`arviz.InferenceData`.
 
 Ensembles and chains. The walkers of one ensemble move together (each proposal uses the others),
 so they are not independent chains: convergence is judged from R-hat over ``K`` independent
@@ -210,7 +210,7 @@ class EnsembleResult:
         num_steps: steps of every ensemble, burn-in included.
         burn: steps discarded at the start.
         thin: thinning interval (steps).
-        converged: the τ rule stopped the run (rather than ``max_steps``).
+        converged: the stopping rule stopped the run (rather than ``max_steps``).
         wall_time: seconds spent sampling (compilation excluded).
         compile_time: seconds spent compiling (first calls of the batched log density).
         unravel: maps a flat ``(dim,)`` vector back to the ``theta`` pytree.
