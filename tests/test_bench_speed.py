@@ -193,13 +193,18 @@ def smoke():
         ),
     }
     return run_speed_benchmark(
-        quick=True, seed=0, progress=False, _sizes=("walk",), _settings=settings
+        quick=True,
+        seed=0,
+        progress=False,
+        _sizes=("walk",),
+        _settings=settings,
+        _simulation=(4, 20),
     )
 
 
 def test_smoke_run_keys_and_values(smoke):
     json.dumps(smoke, allow_nan=False)  # strict JSON
-    assert set(smoke) == {"machine", "settings", "sizes", "scaling", "target"}
+    assert set(smoke) == {"machine", "settings", "sizes", "scaling", "simulation", "target"}
     assert smoke["machine"]["cpu_count"] >= 1 and smoke["machine"]["jax_backend"]
     walk = smoke["sizes"]["walk"]
     assert walk["num_transitions"] == 39 and walk["num_frames"] == 39
@@ -236,6 +241,17 @@ def test_smoke_run_keys_and_values(smoke):
     assert smoke["target"]["walk_ratio_at_least"] == 20
     assert isinstance(smoke["target"]["met"], bool)
     assert smoke["scaling"]["slope_all_sizes"]["jax_per_walker"] is None  # one size only
+    sim = smoke["simulation"]
+    assert sim["clip"] == "walk" and sim["num_draws"] == 4 and sim["num_steps"] == 20
+    assert set(sim["models"]) == {"unswitched", "switched"}
+    for row in sim["models"].values():
+        assert row["num_transitions"] == 39
+        for method in ("pathwise", "exact"):
+            r = row[method]
+            assert r["run_s"] > 0 and r["compile_s"] >= 0
+            assert r["draws_per_s"] == pytest.approx(4 / r["run_s"])
+            assert r["finite_fraction"] == 1.0  # 20 steps from the clip at the ML θ
+        assert row["speedup"] == pytest.approx(row["exact"]["run_s"] / row["pathwise"]["run_s"])
 
 
 def test_format_table_has_every_size(smoke):
@@ -247,3 +263,4 @@ def test_format_table_has_every_size(smoke):
         assert sum(line.startswith(name + " ") for line in lines) >= 3, name  # three tables
     assert "ratio" in table and "not run" in table
     assert "time to ESS 400" in table and "emcee+vmap" in table
+    assert "consistent simulation, walk" in table and "pathwise is" in table

@@ -28,6 +28,8 @@ each clip its own segment, cyclic clips closed with the wrap transition, one PCA
   the time budget, emcee with the JAX log density on the walk (a negative example: emcee's
   stretch move does not mix in 100+ dimensions), and at every size the cost of one jitted
   ``value_and_grad``.
+* **Consistent simulation** (:mod:`~bayes_gpdm.bench.simulation`): the report's predictive
+  work on the walk, pathwise against exact conditioning, draws/s and compile time per model.
 * **Scaling**: the time of one evaluation against the number of transitions ``N`` and the
   log-log slope ``d log t / d log N`` (least squares over the sizes, and between the two
   largest), next to the Cholesky factorisation's nominal 3.
@@ -91,6 +93,7 @@ from ..latent.pca import LatentMap, fit_pca, project
 from ..motion.deepmimic import WALK_CLIPS
 from ..serialize import to_jsonable as _jsonable
 from .baseline import NumpyGPDMPosterior
+from .simulation import format_simulation, simulation_benchmark
 from .table import fmt, header, show, write_json_atomic
 
 #: The six bundled walking clips.
@@ -166,6 +169,10 @@ FULL_SETTINGS: dict[str, SizeSettings] = {
 QUICK_SETTINGS: dict[str, SizeSettings] = {
     "walk": SizeSettings(hyper_steps=500, eval_min_time_s=0.2),
 }
+#: ``(num_draws, num_steps)`` of the simulation benchmark: the report's default preset and its
+#: quick one (:data:`~bayes_gpdm.experiment.sample.QUICK`).
+FULL_SIMULATION = (200, 1000)
+QUICK_SIMULATION = (40, 300)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -854,6 +861,7 @@ def run_speed_benchmark(
     _sizes: Sequence[str] | None = None,
     _settings: Mapping[str, SizeSettings] | None = None,
     _blas_threads: int | None = BLAS_THREADS,
+    _simulation: tuple[int, int] | None = None,
 ) -> dict[str, Any]:
     """Run the speed benchmark (see the module docstring); a JSON-ready dict.
 
@@ -865,12 +873,15 @@ def run_speed_benchmark(
         _sizes: sizes to run (testing knob; default all of the chosen settings).
         _settings: settings per size (testing knob).
         _blas_threads: BLAS thread limit (testing knob; default :data:`BLAS_THREADS`).
+        _simulation: ``(num_draws, num_steps)`` of the simulation benchmark (testing knob;
+            default :data:`QUICK_SIMULATION` or :data:`FULL_SIMULATION`; ``(0, 0)`` skips it).
 
     Returns:
         ``{"machine", "settings", "sizes": {size: {"num_transitions", "num_frames",
         "num_clips", "hyperparameters": {"jax_emcee", "numpy_emcee", "ratio_to_baseline",
-        ...}, "latent": {...}, "per_eval_s": {...}}}, "scaling", "target"}``; non-finite
-        numbers are ``None``.
+        ...}, "latent": {...}, "per_eval_s": {...}}}, "scaling", "simulation", "target"}``
+        (``simulation``: :func:`~bayes_gpdm.bench.simulation.simulation_benchmark` on the walk,
+        pathwise against exact consistent simulation); non-finite numbers are ``None``.
     """
     require_float64()
     table = dict(_settings or (QUICK_SETTINGS if quick else FULL_SETTINGS))
@@ -907,6 +918,13 @@ def run_speed_benchmark(
                 "per_eval_s": per_eval,
             }
             log(f"{size}: ratio to baseline {fmt(hyper['ratio_to_baseline'])}")
+        draws, steps = _simulation or (QUICK_SIMULATION if quick else FULL_SIMULATION)
+        simulation = None
+        if draws > 0:
+            log(f"== consistent simulation: {draws} draws x {steps} steps per model")
+            simulation = simulation_benchmark(
+                "walk", num_draws=draws, num_steps=steps, seed=seed, log=log
+            )
     machine["load_average_end"] = _load_average()
     walk_ratio = out_sizes.get("walk", {}).get("hyperparameters", {}).get("ratio_to_baseline")
     result = {
@@ -923,6 +941,7 @@ def run_speed_benchmark(
         },
         "sizes": out_sizes,
         "scaling": _scaling(out_sizes),
+        "simulation": simulation,
         "target": {
             "walk_ratio_at_least": TARGET_WALK_RATIO,
             "walk_ratio": walk_ratio,
@@ -1038,6 +1057,9 @@ def format_table(result: Mapping[str, Any]) -> str:
             + ", ".join(f"{k} {fmt(v, '.2f')}" for k, v in s.items())
             + f"  (Cholesky: {fmt(sc.get('cholesky_nominal'), '.0f')})"
         )
+    if result.get("simulation"):
+        lines.append("")
+        lines.append(format_simulation(result["simulation"]))
     t = result.get("target", {})
     lines.append(
         f"target: ratio on the walk >= {fmt(t.get('walk_ratio_at_least'), '.0f')}x: "
