@@ -464,6 +464,9 @@ def cmd_report(args) -> int:
         f"unswitched {sk['unswitched']:.2f}, switched {sk['switched']:.2f}; "
         f"{summary['report']['wall_time_s']:.0f} s)"
     )
+    stages = summary["report"].get("stage_seconds") or {}
+    if stages:
+        print("time per stage: " + ", ".join(f"{k} {v:.1f} s" for k, v in stages.items()))
     return 0
 
 

@@ -147,8 +147,11 @@ def test_same_seed_gives_the_same_numbers(report, tmp_path):
     again = _build(tmp_path / "walk")
     a = json.loads((report.parent / "summary.json").read_text())
     b = json.loads((again.parent / "summary.json").read_text())
-    a["report"].pop("wall_time_s")
-    b["report"].pop("wall_time_s")
+    for s in (a, b):  # times, not results
+        s["report"].pop("wall_time_s")
+        assert set(s["report"].pop("stage_seconds")) == {
+            "fit", "sample", "predict", "score", "summarise"
+        }  # fmt: skip
     assert a == b
 
 

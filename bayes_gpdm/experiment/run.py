@@ -16,7 +16,11 @@ are computed here, not in the report.
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import os
+import sys
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -97,6 +101,7 @@ class PosteriorComparison:
     summary: dict
     references: References
     heldout: Motion | None = None
+    stage_seconds: dict | None = None  # wall seconds of each stage, in order (not a result)
 
 
 def references(fm: FittedModels) -> References:
@@ -168,18 +173,44 @@ def posterior_compare(
         progress: progress bars.
     """
     settings = settings or PosteriorSettings()
-    fm = fit_models(motion, labels, settings.fit)
-    Zh = heldout_latents(fm, heldout) if heldout is not None else None  # checked before sampling
-    post = sample(fm, settings, seed=seed, backend_path=backend_path, progress=progress)
-    pred = predict(post, progress=progress)
-    scores = score(post, Zh, backend_path=backend_path, progress=progress)
-    return assemble(post, pred, scores, heldout)
+    clock = StageClock(progress)
+    with clock("fit"):
+        fm = fit_models(motion, labels, settings.fit)
+        Zh = heldout_latents(fm, heldout) if heldout is not None else None  # before sampling
+    with clock("sample"):
+        post = sample(fm, settings, seed=seed, backend_path=backend_path, progress=progress)
+    with clock("predict"):
+        pred = predict(post, progress=progress)
+    with clock("score"):
+        scores = score(post, Zh, backend_path=backend_path, progress=progress)
+    with clock("summarise"):
+        pc = assemble(post, pred, scores, heldout)
+    return dataclasses.replace(pc, stage_seconds=dict(clock.seconds))
+
+
+class StageClock:
+    """Wall time of each stage (``with clock("name"): ...``), one line per stage on stderr when
+    ``progress``.
+    """
+
+    def __init__(self, progress: bool = False):
+        self.progress = progress
+        self.seconds: dict[str, float] = {}
+
+    @contextlib.contextmanager
+    def __call__(self, name: str):
+        t0 = time.perf_counter()
+        yield
+        self.seconds[name] = round(time.perf_counter() - t0, 2)
+        if self.progress:
+            print(f"stage {name}: {self.seconds[name]:.1f} s", file=sys.stderr, flush=True)
 
 
 __all__ = [
     "ModelPosterior",
     "PosteriorComparison",
     "References",
+    "StageClock",
     "assemble",
     "posterior_compare",
     "references",

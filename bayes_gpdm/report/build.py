@@ -267,12 +267,20 @@ def _write_animation(pc: PosteriorComparison, fps: float, path: Path) -> Path:
 def _summary(pc: PosteriorComparison, files: dict, *, preset: str, seed: int, t0: float) -> dict:
     """``summary.json``: the run, the pipeline's references and summary, and the verdict.
 
-    ``report.wall_time_s`` is the time since ``t0``, taken once the verdict is in.
+    ``report.wall_time_s`` is the time since ``t0``, taken once the verdict is in;
+    ``report.stage_seconds`` the pipeline's time per stage (fit, sample, predict, score,
+    summarise).
     """
     from . import verdict
 
     summary = {
-        "report": {"preset": preset, "seed": seed, "wall_time_s": None, "files": files},
+        "report": {
+            "preset": preset,
+            "seed": seed,
+            "wall_time_s": None,
+            "stage_seconds": pc.stage_seconds,
+            "files": files,
+        },
         "overview": pc.references.overview,
         "figure1": pc.references.figure1,
         "training": pc.references.training,
