@@ -458,6 +458,65 @@ def _section(doc, sid):
     return doc[a : doc.index("</section>", a)]
 
 
+def test_the_answer_comes_first_and_links_to_its_evidence(pc, rendered):
+    _, doc = rendered
+    p = _parse(doc)
+    sec = _section(doc, "summary")
+    # the first section after the title and the navigation, before the data overview
+    assert doc.index('<section id="summary"') < doc.index('<section id="overview"')
+    assert "<section" not in doc[: doc.index('<section id="summary"')]
+    for sentence in verdict.verdict(pc.summary):
+        assert page.esc(sentence) in sec
+    assert sec.count('<span class="evidence">') == len(verdict.verdict(pc.summary))
+    links = re.findall(r'href="#([^"]+)"', sec)
+    assert {"diagnostics", "comparison", "metrics", "overview"} <= set(links)
+    assert set(links) <= p.ids  # every evidence link lands on a section
+    s = pc.summary
+    assert f"{page.esc(s['clip'])}: {s['frames']} frames" in sec
+    assert page.esc(s["heldout_clip"]) in sec
+    assert "<b>unswitched</b>" in sec and "<b>switched</b>" in sec
+    for state in pc.fitted.switched.alphabet:
+        assert state in sec
+    fails = verdict.failed_checks(s)
+    assert ("status fail" in sec) == bool(fails)
+    for f in fails:
+        assert page.esc(f) in sec
+
+
+def test_the_summary_says_when_a_check_failed(pc):
+    clean = _clean(pc.summary)
+    clean["switched"]["loo"]["reliable"] = clean["unswitched"]["loo"]["reliable"] = True
+    for m in figures.MODELS:
+        for k in clean[m]["metrics"].values():
+            if "diverged" in k:
+                k["diverged"]["mean"] = 0.0
+    ok = _section(page.render_page(dataclasses.replace(pc, summary=clean), {}), "summary")
+    assert 'class="status ok"' in ok and page.FLAG not in ok
+    bad = copy.deepcopy(clean)
+    bad["switched"]["diagnostics"]["warnings"] = ["R-hat > 1.01 for log_lengthscale (1.2): fake"]
+    sec = _section(page.render_page(dataclasses.replace(pc, summary=bad), {}), "summary")
+    assert 'class="status fail"' in sec
+    assert "1 convergence check of the switched posterior" in sec
+    assert "switched ⚠ 1 failed" in sec and "unswitched passed" in sec
+
+
+def test_captions_say_what_each_figure_plots(pc):
+    caps = page.figure_captions(pc)
+    assert set(caps) >= {"contact_timeline", "figure1", "mean_rollouts", "heldout"}
+    assert {f"foot_bands_{k}" for k in figures.KINDS} <= set(caps)
+    # contact_timeline plots world y (training_positions[..., 1]), not height above a floor
+    assert "world height" in caps["contact_timeline"]
+    assert "above the floor" not in caps["contact_timeline"]
+    # foot_bands' horizontal row is the world x coordinate, not a "forward" direction
+    for k in figures.KINDS:
+        c = caps[f"foot_bands_{k}"]
+        assert "world x position" in c and "forward" not in c
+    assert "interleaved" in caps["traces_switched"]  # the draw index of an emcee trace
+    assert "averaged over the held-out transitions" in caps["heldout"]
+    d = pc.fitted.latent_map.latent_dim
+    assert f"d = {d}" in caps["figure1"]
+
+
 def _clean(summary):
     s = copy.deepcopy(summary)
     for m in figures.MODELS:

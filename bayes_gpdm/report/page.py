@@ -2,9 +2,12 @@
 
 :func:`render_page` turns a :class:`~bayes_gpdm.experiment.run.PosteriorComparison` and its
 rendered figures into a complete page with the sections of the report issue, in its order
-(:data:`SECTIONS`): data overview, Figure 1, latent trajectory, mean rollouts, foot bands, metric
-posteriors, hyperparameter posterior, diagnostics, model comparison, verdict, animation,
-downloads and a colour-accessibility note. Nothing is fetched: no scripts, fonts or style
+(:data:`SECTIONS`): the summary (the answer first: the verdict, each sentence linked to its
+evidence, the convergence status, the models compared, the training and held-out clips), data
+overview, Figure 1, latent trajectory, mean rollouts, foot bands, metric posteriors,
+hyperparameter posterior, diagnostics, model comparison, animation, downloads and a
+colour-accessibility note. The page computes no number: every one comes from the summary
+(``summary.json``) or the pipeline's typed results. Nothing is fetched: no scripts, fonts or style
 sheets; figures are ``data:image/png;base64,`` URIs; the animation is embedded too unless it is
 larger than ``embed_limit`` bytes, in which case it is linked by its bare file name (to be
 copied beside ``index.html``). Every text from the data is HTML-escaped.
@@ -39,10 +42,20 @@ from .palette import (
     sequential_ramp,
     state_colours,
 )
-from .verdict import verdict, verdict_level
+from .verdict import diagnostic_failures, failed_checks, verdict_items, verdict_level
+
+#: The sections holding the evidence of each verdict topic (:data:`.verdict.TOPICS`).
+EVIDENCE = {
+    "metrics": ("metrics", "foot-bands"),
+    "heldout": ("comparison",),
+    "loo": ("comparison",),
+    "levels": ("metrics", "foot-bands"),
+    "checks": ("diagnostics", "comparison"),
+}
 
 #: ``(id, heading, figure-key prefixes)`` of the page's sections, in order.
 SECTIONS = (
+    ("summary", "Summary", ()),
     ("overview", "Data overview", ("contact_timeline",)),
     ("figure1", "Figure 1: latent dimension", ("figure1",)),
     ("latent", "Latent trajectory", ("latent_trajectory",)),
@@ -52,7 +65,6 @@ SECTIONS = (
     ("hyperparameters", "Hyperparameter posterior", ("corner", "traces")),
     ("diagnostics", "Sampler diagnostics", ()),
     ("comparison", "Model comparison", ("heldout",)),
-    ("verdict", "Verdict", ()),
     ("animation", "Animation", ()),
     ("downloads", "Downloads", ()),
     ("accessibility", "Colour accessibility", ()),
@@ -213,6 +225,81 @@ def _overview(pc) -> str:
     return f'<table class="facts"><tbody>{body}</tbody></table>'
 
 
+def _section_link(sid: str) -> str:
+    heading = next(h for i, h, _ in SECTIONS if i == sid)
+    return f'<a href="#{sid}">{esc(heading)}</a>'
+
+
+def summary_html(pc) -> str:
+    """The answer first: the verdict (each sentence with links to its evidence), the
+    convergence status, the models compared and the clips, all read from ``pc.summary``.
+    """
+    s = pc.summary
+    items = "".join(
+        f'<li>{esc(text)} <span class="evidence">Evidence: '
+        + ", ".join(_section_link(sid) for sid in EVIDENCE[topic])
+        + "</span></li>"
+        for text, topic in verdict_items(s)
+    )
+    fails = failed_checks(s)
+    per = diagnostic_failures(s)
+    samplers = ", ".join(
+        f"{esc(k)} {'passed' if not v else f'{FLAG} {len(v)} failed'}" for k, v in per.items()
+    )
+    if fails:
+        status = (
+            f'<p class="status fail">{FLAG} {len(fails)} check{"s" if len(fails) > 1 else ""} '
+            f"failed: {esc('; '.join(fails))}. Samplers: {samplers}. "
+            f"{_section_link('diagnostics')}</p>"
+        )
+    else:
+        status = (
+            '<p class="status ok">Every check passed (R-hat, ESS, run length against τ, '
+            f"acceptance, PSIS-LOO Pareto k, diverged draws). Samplers: {samplers}. "
+            f"{_section_link('diagnostics')}</p>"
+        )
+    fm = pc.fitted
+    sw = fm.switched
+    st = s.get("settings", {})
+    level = verdict_level(s)
+    dropped = f"; too rare, absorbed: {', '.join(sw.dropped)}" if sw.dropped else ""
+    models = (
+        f"<li>{_swatch(model_colours()['unswitched'])}<b>unswitched</b>: one GP dynamics for "
+        "every frame</li>"
+        f"<li>{_swatch(model_colours()['switched'])}<b>switched</b>: one GP dynamics per contact "
+        f"state ({esc(', '.join(sw.alphabet))}{esc(dropped)})"
+        + (" and a classifier of the state from the latent point" if sw.classifier else "")
+        + "</li>"
+    )
+    frames, rate = s.get("frames"), s.get("frame_rate")
+    held = s.get("heldout_clip")
+    n_held = ((s.get("unswitched") or {}).get("heldout") or {}).get("num_transitions")
+    rows = [
+        ("verdict", f'<ol class="verdict" id="verdict">{items}</ol>'),
+        ("convergence", status),
+        ("models compared", f'<ul class="models">{models}</ul>'),
+        (
+            "training clip",
+            f"{esc(s.get('clip', fm.motion.name))}: {esc(frames)} frames at {num(rate)} "
+            f"frames/s{', cyclic' if fm.cyclic else ''} ({_section_link('overview')})",
+        ),
+        (
+            "held-out clip",
+            f"{esc(held)}: {esc(n_held)} transitions scored ({_section_link('comparison')})"
+            if held
+            else "none (no held-out score)",
+        ),
+        (
+            "posterior predictive",
+            f"{esc(st.get('num_draws', 'n/a'))} posterior draws, rollouts of "
+            f"{esc(st.get('num_steps', 'n/a'))} steps; the verdict reads the "
+            f"{esc(KIND_LABELS.get(level, level))}",
+        ),
+    ]
+    body = "".join(f"<tr><th>{k}</th><td>{v}</td></tr>" for k, v in rows)
+    return f'<table class="facts glance"><tbody>{body}</tbody></table>'
+
+
 def _diverged_note(summary: Mapping, kind: str) -> str:
     """How many draws of each model diverged and were left out of the other metrics."""
     parts = []
@@ -278,8 +365,7 @@ def metrics_html(summary: Mapping, reference: Mapping | None = None) -> str:
             continue
         note = (
             f'<p class="note">Per-draw metrics of the {esc(KIND_LABELS[k])}, one trajectory per '
-            "posterior draw"
-            + (": the level the verdict reads.</p>" if k == level else ".</p>")
+            "posterior draw" + (": the level the verdict reads.</p>" if k == level else ".</p>")
         )
         table = note + _metrics_table(summary, k, reference)
         if k == level:
@@ -503,7 +589,13 @@ ul.states {{ list-style: none; padding: 0; margin: 0; }}
 ul.warnings li {{ color: {fail_fg}; }}
 p.note {{ font-size: 0.85em; color: #444; }}
 p.ok {{ font-weight: 600; }}
+ol.verdict {{ margin: 0; padding-left: 1.3em; }}
 ol.verdict li {{ margin-bottom: 0.4em; }}
+span.evidence {{ font-size: 0.85em; white-space: nowrap; }}
+ul.models {{ list-style: none; padding: 0; margin: 0; }}
+p.status {{ margin: 0; }}
+p.status.fail {{ color: {fail_fg}; font-weight: 600; }}
+table.glance {{ font-size: 0.95em; width: 100%; }}
 """
 
 
@@ -548,9 +640,7 @@ def render_page(
     body["metrics"] = metrics_html(summary, reference_metrics) + body["metrics"]
     body["diagnostics"] = diagnostics_html(summary, pc)
     body["comparison"] = comparison_html(summary) + body["comparison"]
-    body["verdict"] = (
-        '<ol class="verdict">' + "".join(f"<li>{esc(s)}</li>" for s in verdict(summary)) + "</ol>"
-    )
+    body["summary"] = summary_html(pc)
     body["animation"] = _animation_html(animation_path, embed_limit)
     body["downloads"] = _downloads_html(extra_files)
     body["accessibility"] = accessibility_html(pc.fitted.labels.alphabet)
@@ -573,8 +663,79 @@ def render_page(
     )
 
 
+def figure_captions(pc) -> dict[str, str]:
+    """``{figure key: caption}`` of :func:`default_figures`, each saying what its figure plots.
+
+    Checked against :mod:`.figures`: heights are world heights (the y coordinate of the decoded
+    points), not heights above a floor; foot bands show the world ``x`` coordinate; bands are
+    over the draws that did not diverge; trace plots interleave an ensemble's walkers.
+    """
+    name = pc.fitted.motion.name
+    T = pc.models["unswitched"].mean_latents.shape[1]
+    level = pc.settings.verdict_level
+    d = pc.fitted.latent_map.latent_dim
+    out = {
+        "contact_timeline": (
+            f"{name}: world height (y coordinate, m; not measured from the floor) of every "
+            "tracked end effector over time (top), and per frame each effector's contact (dark "
+            "bars) under the labelled contact state (bottom)."
+        ),
+        "figure1": (
+            "PCA energy captured (left) and the feet's reconstruction error, mean ± 2 sd over "
+            "frames in cm (right), against latent dimension (the paper's Figure 1); the dashed "
+            f"line marks the dimension used, d = {d}."
+        ),
+        "latent_trajectory": (
+            "Training latents, each pair of latent coordinates, coloured by labelled contact "
+            "state, with both models' mean rollouts at the posterior median θ."
+        ),
+        "mean_rollouts": (
+            f"Latent coordinates of the mean rollouts of {T} steps: 5-95 % and 25-75 % bands "
+            "over the per-draw mean rollouts that did not diverge, and the mean rollout at the "
+            "median θ (line); dashed: the training clip's latents; strip under the switched "
+            "panels: the median rollout's model state."
+        ),
+    }
+    for k in [level] + [k for k in KINDS if k != level]:
+        out[f"foot_bands_{k}"] = (
+            "Posterior predictive bands (5-95 %, 25-75 %, median) of each foot's world height "
+            f"(y, m) and world x position (m), {KIND_LABELS[k]}"
+            + (" (the level the verdict reads)" if k == level else "")
+            + ", over the draws that did not diverge; dashed: the training clip."
+        )
+    out.update(
+        {
+            "metric_posteriors": (
+                f"Histograms over posterior draws of the per-draw metrics ({KIND_LABELS[level]}, "
+                "the verdict's level), both models overlaid; bars under each histogram: 90 % "
+                "credible interval, dot: median; dashed: the training clip's value."
+            ),
+            "corner": (
+                "Corner plot of the log hyperparameter posterior of both models, all chains "
+                "pooled (per-state θ of the switched model in state colours)."
+            ),
+            "traces_unswitched": (
+                "Trace plots of the unswitched model's log hyperparameters, one line per "
+                "ensemble; the draw index runs over kept steps × walkers, so one ensemble's "
+                "walkers are interleaved on its line."
+            ),
+            "traces_switched": (
+                "Trace plots of the switched model's log hyperparameters, one line per "
+                "ensemble; the draw index runs over kept steps × walkers, so one ensemble's "
+                "walkers are interleaved on its line."
+            ),
+            "heldout": (
+                "Histogram over posterior draws of the held-out one-step log density, averaged "
+                "over the held-out transitions (nats per transition); lines: each model's median."
+            ),
+        }
+    )
+    return out
+
+
 def default_figures(pc, *, seed: int, figure1_data: Mapping | None = None) -> dict:
-    """Render every figure of :mod:`~bayes_gpdm.report.figures` to ``{key: (png, caption)}``.
+    """Render every figure of :mod:`~bayes_gpdm.report.figures` to ``{key: (png, caption)}``
+    (captions of :func:`figure_captions`).
 
     Args:
         pc: the comparison.
@@ -584,43 +745,24 @@ def default_figures(pc, *, seed: int, figure1_data: Mapping | None = None) -> di
     """
     from . import figures as F
 
-    name = pc.fitted.motion.name
-    T = pc.models["unswitched"].mean_latents.shape[1]
     level = pc.settings.verdict_level
-    todo = [
-        ("contact_timeline", lambda: F.contact_timeline(pc),
-         f"{name}: foot heights above the floor and the contact state of every frame."),
-        ("figure1", lambda: F.figure1(pc, figure1_data),
-         "Energy captured by the PCA latent space and foot reconstruction error against latent "
-         "dimension (the paper's Figure 1); the dashed line marks the dimension used."),
-        ("latent_trajectory", lambda: F.latent_trajectory(pc),
-         "Training latents coloured by contact state, with both models' mean rollouts at the "
-         "posterior median θ."),
-        ("mean_rollouts", lambda: F.mean_rollouts(pc),
-         f"Mean rollouts of {T} steps: the spread over posterior draws (bands) and the rollout "
-         "at the median θ (line); dashed: the training clip; strip: switched model state."),
-        *[
-            (f"foot_bands_{k}", lambda k=k: F.foot_bands(pc, kind=k),
-             f"Posterior predictive bands (5-95 %, 25-75 %, median) of foot height and forward "
-             f"position, {KIND_LABELS[k]}"
-             + (" (the level the verdict reads)" if k == level else "")
-             + ", over the draws that did not diverge; dashed: the training clip.")
+    todo = {
+        "contact_timeline": lambda: F.contact_timeline(pc),
+        "figure1": lambda: F.figure1(pc, figure1_data),
+        "latent_trajectory": lambda: F.latent_trajectory(pc),
+        "mean_rollouts": lambda: F.mean_rollouts(pc),
+        **{
+            f"foot_bands_{k}": (lambda k=k: F.foot_bands(pc, kind=k))
             for k in [level] + [k for k in KINDS if k != level]
-        ],
-        ("metric_posteriors", lambda: F.metric_posteriors(pc, reference=None),
-         f"Posterior distributions of the per-draw metrics ({KIND_LABELS[level]}, the verdict's "
-         "level) with 90 % credible intervals; dashed: the training clip's value."),
-        ("corner", lambda: F.corner(pc, seed=seed),
-         "Corner plot of the hyperparameter posterior of both models (per-state θ in state "
-         "colours)."),
-        ("traces_unswitched", lambda: F.traces(pc, "unswitched"),
-         "Trace plots of the unswitched model's hyperparameters, one line per ensemble."),
-        ("traces_switched", lambda: F.traces(pc, "switched"),
-         "Trace plots of the switched model's hyperparameters, one line per ensemble."),
-        ("heldout", lambda: F.heldout(pc),
-         "Held-out one-step log density per transition, per posterior draw."),
-    ]  # fmt: skip
-    return {key: (F.figure_png(make()), caption) for key, make, caption in todo}
+        },
+        "metric_posteriors": lambda: F.metric_posteriors(pc, reference=None),
+        "corner": lambda: F.corner(pc, seed=seed),
+        "traces_unswitched": lambda: F.traces(pc, "unswitched"),
+        "traces_switched": lambda: F.traces(pc, "switched"),
+        "heldout": lambda: F.heldout(pc),
+    }
+    captions = figure_captions(pc)
+    return {key: (F.figure_png(make()), captions[key]) for key, make in todo.items()}
 
 
 __all__ = [
@@ -631,8 +773,11 @@ __all__ = [
     "comparison_html",
     "default_figures",
     "diagnostics_html",
+    "EVIDENCE",
     "esc",
+    "figure_captions",
     "metrics_html",
     "num",
     "render_page",
+    "summary_html",
 ]

@@ -290,6 +290,20 @@ def verdict(summary: Mapping) -> list[str]:
     Raises:
         BayesGPDMError: the summary lacks a model.
     """
+    return [s for s, _ in verdict_items(summary)]
+
+
+#: What each verdict sentence is about (:func:`verdict_items`), in the order of the sentences.
+TOPICS = ("metrics", "metrics", "heldout", "loo", "levels", "checks")
+
+
+def verdict_items(summary: Mapping) -> list[tuple[str, str]]:
+    """The sentences of :func:`verdict`, each with its topic of :data:`TOPICS` (the evidence a
+    reader checks it against: ``metrics``, ``heldout``, ``loo``, ``levels``, ``checks``).
+
+    Raises:
+        BayesGPDMError: the summary lacks a model.
+    """
     if not isinstance(summary, Mapping) or any(m not in summary for m in MODELS):
         raise BayesGPDMError(
             f"verdict needs a summary with {MODELS} entries; got "
@@ -303,15 +317,17 @@ def verdict(summary: Mapping) -> list[str]:
         _other_levels_sentence(summary),
         _checks_sentence(summary),
     ]
-    return [s for s in out if s]
+    return [(s, topic) for s, topic in zip(out, TOPICS, strict=True) if s]
 
 
 __all__ = [
     "DECISIVE_SE",
     "MAX_DIVERGED",
+    "TOPICS",
     "diagnostic_failures",
     "failed_checks",
     "fmt",
     "verdict",
+    "verdict_items",
     "verdict_level",
 ]
