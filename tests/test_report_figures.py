@@ -465,9 +465,11 @@ def test_the_answer_comes_first_and_links_to_its_evidence(pc, rendered):
     # the first section after the title and the navigation, before the data overview
     assert doc.index('<section id="summary"') < doc.index('<section id="overview"')
     assert "<section" not in doc[: doc.index('<section id="summary"')]
-    for sentence in verdict.verdict(pc.summary):
-        assert page.esc(sentence) in sec
-    assert sec.count('<span class="evidence">') == len(verdict.verdict(pc.summary))
+    items = verdict.verdict_items(pc.summary)
+    for sentence, _ in items:
+        assert sec.count(page.esc(sentence)) == 1  # the sentence on the checks is the status row
+    assert sec.count('<span class="evidence">') == sum(t != "checks" for _, t in items)
+    assert sec.index('class="status') < sec.index('<ol class="verdict"')  # trust, then answer
     links = re.findall(r'href="#([^"]+)"', sec)
     assert {"diagnostics", "comparison", "metrics", "overview"} <= set(links)
     assert set(links) <= p.ids  # every evidence link lands on a section
@@ -495,7 +497,7 @@ def test_the_summary_says_when_a_check_failed(pc):
     bad = copy.deepcopy(clean)
     bad["switched"]["diagnostics"]["warnings"] = ["R-hat > 1.01 for log_lengthscale (1.2): fake"]
     sec = _section(page.render_page(dataclasses.replace(pc, summary=bad), {}), "summary")
-    assert 'class="status fail"' in sec
+    assert 'class="status fail"' in sec and "1 check failed" in sec
     assert "1 convergence check of the switched posterior" in sec
     assert "switched ⚠ 1 failed" in sec and "unswitched passed" in sec
 

@@ -231,8 +231,9 @@ def _section_link(sid: str) -> str:
 
 
 def summary_html(pc) -> str:
-    """The answer first: the verdict (each sentence with links to its evidence), the
-    convergence status, the models compared and the clips, all read from ``pc.summary``.
+    """The answer first: the convergence status (every failed check, listed), the verdict (each
+    sentence with links to its evidence; the sentence on the checks is the status row), the
+    models compared and the clips, all read from ``pc.summary``.
     """
     s = pc.summary
     items = "".join(
@@ -240,24 +241,20 @@ def summary_html(pc) -> str:
         + ", ".join(_section_link(sid) for sid in EVIDENCE[topic])
         + "</span></li>"
         for text, topic in verdict_items(s)
+        if topic != "checks"
     )
-    fails = failed_checks(s)
+    checks = next(text for text, topic in verdict_items(s) if topic == "checks")
     per = diagnostic_failures(s)
     samplers = ", ".join(
         f"{esc(k)} {'passed' if not v else f'{FLAG} {len(v)} failed'}" for k, v in per.items()
     )
-    if fails:
-        status = (
-            f'<p class="status fail">{FLAG} {len(fails)} check{"s" if len(fails) > 1 else ""} '
-            f"failed: {esc('; '.join(fails))}. Samplers: {samplers}. "
-            f"{_section_link('diagnostics')}</p>"
-        )
-    else:
-        status = (
-            '<p class="status ok">Every check passed (R-hat, ESS, run length against τ, '
-            f"acceptance, PSIS-LOO Pareto k, diverged draws). Samplers: {samplers}. "
-            f"{_section_link('diagnostics')}</p>"
-        )
+    links = f"{_section_link('diagnostics')}, {_section_link('comparison')}"
+    n = len(failed_checks(s))
+    head = f"{FLAG} {n} check{'s' if n > 1 else ''} failed. " if n else ""
+    status = (
+        f'<p class="status {"fail" if n else "ok"}">{head}{esc(checks)}</p>'
+        f'<p class="note">Convergence checks per sampler: {samplers}. Evidence: {links}</p>'
+    )
     fm = pc.fitted
     sw = fm.switched
     st = s.get("settings", {})
@@ -275,8 +272,8 @@ def summary_html(pc) -> str:
     held = s.get("heldout_clip")
     n_held = ((s.get("unswitched") or {}).get("heldout") or {}).get("num_transitions")
     rows = [
+        ("checks", status),
         ("verdict", f'<ol class="verdict" id="verdict">{items}</ol>'),
-        ("convergence", status),
         ("models compared", f'<ul class="models">{models}</ul>'),
         (
             "training clip",

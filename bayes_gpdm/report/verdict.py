@@ -271,7 +271,7 @@ def _checks_sentence(summary: Mapping) -> str:
             "against τ and acceptance), every PSIS-LOO Pareto k, and at most "
             f"{100 * MAX_DIVERGED:.0f} % diverged draws per model at the verdict's level "
             f"({KIND_LABELS.get(verdict_level(summary), verdict_level(summary))}); the posterior "
-            "summaries above can be trusted to their stated Monte-Carlo error."
+            "summaries can be trusted to their stated Monte-Carlo error."
         )
     return (
         f"Failed checks: {'; '.join(fails)}. Treat the affected numbers as provisional: rerun "
