@@ -209,6 +209,70 @@ def test_inference_data_round_trips_through_netcdf(gp_run, tmp_path):
     assert summarize(back).table == summarize(idata).table
 
 
+def _trajectory_idata(seed):
+    """θ draws and smooth predictive trajectories shaped like a report's InferenceData."""
+    rng = np.random.default_rng(seed)
+    steps = np.cumsum(0.01 * rng.standard_normal((1, 16, 200, 6)), axis=2)  # random walks
+    idata = az.from_dict(
+        posterior={"log_lengthscale": rng.standard_normal((4, 300))},
+        sample_stats={"lp": rng.standard_normal((4, 300))},
+        posterior_predictive={"foot_height": steps, "diverged": np.zeros((1, 16), bool)},
+    )
+    idata.sample_stats.attrs.update(num_walkers=8, tau_ensembles=np.arange(4.0))
+    idata.attrs["run"] = "test"
+    return idata
+
+
+def test_netcdf_is_compressed_and_trajectories_float32(tmp_path):
+    import h5py
+
+    idata = _trajectory_idata(0)
+    path = tmp_path / "small.nc"
+    save_netcdf(idata, path, float32_groups=("posterior_predictive",))
+    back = load_netcdf(path)
+    # θ draws keep float64 bit for bit; trajectories are their float32 rounding
+    assert back.posterior["log_lengthscale"].dtype == np.float64
+    np.testing.assert_array_equal(
+        back.posterior["log_lengthscale"].values, idata.posterior["log_lengthscale"].values
+    )
+    fh = back.posterior_predictive["foot_height"]
+    assert fh.dtype == np.float32
+    np.testing.assert_array_equal(
+        fh.values, idata.posterior_predictive["foot_height"].values.astype(np.float32)
+    )
+    assert back.posterior_predictive["diverged"].dtype == bool
+    assert back.attrs["run"] == "test" and back.sample_stats.attrs["num_walkers"] == 8
+    np.testing.assert_array_equal(back.sample_stats.attrs["tau_ensembles"], np.arange(4.0))
+    with h5py.File(path) as f:  # every array through HDF5's shuffle and deflate filters
+        for g in ("posterior", "sample_stats", "posterior_predictive"):
+            for name in ("log_lengthscale", "lp", "foot_height"):
+                if name in f[g]:
+                    assert f[g][name].compression == "gzip" and f[g][name].shuffle, (g, name)
+    # ArviZ's own writer (float64, zlib without shuffle: what a report wrote before) is the
+    # reference the size is measured against
+    plain = tmp_path / "plain.nc"
+    idata.to_netcdf(str(plain), engine="h5netcdf")
+    assert path.stat().st_size < plain.stat().st_size
+
+    def stored(f, group, name):
+        with h5py.File(f) as h:
+            return h[group][name].id.get_storage_size()
+
+    ratio = stored(path, "posterior_predictive", "foot_height") / stored(
+        plain, "posterior_predictive", "foot_height"
+    )
+    assert ratio < 0.5, ratio
+    assert stored(path, "posterior", "log_lengthscale") < stored(
+        plain, "posterior", "log_lengthscale"
+    )
+    # without float32_groups every group keeps float64
+    save_netcdf(idata, tmp_path / "f64.nc")
+    assert load_netcdf(tmp_path / "f64.nc").posterior_predictive["foot_height"].dtype == np.float64
+    with pytest.raises(ValueError, match="posterior_predictiv"):
+        save_netcdf(idata, tmp_path / "x.nc", float32_groups=("posterior_predictiv",))
+    assert not (tmp_path / "x.nc").exists()
+
+
 def _log_lik(theta, X, Y):
     return log_marginal_likelihood(gpdm_kernel(theta), X, Y)
 

@@ -96,6 +96,10 @@ def test_summary_holds_both_models_and_matches_the_netcdf(report):
         pp = idata.posterior_predictive
         d = s["overview"]["latent_dim"]  # chosen by the auto rule
         assert pp["latents"].shape[1:] == (TINY.num_draws, TINY.num_steps, d)
+        # trajectories stored as float32, θ draws and pointwise log densities as float64
+        assert all(v.dtype in (np.float32, bool) for v in pp.data_vars.values())
+        assert all(v.dtype == np.float64 for v in idata.posterior.data_vars.values())
+        assert idata.log_likelihood["transition"].dtype == np.float64
     assert s["overview"]["frames"] == 39 and s["verdict"]
 
 

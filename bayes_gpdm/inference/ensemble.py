@@ -275,14 +275,59 @@ class EnsembleResult:
         return idata
 
 
-def save_netcdf(idata, path: str | os.PathLike) -> None:
-    """Write ``idata`` to NetCDF atomically (:func:`~bayes_gpdm.files.atomic_path`).
+#: zlib level of :func:`save_netcdf` (HDF5's deflate filter, with the byte-shuffle filter).
+NETCDF_COMPLEVEL = 4
 
-    A reader never sees a half-written file, and an existing file is replaced only once the new
-    one is complete.
+
+def netcdf_encoding(dataset, *, float32: bool = False) -> dict:
+    """The xarray ``encoding`` of every numeric variable of ``dataset``: zlib at
+    :data:`NETCDF_COMPLEVEL` after HDF5's byte shuffle (which groups the bytes of equal
+    significance, so floats compress better), and with ``float32`` the float64 variables
+    stored as float32.
     """
+    out = {}
+    for name, var in dataset.variables.items():
+        if var.dtype.kind not in "biufc":
+            continue
+        enc = {"zlib": True, "complevel": NETCDF_COMPLEVEL, "shuffle": True}
+        if float32 and var.dtype == np.float64:
+            enc["dtype"] = "float32"
+        out[name] = enc
+    return out
+
+
+def save_netcdf(idata, path: str | os.PathLike, *, float32_groups: Sequence[str] = ()) -> None:
+    """Write ``idata`` to NetCDF4/HDF5 atomically (:func:`~bayes_gpdm.files.atomic_path`),
+    compressed (:func:`netcdf_encoding`).
+
+    The layout is ArviZ's (``InferenceData.to_netcdf``: the attributes at the root, one HDF5
+    group per InferenceData group), so ``arviz.from_netcdf`` and :func:`load_netcdf` read it.
+    The float64 variables of the groups ``float32_groups`` are stored as float32 (e.g. the
+    ``posterior_predictive`` trajectories, whose Monte-Carlo spread is far above float32's
+    rounding); every other group keeps its dtype. A reader never sees a half-written file, and
+    an existing file is replaced only once the new one is complete.
+
+    Raises:
+        ValueError: a group of ``float32_groups`` is not in ``idata``.
+    """
+    import xarray as xr
+
+    groups = list(idata.groups())
+    unknown = [g for g in float32_groups if g not in groups]
+    if unknown:
+        raise ValueError(f"float32_groups {unknown} are not groups of the data ({groups})")
     with atomic_path(path) as tmp:
-        idata.to_netcdf(tmp, engine="h5netcdf")
+        mode = "w"
+        if idata.attrs:
+            xr.Dataset(attrs=idata.attrs).to_netcdf(tmp, mode=mode, engine="h5netcdf")
+            mode = "a"
+        for g in groups:
+            data = idata[g]
+            enc = netcdf_encoding(data, float32=g in float32_groups)
+            data.to_netcdf(tmp, mode=mode, group=g, engine="h5netcdf", encoding=enc)
+            mode = "a"
+        if mode == "w":  # no attributes, no group: an empty file, as ArviZ writes it
+            xr.Dataset().to_netcdf(tmp, engine="h5netcdf")
 
 
 def load_netcdf(path: str | os.PathLike):

@@ -6,7 +6,8 @@
     index.html            self-contained page (figures embedded; no network needed)
     summary.json          every number the page shows; per model under "unswitched"/"switched"
     unswitched.nc         arviz InferenceData (posterior, sample_stats, observed_data,
-    switched.nc             log_likelihood, posterior_predictive), NetCDF
+    switched.nc             log_likelihood, posterior_predictive), NetCDF4 with zlib; the
+                            posterior_predictive trajectories as float32 (FLOAT32_GROUPS)
     switched_classifier.nc  the classifier's hyperparameter posterior (when sampled)
     <clip>_unswitched.bvh  mean rollouts at the posterior median of θ, for any mocap viewer
     <clip>_switched.bvh
@@ -214,6 +215,11 @@ def _make_parents(folder: Path) -> list[Path]:
     return created
 
 
+#: InferenceData groups a report stores as float32: the predictive trajectories (world feet and
+#: latents), whose spread over draws is many orders above float32's relative rounding of 6e-8.
+FLOAT32_GROUPS = ("posterior_predictive",)
+
+
 def _write_data_files(pc, labels: ContactLabels, slug: str, folder: Path) -> dict:
     """Labels (CSV), InferenceData (NetCDF) and rollouts (``<slug>_<model>.bvh``) into ``folder``.
 
@@ -223,8 +229,8 @@ def _write_data_files(pc, labels: ContactLabels, slug: str, folder: Path) -> dic
 
     write_labels_csv(labels, folder / "labels.csv")
     files = {"labels": "labels.csv"}
-    for m in MODELS:
-        save_netcdf(pc.models[m].idata, folder / f"{m}.nc")
+    for m in MODELS:  # trajectories as float32 (FLOAT32_GROUPS); θ draws stay float64
+        save_netcdf(pc.models[m].idata, folder / f"{m}.nc", float32_groups=FLOAT32_GROUPS)
         files[f"{m}_netcdf"] = f"{m}.nc"
     clf = pc.models["switched"].classifier
     if clf is not None:
@@ -338,6 +344,7 @@ def _swap_in(tmp: Path, out: Path, key: str) -> None:
 
 
 __all__ = [
+    "FLOAT32_GROUPS",
     "REPORT_FILES",
     "build_report",
     "check_replaceable",
