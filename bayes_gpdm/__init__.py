@@ -48,4 +48,4 @@ __all__ = [
     "MotionFileError",
     "Skeleton",
 ]
-__version__ = "0.1.0"
+from .version import __version__  # noqa: E402, F401  (the package version)

@@ -1,9 +1,12 @@
 """The ``bayes-gpdm`` command line.
 
-Subcommands: ``inspect`` (a motion's frames, skeleton, contacts and foot heights) and ``compare``
-(fit unswitched and switched GP dynamics, roll both out, print every metric). Bad input ends with
-a one-line ``error: ...`` on stderr and exit status 2. Every option is checked before any file
-is read or any model fitted: numbers by their argparse types, the rest by :func:`check_options`.
+Subcommands: ``inspect`` (a motion's frames, skeleton, contacts and foot heights), ``clips``
+(the bundled clips with their frames, rate and whether they loop), ``compare`` (fit unswitched
+and switched GP dynamics, roll both out, print every metric), ``report`` (the Bayesian
+experiment and its HTML page) and ``bench``; ``--version`` prints the package version. Bad
+input ends with a one-line ``error: ...`` on stderr and exit status 2. Every option is checked
+before any file is read or any model fitted: numbers by their argparse types, the rest by
+:func:`check_options`.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from .errors import BayesGPDMError
+from .version import __version__
 
 
 def _pairs(pairs, option: str, form: str) -> dict[str, str]:
@@ -410,6 +414,67 @@ def _heldout_motion(args):
     return resample(h, args.fps) if args.fps is not None else h
 
 
+#: Options of ``report`` not echoed into ``summary.json`` (how the run is shown, not what it is).
+NOT_ECHOED = ("no_progress",)
+
+
+def report_inputs(args) -> dict:
+    """Every option of ``report`` as used, for ``summary.json`` (``report.inputs``).
+
+    Resolved where the command resolves them: the AMC rate and missing-bone rule get their
+    defaults, the held-out clip its default for the clip, the output folder its default; the
+    settings that reach the model are in ``settings`` (:class:`PosteriorSettings`) instead.
+    """
+    from .report.build import clip_slug
+
+    heldout = args.heldout or DEFAULT_HELDOUT.get(args.source)
+    out = {k: v for k, v in vars(args).items() if k not in ("command", "func", *NOT_ECHOED)}
+    out.update(
+        amc_rate=120.0 if args.amc_rate is None else args.amc_rate,
+        amc_missing=args.amc_missing or "error",
+        end_effector=_end_effector_map(args.end_effector),
+        rename=_rename_map(args.rename),
+        labels=args.labels or "contacts (automatic)",
+        heldout=None if not heldout or heldout == "none" else heldout,
+        out=args.out or f"reports/{clip_slug(args.source)}",
+    )
+    return out
+
+
+def clips_table() -> list[dict]:
+    """Each bundled clip's name, frames, frame rate (frames/s), duration (s) and ``cyclic``."""
+    from .motion.deepmimic import list_clips, load_clip
+
+    rows = []
+    for name in list_clips():
+        m = load_clip(name)
+        rows.append(
+            {
+                "name": name,
+                "frames": m.num_frames,
+                "frame_rate": round(float(m.frame_rate), 6),
+                "duration_s": round(m.num_frames / float(m.frame_rate), 6),
+                "cyclic": bool(m.loop),
+            }
+        )
+    return rows
+
+
+def cmd_clips(args) -> int:
+    rows = clips_table()
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    width = max(len(r["name"]) for r in rows)
+    print(f"{'clip':<{width}}  frames  rate (1/s)  duration (s)  cyclic")
+    for r in rows:
+        print(
+            f"{r['name']:<{width}}  {r['frames']:>6}  {r['frame_rate']:>10.1f}  "
+            f"{r['duration_s']:>12.2f}  {'yes' if r['cyclic'] else 'no'}"
+        )
+    return 0
+
+
 def cmd_report(args) -> int:
     from .contacts import rename_states
     from .experiment import MODELS
@@ -450,6 +515,7 @@ def cmd_report(args) -> int:
         heldout=heldout,
         preset="quick" if args.quick else "default",
         progress=not args.no_progress,
+        inputs=report_inputs(args),
     )
     summary = json.loads((index.parent / "summary.json").read_text())
     level = settings.verdict_level
@@ -471,7 +537,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="bayes-gpdm", description="Bayesian GP dynamical models of human motion with contact"
     )
+    parser.add_argument("--version", action="version", version=f"bayes-gpdm {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("clips", help="the bundled clips: frames, frame rate, whether cyclic")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_clips)
     p = sub.add_parser("inspect", help="frames, skeleton, contacts and foot heights of a motion")
     _add_source_args(p)
     p.add_argument("--json", action="store_true", help="machine-readable output")

@@ -15,7 +15,7 @@ higher one, and no two units may import each other, directly or round a longer c
 inside functions count (they are dependencies all the same). The layers, lowest first:
 
 ====  =============================================  =========================================
- 0    errors, config, files, serialize                base: no model, no data
+ 0    errors, config, files, serialize, version       base: no model, no data
  1    motion                                          clips and their file formats
  2    kinematics                                      forward kinematics
  3    features                                        pose features (encode, decode)
@@ -51,7 +51,7 @@ PACKAGE = "bayes_gpdm"
 CHECKED = ("bayes_gpdm", "tests", "scripts")
 #: Units of each layer, lowest first (rule 2; see the module docstring).
 LAYERS = (
-    ("errors", "config", "files", "serialize"),
+    ("errors", "config", "files", "serialize", "version"),
     ("motion",),
     ("kinematics",),
     ("features",),

@@ -43,3 +43,58 @@ def test_errors_exit_nonzero_with_message():
     assert r.returncode == 2
     assert r.stderr.startswith("error:") and "walk" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_version_is_the_package_version(capsys):
+    import tomllib
+    from pathlib import Path
+
+    import pytest
+
+    from bayes_gpdm import __version__
+
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0
+    assert capsys.readouterr().out == f"bayes-gpdm {__version__}\n"
+    pyproject = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    assert pyproject["project"]["version"] == __version__
+
+
+def test_clips_lists_every_bundled_clip_with_frames_rate_and_loop(capsys):
+    from bayes_gpdm.motion.deepmimic import clip_path, list_clips
+
+    assert main(["clips", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["name"] for r in rows] == list_clips()
+    assert {"walk", "run", "walker/0walk_forward"} <= {r["name"] for r in rows}
+    for r in rows:  # against the DeepMimic files themselves
+        doc = json.loads(clip_path(r["name"]).read_text())
+        assert r["frames"] == len(doc["Frames"]), r
+        assert abs(r["frame_rate"] - 1.0 / doc["Frames"][0][0]) < 1e-3, r
+        assert r["cyclic"] == (doc.get("Loop") == "wrap"), r
+    assert main(["clips"]) == 0
+    text = capsys.readouterr().out.splitlines()
+    assert text[0].split() == ["clip", "frames", "rate", "(1/s)", "duration", "(s)", "cyclic"]
+    walk = next(line.split() for line in text if line.split()[0] == "walk")
+    cyclic = next(r["cyclic"] for r in rows if r["name"] == "walk")
+    assert walk[1] == "39" and walk[-1] == ("yes" if cyclic else "no")
+
+
+def test_report_inputs_echo_every_option_resolved():
+    from bayes_gpdm.cli import NOT_ECHOED, build_parser, report_inputs
+
+    argv = ["report", "walk", "--quick", "--fps", "20", "--rename", "none=flight", "--seed", "4"]
+    args = build_parser().parse_args(argv)
+    inputs = report_inputs(args)
+    json.dumps(inputs)  # JSON-ready
+    # every option of the subcommand, but the display ones, is echoed
+    assert set(vars(args)) - {"command", "func", *NOT_ECHOED} == set(inputs)
+    assert inputs["source"] == "walk" and inputs["fps"] == 20.0 and inputs["seed"] == 4
+    assert inputs["quick"] is True and inputs["rename"] == {"none": "flight"}
+    # defaults resolved as the command resolves them
+    assert inputs["amc_rate"] == 120.0 and inputs["amc_missing"] == "error"
+    assert inputs["heldout"] == "walker/0walk_forward" and inputs["out"] == "reports/walk"
+    assert inputs["labels"] == "contacts (automatic)"
+    off = report_inputs(build_parser().parse_args(["report", "walk", "--heldout", "none"]))
+    assert off["heldout"] is None

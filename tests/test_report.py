@@ -40,6 +40,7 @@ def _build(out):
         settings=TINY,
         heldout=load_clip("walker/0walk_forward"),
         preset="tiny",
+        inputs={"source": "walk", "labels": "contacts (automatic)"},
     )
 
 
@@ -101,6 +102,21 @@ def test_summary_holds_both_models_and_matches_the_netcdf(report):
         assert all(v.dtype == np.float64 for v in idata.posterior.data_vars.values())
         assert idata.log_likelihood["transition"].dtype == np.float64
     assert s["overview"]["frames"] == 39 and s["verdict"]
+
+
+def test_summary_echoes_every_setting_used(report):
+    from dataclasses import asdict
+
+    from bayes_gpdm import __version__
+    from bayes_gpdm.experiment.summary import SCHEMA_VERSION
+    from bayes_gpdm.serialize import to_jsonable
+
+    s = json.loads((report.parent / "summary.json").read_text())
+    assert s["schema_version"] == SCHEMA_VERSION >= 3
+    assert s["settings"] == to_jsonable(asdict(TINY))  # every field, thresholds included
+    assert s["settings"]["fit"]["thresholds"]["height_on"] == TINY.fit.thresholds.height_on
+    assert s["report"]["version"] == __version__
+    assert s["report"]["inputs"] == {"source": "walk", "labels": "contacts (automatic)"}
 
 
 def test_rollout_bvh_files_read_back(report):

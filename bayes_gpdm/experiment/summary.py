@@ -2,10 +2,13 @@
 :class:`arviz.InferenceData` per model.
 
 Schema of the summary (``schema_version`` :data:`SCHEMA_VERSION`; ``summary.json`` of a report
-adds ``report``, ``overview``, ``figure1``, ``training`` and ``verdict``)::
+adds ``report`` (preset, seed, package ``version``, the command's ``inputs``, files, wall time),
+``overview``, ``figure1``, ``training`` and ``verdict``)::
 
     schema_version   int
-    clip, frames, frame_rate, seed, heldout_clip, settings
+    clip, frames, frame_rate, seed, heldout_clip
+    settings         every field of the PosteriorSettings used, ``fit`` with its contact
+                     ``thresholds`` (since schema 3)
     <model>          for each name of MODELS:
         diagnostics            summarize(ensemble).to_dict() (R-hat, ESS, τ, acceptance...)
         classifier_diagnostics (switched, when its θ_c is sampled)
@@ -37,8 +40,9 @@ from .predict import ModelPredictive, foot_indices
 from .sample import ModelDraws, Posteriors
 from .score import ModelScores
 
-#: Version of the summary schema above; bump it with any change of keys.
-SCHEMA_VERSION = 2
+#: Version of the summary schema above; bump it with any change of keys. 3: ``settings.fit``
+#: keeps its ``thresholds``; a report adds ``report.version`` and ``report.inputs``.
+SCHEMA_VERSION = 3
 
 
 def theta_summary(draws: dict) -> dict:
@@ -66,9 +70,8 @@ def metric_summaries(metric_draws: dict, diverged: np.ndarray) -> dict:
 
 
 def settings_dict(settings) -> dict:
-    d = asdict(settings)
-    d["fit"].pop("thresholds", None)
-    return d
+    """Every field of the :class:`PosteriorSettings` used, nested dataclasses included."""
+    return asdict(settings)
 
 
 def model_summary(draws: ModelDraws, pred: ModelPredictive, scores: ModelScores) -> dict:

@@ -38,7 +38,7 @@ import json
 import os
 import shutil
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import asdict
 from pathlib import Path
 
@@ -108,8 +108,13 @@ def build_report(
     heldout: Motion | None = None,
     preset: str = "custom",
     progress: bool = False,
+    inputs: Mapping | None = None,
 ) -> Path:
     """Fit, sample, draw and write the report folder ``out`` (see the module docstring).
+
+    ``inputs`` (e.g. the command line's options, :func:`bayes_gpdm.cli.report_inputs`) is
+    echoed into ``summary.json`` as ``report.inputs``, beside ``report.version`` (the package
+    version) and the top-level ``settings`` (every :class:`PosteriorSettings` field).
 
     Returns:
         The path of ``index.html``.
@@ -134,7 +139,7 @@ def build_report(
         figs = page.default_figures(pc, seed=seed, figure1_data=pc.references.figure1)
         gif = _write_animation(pc, float(motion.frame_rate), tmp / "animation.gif")
         files["animation"] = gif.name
-        summary = _summary(pc, files, preset=preset, seed=seed, t0=t0)
+        summary = _summary(pc, files, preset=preset, seed=seed, t0=t0, inputs=inputs)
         pc = dataclasses.replace(pc, summary=summary)
         write_text(tmp / "summary.json", json.dumps(summary, indent=2))
         downloads, reference = _downloads(files), pc.references.training
@@ -270,15 +275,32 @@ def _write_animation(pc: PosteriorComparison, fps: float, path: Path) -> Path:
     )
 
 
-def _summary(pc: PosteriorComparison, files: dict, *, preset: str, seed: int, t0: float) -> dict:
+def _summary(
+    pc: PosteriorComparison,
+    files: dict,
+    *,
+    preset: str,
+    seed: int,
+    t0: float,
+    inputs: Mapping | None = None,
+) -> dict:
     """``summary.json``: the run, the pipeline's references and summary, and the verdict.
 
-    ``report.wall_time_s`` is the time since ``t0``, taken once the verdict is in.
+    ``report`` holds ``preset``, ``seed``, ``version``, ``inputs`` (``{}`` when none were
+    given), ``files`` and ``wall_time_s``, the time since ``t0`` taken once the verdict is in.
     """
+    from ..version import __version__
     from . import verdict
 
     summary = {
-        "report": {"preset": preset, "seed": seed, "wall_time_s": None, "files": files},
+        "report": {
+            "preset": preset,
+            "seed": seed,
+            "version": __version__,
+            "inputs": dict(inputs or {}),
+            "wall_time_s": None,
+            "files": files,
+        },
         "overview": pc.references.overview,
         "figure1": pc.references.figure1,
         "training": pc.references.training,
