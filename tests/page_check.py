@@ -9,6 +9,11 @@ screenshot, that
 * nothing requests the network: every requested URL has scheme ``file:``, ``data:``, ``blob:`` or
   ``about:``; and no ``file:`` URL points outside the report's folder,
 * no script error or error-level console message was logged,
+* no two text boxes overlap and none is cut at the page's width: every line box of every
+  visible text node (``Range.getClientRects``) against every other, and against the
+  viewport's width (:func:`text_layout_problems`); the same check runs on the text a
+  matplotlib figure draws (:func:`figure_text_boxes`), since a figure's text is pixels on the
+  page,
 * the screenshot is not blank (the fraction of pixels that differ from the modal, background
   colour is at least a threshold).
 
@@ -108,6 +113,8 @@ class PageCheck:
         screenshot_size: ``(width, height)`` of the screenshot, read from its PNG header.
         nonblank_fraction: fraction of screenshot pixels whose colour differs from the modal
             (background) colour.
+        text_layout: :func:`text_layout_problems` of the page's text line boxes at its
+            viewport width (overlapping boxes, boxes cut at the width).
     """
 
     url: str
@@ -128,6 +135,7 @@ class PageCheck:
     screenshot_path: Path | None
     screenshot_size: tuple[int, int]
     nonblank_fraction: float
+    text_layout: tuple[str, ...] = ()
 
     def problems(
         self, *, min_text_length: int = 1, min_nonblank_fraction: float = 1e-4
@@ -151,6 +159,7 @@ class PageCheck:
         out += [f"network request: {url}" for url in self.network_requests]
         out += [f"file outside the report folder: {path}" for path in self.outside_requests]
         out += [f"console error: {text}" for text in self.console_errors]
+        out += [f"text layout: {text}" for text in self.text_layout]
         if self.nonblank_fraction < min_nonblank_fraction:
             out.append(
                 f"blank screenshot: {self.nonblank_fraction:.2e} of the pixels differ from the "
@@ -225,6 +234,84 @@ def nonblank_fraction(rgb: np.ndarray) -> float:
     values, counts = np.unique(packed, return_counts=True)
     background = values[np.argmax(counts)]
     return float(np.mean(packed != background))
+
+
+#: Pixels two text boxes may share, or a box may pass the width, before it counts (anti-aliasing
+#: and sub-pixel line boxes).
+TEXT_TOLERANCE_PX = 1.0
+
+
+def text_layout_problems(
+    boxes: Sequence[tuple[str, Sequence[float]]],
+    width: float,
+    height: float | None = None,
+    *,
+    node_ids: Sequence[int] | None = None,
+    tol: float = TEXT_TOLERANCE_PX,
+) -> tuple[str, ...]:
+    """Overlapping and cut text boxes, one readable line each; empty for a clean layout.
+
+    Args:
+        boxes: ``(text, (x0, y0, x1, y1))`` per box, in pixels, y downwards.
+        width: the page's (or figure's) width: a box with ``x0 < -tol`` or ``x1 > width + tol``
+            is cut.
+        height: the figure's height, likewise (``None`` for a page, which scrolls).
+        node_ids: one id per box; boxes with the same id (the line boxes of one text node)
+            are not compared with each other. Default: every box its own.
+        tol: pixels of overlap or overhang that do not count.
+
+    Two boxes overlap when their intersection is more than ``tol`` wide and more than ``tol``
+    high.
+    """
+    ids = range(len(boxes)) if node_ids is None else node_ids
+    items = [(i, t, tuple(float(v) for v in b)) for i, (t, b) in zip(ids, boxes, strict=True)]
+    out = []
+    for _, t, (x0, y0, x1, y1) in items:
+        if x0 < -tol or x1 > width + tol:
+            out.append(f"{t[:40]!r} is cut at the width {width:g} px (x {x0:.0f} to {x1:.0f})")
+        elif height is not None and (y0 < -tol or y1 > height + tol):
+            out.append(f"{t[:40]!r} is cut at the height {height:g} px (y {y0:.0f} to {y1:.0f})")
+    items.sort(key=lambda it: it[2][1])
+    for k, (i, t, (x0, y0, x1, y1)) in enumerate(items):
+        for j, u, (a0, b0, a1, b1) in items[k + 1 :]:
+            if b0 >= y1 - tol:  # sorted by top: no later box reaches down into this one
+                break
+            if i == j:
+                continue
+            w = min(x1, a1) - max(x0, a0)
+            h = min(y1, b1) - max(y0, b0)
+            if w > tol and h > tol:
+                out.append(f"{t[:40]!r} overlaps {u[:40]!r} ({w:.0f} x {h:.0f} px)")
+    return tuple(out)
+
+
+def figure_text_boxes(fig) -> tuple[list[tuple[str, tuple[float, ...]]], float, float]:
+    """Every text a matplotlib figure draws, as ``(text, (x0, y0, x1, y1))`` pixel boxes with
+    y downwards (as on the page), and the figure's ``(width, height)`` in pixels.
+
+    The figure is drawn once with the Agg renderer; a text counts when the renderer is asked
+    to draw it (so hidden axes, empty strings and tick labels outside the view do not).
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    renderer = canvas.get_renderer()
+    drawn = {}
+    draw_text = renderer.draw_text
+
+    def recording(gc, x, y, s, prop, angle, ismath=False, mtext=None):
+        if mtext is not None and str(s).strip():
+            drawn[id(mtext)] = mtext
+        return draw_text(gc, x, y, s, prop, angle, ismath=ismath, mtext=mtext)
+
+    renderer.draw_text = recording  # instruments the real renderer; nothing is replaced
+    fig.draw(renderer)
+    width, height = float(fig.bbox.width), float(fig.bbox.height)
+    boxes = []
+    for t in drawn.values():
+        b = t.get_window_extent(renderer)
+        boxes.append((t.get_text(), (b.x0, height - b.y1, b.x1, height - b.y0)))
+    return boxes, width, height
 
 
 def _decode_png(data: bytes) -> np.ndarray:
@@ -435,6 +522,29 @@ _PAGE_SCRIPT = """
     numVideo: count('video'),
     width: Math.max(root.scrollWidth, body ? body.scrollWidth : 0),
     height: Math.max(root.scrollHeight, body ? body.scrollHeight : 0),
+    viewportWidth: root.clientWidth,
+    textBoxes: (() => {
+      const out = [];
+      if (!body) return out;
+      const walker = document.createTreeWalker(body, NodeFilter.SHOW_TEXT);
+      let index = 0;
+      for (let node = walker.nextNode(); node; node = walker.nextNode(), index++) {
+        const text = node.textContent.trim();
+        const parent = node.parentElement;
+        if (!text || !parent || ['STYLE', 'SCRIPT', 'TITLE'].includes(parent.tagName)) continue;
+        // not rendered: display none, visibility hidden, or inside a closed <details>
+        if (!parent.checkVisibility({visibilityProperty: true})) continue;
+        if (parent.closest('details:not([open]) > :not(summary)')) continue;
+        const range = document.createRange();
+        range.selectNodeContents(node);
+        for (const r of range.getClientRects()) {
+          if (r.width <= 0 || r.height <= 0) continue;
+          out.push({index, text, box: [r.left + scrollX, r.top + scrollY,
+                                       r.right + scrollX, r.bottom + scrollY]});
+        }
+      }
+      return out;
+    })(),
   };
 })
 """
@@ -739,6 +849,11 @@ class Chromium:
             screenshot_path=screenshot_path,
             screenshot_size=png_size(png),
             nonblank_fraction=nonblank_fraction(_decode_png(png)),
+            text_layout=text_layout_problems(
+                [(f"{b['text']}", b["box"]) for b in dom["textBoxes"]],
+                float(dom["viewportWidth"]),
+                node_ids=[int(b["index"]) for b in dom["textBoxes"]],
+            ),
         )
 
 
@@ -766,9 +881,7 @@ def check_page(
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: check pages, print what was seen as JSON, exit 1 if any has problems."""
-    parser = argparse.ArgumentParser(
-        prog="python tests/page_check.py", description=main.__doc__
-    )
+    parser = argparse.ArgumentParser(prog="python tests/page_check.py", description=main.__doc__)
     parser.add_argument("pages", nargs="+", type=Path, help="HTML files to check")
     parser.add_argument(
         "--screenshot", type=Path, help="PNG path (one page) or folder for NN_<name>.png (several)"

@@ -113,6 +113,43 @@ def test_png_size_matches_pil_and_rejects_non_png(tmp_path):
         png_size(b"GIF89a" + bytes(30))
 
 
+def test_text_layout_problems_on_hand_made_boxes():
+    from page_check import text_layout_problems
+
+    ok = [("a", (0, 0, 50, 10)), ("b", (50, 0, 90, 10)), ("c", (0, 10, 90, 20))]  # touching
+    assert text_layout_problems(ok, 100) == ()
+    bad = text_layout_problems([("a", (0, 0, 50, 10)), ("b", (40, 5, 90, 15))], 100)
+    assert bad == ("'a' overlaps 'b' (10 x 5 px)",)
+    # the lines of one text node are not compared with each other
+    lines = [("long", (0, 0, 90, 12)), ("long", (0, 9, 40, 21))]  # line boxes may overlap
+    assert text_layout_problems(lines, 100, node_ids=[7, 7]) == ()
+    assert text_layout_problems(lines, 100, node_ids=[7, 8]) != ()
+    cut = text_layout_problems([("wide", (-5, 0, 120, 10)), ("ok", (0, 20, 99, 30))], 100)
+    assert cut == ("'wide' is cut at the width 100 px (x -5 to 120)",)
+    assert "cut at the height" in text_layout_problems([("low", (0, 95, 10, 105))], 100, 100)[0]
+
+
+def test_figure_text_boxes_catch_planted_overlaps_and_cuts():
+    """Matplotlib's own text extents: a note over a neighbour's title, a label past the edge."""
+    from matplotlib.figure import Figure
+    from page_check import figure_text_boxes, text_layout_problems
+
+    fig = Figure(figsize=(6, 2))
+    fig.subplots_adjust(left=0.1, right=0.95, bottom=0.25, top=0.8, wspace=0.4)
+    a, b = fig.subplots(1, 2)
+    a.set_title("left")
+    b.set_title("right")
+    boxes, w, h = figure_text_boxes(fig)
+    assert (w, h) == (600.0, 200.0)
+    assert {"left", "right"} <= {t for t, _ in boxes}
+    assert text_layout_problems(boxes, w, h) == ()
+    a.text(0.6, 1.04, "a long note that runs into the other title", transform=a.transAxes)
+    b.set_xlabel("a label far too long for its panel at this width")
+    problems = text_layout_problems(*figure_text_boxes(fig))
+    assert any("overlaps 'right'" in p or "'right' overlaps" in p for p in problems), problems
+    assert any("is cut at the width 600 px" in p for p in problems), problems
+
+
 def test_nonblank_fraction_closed_form():
     img = np.full((10, 20, 3), 255, dtype=np.uint8)
     assert nonblank_fraction(img) == 0.0
@@ -243,6 +280,24 @@ def _negative_cases(tmp_path):
             {"no content", "blank screenshot"},
             set(),
             ("text_length", 0),
+        ),
+        (
+            "overlapping text",
+            _page(
+                PARAGRAPHS + '<div style="position: relative; height: 40px">'
+                '<span style="position: absolute; left: 0">draws without a value</span>'
+                '<span style="position: absolute; left: 40px">mean contact duration</span></div>'
+            ),
+            {"text layout"},
+            set(),
+            ("text_layout", "'draws without a value' overlaps 'mean contact duration'"),
+        ),
+        (
+            "text cut at the width",
+            _page(PARAGRAPHS + '<p style="white-space: nowrap">' + "cycle persistence " * 200),
+            {"text layout"},
+            set(),
+            ("text_layout", "is cut at the width 1280 px"),
         ),
     ]
 

@@ -23,7 +23,7 @@ from PIL import Image
 
 from bayes_gpdm.errors import BayesGPDMError
 from bayes_gpdm.report import animation, figures, page, palette, verdict
-from page_check import check_page
+from page_check import check_page, figure_text_boxes, text_layout_problems
 
 UNIT = re.compile(r"\(.+\)|\[.+\]")
 ALPHABET = ("left", "right", "both", "none")
@@ -247,6 +247,40 @@ def test_every_figure_is_an_oo_figure_with_labelled_axes_and_units(all_figures):
             assert xl.strip() and yl.strip(), (name, ax.get_title(), xl, yl)
             assert UNIT.search(xl), (name, "x", xl)
             assert UNIT.search(yl), (name, "y", yl)
+
+
+def test_no_text_of_any_figure_overlaps_or_is_cut(all_figures):
+    # the figures are 1000 px wide, shown at their own size on the 1040 px page
+    for name, fig in all_figures.items():
+        assert text_layout_problems(*figure_text_boxes(fig)) == (), name
+
+
+def test_metric_posterior_notes_stay_clear_of_titles_and_neighbours(pc):
+    """The old notes (right-aligned text in each panel) ran over the next panel and its title,
+    and the three-column x labels past the figure's edge; planted here with excluded draws.
+    """
+    kind = pc.settings.verdict_level
+    models = {}
+    for m, mp in pc.models.items():
+        draws = {k: np.array(v, float) for k, v in mp.predictive.metric_draws[kind].items()}
+        for v in draws.values():
+            v[:3] = np.nan  # draws 0, 1 diverged; draw 2 without a value
+        div = np.zeros_like(np.asarray(mp.predictive.diverged[kind], bool))
+        div[:2] = True
+        pred = dataclasses.replace(
+            mp.predictive,
+            metric_draws={**mp.predictive.metric_draws, kind: draws},
+            diverged={**mp.predictive.diverged, kind: div},
+        )
+        models[m] = dataclasses.replace(mp, predictive=pred)
+    fig = figures.metric_posteriors(dataclasses.replace(pc, models=models))
+    assert text_layout_problems(*figure_text_boxes(fig)) == ()
+    n = len(div)
+    notes = {ax.get_title(loc="right") for ax in fig.axes if ax.get_visible()}
+    assert notes == {
+        f"unswitched: 2 diverged + 1 without a value of {n} draws\n"
+        f"switched: 2 diverged + 1 without a value of {n} draws"
+    }
 
 
 def test_state_colours_of_timeline_and_latent_plot_are_the_palette(pc, all_figures):

@@ -483,9 +483,16 @@ def foot_bands(
 
 
 def _metric_label(name: str) -> str:
+    """The axis label of a metric: its name (and state) over its unit, on two lines so that
+    three panels fit the page's width.
+    """
     base, _, state = name.partition(".")
     text, unit = METRIC_UNITS.get(base, (base.replace("_", " "), "units of the metric"))
-    return f"{text}{' (' + state + ')' if state else ''} ({unit})"
+    return f"{text}{' (' + state + ')' if state else ''}\n({unit})"
+
+
+def _draws(n: int) -> str:
+    return f"{n} draw{'' if n == 1 else 's'}"
 
 
 def metric_names(pc, kind: str | None = None) -> list[str]:
@@ -513,7 +520,9 @@ def metric_posteriors(
 
     Histograms of the finite draws of each metric of :func:`metric_names` in the model colours;
     the 90 % central interval of each model is a bar under the histogram; the training clip's
-    value (``reference``, default :func:`training_metrics`) a dashed dark-grey line.
+    value (``reference``, default :func:`training_metrics`) a dashed dark-grey line. A panel's
+    small right-hand title counts each model's draws left out (diverged, or without a value),
+    and those beyond a clipped axis.
     """
     kind = kind or pc.settings.verdict_level
     names = metric_names(pc, kind)
@@ -565,12 +574,19 @@ def metric_posteriors(
                 ax.plot([np.median(v)], [yy], "o", color=colours[m], ms=4)
         if r is not None and np.isfinite(r):
             ax.axvline(r, color=reference_colour(), ls="--", lw=1.2, label="training clip")
-        missing = {m: int(vals[m].size - finite[m].size) for m in MODELS}
-        note = ", ".join(f"{m}: {n} draws without a value" for m, n in missing.items() if n)
+        lines = []
+        for m in MODELS:  # as the metrics table counts them: diverged, then without a value
+            div = np.asarray(pc.models[m].predictive.diverged[kind], bool)
+            nan = ~np.isfinite(vals[m])
+            n_div = int(np.sum(nan & div)) if div.shape == nan.shape else 0
+            n_nan = int(np.sum(nan)) - n_div
+            parts = [f"{n_div} diverged"] * bool(n_div) + [f"{n_nan} without a value"] * bool(n_nan)
+            if parts:
+                lines.append(f"{m}: {' + '.join(parts)} of {_draws(vals[m].size)}")
         if outside:
-            note = ", ".join(x for x in (note, f"{outside} draws beyond the axis") if x)
-        if note:
-            ax.text(0.98, 0.97, note, transform=ax.transAxes, fontsize=7, va="top", ha="right")
+            lines.append(f"{_draws(outside)} beyond the axis")
+        if lines:  # as the panel's title: the layout keeps it clear of the other panels
+            ax.set_title("\n".join(lines), fontsize=7, loc="right")
         if not pooled.size:
             ax.text(0.5, 0.5, "no finite draws", transform=ax.transAxes, ha="center")
         ax.set_ylim(-0.08 * ymax * 2.8, ymax * 1.15)
@@ -639,8 +655,8 @@ def theta_groups(pc) -> list[tuple[str, str, str, dict[str, np.ndarray]]]:
     return out
 
 
-def _theta_label(name: str) -> str:
-    return f"{THETA_SYMBOLS.get(name, name)} ({THETA_UNITS.get(name, 'log units')})"
+def _theta_label(name: str, sep: str = " ") -> str:
+    return f"{THETA_SYMBOLS.get(name, name)}{sep}({THETA_UNITS.get(name, 'log units')})"
 
 
 def corner(pc, *, seed: int, max_points: int = MAX_CORNER_POINTS) -> Figure:
@@ -730,7 +746,7 @@ def traces(pc, model: str) -> Figure:
             v = arrays[key]
             for ch in range(v.shape[0]):
                 ax.plot(v[ch], color=ramp[ch], lw=0.4, alpha=0.8, label=f"chain {ch}")
-            ax.set_ylabel(_theta_label(b), fontsize=8)
+            ax.set_ylabel(_theta_label(b, "\n"), fontsize=8)  # two lines: fits a 1.5 in row
             ax.set_xlabel("draw (index)", fontsize=8)
             ax.tick_params(labelsize=7)
             if r == 0:
