@@ -674,8 +674,8 @@ def figure_captions(pc) -> dict[str, str]:
     out = {
         "contact_timeline": (
             f"{name}: world height (y coordinate, m; not measured from the floor) of every "
-            "tracked end effector over time (top), and per frame each effector's contact (dark "
-            "bars) under the labelled contact state (bottom)."
+            "tracked end effector over time (top); below, per frame, the labelled contact "
+            "state (first row) and each effector's contact (dark bars)."
         ),
         "figure1": (
             "PCA energy captured (left) and the feet's reconstruction error, mean ± 2 sd over "
