@@ -23,7 +23,7 @@ from PIL import Image
 
 from bayes_gpdm.errors import BayesGPDMError
 from bayes_gpdm.report import animation, figures, page, palette, verdict
-from page_check import check_page
+from page_check import check_page, figure_text_boxes, text_layout_problems
 
 UNIT = re.compile(r"\(.+\)|\[.+\]")
 ALPHABET = ("left", "right", "both", "none")
@@ -249,6 +249,40 @@ def test_every_figure_is_an_oo_figure_with_labelled_axes_and_units(all_figures):
             assert UNIT.search(yl), (name, "y", yl)
 
 
+def test_no_text_of_any_figure_overlaps_or_is_cut(all_figures):
+    # the figures are 1000 px wide, shown at their own size on the 1040 px page
+    for name, fig in all_figures.items():
+        assert text_layout_problems(*figure_text_boxes(fig)) == (), name
+
+
+def test_metric_posterior_notes_stay_clear_of_titles_and_neighbours(pc):
+    """The old notes (right-aligned text in each panel) ran over the next panel and its title,
+    and the three-column x labels past the figure's edge; planted here with excluded draws.
+    """
+    kind = pc.settings.verdict_level
+    models = {}
+    for m, mp in pc.models.items():
+        draws = {k: np.array(v, float) for k, v in mp.predictive.metric_draws[kind].items()}
+        for v in draws.values():
+            v[:3] = np.nan  # draws 0, 1 diverged; draw 2 without a value
+        div = np.zeros_like(np.asarray(mp.predictive.diverged[kind], bool))
+        div[:2] = True
+        pred = dataclasses.replace(
+            mp.predictive,
+            metric_draws={**mp.predictive.metric_draws, kind: draws},
+            diverged={**mp.predictive.diverged, kind: div},
+        )
+        models[m] = dataclasses.replace(mp, predictive=pred)
+    fig = figures.metric_posteriors(dataclasses.replace(pc, models=models))
+    assert text_layout_problems(*figure_text_boxes(fig)) == ()
+    n = len(div)
+    notes = {ax.get_title(loc="right") for ax in fig.axes if ax.get_visible()}
+    assert notes == {
+        f"unswitched: 2 diverged + 1 without a value of {n} draws\n"
+        f"switched: 2 diverged + 1 without a value of {n} draws"
+    }
+
+
 def test_state_colours_of_timeline_and_latent_plot_are_the_palette(pc, all_figures):
     want = palette.state_colours(pc.fitted.labels.alphabet)
     bottom = all_figures["contact_timeline"].axes[1]
@@ -456,6 +490,67 @@ def test_page_quotes_the_verdict_and_the_palette(pc, rendered):
 def _section(doc, sid):
     a = doc.index(f'<section id="{sid}"')
     return doc[a : doc.index("</section>", a)]
+
+
+def test_the_answer_comes_first_and_links_to_its_evidence(pc, rendered):
+    _, doc = rendered
+    p = _parse(doc)
+    sec = _section(doc, "summary")
+    # the first section after the title and the navigation, before the data overview
+    assert doc.index('<section id="summary"') < doc.index('<section id="overview"')
+    assert "<section" not in doc[: doc.index('<section id="summary"')]
+    items = verdict.verdict_items(pc.summary)
+    for sentence, _ in items:
+        assert sec.count(page.esc(sentence)) == 1  # the sentence on the checks is the status row
+    assert sec.count('<span class="evidence">') == sum(t != "checks" for _, t in items)
+    assert sec.index('class="status') < sec.index('<ol class="verdict"')  # trust, then answer
+    links = re.findall(r'href="#([^"]+)"', sec)
+    assert {"diagnostics", "comparison", "metrics", "overview"} <= set(links)
+    assert set(links) <= p.ids  # every evidence link lands on a section
+    s = pc.summary
+    assert f"{page.esc(s['clip'])}: {s['frames']} frames" in sec
+    assert page.esc(s["heldout_clip"]) in sec
+    assert "<b>unswitched</b>" in sec and "<b>switched</b>" in sec
+    for state in pc.fitted.switched.alphabet:
+        assert state in sec
+    fails = verdict.failed_checks(s)
+    assert ("status fail" in sec) == bool(fails)
+    for f in fails:
+        assert page.esc(f) in sec
+
+
+def test_the_summary_says_when_a_check_failed(pc):
+    clean = _clean(pc.summary)
+    clean["switched"]["loo"]["reliable"] = clean["unswitched"]["loo"]["reliable"] = True
+    for m in figures.MODELS:
+        for k in clean[m]["metrics"].values():
+            if "diverged" in k:
+                k["diverged"]["mean"] = 0.0
+    ok = _section(page.render_page(dataclasses.replace(pc, summary=clean), {}), "summary")
+    assert 'class="status ok"' in ok and page.FLAG not in ok
+    bad = copy.deepcopy(clean)
+    bad["switched"]["diagnostics"]["warnings"] = ["R-hat > 1.01 for log_lengthscale (1.2): fake"]
+    sec = _section(page.render_page(dataclasses.replace(pc, summary=bad), {}), "summary")
+    assert 'class="status fail"' in sec and "1 check failed" in sec
+    assert "1 convergence check of the switched posterior" in sec
+    assert "switched ⚠ 1 failed" in sec and "unswitched passed" in sec
+
+
+def test_captions_say_what_each_figure_plots(pc):
+    caps = page.figure_captions(pc)
+    assert set(caps) >= {"contact_timeline", "figure1", "mean_rollouts", "heldout"}
+    assert {f"foot_bands_{k}" for k in figures.KINDS} <= set(caps)
+    # contact_timeline plots world y (training_positions[..., 1]), not height above a floor
+    assert "world height" in caps["contact_timeline"]
+    assert "above the floor" not in caps["contact_timeline"]
+    # foot_bands' horizontal row is the world x coordinate, not a "forward" direction
+    for k in figures.KINDS:
+        c = caps[f"foot_bands_{k}"]
+        assert "world x position" in c and "forward" not in c
+    assert "interleaved" in caps["traces_switched"]  # the draw index of an emcee trace
+    assert "averaged over the held-out transitions" in caps["heldout"]
+    d = pc.fitted.latent_map.latent_dim
+    assert f"d = {d}" in caps["figure1"]
 
 
 def _clean(summary):

@@ -6,7 +6,8 @@
     index.html            self-contained page (figures embedded; no network needed)
     summary.json          every number the page shows; per model under "unswitched"/"switched"
     unswitched.nc         arviz InferenceData (posterior, sample_stats, observed_data,
-    switched.nc             log_likelihood, posterior_predictive), NetCDF
+    switched.nc             log_likelihood, posterior_predictive), NetCDF4 with zlib; the
+                            posterior_predictive trajectories as float32 (FLOAT32_GROUPS)
     switched_classifier.nc  the classifier's hyperparameter posterior (when sampled)
     <clip>_unswitched.bvh  mean rollouts at the posterior median of θ, for any mocap viewer
     <clip>_switched.bvh
@@ -37,7 +38,7 @@ import json
 import os
 import shutil
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import asdict
 from pathlib import Path
 
@@ -107,8 +108,13 @@ def build_report(
     heldout: Motion | None = None,
     preset: str = "custom",
     progress: bool = False,
+    inputs: Mapping | None = None,
 ) -> Path:
     """Fit, sample, draw and write the report folder ``out`` (see the module docstring).
+
+    ``inputs`` (e.g. the command line's options, :func:`bayes_gpdm.cli.report_inputs`) is
+    echoed into ``summary.json`` as ``report.inputs``, beside ``report.version`` (the package
+    version) and the top-level ``settings`` (every :class:`PosteriorSettings` field).
 
     Returns:
         The path of ``index.html``.
@@ -133,7 +139,7 @@ def build_report(
         figs = page.default_figures(pc, seed=seed, figure1_data=pc.references.figure1)
         gif = _write_animation(pc, float(motion.frame_rate), tmp / "animation.gif")
         files["animation"] = gif.name
-        summary = _summary(pc, files, preset=preset, seed=seed, t0=t0)
+        summary = _summary(pc, files, preset=preset, seed=seed, t0=t0, inputs=inputs)
         pc = dataclasses.replace(pc, summary=summary)
         write_text(tmp / "summary.json", json.dumps(summary, indent=2))
         downloads, reference = _downloads(files), pc.references.training
@@ -214,6 +220,11 @@ def _make_parents(folder: Path) -> list[Path]:
     return created
 
 
+#: InferenceData groups a report stores as float32: the predictive trajectories (world feet and
+#: latents), whose spread over draws is many orders above float32's relative rounding of 6e-8.
+FLOAT32_GROUPS = ("posterior_predictive",)
+
+
 def _write_data_files(pc, labels: ContactLabels, slug: str, folder: Path) -> dict:
     """Labels (CSV), InferenceData (NetCDF) and rollouts (``<slug>_<model>.bvh``) into ``folder``.
 
@@ -223,8 +234,8 @@ def _write_data_files(pc, labels: ContactLabels, slug: str, folder: Path) -> dic
 
     write_labels_csv(labels, folder / "labels.csv")
     files = {"labels": "labels.csv"}
-    for m in MODELS:
-        save_netcdf(pc.models[m].idata, folder / f"{m}.nc")
+    for m in MODELS:  # trajectories as float32 (FLOAT32_GROUPS); θ draws stay float64
+        save_netcdf(pc.models[m].idata, folder / f"{m}.nc", float32_groups=FLOAT32_GROUPS)
         files[f"{m}_netcdf"] = f"{m}.nc"
     clf = pc.models["switched"].classifier
     if clf is not None:
@@ -264,19 +275,30 @@ def _write_animation(pc: PosteriorComparison, fps: float, path: Path) -> Path:
     )
 
 
-def _summary(pc: PosteriorComparison, files: dict, *, preset: str, seed: int, t0: float) -> dict:
+def _summary(
+    pc: PosteriorComparison,
+    files: dict,
+    *,
+    preset: str,
+    seed: int,
+    t0: float,
+    inputs: Mapping | None = None,
+) -> dict:
     """``summary.json``: the run, the pipeline's references and summary, and the verdict.
 
-    ``report.wall_time_s`` is the time since ``t0``, taken once the verdict is in;
-    ``report.stage_seconds`` the pipeline's time per stage (fit, sample, predict, score,
-    summarise).
+    ``report`` holds ``preset``, ``seed``, ``version``, ``inputs`` (``{}`` when none were
+    given), ``files``, ``wall_time_s``, the time since ``t0`` taken once the verdict is in, and
+    ``stage_seconds``, the pipeline's time per stage (fit, sample, predict, score, summarise).
     """
+    from ..version import __version__
     from . import verdict
 
     summary = {
         "report": {
             "preset": preset,
             "seed": seed,
+            "version": __version__,
+            "inputs": dict(inputs or {}),
             "wall_time_s": None,
             "stage_seconds": pc.stage_seconds,
             "files": files,
@@ -346,6 +368,7 @@ def _swap_in(tmp: Path, out: Path, key: str) -> None:
 
 
 __all__ = [
+    "FLOAT32_GROUPS",
     "REPORT_FILES",
     "build_report",
     "check_replaceable",
