@@ -173,7 +173,7 @@ def test_walk_softmax_smoke(walk_classifier):
         num_states,
         seed=5,
         theta_map=start,
-        max_steps=160,
+        max_steps=320,  # τ ≈ 20 steps: 160 steps (8τ) left R-hat at 1.02-1.14 over seeds 5-7
         check_every=80,
         num_ensembles=3,
         warn=False,
