@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from gp_reference import circle, np_kernel
 
 import bayes_gpdm  # noqa: F401  (float64, XLA flags)
 from bayes_gpdm.dynamics.gp import DEFAULT_JITTER
@@ -30,22 +31,6 @@ LINEAR = {
 Z_MAX = 4.5  # MC z-scores: with ~100 comparisons per test a false alarm is ~1e-3
 
 
-def _circle(n, noise, seed):
-    rng = np.random.default_rng(seed)
-    t = np.linspace(0, 2 * np.pi, n + 1)
-    Z = np.stack([np.cos(t), np.sin(t), 0.3 * np.cos(2 * t)], axis=1)
-    return Z + noise * rng.standard_normal(Z.shape)
-
-
-def _np_kernel(theta, A, B):
-    """GPDM kernel in numpy (RBF + linear), no noise: an independent implementation."""
-    a, ell, lin = (
-        np.exp(theta[k]) for k in ("log_rbf_variance", "log_lengthscale", "log_linear_variance")
-    )
-    d2 = ((A[:, None, :] - B[None, :, :]) ** 2).sum(-1)
-    return a * np.exp(-0.5 * d2 / ell**2) + lin * A @ B.T
-
-
 def _dense_posterior(thetas, per_state, path, path_states):
     """Joint posterior mean and covariance of f along the path (block-diagonal over states)."""
     Xs = np.concatenate([X for X, _ in per_state])
@@ -55,7 +40,7 @@ def _dense_posterior(thetas, per_state, path, path_states):
     K = np.zeros((len(allx), len(allx)))
     for s, th in enumerate(thetas):
         idx = np.flatnonzero(alls == s)
-        K[np.ix_(idx, idx)] = _np_kernel(th, allx[idx], allx[idx])
+        K[np.ix_(idx, idx)] = np_kernel(th, allx[idx], allx[idx])
     n = len(Xs)
     noise = np.array([np.exp(thetas[s]["log_noise_variance"]) for s in ss])
     Ktt = K[:n, :n] + np.diag(noise + DEFAULT_JITTER)
@@ -64,7 +49,7 @@ def _dense_posterior(thetas, per_state, path, path_states):
 
 
 def _two_states():
-    Z = _circle(30, 0.02, 0)
+    Z = circle(30, 0.02, 0)
     X, Y = Z[:-1], Z[1:]
     s = (X[:, 1] > 0).astype(int)
     return Z, [(X[s == 0], Y[s == 0]), (X[s == 1], Y[s == 1])], s
@@ -180,7 +165,7 @@ def test_the_comparison_detects_too_few_frequencies():
 
 
 def test_options_are_checked():
-    Z = _circle(10, 0.0, 0)
+    Z = circle(10, 0.0, 0)
     data = transition_set([(Z[:-1], Z[1:])])
     draws = {k: np.zeros(2) for k in RBF}
     with pytest.raises(BayesGPDMError, match="method must be one of"):

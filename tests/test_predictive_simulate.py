@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.linalg
+from gp_reference import circle, np_kernel
 
 import bayes_gpdm  # noqa: F401  (float64, XLA flags)
 from bayes_gpdm.dynamics.gp import DEFAULT_JITTER, condition
@@ -34,22 +35,6 @@ THETA2 = {
 }
 
 
-def _circle(n, noise, seed):
-    rng = np.random.default_rng(seed)
-    t = np.linspace(0, 2 * np.pi, n + 1)
-    Z = np.stack([np.cos(t), np.sin(t), 0.3 * np.cos(2 * t)], axis=1)
-    return Z + noise * rng.standard_normal(Z.shape)
-
-
-def _np_kernel(theta, A, B):
-    """GPDM kernel in numpy (RBF + linear), no noise: an independent implementation."""
-    a, ell, lin = (
-        np.exp(theta[k]) for k in ("log_rbf_variance", "log_lengthscale", "log_linear_variance")
-    )
-    d2 = ((A[:, None, :] - B[None, :, :]) ** 2).sum(-1)
-    return a * np.exp(-0.5 * d2 / ell**2) + lin * A @ B.T
-
-
 def _dense_joint_draw(thetas, per_state, path, path_states, xi):
     """``m + chol(Σ + diag ν) ξ`` from the dense joint posterior of f along the path."""
     Xs = np.concatenate([X for X, _ in per_state])
@@ -61,7 +46,7 @@ def _dense_joint_draw(thetas, per_state, path, path_states, xi):
     K = np.zeros((len(allx), len(allx)))
     for s, th in enumerate(thetas):
         idx = np.flatnonzero(alls == s)
-        K[np.ix_(idx, idx)] = _np_kernel(th, allx[idx], allx[idx])
+        K[np.ix_(idx, idx)] = np_kernel(th, allx[idx], allx[idx])
     noise = np.array([np.exp(thetas[s]["log_noise_variance"]) for s in ss])
     Ktt = K[:n, :n] + np.diag(noise + DEFAULT_JITTER)
     Kpt, Kpp = K[n:, :n], K[n:, n:]
@@ -72,9 +57,9 @@ def _dense_joint_draw(thetas, per_state, path, path_states, xi):
 
 
 def test_draw_along_path_is_the_dense_joint_posterior_draw():
-    Z = _circle(30, 0.02, 0)
+    Z = circle(30, 0.02, 0)
     X, Y = Z[:-1], Z[1:]
-    path = _circle(11, 0.05, 1)[:12]
+    path = circle(11, 0.05, 1)[:12]
     data = transition_set([(X, Y)])
     key = jax.random.key(3)
     f = np.asarray(draw_along_path(key, by_state(THETA, 1), data, path, np.zeros(12)))
@@ -84,11 +69,11 @@ def test_draw_along_path_is_the_dense_joint_posterior_draw():
 
 
 def test_switched_draw_is_the_dense_block_diagonal_draw():
-    Z = _circle(40, 0.02, 2)
+    Z = circle(40, 0.02, 2)
     X, Y = Z[:-1], Z[1:]
     s = (X[:, 0] > 0).astype(int)
     per_state = [(X[s == 0], Y[s == 0]), (X[s == 1], Y[s == 1])]
-    path = _circle(9, 0.05, 4)[:10]
+    path = circle(9, 0.05, 4)[:10]
     ps = (path[:, 0] > 0).astype(int)
     theta_s = {k: jnp.array([THETA[k], THETA2[k]]) for k in THETA}
     key = jax.random.key(5)
@@ -100,7 +85,7 @@ def test_switched_draw_is_the_dense_block_diagonal_draw():
 
 def test_a_revisited_point_gets_the_same_function_value():
     """Function consistency: f at a point visited twice agrees (not independent per step)."""
-    Z = _circle(30, 0.02, 0)
+    Z = circle(30, 0.02, 0)
     data = transition_set([(Z[:-1], Z[1:])])
     a, b = np.array([1.6, 0.4, 0.2]), np.array([-1.5, 0.9, -0.3])  # far from the data
     path = np.stack([a, b, a])
@@ -115,7 +100,7 @@ def test_a_revisited_point_gets_the_same_function_value():
 
 
 def test_mean_rollout_matches_the_tested_rollouts():
-    Z = _circle(30, 0.01, 0)
+    Z = circle(30, 0.01, 0)
     X, Y = Z[:-1], Z[1:]
     ref = rollout(condition(gpdm_kernel(THETA), X, Y), jnp.asarray(Z[0]), 60)
     zs, ss = mean_rollout(by_state(THETA, 1), transition_set([(X, Y)]), Z[0], 60)
@@ -145,7 +130,7 @@ def test_mean_rollout_matches_the_tested_rollouts():
 
 def test_one_step_simulation_moments_are_the_gp_predictive():
     """z_1 = f(z_0) + ε: mean μ(z_0), variance σ²_f(z_0) + σ² (Monte Carlo, 4000 draws)."""
-    Z = _circle(30, 0.02, 0)
+    Z = circle(30, 0.02, 0)
     X, Y = Z[:-1], Z[1:]
     z0 = np.array([0.9, 0.5, 0.1])
     M = 4000
@@ -154,13 +139,13 @@ def test_one_step_simulation_moments_are_the_gp_predictive():
         draws, transition_set([(X, Y)]), z0, 2, kind="simulate", key=jax.random.key(1), chunk=M
     )
     z1 = out.latents[:, 1]
-    K = _np_kernel(THETA, X, X) + np.eye(len(X)) * (
+    K = np_kernel(THETA, X, X) + np.eye(len(X)) * (
         np.exp(THETA["log_noise_variance"]) + DEFAULT_JITTER
     )
-    k = _np_kernel(THETA, z0[None], X)[0]
+    k = np_kernel(THETA, z0[None], X)[0]
     mu = k @ np.linalg.solve(K, Y)
     var = (
-        _np_kernel(THETA, z0[None], z0[None])[0, 0]
+        np_kernel(THETA, z0[None], z0[None])[0, 0]
         - k @ np.linalg.solve(K, k)
         + np.exp(THETA["log_noise_variance"])
     )
@@ -171,7 +156,7 @@ def test_one_step_simulation_moments_are_the_gp_predictive():
 
 
 def test_draws_do_not_depend_on_chunking_and_mean_needs_no_key():
-    Z = _circle(20, 0.02, 0)
+    Z = circle(20, 0.02, 0)
     data = transition_set([(Z[:-1], Z[1:])])
     rng = np.random.default_rng(0)
     draws = {k: v + 0.1 * rng.standard_normal(5) for k, v in THETA.items()}
@@ -187,7 +172,7 @@ def test_draws_do_not_depend_on_chunking_and_mean_needs_no_key():
 
 def test_switched_rollouts_over_draws_match_one_draw_at_a_time():
     """The jitted, vmapped path over draws (static num_states) equals single-draw rollouts."""
-    Z = _circle(30, 0.01, 0)
+    Z = circle(30, 0.01, 0)
     X, Y = Z[:-1], Z[1:]
     s = (X[:, 1] > 0).astype(int)
     per_state = [(X[s == 0], Y[s == 0]), (X[s == 1], Y[s == 1])]

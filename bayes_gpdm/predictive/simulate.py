@@ -321,44 +321,15 @@ def _batch(
     cp_axis = 0 if batched_classifier else None
 
     def one(key, th, cp):
+        common = dict(classify=classify, classifier_params=cp, difference=difference)
+        common["jitter"] = opts.jitter
         if kind == "mean":
-            return mean_rollout(
-                th,
-                data,
-                z0,
-                num_steps,
-                classify=classify,
-                classifier_params=cp,
-                difference=difference,
-                jitter=opts.jitter,
-            )
+            return mean_rollout(th, data, z0, num_steps, **common)
+        common["process_noise"] = opts.process_noise
         if opts.method == "pathwise":
-            return simulate_pathwise(
-                key,
-                th,
-                data,
-                z0,
-                num_steps,
-                classify=classify,
-                classifier_params=cp,
-                difference=difference,
-                process_noise=opts.process_noise,
-                num_frequencies=opts.num_frequencies,
-                jitter=opts.jitter,
-            )
-        return simulate(
-            key,
-            th,
-            data,
-            z0,
-            num_steps,
-            classify=classify,
-            classifier_params=cp,
-            difference=difference,
-            process_noise=opts.process_noise,
-            nugget=opts.nugget,
-            jitter=opts.jitter,
-        )
+            common["num_frequencies"] = opts.num_frequencies
+            return simulate_pathwise(key, th, data, z0, num_steps, **common)
+        return simulate(key, th, data, z0, num_steps, nugget=opts.nugget, **common)
 
     return jax.vmap(one, in_axes=(0, 0, cp_axis))(keys, theta_draws, classifier_params)
 
