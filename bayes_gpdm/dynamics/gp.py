@@ -39,10 +39,14 @@ import jax.numpy as jnp
 
 from ..config import require_float64
 from .kernels import Kernel, gpdm_kernel
-from .solver import CholeskySolver, factorize
+from .solver import CholeskySolver, FITCSolver, factorize, factorize_fitc
 
 #: Absolute jitter added to the diagonal of training Gram matrices (see the module docstring).
 DEFAULT_JITTER = 1e-8
+#: Relative jitter of the inducing Gram matrix in FITC: ``K_UU = k(U, U) + j_U I`` with
+#: ``j_U = INDUCING_JITTER · mean(diag k(U, U))``, relative so that it guards the factorisation
+#: of the (smooth, quickly ill-conditioned) ``K_UU`` at any scale of the latents.
+INDUCING_JITTER = 1e-8
 
 
 def transitions(
@@ -138,6 +142,44 @@ def log_marginal_likelihood(
     return factorize(training_covariance(kernel, X, jitter)).log_normal(Y)
 
 
+def fitc_solver(
+    kernel: Kernel, X: jax.Array, U: jax.Array, *, jitter: float = DEFAULT_JITTER
+) -> FITCSolver:
+    """The factorised FITC covariance ``C = Q + diag(K - Q) + (noise + jitter) I`` of inputs ``X``
+    with inducing inputs ``U`` (:class:`~bayes_gpdm.dynamics.solver.FITCSolver`), ``O(N M²)``.
+    """
+    X = jnp.atleast_2d(jnp.asarray(X))
+    U = jnp.atleast_2d(jnp.asarray(U))
+    Kuu = kernel(U, U)
+    Kuu = Kuu + INDUCING_JITTER * jnp.mean(jnp.diag(Kuu)) * jnp.eye(U.shape[0], dtype=Kuu.dtype)
+    return factorize_fitc(Kuu, kernel(U, X), kernel.diag(X), kernel.noise_variance() + jitter)
+
+
+def fitc_log_likelihood(
+    kernel: Kernel, X: jax.Array, Y: jax.Array, U: jax.Array, *, jitter: float = DEFAULT_JITTER
+) -> jax.Array:
+    """FITC transition log-likelihood, the inducing-point counterpart of
+    :func:`log_marginal_likelihood`.
+
+    ``log p(Y | X, U, θ) = Σ_j log N(Y[:, j] | 0, C)``,
+    ``C = Q + diag(K - Q) + (noise + jitter) I``, ``Q = k(X, U) K_UU⁻¹ k(U, X)``
+    (:class:`~bayes_gpdm.dynamics.solver.FITCSolver`): a proper Gaussian density of ``Y`` for
+    every θ, so a valid MCMC target; with ``U = X`` it is the exact likelihood up to the
+    inducing jitter. ``O(N M²)`` instead of ``O(N³)``. The same failure policy: ``-inf`` with
+    finite (zero) gradients; pure and jittable.
+
+    Args:
+        kernel: covariance kernel (including its white noise).
+        X: inputs ``Z₋``, ``(N, latent_dim)``.
+        Y: targets ``Z₊``, ``(N, d)``.
+        U: inducing inputs ``(M, latent_dim)``, fixed (e.g.
+            :func:`~bayes_gpdm.dynamics.inducing.inducing_inputs` of ``X``).
+        jitter: absolute jitter added to the noise (see the module docstring).
+    """
+    X, Y = _as_targets(X, Y)
+    return fitc_solver(kernel, X, U, jitter=jitter).log_normal(Y)
+
+
 def make_log_likelihood(
     kernel_fn: Callable[[dict[str, jax.Array]], Kernel] = gpdm_kernel,
     *,
@@ -187,6 +229,52 @@ class GPPosterior(NamedTuple):
     def ok(self) -> jax.Array:
         """The training covariance factorised (the predictive is NaN otherwise)."""
         return self.solver.ok
+
+
+class FITCPosterior(NamedTuple):
+    """A dynamics GP under FITC conditioned on training transitions (a pytree).
+
+    The FITC predictive (Snelson & Ghahramani 2006): the test point is one more FITC point, its
+    cross-covariance with the training targets ``Q_zX`` and its own prior variance ``k(z, z)``::
+
+        μ(z)  = Q_zX C⁻¹ Y = wᵀ beta,                    w = L_U⁻¹ k(U, z), beta = V C⁻¹ Y
+        σ²(z) = k(z, z) - Q_zX C⁻¹ Q_Xz = k(z, z) - ||w||² + ||L_A⁻¹ w||²
+
+    Attributes:
+        kernel: the kernel.
+        U: inducing inputs ``(M, latent_dim)``.
+        solver: the factorised FITC covariance (:class:`~bayes_gpdm.dynamics.solver.FITCSolver`).
+        beta: ``V C⁻¹ Y``, ``(M, d)``.
+        jitter: the jitter added to the noise.
+    """
+
+    kernel: Kernel
+    U: jax.Array
+    solver: FITCSolver
+    beta: jax.Array
+    jitter: jax.Array
+
+    @property
+    def ok(self) -> jax.Array:
+        """The FITC covariance factorised (the predictive is NaN otherwise)."""
+        return self.solver.ok
+
+
+def condition_fitc(
+    kernel: Kernel, X: jax.Array, Y: jax.Array, U: jax.Array, *, jitter: float = DEFAULT_JITTER
+) -> FITCPosterior:
+    """Condition the dynamics GP on transitions ``X -> Y`` under FITC with inducing inputs ``U``.
+
+    The FITC counterpart of :func:`condition` (same ``C`` as :func:`fitc_log_likelihood`),
+    ``O(N M²)``; :func:`predict` accepts the result. ``ok`` is ``False`` (and the predictions NaN)
+    where the FITC covariance cannot be factorised.
+    """
+    require_float64()
+    X, Y = _as_targets(X, Y)
+    U = jnp.atleast_2d(jnp.asarray(U))
+    solver = fitc_solver(kernel, X, U, jitter=jitter)
+    beta = solver.V @ solver.solve(Y)  # V C⁻¹ Y
+    return FITCPosterior(kernel, U, solver, beta, jnp.asarray(jitter, dtype=beta.dtype))
 
 
 def condition(
@@ -239,7 +327,7 @@ def condition(
 
 
 def predict(
-    posterior: GPPosterior,
+    posterior: GPPosterior | FITCPosterior,
     Xstar: jax.Array,
     *,
     include_noise: bool = False,
@@ -254,7 +342,8 @@ def predict(
     ``include_noise=True`` it is the variance of a new target, ``σ²(z) + noise + jitter``.
 
     Args:
-        posterior: from :func:`condition`.
+        posterior: from :func:`condition` (exact) or :func:`condition_fitc` (FITC: the
+            formulas of :class:`FITCPosterior`).
         Xstar: test inputs ``(num_test, latent_dim)``.
         include_noise: add the white-noise variance (and the jitter, which the likelihood counts
             as noise) to ``σ²``.
@@ -266,10 +355,15 @@ def predict(
     """
     kernel, X, solver, alpha, jitter = posterior
     Xstar = jnp.atleast_2d(jnp.asarray(Xstar))
-    Ks = kernel(Xstar, X)  # k(z, X), (num_test, N); white noise does not enter
-    mean = Ks @ alpha  # μ(z) = k(z, X) K⁻¹ Y
-    V = solver.whiten(Ks.T)  # L⁻¹ k(X, z)
-    var = kernel.diag(Xstar) - jnp.sum(V * V, axis=0)  # k(z,z) - k(z,X) K⁻¹ k(X,z)
+    if isinstance(posterior, FITCPosterior):  # X is U, alpha is beta = V C⁻¹ Y
+        W = solver.inducing_weights(kernel(X, Xstar))  # w = L_U⁻¹ k(U, z)
+        mean = W.T @ alpha  # μ(z) = Q_zX C⁻¹ Y
+        var = kernel.diag(Xstar) - solver.explained_variance(W)  # k(z,z) - Q_zX C⁻¹ Q_Xz
+    else:
+        Ks = kernel(Xstar, X)  # k(z, X), (num_test, N); white noise does not enter
+        mean = Ks @ alpha  # μ(z) = k(z, X) K⁻¹ Y
+        V = solver.whiten(Ks.T)  # L⁻¹ k(X, z)
+        var = kernel.diag(Xstar) - jnp.sum(V * V, axis=0)  # k(z,z) - k(z,X) K⁻¹ k(X,z)
     var = jnp.maximum(var, 0.0)
     if include_noise:
         var = var + kernel.noise_variance() + jitter

@@ -17,8 +17,13 @@ finite, so no NaN reaches a gradient through an unselected branch) and ``ok = Fa
 (:class:`bayes_gpdm.dynamics.gp.GPPosterior` keeps ``ok``; simulated paths become NaN, which the
 experiment counts as diverged draws, with every other metric missing). Never a silent number.
 
-The dense Cholesky solver is the one here; another solver (e.g. inducing points) provides the
-same methods and a ``factorize``-like constructor, and callers do not change.
+Two solvers. :class:`CholeskySolver` (:func:`factorize`) is the exact one, ``O(N³)``.
+:class:`FITCSolver` (:func:`factorize_fitc`) is the inducing-point one, ``O(N M²)``: it
+factorises the FITC covariance ``C = Q + diag(K - Q) + σ² I`` of ``M`` inducing inputs and
+answers :meth:`~FITCSolver.solve`, :meth:`~FITCSolver.half_log_det`,
+:meth:`~FITCSolver.log_normal` and ``ok`` the same way, with the same failure policy. It has no
+``whiten`` or ``inverse_factor``: ``C`` has no cheap ``N × N`` triangular factor, and the callers
+that need one (the exact consistent simulation, exact LOO) keep the Cholesky solver.
 
 >>> import jax.numpy as jnp
 >>> s = factorize(jnp.array([[4.0, 2.0], [2.0, 3.0]]))
@@ -133,3 +138,116 @@ def factorize_definite(K: jax.Array) -> CholeskySolver:
     L = jnp.linalg.cholesky(K)
     ok = jnp.all(jnp.isfinite(L))
     return CholeskySolver(jnp.where(ok, L, jnp.eye(K.shape[-1], dtype=L.dtype)), ok)
+
+
+class FITCSolver(NamedTuple):
+    """The FITC covariance ``C = Q + Λ`` of ``N`` training inputs, factorised in ``O(N M²)``.
+
+    FITC (Snelson & Ghahramani 2006; "fully independent training conditional" in
+    Quiñonero-Candela & Rasmussen 2005). With ``M`` inducing inputs ``U``::
+
+        K_UU = k(U, U) + j_U I = L_U L_Uᵀ,       V = L_U⁻¹ k(U, X)            (M, N)
+        Q    = k(X, U) K_UU⁻¹ k(U, X) = Vᵀ V,    λ_i = k(x_i, x_i) - Q_ii + noise + jitter
+        C    = Q + diag(λ)                                                   (N, N)
+
+    Woodbury with ``A = I_M + V Λ⁻¹ Vᵀ = L_A L_Aᵀ`` (an ``M × M`` Cholesky)::
+
+        C⁻¹ B   = Λ⁻¹ B - Λ⁻¹ Vᵀ A⁻¹ V Λ⁻¹ B
+        log|C|  = Σ_i log λ_i + 2 Σ_m log (L_A)_mm
+        Bᵀ C⁻¹ B = Bᵀ Λ⁻¹ B - ||L_A⁻¹ V Λ⁻¹ B||²
+
+    For each θ, ``C`` is a covariance matrix (``Q`` positive semi-definite, ``λ > 0``), so
+    ``N(Y[:, j] | 0, C)`` is a **proper Gaussian density of the targets**: the likelihood of a
+    well-defined generative model (the GP prior with the FITC conditional), and hence a valid
+    MCMC target ``p(θ | Z) ∝ p(θ) N(Y | 0, C_θ)``. Titsias' variational bound (VFE,
+    ``log N(Y | 0, Q + σ² I) - tr(K - Q) / (2σ²)``) was not chosen: it is a lower bound on the
+    exact log likelihood, not the density of ``Y`` under any model (its ``exp`` does not
+    integrate to one over ``Y``), so a posterior built on it is not the posterior of a model.
+
+    With ``U = X`` (and ``j_U → 0``) ``Q = K``, ``diag(K - Q) = 0`` and FITC is the exact GP.
+
+    Attributes:
+        V: ``L_U⁻¹ k(U, X)``, ``(M, N)``.
+        lam: ``λ``, the diagonal of ``Λ``, ``(N,)`` (ones where the factorisation failed).
+        LA: lower factor of ``A`` ``(M, M)`` (the identity where it failed).
+        LU: lower factor of ``K_UU`` ``(M, M)`` (the identity where it failed).
+        ok: both factorisations succeeded and ``λ`` is finite and positive (boolean scalar).
+    """
+
+    V: jax.Array
+    lam: jax.Array
+    LA: jax.Array
+    LU: jax.Array
+    ok: jax.Array
+
+    def _whiten_inducing(self, B: jax.Array) -> jax.Array:
+        """``L_A⁻¹ V Λ⁻¹ B``, ``(M, ...)``."""
+        return solve_triangular(self.LA, self.V @ (B / self._lam_b(B)), lower=True)
+
+    def _lam_b(self, B: jax.Array) -> jax.Array:
+        return self.lam if B.ndim == 1 else self.lam[:, None]
+
+    def solve(self, B: jax.Array) -> jax.Array:
+        """``C⁻¹ B = Λ⁻¹ B - Λ⁻¹ Vᵀ A⁻¹ V Λ⁻¹ B``."""
+        W = solve_triangular(self.LA.T, self._whiten_inducing(B), lower=False)  # A⁻¹ V Λ⁻¹ B
+        return (B - self.V.T @ W) / self._lam_b(B)
+
+    def half_log_det(self) -> jax.Array:
+        """``½ log|C| = ½ Σ_i log λ_i + Σ_m log (L_A)_mm``."""
+        return 0.5 * jnp.sum(jnp.log(self.lam)) + jnp.sum(jnp.log(jnp.diag(self.LA)))
+
+    def log_normal(self, Y: jax.Array) -> jax.Array:
+        """``Σ_j log N(Y[:, j] | 0, C) = -d/2 log|C| - ½ tr(Yᵀ C⁻¹ Y) - n d/2 log 2π``.
+
+        ``tr(Yᵀ C⁻¹ Y) = Σ Y² / λ - ||L_A⁻¹ V Λ⁻¹ Y||²_F``. ``-inf`` when a factorisation
+        failed or the value is not finite (never NaN).
+        """
+        Y = Y[:, None] if Y.ndim == 1 else Y
+        n, d = Y.shape
+        G = self._whiten_inducing(Y)  # L_A⁻¹ V Λ⁻¹ Y
+        quad = jnp.sum(Y * Y / self.lam[:, None]) - jnp.sum(G * G)
+        value = -d * self.half_log_det() - 0.5 * quad - 0.5 * n * d * LOG_2PI
+        return jnp.where(self.ok & jnp.isfinite(value), value, -jnp.inf)
+
+    def inducing_weights(self, Kus: jax.Array) -> jax.Array:
+        """``w = L_U⁻¹ k(U, z)`` of test inputs (``Kus = k(U, z)``, ``(M, num_test)``)."""
+        return solve_triangular(self.LU, Kus, lower=True)
+
+    def explained_variance(self, W: jax.Array) -> jax.Array:
+        """``Q_zX C⁻¹ Q_Xz = ||w||² - ||L_A⁻¹ w||²`` per test column of ``W = L_U⁻¹ k(U, z)``.
+
+        (``V C⁻¹ Vᵀ = I - A⁻¹``, from the Woodbury form of ``C⁻¹`` with ``A - I = V Λ⁻¹ Vᵀ``.)
+        """
+        H = solve_triangular(self.LA, W, lower=True)
+        return jnp.sum(W * W, axis=0) - jnp.sum(H * H, axis=0)
+
+
+def factorize_fitc(
+    Kuu: jax.Array, Kux: jax.Array, kxx_diag: jax.Array, noise: jax.Array
+) -> FITCSolver:
+    """Factorise the FITC covariance ``C = Q + diag(k_xx - Q_xx) + noise`` (:class:`FITCSolver`).
+
+    ``O(N M²)``: two ``M × M`` Cholesky factorisations (:func:`safe_cholesky`) and products with
+    the ``(M, N)`` matrix ``V``. ``diag(K - Q)`` is clipped at zero (rounding can make it
+    slightly negative at inputs close to an inducing input). On failure (``K_UU`` or ``A`` not
+    positive definite, or ``λ`` not finite and positive) ``ok`` is ``False``, the factors are
+    finite stand-ins (identities, ``λ = 1``), so ``log_normal`` is ``-inf`` with a finite
+    (zero) gradient, as for :func:`factorize`.
+
+    Args:
+        Kuu: ``k(U, U) + j_U I``, ``(M, M)``, the inducing jitter already added.
+        Kux: ``k(U, X)``, ``(M, N)``.
+        kxx_diag: ``k(x_i, x_i)`` without noise, ``(N,)``.
+        noise: the variance added to every training point (kernel noise + jitter), a scalar.
+
+    Returns:
+        The :class:`FITCSolver`.
+    """
+    LU, ok_u = safe_cholesky(Kuu)
+    V = solve_triangular(LU, Kux, lower=True)  # L_U⁻¹ k(U, X)
+    lam = jnp.maximum(kxx_diag - jnp.sum(V * V, axis=0), 0.0) + noise  # diag(K - Q) + σ²
+    ok_lam = jnp.all(jnp.isfinite(lam) & (lam > 0))
+    lam = jnp.where(ok_lam, lam, 1.0)  # a finite stand-in: no NaN reaches a gradient
+    Vs = V / jnp.sqrt(lam)  # V Λ^-½
+    LA, ok_a = safe_cholesky(jnp.eye(V.shape[0], dtype=V.dtype) + Vs @ Vs.T)
+    return FITCSolver(V, lam, LA, LU, ok_u & ok_lam & ok_a)

@@ -57,7 +57,8 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from ..config import require_float64
-from ..dynamics.gp import DEFAULT_JITTER, log_marginal_likelihood
+from ..dynamics.gp import DEFAULT_JITTER, fitc_log_likelihood, log_marginal_likelihood
+from ..dynamics.inducing import inducing_sets
 from ..dynamics.kernels import GPDM_PARAMS, gpdm_kernel
 from ..dynamics.model import initial_gpdm_theta
 from ..dynamics.theta import by_state, for_state, is_per_state, stack_states, state_dims
@@ -100,6 +101,7 @@ def gpdm_log_posterior(
     priors: Mapping[str, LogNormalPrior],
     fixed: Mapping[str, jax.Array],
     jitter: float,
+    inducing: Sequence[jax.Array | None] | None = None,
 ) -> jax.Array:
     """Unnormalised log posterior of GPDM log hyperparameters shared by transition sets.
 
@@ -111,12 +113,18 @@ def gpdm_log_posterior(
     leaf ``(num_states,)`` is one value per state (its prior then has ``(num_states,)`` leaves
     too). Pure and jittable; ``-inf`` where a Cholesky factorisation fails.
 
+    With ``inducing`` a set ``s`` whose entry ``U_s`` is not ``None`` uses the FITC likelihood
+    (:func:`~bayes_gpdm.dynamics.gp.fitc_log_likelihood`, a proper density of ``Y_s``, ``O(N M²)``)
+    with the fixed inducing inputs ``U_s`` instead of the exact one.
+
     Args:
         theta: the free log hyperparameters (a subset of ``GPDM_PARAMS``).
         data: transition sets ``((X_s, Y_s), ...)``.
         priors: a prior per free name.
         fixed: the other log hyperparameters, held at these values (empty when all are free).
         jitter: absolute diagonal jitter.
+        inducing: per set, inducing inputs ``U_s (M_s, latent_dim)`` (FITC) or ``None``
+            (exact); ``None``: exact for every set.
 
     Returns:
         The scalar log posterior density (up to a constant).
@@ -127,16 +135,36 @@ def gpdm_log_posterior(
         kernels = [gpdm_kernel(for_state(full, s)) for s in range(len(data))]
     else:  # one kernel object: the same graph, so the same rounding, for any number of states
         kernels = [gpdm_kernel(full)] * len(data)
+    if inducing is None:
+        inducing = (None,) * len(data)
     value = sum(
         log_marginal_likelihood(k, X, Y, jitter=jitter)
-        for k, (X, Y) in zip(kernels, data, strict=True)
+        if U is None
+        else fitc_log_likelihood(k, X, Y, U, jitter=jitter)
+        for k, (X, Y), U in zip(kernels, data, inducing, strict=True)
     )
     return value + log_prior(theta, priors)
 
 
-def _neg_gpdm_log_posterior(theta, data, priors, fixed, jitter):
+def _neg_gpdm_log_posterior(theta, data, priors, fixed, jitter, inducing=None):
     """``-gpdm_log_posterior`` for the MAP fit (module level: compiled once per shapes)."""
-    return -gpdm_log_posterior(theta, data, priors, fixed, jitter)
+    return -gpdm_log_posterior(theta, data, priors, fixed, jitter, inducing)
+
+
+def _as_inducing(data, inducing):
+    """The ``inducing`` argument of :func:`gpdm_log_posterior` from an ``inducing`` option.
+
+    ``"auto"``, ``None``/``0`` or an integer ``M``: chosen by
+    :func:`~bayes_gpdm.dynamics.inducing.inducing_sets` (farthest-point inducing inputs of each
+    set's ``X``, fixed before sampling); a sequence is taken as given (``U_s`` or ``None`` per set).
+    """
+    if inducing is None or isinstance(inducing, str | int | np.integer):
+        sets = inducing_sets(data, inducing)
+    else:
+        sets = tuple(inducing)
+    if sets is None:
+        return None
+    return tuple(None if U is None else jnp.asarray(U, dtype=jnp.float64) for U in sets)
 
 
 def _leaf_names(tree) -> tuple[str, ...]:
@@ -823,13 +851,16 @@ def map_hyperparameters(
     jitter: float = DEFAULT_JITTER,
     method: str = "lbfgs",
     max_iter: int = 2000,
+    inducing: int | str | Sequence | None = None,
 ) -> dict[str, jax.Array]:
     """The MAP of :func:`gpdm_log_posterior` over the free log hyperparameters.
 
     ``argmax_θ Σ_s log p(Y_s | X_s, θ) + log p(θ)``, from ``theta0`` (default: the data-driven
     :func:`~bayes_gpdm.dynamics.model.initial_gpdm_theta` of the pooled transitions).
+    ``inducing`` as in :func:`sample_gpdm` (default exact).
     """
     data = as_data(per_state)
+    inducing = _as_inducing(data, inducing)
     fixed = _as_fixed(fixed)
     if theta0 is None:
         pooled = initial_gpdm_theta(*_pooled(data))
@@ -837,7 +868,7 @@ def map_hyperparameters(
     res = fit_hyperparameters(
         _neg_gpdm_log_posterior,
         theta0,
-        args=(data, priors, fixed, float(jitter)),
+        args=(data, priors, fixed, float(jitter), inducing),
         method=method,
         max_iter=max_iter,
     )
@@ -852,12 +883,17 @@ def sample_gpdm(
     theta_map: Mapping[str, float] | None = None,
     fixed: Mapping[str, float] | None = None,
     jitter: float = DEFAULT_JITTER,
+    inducing: int | str | Sequence | None = "auto",
     **kwargs,
 ) -> EnsembleResult:
     """Posterior of GPDM log hyperparameters shared by one or more transition sets.
 
     Samples :func:`gpdm_log_posterior`: ``per_state = [(X, Y)]`` for the unswitched model, one
-    pair per state for the switched model with shared θ.
+    pair per state for the switched model with shared θ. The solver of each set's likelihood
+    follows ``inducing`` (:mod:`bayes_gpdm.dynamics.inducing`): by default the exact GP up to
+    :data:`~bayes_gpdm.dynamics.inducing.FITC_THRESHOLD` transitions and FITC with
+    :data:`~bayes_gpdm.dynamics.inducing.AUTO_INDUCING` farthest-point inducing inputs past it;
+    the inducing inputs are chosen once, here, and stay fixed during the MAP fit and sampling.
 
     Args:
         per_state: transition sets ``[(X_s, Y_s), ...]``.
@@ -868,6 +904,9 @@ def sample_gpdm(
             (:func:`map_hyperparameters`).
         fixed: log hyperparameters held fixed (left out of the sampled vector).
         jitter: absolute diagonal jitter.
+        inducing: ``"auto"`` (default), an integer ``M`` (FITC with ``M`` inducing inputs where a
+            set has more than ``M`` transitions), ``None`` or ``0`` (exact everywhere), or one
+            ``U_s`` / ``None`` per set.
         **kwargs: passed to :func:`sample_hyperparameters`.
 
     Returns:
@@ -875,10 +914,11 @@ def sample_gpdm(
     """
     data = as_data(per_state)
     fixed = _as_fixed(fixed)
+    inducing = _as_inducing(data, inducing)
     if priors is None:
         priors = default_priors(*_pooled(data))
     if theta_map is None:
-        theta_map = map_hyperparameters(data, priors, fixed=fixed, jitter=jitter)
+        theta_map = map_hyperparameters(data, priors, fixed=fixed, jitter=jitter, inducing=inducing)
     free = {k: theta_map[k] for k in GPDM_PARAMS if k in theta_map and k not in fixed}
     missing = [k for k in GPDM_PARAMS if k not in free and k not in fixed]
     no_prior = [k for k in free if k not in priors]
@@ -891,7 +931,7 @@ def sample_gpdm(
         gpdm_log_posterior,
         theta_map=free,
         seed=seed,
-        args=(data, priors, fixed, float(jitter)),
+        args=(data, priors, fixed, float(jitter), inducing),
         **kwargs,
     )
 
@@ -947,10 +987,17 @@ def sample_switched(
         for p, (X, Y) in zip(per(priors), data, strict=True)
     ]
     jitter = kwargs.get("jitter", DEFAULT_JITTER)
+    inducing = _as_inducing(data, kwargs.pop("inducing", "auto"))
+    per_u = (None,) * len(data) if inducing is None else inducing
     maps = [
-        map_hyperparameters([pair], p, fixed=kwargs.get("fixed"), jitter=jitter) if t is None else t
-        for pair, p, t in zip(data, state_priors, per(theta_map), strict=True)
+        map_hyperparameters(
+            [pair], p, fixed=kwargs.get("fixed"), jitter=jitter, inducing=None if u is None else [u]
+        )
+        if t is None
+        else t
+        for pair, p, t, u in zip(data, state_priors, per(theta_map), per_u, strict=True)
     ]
+    kwargs["inducing"] = inducing
     return sample_gpdm(
         data, seed=seed, priors=stack_states(state_priors), theta_map=stack_states(maps), **kwargs
     )
