@@ -438,6 +438,7 @@ def cmd_report(args) -> int:
         num_steps=base.num_steps if args.steps is None else args.steps,
         max_refits=base.max_refits if args.max_refits is None else args.max_refits,
         simulation=args.simulation,
+        inducing=base.inducing if args.inducing is None else args.inducing,
     )
     heldout = _heldout_motion(args)
     out = args.out or f"reports/{clip_slug(motion.name)}"
@@ -540,6 +541,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="pathwise",
         help="how function draws are simulated: pathwise conditioning (default, linear in the "
         "steps) or exact sequential conditioning (the reference, quadratic)",
+    )
+    p.add_argument(
+        "--inducing",
+        type=_non_negative_int,
+        metavar="M",
+        help="FITC dynamics likelihood with M farthest-point inducing inputs in the emcee runs "
+        "(0: exact; default: exact up to 1000 transitions per state, FITC with M = 64 past it)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_report)

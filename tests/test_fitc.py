@@ -198,3 +198,39 @@ def test_log_posterior_uses_fitc_per_set(data):
     k = gpdm_kernel(theta)
     diff = fitc_log_likelihood(k, X, Y, U) - log_marginal_likelihood(k, X, Y)
     np.testing.assert_allclose(float(mixed - exact), float(diff), rtol=1e-10)
+
+
+def test_inducing_option_reaches_the_samplers():
+    from bayes_gpdm.cli import build_parser
+    from bayes_gpdm.experiment.sample import PosteriorSettings, emcee_options
+
+    args = build_parser().parse_args(["report", "walk", "--inducing", "64"])
+    assert args.inducing == 64
+    assert build_parser().parse_args(["report", "walk"]).inducing is None  # the settings' default
+    assert PosteriorSettings().inducing == "auto"
+    assert emcee_options(PosteriorSettings(inducing=32))["inducing"] == 32
+    for bad in ("fast", -1, 2.5):
+        with pytest.raises(BayesGPDMError):
+            PosteriorSettings(inducing=bad)
+
+
+def test_fitc_loo_against_dense_conditionals(data):
+    """log p(y_i | y_-i) under N(0, C): the O(N M²) closed form against each Gaussian
+    conditional computed from the dense FITC covariance."""
+    from bayes_gpdm.inference import loo_pointwise, loo_pointwise_fitc
+
+    X, Y = data
+    U = inducing_inputs(X, M)
+    C, _, _ = _dense_fitc(THETA, X, U)
+    theta = {k: jnp.asarray(v) for k, v in THETA.items()}
+    got = np.asarray(loo_pointwise_fitc(theta, X, Y, U))
+    for i in (0, 17, N - 1):
+        rest = np.delete(np.arange(N), i)
+        w = np.linalg.solve(C[np.ix_(rest, rest)], C[rest, i])
+        mean, var = Y[rest].T @ w, C[i, i] - C[i, rest] @ w
+        ref = scipy.stats.norm(mean, np.sqrt(var)).logpdf(Y[i]).sum()
+        np.testing.assert_allclose(got[i], ref, rtol=1e-9)
+    # with U = X it is the exact GP's leave-one-out
+    np.testing.assert_allclose(
+        loo_pointwise_fitc(theta, X, Y, X), loo_pointwise(theta, X, Y), rtol=1e-7
+    )

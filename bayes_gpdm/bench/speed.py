@@ -489,6 +489,7 @@ def _jax_emcee(X, Y, priors, theta_map, *, steps: int, seed: int):
             check_every=num_steps,  # one chunk of exactly num_steps: the rule never stops it
             num_ensembles=num_ensembles,
             warn=False,
+            inducing=None,  # the exact GP at every size, as the baselines
         )
 
     # compile (one ensemble, one step); the timed run below reuses the cached executables
@@ -518,7 +519,9 @@ def _jax_emcee_rule(X, Y, priors, theta_map, *, seed: int, max_steps: int | None
 
     cpu0 = time.process_time()
     kw = {} if max_steps is None else {"max_steps": max_steps}
-    res = sample_gpdm([(X, Y)], seed=seed, priors=priors, theta_map=theta_map, warn=False, **kw)
+    res = sample_gpdm(
+        [(X, Y)], seed=seed, priors=priors, theta_map=theta_map, warn=False, inducing=None, **kw
+    )
     row = _sampler_row(
         chain_diagnostics(res.chains, res.names, res.num_walkers),
         wall_s=res.wall_time,

@@ -69,6 +69,13 @@ class PosteriorSettings:
             either model leave the walk (most frames without foot contact; measured in
             ``docs/predictive-levels.md``), while the per-draw mean rollouts walk like the
             clip; the page shows every level and says which one the verdict reads.
+        inducing: the solver of the dynamics likelihood in every emcee run (the posterior and
+            the LOO refits; :mod:`bayes_gpdm.dynamics.inducing`): ``"auto"`` (default: exact up
+            to :data:`~bayes_gpdm.dynamics.inducing.FITC_THRESHOLD` transitions per state, FITC
+            with :data:`~bayes_gpdm.dynamics.inducing.AUTO_INDUCING` inducing inputs past it), an
+            integer ``M ≥ 1`` (FITC with ``M`` farthest-point inducing inputs where a state has
+            more than ``M`` transitions) or ``0`` / ``None`` (exact). The predictive, LOO's
+            pointwise densities and the ML fit stay exact.
     """
 
     fit: CompareSettings = field(default_factory=CompareSettings)
@@ -85,8 +92,17 @@ class PosteriorSettings:
     verdict_level: str = "mean_rollouts"
     simulation: str = "pathwise"
     num_frequencies: int = NUM_FREQUENCIES
+    inducing: int | str | None = "auto"
 
     def __post_init__(self):
+        if not (
+            self.inducing is None
+            or self.inducing == "auto"
+            or (isinstance(self.inducing, int) and self.inducing >= 0)
+        ):
+            raise BayesGPDMError(
+                f"inducing must be 'auto', an integer >= 0 or None, got {self.inducing!r}"
+            )
         if self.simulation not in METHODS:
             raise BayesGPDMError(f"simulation must be one of {METHODS}, got {self.simulation!r}")
         if self.num_frequencies < 1:
@@ -197,6 +213,7 @@ def emcee_options(settings: PosteriorSettings, backend_path=None, progress: bool
         progress=progress,
         backend_path=backend_path,
         warn=False,
+        inducing=settings.inducing,
     )
 
 
@@ -221,6 +238,7 @@ def _sample_classifier(spec: ModelSpec, settings, streams: Streams, emcee_kw: di
 
     Zc, Sc = np.asarray(spec.classifier.Z), np.asarray(spec.classifier.states)
     kw = {**emcee_kw, "max_steps": settings.classifier_max_steps, "backend_prefix": "classifier/"}
+    kw.pop("inducing", None)  # the classifier's GP is not the dynamics likelihood
     res = sample_classifier_hyperparameters(
         Zc, Sc, spec.num_states, seed=streams.entropy("emcee/classifier"), **kw
     )

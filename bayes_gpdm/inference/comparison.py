@@ -32,7 +32,7 @@ import numpy as np
 from scipy.special import logsumexp
 
 from ..config import require_float64
-from ..dynamics.gp import DEFAULT_JITTER, condition, predict, training_covariance
+from ..dynamics.gp import DEFAULT_JITTER, condition, fitc_solver, predict, training_covariance
 from ..dynamics.kernels import gpdm_kernel
 from ..dynamics.solver import LOG_2PI, factorize
 from ..dynamics.theta import by_state, for_state
@@ -114,6 +114,38 @@ def loo_pointwise(theta, X, Y, *, jitter: float = DEFAULT_JITTER) -> jax.Array:
     c = jnp.sum(Linv * Linv, axis=0)  # [K⁻¹]_ii = Σ_k (L⁻¹)_ki²
     value = -0.5 * d * LOG_2PI + 0.5 * d * jnp.log(c) - 0.5 * jnp.sum(alpha**2, axis=1) / c
     return _finite_or_neg_inf(value, ok)
+
+
+@functools.partial(jax.jit, static_argnames=("jitter",))
+def loo_pointwise_fitc(theta, X, Y, U, *, jitter: float = DEFAULT_JITTER) -> jax.Array:
+    """:func:`loo_pointwise` of the FITC model with inducing inputs ``U``, in ``O(N M²)``.
+
+    The same closed form for the Gaussian ``N(Y[:, j] | 0, C)`` with the FITC covariance ``C``
+    (:class:`~bayes_gpdm.dynamics.solver.FITCSolver`): ``α = C⁻¹ Y``, ``c_i = [C⁻¹]_ii``
+    (:meth:`~bayes_gpdm.dynamics.solver.FITCSolver.inverse_diag`), and
+    ``log p(y_i | y_-i, θ) = Σ_columns [-1/2 log 2π + 1/2 log c_i - α_ic² / (2 c_i)]``: the
+    pointwise log-likelihood for PSIS-LOO of a posterior sampled with the FITC likelihood.
+    ``-inf`` everywhere when the factorisation fails.
+
+    Args:
+        theta: log hyperparameters (dict of scalars).
+        X: inputs ``(N, latent_dim)``.
+        Y: targets ``(N, d)``.
+        U: inducing inputs ``(M, latent_dim)`` (the ones the posterior was sampled with).
+        jitter: absolute diagonal jitter (as in the likelihood).
+
+    Returns:
+        ``(N,)`` log densities ``log p(y_i | y_-i, θ)``.
+    """
+    X, Y = _pairs(X, Y)
+    N, d = Y.shape
+    if N < 2:
+        raise BayesGPDMError(f"leave-one-out needs at least 2 transitions, got {N}")
+    solver = fitc_solver(gpdm_kernel(theta), X, U, jitter=jitter)
+    alpha = solver.solve(Y)  # α = C⁻¹ Y
+    c = solver.inverse_diag()  # [C⁻¹]_ii
+    value = -0.5 * d * LOG_2PI + 0.5 * d * jnp.log(c) - 0.5 * jnp.sum(alpha**2, axis=1) / c
+    return _finite_or_neg_inf(value, solver.ok)
 
 
 @functools.partial(jax.jit, static_argnames=("jitter",))
