@@ -200,6 +200,35 @@ def test_log_posterior_uses_fitc_per_set(data):
     np.testing.assert_allclose(float(mixed - exact), float(diff), rtol=1e-10)
 
 
+@pytest.mark.slow
+def test_six_walks_fitc_posterior_means_match_exact():
+    """On bench speed's six walks (N = 229), FITC with M = 64 moves every posterior mean of θ by
+    at most 0.1 exact-posterior sd. Both runs: the library's emcee sampler, the same priors and
+    seed (common random numbers, so the difference measures the approximation, not Monte Carlo
+    noise), a fixed 200 steps of 4 ensembles. Negative control: FITC with M = 4 inducing inputs
+    must fail the same check (the check can see an approximation that changes the posterior).
+    """
+    from bayes_gpdm.bench.speed import load_problem, size_clips
+    from bayes_gpdm.inference import sample_gpdm
+
+    prob = load_problem(size_clips("six_walks"))
+    X, Y = prob.X, prob.Y
+    priors = default_priors(X, Y)
+    run = dict(seed=11, priors=priors, max_steps=200, check_every=200, warn=False)
+
+    def moments(inducing):
+        res = sample_gpdm([(X, Y)], inducing=inducing, **run)
+        flat = res.chains.reshape(-1, res.chains.shape[-1])
+        return flat.mean(axis=0), flat.std(axis=0, ddof=1)
+
+    mean_exact, sd_exact = moments(None)
+    mean_fitc, _ = moments(64)
+    delta = (mean_fitc - mean_exact) / sd_exact
+    assert np.all(np.abs(delta) <= 0.1), delta
+    mean_poor, _ = moments(4)
+    assert np.max(np.abs((mean_poor - mean_exact) / sd_exact)) > 0.1
+
+
 def test_inducing_option_reaches_the_samplers():
     from bayes_gpdm.cli import build_parser
     from bayes_gpdm.experiment.sample import PosteriorSettings, emcee_options
