@@ -24,9 +24,11 @@ import numpy as np
 
 from ..errors import BayesGPDMError
 
-#: Transition sets larger than this use FITC under ``inducing="auto"``: the exact Cholesky is
-#: ``O(N³)`` per evaluation, about 30 ms at ``N = 1000`` on one core against well under 1 ms
-#: for FITC with 64 inducing inputs, while every bundled single clip stays exact.
+#: Transition sets larger than this use FITC under ``inducing="auto"``. The exact Cholesky is
+#: ``O(N³)`` per evaluation, FITC ``O(N M²)``: measured on 2 shared cores, one batch of 32
+#: walkers took 52 ms exact and 24 ms FITC (M = 64) on the six walks (N = 229), and 140-200 ms
+#: FITC on all bundled clips (N = 1806), where the exact solver would be ``(1806/229)³ ≈ 490``
+#: times the six walks' cost. Every bundled single clip stays exact.
 FITC_THRESHOLD = 1000
 #: Inducing inputs of ``inducing="auto"`` (the issue's ``M = 64``).
 AUTO_INDUCING = 64
