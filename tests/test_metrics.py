@@ -450,3 +450,15 @@ def test_one_step_log_density_with_jax_predictor_and_per_dim_variance():
 def test_one_step_log_density_needs_a_transition():
     with pytest.raises(BayesGPDMError):
         one_step_log_density(lambda X: (X, np.ones(len(X))), [np.zeros((1, 2))])
+
+
+def test_a_diverged_point_is_infinitely_far_without_a_warning():
+    """A trajectory that overflowed float64 is at distance inf; numpy's overflow is the answer."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        d = distance_to_training_curve(
+            np.array([[1e200, 1e200], [0.5, 0.1]]), [np.array([[0.0, 0.0], [1.0, 0.0]])]
+        )
+    assert d["per_point"][0] == np.inf and d["per_point"][1] == pytest.approx(0.1)

@@ -120,7 +120,8 @@ def point_to_segments_distance(
         ends: ``(num_segments, latent_dim)`` segment end points ``b``.
 
     Returns:
-        ``(n,)`` distances, in latent units.
+        ``(n,)`` distances, in latent units (``inf`` for a point too far for float64, as a
+        diverged trajectory's: the overflow is the answer, not a warning).
     """
     points = np.asarray(points, dtype=float)
     a = np.asarray(starts, dtype=float)
@@ -129,11 +130,12 @@ def point_to_segments_distance(
     inv = np.divide(1.0, uu, out=np.zeros_like(uu), where=uu > 0)
     chunk = max(1, _MAX_BLOCK // max(1, a.size))
     out = np.empty(points.shape[0])
-    for i in range(0, points.shape[0], chunk):
-        rel = points[i : i + chunk, None, :] - a[None]  # p - a, (chunk, num_segments, d)
-        s = np.clip(np.einsum("psd,sd->ps", rel, u) * inv, 0.0, 1.0)
-        gap = rel - s[..., None] * u  # p - (a + s u)
-        out[i : i + chunk] = np.sqrt(np.min(np.sum(gap * gap, axis=-1), axis=-1))
+    with np.errstate(over="ignore", invalid="ignore"):
+        for i in range(0, points.shape[0], chunk):
+            rel = points[i : i + chunk, None, :] - a[None]  # p - a, (chunk, num_segments, d)
+            s = np.clip(np.einsum("psd,sd->ps", rel, u) * inv, 0.0, 1.0)
+            gap = rel - s[..., None] * u  # p - (a + s u)
+            out[i : i + chunk] = np.sqrt(np.min(np.sum(gap * gap, axis=-1), axis=-1))
     return out
 
 
