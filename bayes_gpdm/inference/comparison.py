@@ -103,15 +103,26 @@ def loo_pointwise(theta, X, Y, *, jitter: float = DEFAULT_JITTER) -> jax.Array:
     Returns:
         ``(N,)`` log densities ``log p(y_i | y_-i, θ)``.
     """
-    X, Y = _pairs(X, Y)
-    N, d = Y.shape
-    if N < 2:
-        raise BayesGPDMError(f"leave-one-out needs at least 2 transitions, got {N}")
+    X, Y = _loo_pairs(X, Y)
     solver = factorize(training_covariance(gpdm_kernel(theta), X, jitter))  # K = L Lᵀ
-    ok = solver.ok
-    alpha = solver.solve(Y)  # α = K⁻¹ Y
     Linv = solver.inverse_factor()  # L⁻¹
     c = jnp.sum(Linv * Linv, axis=0)  # [K⁻¹]_ii = Σ_k (L⁻¹)_ki²
+    return _loo_closed_form(solver.solve(Y), c, solver.ok)  # α = K⁻¹ Y
+
+
+def _loo_pairs(X, Y):
+    """``(X, Y)`` as 2-D arrays with at least 2 transitions (leave-one-out needs them)."""
+    X, Y = _pairs(X, Y)
+    if Y.shape[0] < 2:
+        raise BayesGPDMError(f"leave-one-out needs at least 2 transitions, got {Y.shape[0]}")
+    return X, Y
+
+
+def _loo_closed_form(alpha, c, ok) -> jax.Array:
+    """``Σ_columns [-1/2 log 2π + 1/2 log c_i - α_ic² / (2 c_i)]`` with ``α = C⁻¹ Y`` and
+    ``c_i = [C⁻¹]_ii``; ``-inf`` where not finite or the factorisation failed.
+    """
+    d = alpha.shape[1]
     value = -0.5 * d * LOG_2PI + 0.5 * d * jnp.log(c) - 0.5 * jnp.sum(alpha**2, axis=1) / c
     return _finite_or_neg_inf(value, ok)
 
@@ -137,15 +148,9 @@ def loo_pointwise_fitc(theta, X, Y, U, *, jitter: float = DEFAULT_JITTER) -> jax
     Returns:
         ``(N,)`` log densities ``log p(y_i | y_-i, θ)``.
     """
-    X, Y = _pairs(X, Y)
-    N, d = Y.shape
-    if N < 2:
-        raise BayesGPDMError(f"leave-one-out needs at least 2 transitions, got {N}")
+    X, Y = _loo_pairs(X, Y)
     solver = fitc_solver(gpdm_kernel(theta), X, U, jitter=jitter)
-    alpha = solver.solve(Y)  # α = C⁻¹ Y
-    c = solver.inverse_diag()  # [C⁻¹]_ii
-    value = -0.5 * d * LOG_2PI + 0.5 * d * jnp.log(c) - 0.5 * jnp.sum(alpha**2, axis=1) / c
-    return _finite_or_neg_inf(value, solver.ok)
+    return _loo_closed_form(solver.solve(Y), solver.inverse_diag(), solver.ok)  # α, [C⁻¹]_ii
 
 
 @functools.partial(jax.jit, static_argnames=("jitter",))
