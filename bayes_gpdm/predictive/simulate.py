@@ -390,7 +390,8 @@ def rollouts_over_draws(
         nugget: relative nugget (exact simulation only).
         jitter: training jitter.
         chunk: draws per compiled batch (default :data:`CHUNK`; pathwise simulation
-            :data:`PATHWISE_CHUNK`, whose draws need no ``(N + T)²`` buffer).
+            :data:`PATHWISE_CHUNK` at most, in equal batches: its draws need no ``(N + T)²``
+            buffer).
         progress: a tqdm bar over chunks.
         desc: the bar's label.
 
@@ -423,9 +424,10 @@ def rollouts_over_draws(
     keys = jax.vmap(lambda m: jax.random.fold_in(base, m))(jnp.arange(M))
     opts = _Options(bool(process_noise), float(nugget), float(jitter), method, int(num_frequencies))
     lat, sts = [], []
-    if chunk is None:
-        chunk = PATHWISE_CHUNK if kind == "simulate" and method == "pathwise" else CHUNK
-    chunk = max(1, int(chunk))
+    if chunk is None and kind == "simulate" and method == "pathwise":
+        # equal batches of at most PATHWISE_CHUNK draws: 200 draws run as 4 x 50, not 4 x 64
+        chunk = -(-M // -(-M // PATHWISE_CHUNK))
+    chunk = max(1, int(CHUNK if chunk is None else chunk))
     starts = range(0, M, chunk)
     if progress:
         from tqdm.auto import tqdm
