@@ -187,6 +187,14 @@ def _add_fit_args(p: argparse.ArgumentParser) -> None:
         help="keep isolated one-frame glitches of the root's rates (default: replace them by "
         "their local median, see bayes_gpdm.features.clean)",
     )
+    p.add_argument(
+        "--point-estimate",
+        choices=["map", "ml"],
+        default="map",
+        help="how the point fit estimates θ: map (default; the posterior mode under the "
+        "samplers' priors, whose small linear variance keeps the dynamics bounded) or ml "
+        "(maximum likelihood, the paper's)",
+    )
 
 
 def load_source(args):
@@ -374,6 +382,7 @@ def cmd_compare(args) -> int:
         share_hyperparameters=not args.independent_states,
         despike=not args.no_despike,
         feature_scaling=args.feature_scaling,
+        point_estimate=args.point_estimate,
     )
     heldout_name = args.heldout or DEFAULT_HELDOUT.get(args.source)
     heldout = heldout_labels = None
@@ -495,6 +504,7 @@ def cmd_report(args) -> int:
         difference=args.difference,
         despike=not args.no_despike,
         feature_scaling=args.feature_scaling,
+        point_estimate=args.point_estimate,
     )
     settings = replace(
         base,

@@ -17,7 +17,7 @@ from bayes_gpdm.inference import (
     prior_predictive_rollouts,
     sample_prior,
 )
-from bayes_gpdm.inference.priors import LENGTHSCALE_SD, VARIANCE_SD
+from bayes_gpdm.inference.priors import LENGTHSCALE_SD, LINEAR_LOG_SHARE, LINEAR_SD, VARIANCE_SD
 
 
 @pytest.fixture(scope="module")
@@ -53,12 +53,58 @@ def test_array_valued_entries_sum_over_elements(priors):
 
 
 def test_defaults_are_centred_on_the_data_driven_start(data, priors):
+    """Every centre is the data-driven start, the linear variance's LINEAR_LOG_SHARE below it."""
     centre = initial_gpdm_theta(*data)
     assert tuple(priors) == GPDM_PARAMS
+    shift = {"log_linear_variance": LINEAR_LOG_SHARE}
+    sds = {"log_lengthscale": LENGTHSCALE_SD, "log_linear_variance": LINEAR_SD}
     for name in GPDM_PARAMS:
-        assert priors[name].mean == pytest.approx(float(centre[name]))
-        expected_sd = LENGTHSCALE_SD if name == "log_lengthscale" else VARIANCE_SD
-        assert priors[name].sd == expected_sd
+        assert priors[name].mean == pytest.approx(float(centre[name]) + shift.get(name, 0.0))
+        assert priors[name].sd == sds.get(name, VARIANCE_SD)
+    assert LINEAR_LOG_SHARE <= -5.0  # the linear term's prior share of the variance stays tiny
+
+
+def test_symmetric_linear_prior_on_request(data):
+    centre = initial_gpdm_theta(*data)
+    sym = default_priors(*data, linear_log_share=0.0, linear_sd=VARIANCE_SD)
+    assert sym["log_linear_variance"].mean == pytest.approx(float(centre["log_linear_variance"]))
+    assert sym["log_linear_variance"].sd == VARIANCE_SD
+
+
+def test_map_fit_is_the_mode_of_likelihood_plus_prior(data, priors):
+    """fit_dynamics(priors=...) against scipy's L-BFGS on an independent numpy log posterior."""
+    import scipy.optimize
+    from gp_reference import np_kernel
+
+    from bayes_gpdm.dynamics.gp import DEFAULT_JITTER
+    from bayes_gpdm.dynamics.model import fit_dynamics
+
+    X, Y = (np.asarray(a) for a in data)
+
+    def neg_log_post(x):
+        th = dict(zip(GPDM_PARAMS, x, strict=True))
+        K = np_kernel(th, X, X) + (np.exp(th["log_noise_variance"]) + DEFAULT_JITTER) * np.eye(
+            len(X)
+        )
+        ll = sum(
+            scipy.stats.multivariate_normal(np.zeros(len(X)), K).logpdf(Y[:, j])
+            for j in range(Y.shape[1])
+        )
+        lp = sum(scipy.stats.norm.logpdf(th[n], priors[n].mean, priors[n].sd) for n in th)
+        return -(ll + lp)
+
+    x0 = [float(v) for v in initial_gpdm_theta(X, Y).values()]
+    ref = scipy.optimize.minimize(
+        neg_log_post,
+        x0,
+        method="Nelder-Mead",
+        options={"xatol": 1e-7, "fatol": 1e-10, "maxiter": 20000},
+    )
+    got = fit_dynamics(X, Y, priors=priors)
+    ml = fit_dynamics(X, Y)
+    np.testing.assert_allclose([got.theta[n] for n in GPDM_PARAMS], ref.x, atol=2e-3)
+    # the prior moves the fit: the ML linear variance is far above the prior's reach
+    assert ml.theta["log_linear_variance"] > got.theta["log_linear_variance"] + 1.0
 
 
 def test_defaults_follow_the_data_scale(data, priors):

@@ -1,4 +1,5 @@
-"""A fitted GP dynamics model: hyperparameters by maximum likelihood, conditioned predictive.
+"""A fitted GP dynamics model: hyperparameters by maximum likelihood or at the posterior mode
+(maximum a posteriori, given priors on the log hyperparameters), conditioned predictive.
 
 Training data are latent trajectories, one per clip. Transitions ``z_t -> z_{t+1}`` are taken
 within each clip (:func:`~bayes_gpdm.dynamics.gp.transitions`); a clip marked cyclic (a looping
@@ -75,6 +76,27 @@ def initial_gpdm_theta(X: jax.Array, Y: jax.Array) -> Theta:
     return {name: jnp.asarray(np.log(v)) for name, v in zip(GPDM_PARAMS, values, strict=True)}
 
 
+def prior_log_density(theta: Mapping[str, jax.Array], priors: Mapping[str, Any]) -> jax.Array:
+    """``Σ_j log p_j(θ_j)`` over the entries of ``theta``; ``priors`` maps names to objects with
+    a ``log_prob`` method (e.g. :class:`~bayes_gpdm.inference.priors.LogNormalPrior`), a pytree
+    that may be traced.
+    """
+    return sum(jnp.sum(priors[name].log_prob(value)) for name, value in theta.items())
+
+
+@functools.cache
+def _map_objective(jitter: float):
+    """``-(log p(Y | X, θ) + log p(θ))``, one function object per jitter; ``priors`` is traced,
+    so one compilation serves every data set and prior of the same shapes.
+    """
+
+    def neg_log_posterior(theta, X, Y, priors):
+        value = log_marginal_likelihood(gpdm_kernel(theta), X, Y, jitter=jitter)
+        return -(value + prior_log_density(theta, priors))
+
+    return neg_log_posterior
+
+
 @functools.cache
 def _gpdm_objective(log_prior: Callable[[Theta], jax.Array] | None, jitter: float):
     """``-(log p(Y | X, θ) + log_prior(θ))``, one function object per (prior, jitter)."""
@@ -95,6 +117,7 @@ def fit_gpdm(
     method: str = "scg",
     *,
     log_prior: Callable[[Theta], jax.Array] | None = None,
+    priors: Mapping[str, Any] | None = None,
     jitter: float = DEFAULT_JITTER,
     max_iter: int = 1000,
     gtol: float = 1e-6,
@@ -105,10 +128,14 @@ def fit_gpdm(
     Args:
         X: inputs ``Z₋``, ``(N, latent_dim)`` (fixed).
         Y: targets ``Z₊``, ``(N, d)`` (fixed).
-        theta0: starting point; default :func:`initial_gpdm_theta`.
+        theta0: starting point; default the priors' means when ``priors`` are given, else
+            :func:`initial_gpdm_theta`.
         method: ``"scg"`` or ``"lbfgs"`` (see :func:`fit_hyperparameters`).
         log_prior: optional pure JAX ``theta -> scalar`` added to the log-likelihood (pass the
             same function object across fits to reuse the compilation).
+        priors: a prior per hyperparameter (a pytree, see :func:`prior_log_density`): the fit
+            is then the posterior mode (MAP). Traced, so it does not recompile per prior; not
+            together with ``log_prior``.
         jitter: absolute jitter (see :mod:`bayes_gpdm.dynamics.gp`).
         max_iter: maximum number of iterations.
         gtol: tolerance on the largest absolute gradient component.
@@ -120,8 +147,24 @@ def fit_gpdm(
     require_float64()
     X = jnp.asarray(X, dtype=jnp.float64)
     Y = jnp.asarray(Y, dtype=jnp.float64)
-    if theta0 is None:
+    if theta0 is None and priors is not None:
+        # the prior's mode: the data-driven start can sit in the basin of a mode the prior
+        # rules out (an almost linear fit), and SCG is a local method
+        theta0 = {name: jnp.asarray(float(priors[name].mean)) for name in GPDM_PARAMS}
+    elif theta0 is None:
         theta0 = initial_gpdm_theta(X, Y)
+    if priors is not None:
+        if log_prior is not None:
+            raise ValueError("pass either log_prior or priors, not both")
+        return fit_hyperparameters(
+            _map_objective(float(jitter)),
+            theta0,
+            args=(X, Y, priors),
+            method=method,
+            max_iter=max_iter,
+            gtol=gtol,
+            options=options,
+        )
     return fit_hyperparameters(
         _gpdm_objective(log_prior, float(jitter)),
         theta0,
@@ -161,17 +204,21 @@ def fit_dynamics(
     difference: bool = False,
     method: str = "scg",
     theta0: dict | None = None,
+    priors: Mapping[str, Any] | None = None,
     jitter: float = DEFAULT_JITTER,
     max_iter: int = 2000,
 ) -> DynamicsModel:
-    """Fit the GPDM kernel to transitions ``X -> Y`` by maximum likelihood and condition on them.
+    """Fit the GPDM kernel to transitions ``X -> Y`` and condition on them: by maximum likelihood,
+    or at the posterior mode when ``priors`` are given.
 
     Args:
         X: inputs ``(N, latent_dim)``.
         Y: targets ``(N, latent_dim)`` (next latents, or differences when ``difference``).
         difference: whether ``Y`` holds differences (affects prediction only).
         method: ``"scg"`` (scaled conjugate gradients, as the paper) or ``"lbfgs"``.
-        theta0: starting point; default data-driven (see ``initial_gpdm_theta``).
+        theta0: starting point; default the priors' means with ``priors``, else data-driven
+            (see ``initial_gpdm_theta``).
+        priors: a prior per log hyperparameter (MAP), or ``None`` (maximum likelihood).
         jitter: absolute diagonal jitter.
         max_iter: optimiser iterations.
     """
@@ -181,7 +228,7 @@ def fit_dynamics(
         raise BayesGPDMError(f"a GP needs at least 2 transitions, got {X.shape[0]}")
     if theta0 is not None:
         theta0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in theta0.items()}
-    res = fit_gpdm(X, Y, theta0, method, jitter=jitter, max_iter=max_iter)
+    res = fit_gpdm(X, Y, theta0, method, priors=priors, jitter=jitter, max_iter=max_iter)
     kernel = gpdm_kernel(res.theta)
     ll = float(log_marginal_likelihood(kernel, X, Y, jitter=jitter))
     if not np.isfinite(ll):

@@ -3,9 +3,10 @@ and measure them on equal terms.
 
 Pipeline: motion -> pose features q_t (isolated one-frame glitches of the root's rates replaced
 by :func:`~bayes_gpdm.features.clean.despike` unless ``despike=False``) -> PCA latent z_t (f) ->
-GP dynamics (one GP, or one per contact state plus a GP classifier) fitted by maximum likelihood
--> mean rollouts ``z_t = μ(z_{t-1})`` from ``z_0 = f(q_0)`` -> decoded by f⁻¹ -> integrated root
-path and kinematics -> metrics (:mod:`bayes_gpdm.metrics`).
+GP dynamics (one GP, or one per contact state plus a GP classifier) fitted at the posterior mode
+under the samplers' priors (``point_estimate="map"``, default) or by maximum likelihood (``"ml"``,
+the paper's) -> mean rollouts ``z_t = μ(z_{t-1})`` from ``z_0 = f(q_0)`` -> decoded by f⁻¹ ->
+integrated root path and kinematics -> metrics (:mod:`bayes_gpdm.metrics`).
 
 Contacts on generated motion are judged with the *training clip's* resting heights, by height
 alone for the foot-skating ratio (a point is in contact below 5 cm; a transition skates when the
@@ -28,6 +29,7 @@ from ..dynamics.rollout import rollout_switched
 from ..errors import BayesGPDMError
 from ..features.clean import DespikeReport, despike
 from ..features.pose import PoseFeatures, decode, encode, feature_kinematics
+from ..inference.priors import default_priors
 from ..kinematics.fk import point_index
 from ..latent.pca import LatentMap, fit_pca, project, reconstruct
 from ..latent.scaling import column_scales
@@ -74,6 +76,14 @@ class CompareSettings:
     cyclic: bool | None = None  # None: from the clip (DeepMimic "wrap")
     despike: bool = True  # replace isolated glitches of the root's rates (features.clean)
     thresholds: ContactThresholds = field(default_factory=ContactThresholds)
+    point_estimate: str = "map"  # or "ml" (the paper's); see POINT_ESTIMATES
+
+
+#: How :func:`fit_models` estimates θ: ``"map"``, the posterior mode under the default priors
+#: (:func:`~bayes_gpdm.inference.priors.default_priors`, the priors the samplers use, whose
+#: linear variance is held small so that the dynamics stay bounded); ``"ml"``, maximum
+#: likelihood as in the paper (on the bundled walk almost linear, and its rollouts collapse).
+POINT_ESTIMATES = ("map", "ml")
 
 
 @dataclass(frozen=True)
@@ -211,13 +221,29 @@ def fit_models(motion: Motion, labels: ContactLabels, settings: CompareSettings)
         settings.latent_dim, bool
     ):
         raise BayesGPDMError(f"latent_dim must be a number or 'auto', got {settings.latent_dim!r}")
+    if settings.point_estimate not in POINT_ESTIMATES:
+        raise BayesGPDMError(
+            f"point_estimate must be one of {POINT_ESTIMATES}, got {settings.point_estimate!r}"
+        )
+    map_fit = settings.point_estimate == "map"
     lmap = fit_pca(f.values, int(settings.latent_dim), scale=scale)
     Z = np.asarray(project(lmap, jnp.asarray(f.values)))
     segs = close_cycles([Z], cyclic)
     X, Y = stack_transitions(segs, difference=settings.difference)
+    pooled_priors = default_priors(X, Y) if map_fit else None
     unswitched = single_state(
-        fit_dynamics(X, Y, difference=settings.difference, method=settings.method), X, Y
+        fit_dynamics(
+            X, Y, difference=settings.difference, method=settings.method, priors=pooled_priors
+        ),
+        X,
+        Y,
     )
+    if not map_fit:
+        switched_priors = None
+    elif settings.share_hyperparameters:
+        switched_priors = pooled_priors  # the shared θ's prior: all transitions, as sampled
+    else:
+        switched_priors = default_priors  # each state's own, as sampled
     states = close_cycles([labels.states], cyclic)
     switched = fit_switched(
         segs,
@@ -228,6 +254,7 @@ def fit_models(motion: Motion, labels: ContactLabels, settings: CompareSettings)
         min_transitions=settings.min_transitions,
         share_hyperparameters=settings.share_hyperparameters,
         theta0=unswitched.models[0].theta,
+        priors=switched_priors,
     )
     return FittedModels(
         motion,
@@ -390,7 +417,9 @@ def _fit_summary(m: DynamicsModel) -> dict:
 
 
 def model_summary(fm: FittedModels, model: str) -> dict:
-    """The ML fit of a model: one state's fit, or every state's with the classifier's accuracy."""
+    """The point fit (MAP or ML) of a model: one state's fit, or every state's with the
+    classifier's accuracy.
+    """
     sw = fm.model(model)
     if sw.num_states == 1:
         return _fit_summary(sw.models[0])

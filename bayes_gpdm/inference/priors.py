@@ -17,8 +17,23 @@ The GP likelihood is invariant to rescaling the data together with the hyperpara
 proper prior must be stated relative to the data's scale; centring on these values does that and
 uses the data only through its scale, not through the fit. The spreads are weakly informative:
 
-* variances (RBF, linear, noise): ``sd = 2``, a 95 % interval of ``×/÷ e^{3.9} ≈ 50`` about the
+* variances (RBF, noise): ``sd = 2``, a 95 % interval of ``×/÷ e^{3.9} ≈ 50`` about the
   centre, from a negligible to a dominant share of ``m²``;
+* the linear variance is the exception: centred ``e^{LINEAR_LOG_SHARE} = e^{-10}`` below its
+  data-driven centre, ``sd = 1`` (:data:`LINEAR_LOG_SHARE`, :data:`LINEAR_SD`), so the linear
+  term keeps well under 0.1 % of the function's prior variance at a typical input and the RBF
+  carries the dynamics. Why: a GP function drawn with a linear term is, far from the data, a
+  random linear map ``z ↦ A z``; on a cycle its spectral radius is near 1, so posterior
+  uncertainty puts it above 1 in about half the draws, and a 1,000-step simulation of such a
+  draw grows without bound (77 % of the function draws of the bundled walk did at its
+  maximum-likelihood θ, which is almost linear: ``a_lin ≈ 0.15`` against ``a_rbf ≈ 0.001``).
+  An RBF draw is bounded and reverts to the mean pose away from the data. Held-out density
+  agrees: fitted to the bundled walk (d = 8), the one-step log density of the five
+  ``walker/`` walks is 10.2 nats per transition with the linear term suppressed against 8.3 at
+  the maximum-likelihood fit, the mean rollout keeps cycling (persistence 0.999 against 1e-5)
+  and no function draw diverges (0 % against 77 %). Data whose dynamics need the linear term
+  can still override the prior; ``default_priors(..., linear_log_share=0.0, linear_sd=2.0)``
+  restores the symmetric prior;
 * lengthscale: ``sd = 1.5``, ``×/÷ 19`` about the median distance. Lengthscales much longer than
   the data's extent make the RBF term indistinguishable from a constant plus the linear term and
   much shorter ones interpolate noise; the likelihood is flat out there, so a slightly tighter
@@ -43,7 +58,7 @@ import numpy as np
 from ..config import require_float64
 from ..dynamics.gp import DEFAULT_JITTER, condition
 from ..dynamics.kernels import GPDM_PARAMS, gpdm_kernel
-from ..dynamics.model import initial_gpdm_theta
+from ..dynamics.model import initial_gpdm_theta, prior_log_density
 from ..dynamics.rollout import rollout
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
@@ -52,6 +67,11 @@ _LOG_2PI = float(np.log(2.0 * np.pi))
 VARIANCE_SD = 2.0
 #: Default prior sd (log scale) of the RBF lengthscale.
 LENGTHSCALE_SD = 1.5
+#: Default shift of the linear variance's prior centre below the data-driven one (log scale):
+#: the linear term's prior share of the function variance is about ``e^-10`` (module docstring).
+LINEAR_LOG_SHARE = -10.0
+#: Default prior sd (log scale) of the linear variance.
+LINEAR_SD = 1.0
 
 
 def _register_leaves(cls, names):
@@ -143,17 +163,23 @@ def default_priors(
     *,
     variance_sd: float = VARIANCE_SD,
     lengthscale_sd: float = LENGTHSCALE_SD,
+    linear_log_share: float = LINEAR_LOG_SHARE,
+    linear_sd: float = LINEAR_SD,
 ) -> GPDMPriors:
     """Weakly informative priors centred on the data-driven scales (see the module docstring).
 
-    ``mean_j = initial_gpdm_theta(X, Y)[j]``; ``sd_j = variance_sd`` for the three variances and
-    ``lengthscale_sd`` for the lengthscale.
+    ``mean_j = initial_gpdm_theta(X, Y)[j]`` (plus ``linear_log_share`` for the linear
+    variance); ``sd_j = variance_sd`` for the RBF and noise variances, ``linear_sd`` for the
+    linear variance and ``lengthscale_sd`` for the lengthscale.
 
     Args:
         X: inputs ``Z₋``, ``(N, latent_dim)``.
         Y: targets ``Z₊``, ``(N, d)``.
-        variance_sd: log-scale sd of the RBF, linear and noise variances.
+        variance_sd: log-scale sd of the RBF and noise variances.
         lengthscale_sd: log-scale sd of the lengthscale.
+        linear_log_share: shift of the linear variance's centre (log scale; ``0`` centres it
+            where the linear term shares the prior variance equally with the RBF).
+        linear_sd: log-scale sd of the linear variance.
 
     Returns:
         The :class:`GPDMPriors`.
@@ -165,15 +191,22 @@ def default_priors(
     >>> list(priors)  # the GPDM kernel's log hyperparameters
     ['log_rbf_variance', 'log_lengthscale', 'log_linear_variance', 'log_noise_variance']
     >>> [priors[name].sd for name in priors]
-    [2.0, 1.5, 2.0, 2.0]
+    [2.0, 1.5, 1.0, 2.0]
     >>> at_centre = {name: prior.mean for name, prior in priors.items()}
     >>> round(float(log_prior(at_centre, priors)), 4)  # Σ_j (-log sd_j - ½ log 2π)
-    -6.1607
+    -5.4675
     """
     centre = initial_gpdm_theta(X, Y)
-    sds = {name: variance_sd for name in GPDM_PARAMS} | {"log_lengthscale": lengthscale_sd}
+    sds = {name: variance_sd for name in GPDM_PARAMS} | {
+        "log_lengthscale": lengthscale_sd,
+        "log_linear_variance": linear_sd,
+    }
+    shift = {"log_linear_variance": linear_log_share}
     return GPDMPriors(
-        **{name: LogNormalPrior(float(centre[name]), float(sds[name])) for name in GPDM_PARAMS}
+        **{
+            name: LogNormalPrior(float(centre[name]) + shift.get(name, 0.0), float(sds[name]))
+            for name in GPDM_PARAMS
+        }
     )
 
 
@@ -191,7 +224,7 @@ def log_prior(theta: Mapping[str, jax.Array], priors: Mapping[str, LogNormalPrio
     Returns:
         The scalar log prior density of the log hyperparameters.
     """
-    return sum(jnp.sum(priors[name].log_prob(value)) for name, value in theta.items())
+    return prior_log_density(theta, priors)
 
 
 def sample_prior(

@@ -6,8 +6,9 @@ and the classifier maps ``z`` to ``s`` (Laplace GP classification, see
 :mod:`bayes_gpdm.switching.classifier`). Given the labels, the dynamics and the classifier are
 independent problems.
 
-Hyperparameters. By default the states share one kernel θ, fitted by maximum likelihood of all
-states together, ``max_θ sum_s log p(Z₊^s | Z₋^s, θ)``, while each state keeps its own training
+Hyperparameters. By default the states share one kernel θ, fitted to all states together,
+``max_θ sum_s log p(Z₊^s | Z₋^s, θ) [+ log p(θ)]`` (maximum likelihood, or the posterior mode
+given ``priors``), while each state keeps its own training
 transitions (so its own predictive). A state seen for a few frames per cycle (double support:
 about 10 transitions in the bundled walk) does not pin down four hyperparameters on its own:
 independent maximum-likelihood fits then degenerate (an RBF variance driven to zero leaves a
@@ -29,7 +30,7 @@ import numpy as np
 
 from ..dynamics.gp import DEFAULT_JITTER, condition, log_marginal_likelihood
 from ..dynamics.kernels import gpdm_kernel
-from ..dynamics.model import DynamicsModel, fit_dynamics, initial_gpdm_theta
+from ..dynamics.model import DynamicsModel, fit_dynamics, initial_gpdm_theta, prior_log_density
 from ..errors import BayesGPDMError
 from ..optim.fit import fit_hyperparameters
 from .classifier import GPClassifier, fit_classifier
@@ -138,25 +139,35 @@ def neg_joint_log_likelihood(theta, data, jitter):
     return -sum(log_marginal_likelihood(gpdm_kernel(theta), X, Y, jitter=jitter) for X, Y in data)
 
 
+def neg_joint_log_posterior(theta, data, jitter, priors):
+    """``-(sum_s log p(Y_s | X_s, θ) + log p(θ))``: the shared θ's posterior mode is its minimum."""
+    return neg_joint_log_likelihood(theta, data, jitter) - prior_log_density(theta, priors)
+
+
 def fit_shared(
     per_state,
     *,
     difference: bool,
     method: str,
     theta0: dict | None = None,
+    priors=None,
     jitter: float = DEFAULT_JITTER,
     max_iter: int = 2000,
 ) -> tuple[DynamicsModel, ...]:
-    """Per-state GPs with one θ fitted jointly (see the module docstring)."""
+    """Per-state GPs with one θ fitted jointly (see the module docstring): by maximum likelihood,
+    or at the posterior mode under ``priors`` (one prior per log hyperparameter).
+    """
     data = tuple((jnp.asarray(X), jnp.asarray(Y)) for X, Y in per_state)
     X = jnp.concatenate([d[0] for d in data])
     Y = jnp.concatenate([d[1] for d in data])
-    if theta0 is None:
+    if theta0 is None and priors is not None:
+        theta0 = {name: float(prior.mean) for name, prior in priors.items()}  # the prior's mode
+    elif theta0 is None:
         theta0 = initial_gpdm_theta(X, Y)
     res = fit_hyperparameters(
-        neg_joint_log_likelihood,
+        neg_joint_log_likelihood if priors is None else neg_joint_log_posterior,
         {k: jnp.asarray(v) for k, v in theta0.items()},
-        args=(data, jitter),
+        args=(data, jitter) if priors is None else (data, jitter, priors),
         method=method,
         max_iter=max_iter,
     )
@@ -185,6 +196,7 @@ def fit_switched(
     min_transitions: int = 4,
     share_hyperparameters: bool = True,
     theta0: dict | None = None,
+    priors=None,
 ) -> SwitchedDynamics:
     """Fit one GP per state and the state classifier.
 
@@ -200,6 +212,9 @@ def fit_switched(
         theta0: starting hyperparameters of every fit, e.g. the unswitched model's optimum
             (per-state likelihoods of a few frames have a broad local optimum that explains
             everything as noise; starting from the pooled fit avoids it). Default: data-driven.
+        priors: ``None`` (maximum likelihood), or priors of the log hyperparameters for the
+            posterior mode: one set for the shared θ, or, with ``share_hyperparameters=False``,
+            a callable ``(X_s, Y_s) -> priors`` giving each state's from its transitions.
     """
     alphabet = tuple(alphabet)
     counts = np.zeros(len(alphabet), dtype=int)
@@ -218,10 +233,21 @@ def fit_switched(
     model_states = [remap[s] for s in state_segments]
     per_state = state_transitions(segments, model_states, len(kept), difference=difference)
     if share_hyperparameters:
-        models = fit_shared(per_state, difference=difference, method=method, theta0=theta0)
+        if callable(priors):
+            raise BayesGPDMError("a shared θ takes one set of priors, not a callable")
+        models = fit_shared(
+            per_state, difference=difference, method=method, theta0=theta0, priors=priors
+        )
     else:
         models = tuple(
-            fit_dynamics(X, Y, difference=difference, method=method, theta0=theta0)
+            fit_dynamics(
+                X,
+                Y,
+                difference=difference,
+                method=method,
+                theta0=theta0,
+                priors=priors(X, Y) if callable(priors) else priors,
+            )
             for X, Y in per_state
         )
     Z = np.concatenate([np.asarray(z) for z in segments])
