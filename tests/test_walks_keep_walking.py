@@ -29,7 +29,9 @@ STEPS = 1000
 def _persistence(fm, model):
     ro = generate(fm, model, STEPS)
     training = close_cycles([fm.latents], fm.cyclic)
-    left = bool(np.asarray(left_training_region(ro.latents[None], training, DIVERGED_FACTOR)).reshape(-1)[0])
+    left = bool(
+        np.asarray(left_training_region(ro.latents[None], training, DIVERGED_FACTOR)).reshape(-1)[0]
+    )
     return float(cycle_persistence(ro.latents, fm.latents)), left
 
 
