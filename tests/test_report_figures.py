@@ -686,6 +686,18 @@ def test_verdict_says_when_the_data_do_not_distinguish_the_models():
         verdict.verdict({"switched": {}})
 
 
+def test_verdict_calls_a_tiny_difference_no_practical_difference():
+    """Persistence 0.998 vs 0.997 with intervals that do not overlap: precise, not different."""
+    s = _summary(skate=(0.55, 0.43), persist=(0.998, 0.997), held=(0.1, 0.2), loo=(20.0, 30.0))
+    for k, m in enumerate(figures.MODELS):
+        p = (0.998, 0.997)[k]
+        s[m]["metrics"]["simulations"]["cycle_persistence"] = _post(p, p - 0.0002, p + 0.0002)
+    v = verdict.verdict(s)
+    assert "no practical difference" in v[1] and "favour" not in v[1]
+    assert "0.998" in v[1] and "0.997" in v[1]  # enough decimals to tell them apart
+    assert "in favour of the switched model" in v[0]  # 0.12 apart: a difference
+
+
 def test_verdict_never_trusts_a_posterior_while_a_check_fails():
     ok = dict(skate=(0.95, 0.9), persist=(0.9, 0.95), held=(0.1, 0.2), loo=(20.0, 30.0))
     assert "can be trusted" in verdict.verdict(_summary(**ok))[-1]

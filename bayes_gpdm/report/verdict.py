@@ -5,7 +5,10 @@ Every sentence takes its direction from the numbers it quotes, never from an exp
 * **metrics** (foot-skating ratio, cycle persistence) at the predictive level
   ``settings.verdict_level`` (:func:`verdict_level`): the posterior medians with their 90 %
   central credible intervals ``[q₀.₀₅, q₀.₉₅]`` over the draws that did not diverge; when the
-  two intervals overlap, the sentence says the data do not distinguish the models on that metric;
+  two intervals overlap, the sentence says the data do not distinguish the models on that metric,
+  and when the medians differ by less than :data:`PRACTICAL_DIFFERENCE` (both metrics are
+  ratios) it says the difference is of no practical size, however narrow the intervals;
+  numbers are quoted with as many decimals (up to 4) as it takes to tell the medians apart;
 * **held-out log density** (nats per transition): ``elpd / n`` of each model with its Monte-Carlo
   error ``mc_se / n``; the difference ``Δ = (elpd_s - elpd_u) / n`` is called decisive when
   ``|Δ| > 2 σ_Δ`` with ``σ_Δ² = dse² + mc_se_u² + mc_se_s²`` (all per transition), ``dse`` the
@@ -36,6 +39,10 @@ from ..experiment.summary import model_section
 DECISIVE_SE = 2.0
 #: Largest fraction of diverged predictive draws a model may have and still pass its checks.
 MAX_DIVERGED = 0.02
+#: Smallest difference of two models' median foot-skating ratio or cycle persistence (both
+#: ratios) that the verdict calls a difference: two points of a ratio. Below it, intervals that do
+#: not overlap only say the posterior is precise (e.g. persistence 0.998 against 0.997).
+PRACTICAL_DIFFERENCE = 0.02
 
 
 def fmt(x, digits: int = 2, *, signed: bool = False) -> str:
@@ -53,10 +60,10 @@ def fmt(x, digits: int = 2, *, signed: bool = False) -> str:
     return s.replace("-", "−")
 
 
-def _interval(ci) -> str:
+def _interval(ci, digits: int = 2) -> str:
     if ci is None or len(ci) != 2:
         return "n/a"
-    return f"{fmt(ci[0])}–{fmt(ci[1])}"
+    return f"{fmt(ci[0], digits)}–{fmt(ci[1], digits)}"
 
 
 def verdict_level(summary: Mapping) -> str:
@@ -91,9 +98,12 @@ def _metric_sentence(summary: Mapping, name: str, label: str, better: str) -> st
     if u is None or s is None:
         return None
     mu, ms = u["median"], s["median"]
+    d = 2
+    while d < 4 and ms != mu and fmt(mu, d) == fmt(ms, d):
+        d += 1
     quote = (
-        f"from {fmt(mu)} [90 % CI {_interval(u['ci90'])}] (unswitched) "
-        f"to {fmt(ms)} [{_interval(s['ci90'])}] (switched) over the "
+        f"from {fmt(mu, d)} [90 % CI {_interval(u['ci90'], d)}] (unswitched) "
+        f"to {fmt(ms, d)} [{_interval(s['ci90'], d)}] (switched) over the "
         f"{KIND_LABELS.get(verdict_level(summary), verdict_level(summary))}"
     )
     if ms == mu:
@@ -103,6 +113,11 @@ def _metric_sentence(summary: Mapping, name: str, label: str, better: str) -> st
         head = f"Switching {verb} the {label} {quote}"
     if _overlap(u["ci90"], s["ci90"]):
         tail = "; the 90 % intervals overlap, so the data do not distinguish the models on it."
+    elif abs(ms - mu) < PRACTICAL_DIFFERENCE:
+        tail = (
+            f"; the intervals do not overlap, but the medians differ by "
+            f"{fmt(abs(ms - mu), d)}, less than {PRACTICAL_DIFFERENCE}: no practical difference."
+        )
     else:
         if better == "lower":
             good = "switched" if ms < mu else "unswitched"
