@@ -3,7 +3,9 @@
 Subcommands: ``inspect`` (a motion's frames, skeleton, contacts and foot heights), ``clips``
 (the bundled clips with their frames, rate and whether they loop), ``compare`` (fit unswitched
 and switched GP dynamics, roll both out, print every metric), ``report`` (the Bayesian
-experiment and its HTML page) and ``bench``; ``--version`` prints the package version. Bad
+experiment and its HTML page) and ``bench``; ``--version`` prints the package version.
+``compare`` and ``report`` train on one or more sources (bundled clip names, files, file globs;
+:func:`expand_sources`) and score one or more ``--heldout`` clips. Bad
 input ends with a one-line ``error: ...`` on stderr and exit status 2. Every option is checked
 before any file is read or any model fitted: numbers by their argparse types, the rest by
 :func:`check_options`.
@@ -43,10 +45,19 @@ def _rename_map(pairs) -> dict[str, str]:
     return _pairs(pairs, "--rename", "OLD=NEW")
 
 
-def _add_source_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "source", help="bundled clip name (e.g. walk), a .bvh file, or an .amc with --asf"
-    )
+def _add_source_args(p: argparse.ArgumentParser, several: bool = False) -> None:
+    if several:
+        p.add_argument(
+            "source",
+            nargs="+",
+            help="training clips: bundled clip names (e.g. walk walker/turn_left0), .bvh files, "
+            ".amc files with --asf, or file globs (quoted, e.g. 'walks/*.bvh'); one latent map "
+            "for all, one segment per clip",
+        )
+    else:
+        p.add_argument(
+            "source", help="bundled clip name (e.g. walk), a .bvh file, or an .amc with --asf"
+        )
     p.add_argument("--asf", help="ASF skeleton for an AMC motion")
     p.add_argument("--units", choices=["m", "cm", "mm", "inch", "cmu"], help="BVH length unit")
     p.add_argument(
@@ -66,7 +77,31 @@ def _add_source_args(p: argparse.ArgumentParser) -> None:
         metavar="NAME=JOINT",
         help="name an end effector's joint, e.g. left_foot=LeftAnkle (repeatable)",
     )
-    p.add_argument("--labels", help="state labels from a frame,state CSV instead of contacts")
+    if several:
+        p.add_argument(
+            "--labels",
+            action="append",
+            metavar="CSV",
+            help="state labels from a frame,state CSV instead of contacts; with several sources "
+            "one --labels per source, in the sources' order",
+        )
+        p.add_argument(
+            "--cyclic",
+            action=argparse.BooleanOptionalAction,
+            default=None,
+            help="close every training clip into a cycle (its last frame leads into its first) "
+            "or not; default: each clip's own (bundled clips know theirs, files are not cyclic)",
+        )
+        p.add_argument(
+            "--heldout",
+            nargs="+",
+            action="extend",
+            metavar="CLIP",
+            help="held-out clips or files (globs too) for held-out scores, repeatable; 'none' "
+            "to skip (default: for a bundled walk another bundled walk not trained on)",
+        )
+    else:
+        p.add_argument("--labels", help="state labels from a frame,state CSV instead of contacts")
 
 
 def _latent_dim(text: str):
@@ -115,16 +150,101 @@ def _positive_float(text: str) -> float:
     return value
 
 
+_GLOB_CHARS = frozenset("*?[")
+
+
+def expand_sources(patterns, option: str = "source") -> list[str]:
+    """Sources as given, each file glob (a pattern with ``*``, ``?`` or ``[`` that is neither a
+    bundled clip nor an existing file) replaced by the files it matches, sorted; a source named
+    twice is an error.
+
+    Raises:
+        BayesGPDMError: a glob matches nothing (naming it), or a source is repeated.
+    """
+    import glob
+
+    from .motion.deepmimic import list_clips
+
+    bundled = set(list_clips())
+    out: list[str] = []
+    for p in patterns:
+        if p in bundled or Path(p).exists() or not (_GLOB_CHARS & set(p)):
+            found = [p]
+        else:
+            found = sorted(glob.glob(p))
+            if not found:
+                raise BayesGPDMError(f"{option} {p!r}: the glob matches no file")
+        for f in found:
+            if f in out:
+                raise BayesGPDMError(f"{option} {f!r} is given twice")
+            out.append(f)
+    return out
+
+
+def default_heldout(sources: list[str]) -> list[str]:
+    """The held-out clips used when ``--heldout`` is not given: for the first training source
+    that is a bundled walk (:data:`DEFAULT_HELDOUT`), its partner walk, when it is not a
+    training clip too; else none.
+    """
+    for src in sources:
+        h = DEFAULT_HELDOUT.get(src)
+        if h is not None and h not in sources:
+            return [h]
+    return []
+
+
+def heldout_sources(args) -> list[str]:
+    """The held-out clips of ``compare`` / ``report`` as resolved: ``--heldout`` expanded (none
+    for ``none``) or :func:`default_heldout` of the training sources.
+
+    Raises:
+        BayesGPDMError: a held-out clip is also a training clip, or ``none`` beside clips.
+    """
+    sources = getattr(args, "sources", None) or _source_list(args)
+    given = args.heldout
+    if given is None:
+        return default_heldout(sources)
+    if "none" in given:
+        if len(given) > 1:
+            raise BayesGPDMError("--heldout none goes alone (no held-out clip)")
+        return []
+    held = expand_sources(given, "--heldout")
+    both = [h for h in held if h in sources]
+    if both:
+        raise BayesGPDMError(
+            f"--heldout {both[0]!r} is also a training clip; a held-out clip must not be trained on"
+        )
+    return held
+
+
+def _source_list(args) -> list[str]:
+    return list(args.source) if isinstance(args.source, list | tuple) else [args.source]
+
+
 def check_options(args) -> None:
     """Every option that argparse's types cannot check alone, before any file is read.
+
+    Sets ``args.sources`` (the sources with their globs expanded, :func:`expand_sources`) and,
+    for ``compare`` / ``report``, ``args.heldout_sources`` (:func:`heldout_sources`).
 
     Raises:
         BayesGPDMError: naming the option, what it got and what it expects.
     """
     from .motion.skeleton import EFFECTOR_ORDER
 
-    source = Path(args.source)
-    suffix = source.suffix.lower()
+    several = isinstance(args.source, list | tuple)
+    args.sources = expand_sources(_source_list(args)) if several else [args.source]
+    if several:
+        args.heldout_sources = heldout_sources(args)
+        labels = args.labels or []
+        if labels and len(labels) != len(args.sources):
+            raise BayesGPDMError(
+                f"--labels: {len(labels)} CSV file(s) for {len(args.sources)} training clips "
+                f"({', '.join(args.sources)}); give one --labels per source, in the sources' "
+                "order, or none for automatic contact labels"
+            )
+    for src in args.sources + list(getattr(args, "heldout_sources", [])):
+        _check_source_options(args, src)
     for name in _end_effector_map(args.end_effector):
         if name not in EFFECTOR_ORDER:
             raise BayesGPDMError(
@@ -133,12 +253,6 @@ def check_options(args) -> None:
             )
     if args.units is not None and args.scale is not None:
         raise BayesGPDMError("give --units or --scale, not both")
-    if (args.units is not None or args.scale is not None) and suffix != ".bvh":
-        raise BayesGPDMError(
-            f"--units and --scale apply to a .bvh file only, not to {args.source!r}"
-        )
-    if args.asf is not None and suffix != ".amc":
-        raise BayesGPDMError(f"--asf goes with an .amc motion, not with {args.source!r}")
     for option, value in (("--amc-rate", args.amc_rate), ("--amc-missing", args.amc_missing)):
         if value is not None and args.asf is None:
             raise BayesGPDMError(f"{option} applies to an .amc motion (with --asf) only")
@@ -146,6 +260,15 @@ def check_options(args) -> None:
     plot = getattr(args, "plot", None)
     if plot:
         _check_plot_path(Path(plot))
+
+
+def _check_source_options(args, source: str) -> None:
+    """The file options that apply to ``source`` (``--units`` to BVH, ``--asf`` to AMC)."""
+    suffix = Path(source).suffix.lower()
+    if (args.units is not None or args.scale is not None) and suffix != ".bvh":
+        raise BayesGPDMError(f"--units and --scale apply to a .bvh file only, not to {source!r}")
+    if args.asf is not None and suffix != ".amc":
+        raise BayesGPDMError(f"--asf goes with an .amc motion, not with {source!r}")
 
 
 def _check_plot_path(path: Path) -> None:
@@ -189,14 +312,13 @@ def _add_fit_args(p: argparse.ArgumentParser) -> None:
     )
 
 
-def load_source(args):
-    """The motion and its labels named by the common source arguments."""
-    from .contacts import label_contacts, read_labels_csv
+def load_motion_of(args, source: str):
+    """The motion ``source`` read with the common source options (resampled with ``--fps``)."""
     from .motion.io import load_motion
     from .motion.resample import resample
 
     m = load_motion(
-        args.source,
+        source,
         asf=args.asf,
         end_effectors=_end_effector_map(args.end_effector),
         bvh_units=args.units,
@@ -207,9 +329,44 @@ def load_source(args):
     )
     if args.fps is not None:
         m = resample(m, args.fps)
+    return m
+
+
+def load_source(args):
+    """The motion and its labels named by the common source arguments (one source)."""
+    from .contacts import label_contacts, read_labels_csv
+
+    m = load_motion_of(args, args.source)
     auto = label_contacts(m)
     labels = read_labels_csv(args.labels, m.num_frames) if args.labels else auto
     return m.with_contacts(labels), auto
+
+
+def load_sources(args) -> list:
+    """``[(motion with its labels, automatic labels)]`` of every training source (``--labels``:
+    one CSV per source, in order), ``--rename`` applied to the labels.
+    """
+    from .contacts import label_contacts, read_labels_csv, rename_states
+
+    sources = getattr(args, "sources", None) or _source_list(args)
+    csvs = list(args.labels or [None] * len(sources))
+    out = []
+    for src, csv in zip(sources, csvs, strict=True):
+        m = load_motion_of(args, src)
+        auto = label_contacts(m)
+        labels = read_labels_csv(csv, m.num_frames) if csv else auto
+        if getattr(args, "rename", None):
+            labels = rename_states(labels, _rename_map(args.rename))
+        out.append((m.with_contacts(labels), auto))
+    return out
+
+
+def load_heldout(args) -> list:
+    """The held-out motions (:func:`heldout_sources`), read like the training sources."""
+    names = getattr(args, "heldout_sources", None)
+    if names is None:
+        names = heldout_sources(args)
+    return [load_motion_of(args, h) for h in names]
 
 
 def inspect_summary(motion, contacts) -> dict:
@@ -308,6 +465,15 @@ def _print_compare(r: dict) -> None:
         f"{r['latent']['energy']:.1%} of the energy (feature scaling "
         f"{r['latent'].get('feature_scaling')}); cyclic {r['cyclic']}"
     )
+    if len(r.get("clips", [])) > 1:
+        print(
+            "  training clips: "
+            + ", ".join(
+                f"{c['name']} ({c['frames']}{', cyclic' if c['cyclic'] else ''})"
+                for c in r["clips"]
+            )
+            + "; references pooled over the clips, rollouts from the first clip's first frame"
+        )
     if r["latent"].get("auto") and not r["latent"]["auto"]["met"]:
         print(f"  no latent dimension met the rule ({r['latent']['auto']['rule']})")
     if r.get("despiked"):
@@ -327,6 +493,16 @@ def _print_compare(r: dict) -> None:
         (
             "held-out one-step log density / transition (nats)",
             lambda d: d.get("heldout", {}).get("one_step_log_density_per_transition"),
+        ),
+        (
+            "  per held-out clip",
+            lambda d: (
+                {
+                    k: v["one_step_log_density_per_transition"]
+                    for k, v in d.get("heldout", {}).get("per_clip", {}).items()
+                }
+                or None
+            ),
         ),
         (
             "classifier accuracy (train / held-out)",
@@ -356,16 +532,13 @@ def _print_compare(r: dict) -> None:
 
 
 def cmd_compare(args) -> int:
-    from .contacts import label_contacts, rename_states
+    from .contacts import label_contacts
     from .experiment import MODELS
     from .experiment.fit import CompareSettings, compare_fitted, fit_models, generate
-    from .motion.io import load_motion
-    from .motion.resample import resample
 
-    motion, auto = load_source(args)
-    labels = motion.contacts
-    if args.rename:
-        labels = rename_states(labels, _rename_map(args.rename))
+    loaded = load_sources(args)
+    motions = [m for m, _ in loaded]
+    labels = [m.contacts for m in motions]
     settings = CompareSettings(
         latent_dim=args.latent_dim,
         num_steps=args.steps,
@@ -374,26 +547,22 @@ def cmd_compare(args) -> int:
         share_hyperparameters=not args.independent_states,
         despike=not args.no_despike,
         feature_scaling=args.feature_scaling,
+        cyclic=args.cyclic,
     )
-    heldout_name = args.heldout or DEFAULT_HELDOUT.get(args.source)
-    heldout = heldout_labels = None
-    if heldout_name and heldout_name != "none":
-        heldout = load_motion(heldout_name)
-        if args.fps is not None:
-            heldout = resample(heldout, args.fps)
-        heldout_labels = label_contacts(heldout)
-    fm = fit_models(motion.with_contacts(labels), labels, settings)
-    r = compare_fitted(fm, heldout, heldout_labels)
+    heldout = load_heldout(args)
+    heldout_labels = [label_contacts(h) for h in heldout]
+    fm = fit_models(motions, labels, settings)
+    r = compare_fitted(fm, heldout or None, heldout_labels or None)
     if args.plot:
         from .report.latent_plot import plot_latent_states
 
         plot_latent_states(
             fm.latents,
-            labels.states,
-            labels.alphabet,
+            fm.labels.states,
+            fm.labels.alphabet,
             args.plot,
             rollouts={m: generate(fm, m).latents for m in MODELS},
-            title=f"{motion.name}: latent trajectory by contact state",
+            title=f"{fm.motion.name}: latent trajectory by contact state",
         )
         r["plot"] = str(args.plot)
     if args.json:
@@ -403,40 +572,49 @@ def cmd_compare(args) -> int:
     return 0
 
 
-def _heldout_motion(args):
-    from .motion.io import load_motion
-    from .motion.resample import resample
-
-    name = args.heldout or DEFAULT_HELDOUT.get(args.source)
-    if not name or name == "none":
-        return None
-    h = load_motion(name)
-    return resample(h, args.fps) if args.fps is not None else h
-
-
 #: Options of ``report`` not echoed into ``summary.json`` (how the run is shown, not what it is).
 NOT_ECHOED = ("no_progress",)
 
 
-def report_inputs(args) -> dict:
+#: Attributes :func:`check_options` adds to the parsed arguments (echoed under their options).
+RESOLVED = ("sources", "heldout_sources")
+
+
+def default_out(names) -> str:
+    """``report``'s default output folder: ``reports/<training set>`` (one clip: its name, e.g.
+    ``reports/walk``; several: the first's with how many more, ``reports/walk_and_4_more``).
+    """
+    from .report.build import training_slug
+
+    return f"reports/{training_slug(names)}"
+
+
+def report_inputs(args, clip_names=None) -> dict:
     """Every option of ``report`` as used, for ``summary.json`` (``report.inputs``).
 
-    Resolved where the command resolves them: the AMC rate and missing-bone rule get their
-    defaults, the held-out clip its default for the clip, the output folder its default; the
-    settings that reach the model are in ``settings`` (:class:`PosteriorSettings`) instead.
+    Resolved where the command resolves them: ``source`` the training clips (globs expanded),
+    ``heldout`` the held-out clips (``[]`` for none, the default for the clips when not given),
+    the AMC rate and missing-bone rule their defaults, ``labels`` the CSV per source (or
+    automatic contacts), ``cyclic`` each clip's own when not given, the output folder its
+    default (from ``clip_names``, the loaded clips' names, else the sources); the settings that
+    reach the model are in ``settings`` (:class:`PosteriorSettings`) instead.
     """
-    from .report.build import clip_slug
-
-    heldout = args.heldout or DEFAULT_HELDOUT.get(args.source)
-    out = {k: v for k, v in vars(args).items() if k not in ("command", "func", *NOT_ECHOED)}
+    sources = getattr(args, "sources", None) or expand_sources(_source_list(args))
+    heldout = getattr(args, "heldout_sources", None)
+    if heldout is None:
+        heldout = heldout_sources(args)
+    skip = ("command", "func", *NOT_ECHOED, *RESOLVED)
+    out = {k: v for k, v in vars(args).items() if k not in skip}
     out.update(
+        source=list(sources),
         amc_rate=120.0 if args.amc_rate is None else args.amc_rate,
         amc_missing=args.amc_missing or "error",
         end_effector=_end_effector_map(args.end_effector),
         rename=_rename_map(args.rename),
-        labels=args.labels or "contacts (automatic)",
-        heldout=None if not heldout or heldout == "none" else heldout,
-        out=args.out or f"reports/{clip_slug(args.source)}",
+        labels=list(args.labels) if args.labels else "contacts (automatic)",
+        cyclic="each clip's own" if args.cyclic is None else args.cyclic,
+        heldout=list(heldout),
+        out=args.out or default_out(clip_names or sources),
     )
     return out
 
@@ -476,17 +654,14 @@ def cmd_clips(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from .contacts import rename_states
     from .experiment import MODELS
     from .experiment.fit import CompareSettings
     from .experiment.sample import QUICK, PosteriorSettings
     from .experiment.summary import model_section
-    from .report.build import build_report, clip_slug
+    from .report.build import build_report
 
-    motion, _ = load_source(args)
-    labels = motion.contacts
-    if args.rename:
-        labels = rename_states(labels, _rename_map(args.rename))
+    motions = [m for m, _ in load_sources(args)]
+    labels = [m.contacts for m in motions]
     base = QUICK if args.quick else PosteriorSettings()
     fit = CompareSettings(
         latent_dim=args.latent_dim,
@@ -495,6 +670,7 @@ def cmd_report(args) -> int:
         difference=args.difference,
         despike=not args.no_despike,
         feature_scaling=args.feature_scaling,
+        cyclic=args.cyclic,
     )
     settings = replace(
         base,
@@ -505,18 +681,19 @@ def cmd_report(args) -> int:
         simulation=args.simulation,
         inducing=base.inducing if args.inducing is None else args.inducing,
     )
-    heldout = _heldout_motion(args)
-    out = args.out or f"reports/{clip_slug(motion.name)}"
+    heldout = load_heldout(args)
+    names = [m.name for m in motions]
+    out = args.out or default_out(names)
     index = build_report(
-        motion.with_contacts(labels),
-        labels,
+        motions if len(motions) > 1 else motions[0],
+        labels if len(labels) > 1 else labels[0],
         out,
         seed=args.seed,
         settings=settings,
-        heldout=heldout,
+        heldout=heldout or None,
         preset="quick" if args.quick else "default",
         progress=not args.no_progress,
-        inputs=report_inputs(args),
+        inputs=report_inputs(args, names),
     )
     summary = json.loads((index.parent / "summary.json").read_text())
     level = settings.verdict_level
@@ -524,6 +701,11 @@ def cmd_report(args) -> int:
         m: model_section(summary, m, "metrics", level, "foot_skating_ratio")["median"]
         for m in MODELS
     }
+    held = summary.get("heldout_clips") or []
+    print(
+        f"trained on {len(motions)} clip(s): {', '.join(names)}; held out: "
+        f"{', '.join(held) if held else 'none'}"
+    )
     print(
         f"report written to {index} ({summary['overview']['frames']} frames, "
         f"{settings.num_draws} draws x {settings.num_steps} steps; foot skating median "
@@ -551,7 +733,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_inspect)
     p = sub.add_parser("compare", help="fit unswitched and switched GP dynamics and compare them")
-    _add_source_args(p)
+    _add_source_args(p, several=True)
     p.add_argument(
         "--steps", type=_rollout_steps, default=1000, help="rollout length (default 1000)"
     )
@@ -563,7 +745,6 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="fit each state's GP hyperparameters on its own (default: shared)",
     )
-    p.add_argument("--heldout", help="clip or file for held-out scores ('none' to skip)")
     p.add_argument(
         "--rename",
         action="append",
@@ -577,7 +758,7 @@ def build_parser() -> argparse.ArgumentParser:
         "report",
         help="fit both models with MCMC and write an HTML report with posterior spread",
     )
-    _add_source_args(p)
+    _add_source_args(p, several=True)
     p.add_argument("--quick", action="store_true", help="small preset for CI and smoke runs")
     p.add_argument(
         "--seed",
@@ -585,7 +766,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         help="seed of every random choice (default 0)",
     )
-    p.add_argument("--out", metavar="DIR", help="output folder (default reports/<clip>/)")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="output folder (default reports/<clip>/, with several clips "
+        "reports/<first clip>_and_<N>_more/)",
+    )
     p.add_argument(
         "--draws", type=_positive_int, help="posterior predictive draws (default 200; quick 40)"
     )
@@ -597,7 +783,6 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="one θ per state (default: shared by the states)",
     )
-    p.add_argument("--heldout", help="clip or file for held-out scores ('none' to skip)")
     p.add_argument("--rename", action="append", metavar="OLD=NEW", help="rename or merge states")
     p.add_argument(
         "--max-refits",

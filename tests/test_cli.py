@@ -90,11 +90,11 @@ def test_report_inputs_echo_every_option_resolved():
     json.dumps(inputs)  # JSON-ready
     # every option of the subcommand, but the display ones, is echoed
     assert set(vars(args)) - {"command", "func", *NOT_ECHOED} == set(inputs)
-    assert inputs["source"] == "walk" and inputs["fps"] == 20.0 and inputs["seed"] == 4
+    assert inputs["source"] == ["walk"] and inputs["fps"] == 20.0 and inputs["seed"] == 4
     assert inputs["quick"] is True and inputs["rename"] == {"none": "flight"}
     # defaults resolved as the command resolves them
     assert inputs["amc_rate"] == 120.0 and inputs["amc_missing"] == "error"
-    assert inputs["heldout"] == "walker/0walk_forward" and inputs["out"] == "reports/walk"
-    assert inputs["labels"] == "contacts (automatic)"
+    assert inputs["heldout"] == ["walker/0walk_forward"] and inputs["out"] == "reports/walk"
+    assert inputs["labels"] == "contacts (automatic)" and inputs["cyclic"] == "each clip's own"
     off = report_inputs(build_parser().parse_args(["report", "walk", "--heldout", "none"]))
-    assert off["heldout"] is None
+    assert off["heldout"] == []

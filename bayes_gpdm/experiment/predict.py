@@ -1,8 +1,8 @@
 """Stage 3, predict: the posterior predictive of every model, decoded to world feet and measured.
 
 For the ``num_draws`` draws of :mod:`~bayes_gpdm.experiment.sample`, trajectories of
-``num_steps`` steps from the clip's first latent point at each level of :data:`KINDS` (θ alone,
-θ and the dynamics function, the full process with noise;
+``num_steps`` steps from the first training clip's first latent point at each level of
+:data:`KINDS` (θ alone, θ and the dynamics function, the full process with noise;
 :func:`~bayes_gpdm.predictive.simulate.rollouts_over_draws`), with the same draw count and PRNG
 keys (streams ``predictive/functions`` and ``predictive``) for both models; the representative
 rollout is the mean rollout at the posterior median θ with the ML classifier. Every trajectory is
@@ -20,7 +20,6 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 
-from ..dynamics.model import close_cycles
 from ..errors import BayesGPDMError
 from ..features.pose import PoseFeatures
 from ..kinematics.fk import point_index
@@ -114,7 +113,7 @@ def metric_row(metrics: dict) -> dict[str, float]:
 def diverged_draws(fm: FittedModels, latents) -> np.ndarray:
     """``(num_draws,)`` booleans: the draw's trajectory left the training region (or overflowed)."""
     return np.asarray(
-        left_training_region(latents, close_cycles([fm.latents], fm.cyclic), DIVERGED_FACTOR),
+        left_training_region(latents, fm.segments, DIVERGED_FACTOR),  # every training clip
         dtype=bool,
     ).reshape(-1)
 

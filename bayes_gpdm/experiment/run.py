@@ -9,9 +9,13 @@
 Each stage returns a frozen result (:mod:`~bayes_gpdm.experiment.sample`,
 :mod:`~bayes_gpdm.experiment.predict`, :mod:`~bayes_gpdm.experiment.score`,
 :mod:`~bayes_gpdm.experiment.summary`); :func:`posterior_compare` joins them into one
-:class:`PosteriorComparison` per clip, which the report reads and never changes. The references
-a reader compares with (the clip's own metrics, the paper's Figure 1 data, the data overview)
-are computed here, not in the report.
+:class:`PosteriorComparison` per training set (one clip or several), which the report reads and
+never changes. The references a reader compares with (the training clips' own metrics, the
+paper's Figure 1 data, the data overview) are computed here, not in the report. With several
+training clips they are stated for the training set: the clips' own metrics pooled
+(:func:`~bayes_gpdm.experiment.fit.pool_metrics`, each clip weighted by its transitions; each
+clip's in ``References.per_clip``), Figure 1 over every clip's frames (one PCA, the foot errors
+of all frames), the overview with every clip.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import dataclasses
 import os
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,16 +36,16 @@ from ..motion.motion import ContactLabels, Motion
 from . import MODELS
 from .fit import (
     FittedModels,
-    Rollout,
+    clip_metrics,
+    clip_weights,
     fit_models,
     heldout_latents,
-    rollout_metrics,
-    training_positions,
+    pool_metrics,
 )
 from .predict import ModelPredictive, metric_row, predict
 from .sample import ModelDraws, PosteriorSettings, sample
 from .score import ModelScores, score
-from .summary import inference_data, summarise
+from .summary import heldout_list, inference_data, summarise
 
 
 @dataclass(frozen=True)
@@ -81,41 +86,61 @@ class References:
     """What a reader compares the models with, all from the data.
 
     Attributes:
-        training: the clip's own metrics, flattened as the per-draw metrics.
-        figure1: the paper's Figure 1 data (foot error against latent dimension).
-        overview: clip facts, states and their fractions, latent energy.
+        training: the training clips' own metrics, flattened as the per-draw metrics (several
+            clips: pooled, each weighted by its transitions).
+        figure1: the paper's Figure 1 data (foot error against latent dimension, every
+            training clip's frames).
+        overview: training-set facts (each clip's too), states and their fractions, latent
+            energy.
+        per_clip: ``{clip: metrics}``, each training clip's own (one entry for one clip).
     """
 
     training: dict
     figure1: dict
     overview: dict
+    per_clip: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
 class PosteriorComparison:
-    """Both models' posteriors on one clip, with their summary (see :func:`posterior_compare`)."""
+    """Both models' posteriors on a training set, with their summary (see
+    :func:`posterior_compare`); ``heldout``: the held-out clips (a tuple, empty for none).
+    """
 
     fitted: FittedModels
     settings: PosteriorSettings
     models: dict[str, ModelPosterior]
     summary: dict
     references: References
-    heldout: Motion | None = None
+    heldout: tuple[Motion, ...] = ()
     stage_seconds: dict | None = None  # wall seconds of each stage, in order (not a result)
 
 
 def references(fm: FittedModels) -> References:
-    """The clip's metrics, Figure 1 and the data overview (see :class:`References`)."""
-    ro = Rollout(fm.latents, None, fm.features, training_positions(fm))
+    """The training clips' metrics, Figure 1 and the data overview (see :class:`References`)."""
     lab, d = fm.labels, fm.latent_map.latent_dim
+    states = np.concatenate([c.labels.states for c in fm.clips])
+    frames = int(sum(c.motion.num_frames for c in fm.clips))
+    own = clip_metrics(fm)
     overview = {
-        "clip": fm.motion.name,
-        "frames": int(fm.motion.num_frames),
+        "clip": ", ".join(fm.clip_names),
+        "clips": [
+            {
+                "name": c.name,
+                "frames": int(c.motion.num_frames),
+                "frame_rate": float(c.motion.frame_rate),
+                "cyclic": bool(c.cyclic),
+                "transitions": int(w),
+            }
+            for c, w in zip(fm.clips, clip_weights(fm), strict=True)
+        ],
+        "frames": frames,
         "frame_rate": float(fm.motion.frame_rate),
-        "duration_s": float(fm.motion.num_frames / fm.motion.frame_rate),
-        "cyclic": bool(fm.cyclic),
+        "duration_s": float(sum(c.motion.num_frames / c.motion.frame_rate for c in fm.clips)),
+        "cyclic": bool(all(c.cyclic for c in fm.clips)),
+        "rollout_start": f"{fm.motion.name}, frame 0",
         "states": list(lab.alphabet),
-        "state_fraction": {s: float(np.mean(lab.states == i)) for i, s in enumerate(lab.alphabet)},
+        "state_fraction": {s: float(np.mean(states == i)) for i, s in enumerate(lab.alphabet)},
         "model_states": list(fm.switched.alphabet),
         "dropped_states": list(fm.switched.dropped),
         "end_effectors": list(fm.effectors),
@@ -124,17 +149,23 @@ def references(fm: FittedModels) -> References:
         "energy": float(fm.latent_map.energy[d - 1]),
     }
     return References(
-        training=metric_row(rollout_metrics(fm, ro)),
+        training=metric_row(pool_metrics(own, clip_weights(fm))),
         figure1=foot_error_by_dimension(
-            [fm.features], effectors=tuple(fm.effectors), scale=np.asarray(fm.latent_map.scale)
+            [c.features for c in fm.clips],
+            effectors=tuple(fm.effectors),
+            scale=np.asarray(fm.latent_map.scale),
         ),
         overview=overview,
+        per_clip={c.name: metric_row(m) for c, m in zip(fm.clips, own, strict=True)},
     )
 
 
 def assemble(post, predictive, scores, heldout=None) -> PosteriorComparison:
-    """Join the stages' results into one :class:`PosteriorComparison` (stage 5 included)."""
-    summary = summarise(post, predictive, scores, heldout)
+    """Join the stages' results into one :class:`PosteriorComparison` (stage 5 included);
+    ``heldout``: the held-out clip or clips scored.
+    """
+    held = heldout_list(heldout)
+    summary = summarise(post, predictive, scores, held)
     models = {
         m: ModelPosterior(
             m,
@@ -147,28 +178,30 @@ def assemble(post, predictive, scores, heldout=None) -> PosteriorComparison:
         for m in MODELS
     }
     return PosteriorComparison(
-        post.fitted, post.settings, models, summary, references(post.fitted), heldout
+        post.fitted, post.settings, models, summary, references(post.fitted), tuple(held)
     )
 
 
 def posterior_compare(
-    motion: Motion,
-    labels: ContactLabels,
+    motion: Motion | Sequence[Motion],
+    labels: ContactLabels | Sequence[ContactLabels],
     settings: PosteriorSettings | None = None,
     *,
     seed: int,
-    heldout: Motion | None = None,
+    heldout: Motion | Sequence[Motion] | None = None,
     backend_path: str | os.PathLike | None = None,
     progress: bool = False,
 ) -> PosteriorComparison:
-    """Fit, sample, predict, score and summarise both models on one clip.
+    """Fit, sample, predict, score and summarise both models on a training set.
 
     Args:
-        motion: the training clip.
-        labels: its contact states.
+        motion: the training clip, or a list of clips of one skeleton (one latent map, one
+            segment per clip; :func:`~bayes_gpdm.experiment.fit.fit_models`).
+        labels: its contact states (one per clip).
         settings: :class:`~bayes_gpdm.experiment.sample.PosteriorSettings` (default: a real run).
         seed: seed of every random choice (:mod:`~bayes_gpdm.experiment.streams`).
-        heldout: a clip of the same skeleton for the held-out log predictive density.
+        heldout: a clip, or a list of clips, of the same skeleton for the held-out log
+            predictive density (reported pooled and per clip).
         backend_path: HDF5 file for the emcee chains; an interrupted run resumes from it.
         progress: progress bars.
     """
@@ -176,7 +209,8 @@ def posterior_compare(
     clock = StageClock(progress)
     with clock("fit"):
         fm = fit_models(motion, labels, settings.fit)
-        Zh = heldout_latents(fm, heldout) if heldout is not None else None  # before sampling
+        held = heldout_list(heldout)
+        Zh = [heldout_latents(fm, h) for h in held] or None  # before sampling: fails early
     with clock("sample"):
         post = sample(fm, settings, seed=seed, backend_path=backend_path, progress=progress)
     with clock("predict"):
@@ -184,7 +218,7 @@ def posterior_compare(
     with clock("score"):
         scores = score(post, Zh, backend_path=backend_path, progress=progress)
     with clock("summarise"):
-        pc = assemble(post, pred, scores, heldout)
+        pc = assemble(post, pred, scores, held)
     return dataclasses.replace(pc, stage_seconds=dict(clock.seconds))
 
 

@@ -8,8 +8,9 @@
   (:func:`refit_loo`): the θ posterior is sampled again without that transition and its density
   averaged over the new draws, as :func:`arviz.reloo` does.
 * **Held out**, at the ``num_draws`` predictive draws: the one-step density of each transition
-  of a held-out clip under the GP of its source point's state, the state chosen by that draw's
-  classifier (:func:`~bayes_gpdm.inference.comparison.heldout_pointwise_switched`).
+  of one or more held-out clips (each clip's own transitions, none across clips) under the GP
+  of its source point's state, the state chosen by that draw's classifier
+  (:func:`~bayes_gpdm.inference.comparison.heldout_pointwise_switched`).
 """
 
 from __future__ import annotations
@@ -51,14 +52,18 @@ class ModelScores:
 
     Attributes:
         loo_pointwise: ``(num_chains, num_chain_draws, num_transitions)``, in state-major order.
-        heldout_pointwise: ``(num_draws, num_heldout_transitions)``, or ``None``.
+        heldout_pointwise: ``(num_draws, num_heldout_transitions)``, the held-out clips'
+            transitions one clip after another, or ``None``.
         loo: PSIS-LOO (:func:`~bayes_gpdm.inference.comparison.psis_loo`) with the exact refits
             of :func:`refit_loo`.
+        heldout_sizes: transitions of each held-out clip, in order (they split the columns of
+            ``heldout_pointwise``).
     """
 
     loo_pointwise: np.ndarray
     heldout_pointwise: np.ndarray | None
     loo: dict | None = None
+    heldout_sizes: tuple[int, ...] | None = None
 
 
 def heldout_states(draws: ModelDraws, Xh: np.ndarray) -> np.ndarray:
@@ -168,9 +173,21 @@ def refit_loo(
     }
 
 
+def _segments(heldout_latents) -> list[np.ndarray] | None:
+    """Held-out latents as a list of clips: ``None``, one ``(num_frames, latent_dim)`` array or
+    a sequence of them (an empty sequence is ``None``).
+    """
+    if heldout_latents is None:
+        return None
+    if isinstance(heldout_latents, np.ndarray) and heldout_latents.ndim == 2:
+        return [heldout_latents]
+    segs = [np.asarray(z) for z in heldout_latents]
+    return segs or None
+
+
 def score_model(
     draws: ModelDraws,
-    heldout_latents: np.ndarray | None,
+    heldout_latents: np.ndarray | list[np.ndarray] | None,
     difference: bool,
     refit: tuple[dict, Streams] | None = None,
     max_refits: int = MAX_REFITS,
@@ -191,24 +208,27 @@ def score_model(
             *refit,
             max_refits=max_refits,
         )
-    held = None
-    if heldout_latents is not None:
+    held = sizes = None
+    segs = _segments(heldout_latents)
+    if segs is not None:
         # test targets are next points z_{t+1} whatever the training targets: a difference
         # model predicts z_t + μ(z_t) (scoring differences here was a bug with --difference)
-        Xh, Yh = stack_transitions([heldout_latents])
+        Xh, Yh = stack_transitions(segs)  # each clip's own transitions
         held = heldout_pointwise_draws(draws, Xh, Yh, difference)
-    return ModelScores(loo_pw, held, loo)
+        sizes = tuple(max(len(z) - 1, 0) for z in segs)
+    return ModelScores(loo_pw, held, loo, sizes)
 
 
 def score(
     post: Posteriors,
-    heldout_latents: np.ndarray | None = None,
+    heldout_latents: np.ndarray | list[np.ndarray] | None = None,
     *,
     refit: bool = True,
     backend_path=None,
     progress: bool = False,
 ) -> Mapping[str, ModelScores]:
-    """Stage 4: every model's pointwise scores (held out when the clip's latents are given);
+    """Stage 4: every model's pointwise scores (held out when held-out latents are given: one
+    clip's array or a list, one per clip);
     ``refit``: exact LOO refits where PSIS fails (emcee chains in ``backend_path``, resumable).
     """
     diff = post.fitted.settings.difference

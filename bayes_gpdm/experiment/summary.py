@@ -6,7 +6,12 @@ adds ``report`` (preset, seed, package ``version``, the command's ``inputs``, fi
 ``overview``, ``figure1``, ``training`` and ``verdict``)::
 
     schema_version   int
-    clip, frames, frame_rate, seed, heldout_clip
+    clip             the training clips' names, joined by ", " (one clip: its name)
+    clips            [{name, frames, frame_rate, cyclic}] of each training clip (since schema 4)
+    frames           training frames, all clips together; frame_rate: the first clip's
+    seed
+    heldout_clip     the held-out clips' names, joined by ", ", or None
+    heldout_clips    [name] of each held-out clip, in order (since schema 4)
     settings         every field of the PosteriorSettings used, ``fit`` with its contact
                      ``thresholds`` (since schema 3)
     <model>          for each name of MODELS:
@@ -18,7 +23,9 @@ adds ``report`` (preset, seed, package ``version``, the command's ``inputs``, fi
                                every other metric is over the rest (``num_diverged`` excluded)
         loo                    psis_loo(...) of the LOO pointwise densities, with exact refits
                                where Pareto k > 0.7 (``refitted``: their indices)
-        heldout                elpd_heldout(...) + per_draw_mean_per_transition (with a clip)
+        heldout                elpd_heldout(...) + per_draw_mean_per_transition over every
+                               held-out transition (with held-out clips), and ``per_clip``
+                               {name: the same of that clip's transitions} (since schema 4)
 
 A ``posterior_summary`` is ``{mean, sd, median, q05, q95, ...}`` of the finite draws
 (:func:`~bayes_gpdm.predictive.feet.posterior_summary`). Readers use :func:`model_section`, which
@@ -41,8 +48,9 @@ from .sample import ModelDraws, Posteriors
 from .score import ModelScores
 
 #: Version of the summary schema above; bump it with any change of keys. 3: ``settings.fit``
-#: keeps its ``thresholds``; a report adds ``report.version`` and ``report.inputs``.
-SCHEMA_VERSION = 3
+#: keeps its ``thresholds``; a report adds ``report.version`` and ``report.inputs``. 4: training
+#: sets of several clips (``clips``, ``heldout_clips``, ``heldout.per_clip``).
+SCHEMA_VERSION = 4
 
 
 def theta_summary(draws: dict) -> dict:
@@ -74,8 +82,26 @@ def settings_dict(settings) -> dict:
     return asdict(settings)
 
 
-def model_summary(draws: ModelDraws, pred: ModelPredictive, scores: ModelScores) -> dict:
-    """One model's section of the summary (see the module docstring)."""
+def heldout_summary(pointwise: np.ndarray) -> dict:
+    """:func:`~bayes_gpdm.inference.comparison.elpd_heldout` of ``(num_draws, n)`` held-out
+    densities with the posterior of their per-draw mean per transition.
+    """
+    res = elpd_heldout(pointwise)
+    res.pop("draw_weights", None)  # one weight per draw: in the arrays
+    res["per_draw_mean_per_transition"] = posterior_summary(pointwise.mean(axis=1))
+    return res
+
+
+def model_summary(
+    draws: ModelDraws,
+    pred: ModelPredictive,
+    scores: ModelScores,
+    heldout_names: list[str] | None = None,
+) -> dict:
+    """One model's section of the summary (see the module docstring); ``heldout_names`` name
+    the held-out clips whose transitions split ``scores.heldout_pointwise``
+    (``scores.heldout_sizes``).
+    """
     res = {
         "diagnostics": summarize(draws.ensemble).to_dict(),
         "theta_posterior": theta_summary(draws.theta_draws),
@@ -91,28 +117,63 @@ def model_summary(draws: ModelDraws, pred: ModelPredictive, scores: ModelScores)
     if draws.classifier is not None:
         res["classifier_diagnostics"] = summarize(draws.classifier).to_dict()
     if scores.heldout_pointwise is not None:
-        res["heldout"] = elpd_heldout(scores.heldout_pointwise)
-        res["heldout"].pop("draw_weights", None)  # one weight per draw: in the arrays
-        res["heldout"]["per_draw_mean_per_transition"] = posterior_summary(
-            scores.heldout_pointwise.mean(axis=1)
-        )
+        pw = np.asarray(scores.heldout_pointwise)
+        res["heldout"] = heldout_summary(pw)
+        sizes = scores.heldout_sizes or (pw.shape[1],)
+        res["heldout"]["per_clip"] = heldout_by_clip(pw, sizes, heldout_names)
     return res
 
 
+def heldout_by_clip(pointwise: np.ndarray, sizes, names=None) -> dict:
+    """``{clip: heldout_summary}`` of each held-out clip's columns of ``pointwise``
+    ``(num_draws, Σ sizes)`` (clip after clip, ``sizes`` transitions each); clips without a
+    transition are left out, unnamed clips are ``clip 1``, ``clip 2``...
+    """
+    names = list(names or [])
+    if len(names) != len(sizes):
+        names = [f"clip {i + 1}" for i in range(len(sizes))]
+    cuts = np.cumsum([0, *sizes])
+    return {
+        n: heldout_summary(pointwise[:, a:b])
+        for n, a, b in zip(names, cuts[:-1], cuts[1:], strict=True)
+        if b > a
+    }
+
+
+def heldout_list(heldout) -> list:
+    """``None``, one clip or a sequence of clips as a list of clips."""
+    if heldout is None:
+        return []
+    return list(heldout) if isinstance(heldout, list | tuple) else [heldout]
+
+
 def summarise(post: Posteriors, predictive: dict, scores: dict, heldout=None) -> dict:
-    """Stage 5: the JSON-ready summary of the experiment (schema in the module docstring)."""
+    """Stage 5: the JSON-ready summary of the experiment (schema in the module docstring);
+    ``heldout``: the held-out clip, or a list of them, whose latents were scored.
+    """
     fm = post.fitted
+    held = [h.name for h in heldout_list(heldout)]
     s = {
         "schema_version": SCHEMA_VERSION,
-        "clip": fm.motion.name,
-        "frames": fm.motion.num_frames,
+        "clip": ", ".join(fm.clip_names),
+        "clips": [
+            {
+                "name": c.name,
+                "frames": c.motion.num_frames,
+                "frame_rate": c.motion.frame_rate,
+                "cyclic": c.cyclic,
+            }
+            for c in fm.clips
+        ],
+        "frames": sum(c.motion.num_frames for c in fm.clips),
         "frame_rate": fm.motion.frame_rate,
         "seed": post.seed,
         "settings": settings_dict(post.settings),
-        "heldout_clip": None if heldout is None else heldout.name,
+        "heldout_clip": ", ".join(held) if held else None,
+        "heldout_clips": held,
     }
     for name, draws in post.models.items():
-        s[name] = model_summary(draws, predictive[name], scores[name])
+        s[name] = model_summary(draws, predictive[name], scores[name], held)
     return to_jsonable(s)
 
 
@@ -160,6 +221,7 @@ def inference_data(post: Posteriors, name: str, pred: ModelPredictive, scores: M
         "latents": ["step", "latent"],
         "mean_rollout_latents": ["step", "latent"],
         "function_latents": ["step", "latent"],
+        "latents_clip": ["step"],
         **{k: ["step", "foot"] for k in pp if "foot" in k},
         "transition_source": ["transition", "latent"],
         "transition_target": ["transition", "latent"],
@@ -167,7 +229,15 @@ def inference_data(post: Posteriors, name: str, pred: ModelPredictive, scores: M
     idata.extend(
         az.from_dict(
             posterior_predictive=pp,
-            observed_data={"latents": fm.latents, "transition_source": X, "transition_target": Y},
+            observed_data={
+                # every training clip's latents, one after another; latents_clip: whose
+                "latents": np.concatenate(fm.training_latents, axis=0),
+                "latents_clip": np.concatenate(
+                    [np.full(len(z), i) for i, z in enumerate(fm.training_latents)]
+                ),
+                "transition_source": X,
+                "transition_target": Y,
+            },
             dims=dims,
             coords={"foot": list(feet)},
         )
@@ -186,6 +256,9 @@ __all__ = [
     "metric_summaries",
     "model_section",
     "model_summary",
+    "heldout_by_clip",
+    "heldout_list",
+    "heldout_summary",
     "settings_dict",
     "summarise",
     "theta_summary",

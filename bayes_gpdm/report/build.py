@@ -1,4 +1,5 @@
-"""The report: fit both models to a clip, sample their posteriors and write the answer to a folder.
+"""The report: fit both models to a training set (one clip or several), sample their posteriors
+and write the answer to a folder.
 
 ``build_report`` runs :func:`~bayes_gpdm.experiment.run.posterior_compare`, draws the figures
 (:mod:`.figures`), the animation (:mod:`.animation`) and the page (:mod:`.page`), and writes::
@@ -10,9 +11,10 @@
                             posterior_predictive trajectories as float32 (FLOAT32_GROUPS)
     switched_classifier.nc  the classifier's hyperparameter posterior (when sampled)
     <clip>_unswitched.bvh  mean rollouts at the posterior median of θ, for any mocap viewer
-    <clip>_switched.bvh
+    <clip>_switched.bvh      (<clip>: :func:`training_slug` of the training clips)
     animation.gif         both rollouts side by side
-    labels.csv            the state labels used (editable, reusable with --labels)
+    labels.csv            the state labels used (editable, reusable with --labels); with several
+                          training clips one file per clip, labels_<clip>.csv
 
 Atomicity and resuming (:func:`staged_output`). Everything is written into a temporary sibling
 folder that is renamed over ``out`` only when complete, so a crash leaves no half-written report
@@ -38,7 +40,7 @@ import json
 import os
 import shutil
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
 
@@ -66,21 +68,43 @@ def clip_slug(name: str) -> str:
     return slug or "clip"
 
 
-def _run_key(motion: Motion, labels: ContactLabels, settings, seed, heldout) -> str:
+def training_slug(names: Sequence[str]) -> str:
+    """A folder / file stem for a training set: the clip's :func:`clip_slug`, or for several
+    clips the first's with how many more (``walk`` and four more: ``walk_and_4_more``).
+    """
+    names = list(names)
+    first = clip_slug(names[0])
+    return first if len(names) == 1 else f"{first}_and_{len(names) - 1}_more"
+
+
+def _as_list(x, kind) -> list:
+    if x is None:
+        return []
+    return [x] if isinstance(x, kind) else list(x)
+
+
+def _run_key(motions, labels, settings, seed, heldout) -> str:
     """Hash of everything that determines the chains (for the resumable work folder)."""
     h = hashlib.sha256()
-    h.update(np.ascontiguousarray(motion.rotations, dtype=np.float64).data)
-    h.update(np.ascontiguousarray(motion.root_translation, dtype=np.float64).data)
-    h.update(np.ascontiguousarray(labels.states).data)
+    for motion, lab in zip(motions, labels, strict=True):
+        h.update(np.ascontiguousarray(motion.rotations, dtype=np.float64).data)
+        h.update(np.ascontiguousarray(motion.root_translation, dtype=np.float64).data)
+        h.update(np.ascontiguousarray(lab.states).data)
     h.update(
         json.dumps(
             {
-                "name": motion.name,
-                "frames": motion.num_frames,
-                "alphabet": list(labels.alphabet),
+                "name": motions[0].name if len(motions) == 1 else [m.name for m in motions],
+                "frames": motions[0].num_frames
+                if len(motions) == 1
+                else [m.num_frames for m in motions],
+                "alphabet": [list(lab.alphabet) for lab in labels]
+                if len(labels) > 1
+                else list(labels[0].alphabet),
                 "settings": to_jsonable(asdict(settings)),
                 "seed": seed,
-                "heldout": None if heldout is None else heldout.name,
+                "heldout": [m.name for m in heldout]
+                if len(heldout) > 1
+                else (heldout[0].name if heldout else None),
             },
             sort_keys=True,
             default=str,
@@ -95,22 +119,26 @@ def rollout_motion(pc: PosteriorComparison, model: str) -> Motion:
     mp = pc.models[model]
     values = np.asarray(reconstruct(fm.latent_map, jnp.asarray(mp.median_latents)))
     feats = PoseFeatures(values, fm.features.origin, fm.features.layout)
-    return decode(feats, name=f"{fm.motion.name}_{model}")
+    return decode(feats, name=f"{training_slug(fm.clip_names)}_{model}")
 
 
 def build_report(
-    motion: Motion,
-    labels: ContactLabels,
+    motion: Motion | Sequence[Motion],
+    labels: ContactLabels | Sequence[ContactLabels],
     out: str | os.PathLike,
     *,
     seed: int,
     settings: PosteriorSettings | None = None,
-    heldout: Motion | None = None,
+    heldout: Motion | Sequence[Motion] | None = None,
     preset: str = "custom",
     progress: bool = False,
     inputs: Mapping | None = None,
 ) -> Path:
     """Fit, sample, draw and write the report folder ``out`` (see the module docstring).
+
+    ``motion`` is the training clip or a list of clips (``labels`` one per clip), ``heldout``
+    none, one or a list of held-out clips
+    (:func:`~bayes_gpdm.experiment.run.posterior_compare`).
 
     ``inputs`` (e.g. the command line's options, :func:`bayes_gpdm.cli.report_inputs`) is
     echoed into ``summary.json`` as ``report.inputs``, beside ``report.version`` (the package
@@ -123,21 +151,24 @@ def build_report(
 
     settings = settings or PosteriorSettings()
     out = Path(out)
-    key = _run_key(motion, labels, settings, seed, heldout)
+    motions, labs = _as_list(motion, Motion), _as_list(labels, ContactLabels)
+    held = _as_list(heldout, Motion)
+    key = _run_key(motions, labs, settings, seed, held)
     t0 = time.perf_counter()
     with staged_output(out, key) as (tmp, work):
         pc = posterior_compare(
-            motion,
-            labels,
+            motions if len(motions) > 1 else motions[0],
+            labs if len(labs) > 1 else labs[0],
             settings,
             seed=seed,
-            heldout=heldout,
+            heldout=held or None,
             backend_path=work / "chains.h5",
             progress=progress,
         )
-        files = _write_data_files(pc, labels, clip_slug(motion.name), tmp)
+        slug = training_slug([m.name for m in motions])
+        files = _write_data_files(pc, slug, tmp)
         figs = page.default_figures(pc, seed=seed, figure1_data=pc.references.figure1)
-        gif = _write_animation(pc, float(motion.frame_rate), tmp / "animation.gif")
+        gif = _write_animation(pc, float(motions[0].frame_rate), tmp / "animation.gif")
         files["animation"] = gif.name
         summary = _summary(pc, files, preset=preset, seed=seed, t0=t0, inputs=inputs)
         pc = dataclasses.replace(pc, summary=summary)
@@ -225,15 +256,24 @@ def _make_parents(folder: Path) -> list[Path]:
 FLOAT32_GROUPS = ("posterior_predictive",)
 
 
-def _write_data_files(pc, labels: ContactLabels, slug: str, folder: Path) -> dict:
-    """Labels (CSV), InferenceData (NetCDF) and rollouts (``<slug>_<model>.bvh``) into ``folder``.
+def _write_data_files(pc, slug: str, folder: Path) -> dict:
+    """Labels (CSV, one per training clip), InferenceData (NetCDF) and rollouts
+    (``<slug>_<model>.bvh``) into ``folder``.
 
-    Returns ``{key: file name}`` for the summary's ``report.files``.
+    Returns ``{key: file name}`` for the summary's ``report.files`` (``labels``: one name, or
+    ``{clip: name}`` with several clips).
     """
     from ..inference.ensemble import save_netcdf
 
-    write_labels_csv(labels, folder / "labels.csv")
-    files = {"labels": "labels.csv"}
+    clips = pc.fitted.clips
+    if len(clips) == 1:
+        write_labels_csv(clips[0].labels, folder / "labels.csv")
+        files = {"labels": "labels.csv"}
+    else:
+        names = {c.name: f"labels_{clip_slug(c.name)}.csv" for c in clips}
+        for c in clips:
+            write_labels_csv(c.labels, folder / names[c.name])
+        files = {"labels": names}
     for m in MODELS:  # trajectories as float32 (FLOAT32_GROUPS); θ draws stay float64
         save_netcdf(pc.models[m].idata, folder / f"{m}.nc", float32_groups=FLOAT32_GROUPS)
         files[f"{m}_netcdf"] = f"{m}.nc"
@@ -321,12 +361,27 @@ def _downloads(files: dict) -> list[tuple[str, str]]:
         *[(files[f"{m}_netcdf"], f"InferenceData of the {m} model (NetCDF)") for m in MODELS],
         *(classifier if "classifier_netcdf" in files else []),
         *[(files[f"{m}_bvh"], f"the {m} mean rollout at the median θ (BVH, cm)") for m in MODELS],
-        ("labels.csv", "the state labels used (frame,state)"),
+        *(
+            [("labels.csv", "the state labels used (frame,state)")]
+            if isinstance(files["labels"], str)
+            else [
+                (name, f"the state labels of {clip} (frame,state)")
+                for clip, name in files["labels"].items()
+            ]
+        ),
     ]
 
 
 #: Names a report folder holds (anything else in ``out`` is a user's file).
-REPORT_FILES = ("index.html", "summary.json", "labels.csv", "animation.gif", "*.nc", "*.bvh")
+REPORT_FILES = (
+    "index.html",
+    "summary.json",
+    "labels.csv",
+    "labels_*.csv",
+    "animation.gif",
+    "*.nc",
+    "*.bvh",
+)
 
 
 def check_replaceable(out: Path) -> None:
@@ -375,4 +430,5 @@ __all__ = [
     "clip_slug",
     "rollout_motion",
     "staged_output",
+    "training_slug",
 ]

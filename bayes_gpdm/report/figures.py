@@ -294,7 +294,7 @@ def figure1(pc, data: Mapping | None = None) -> Figure:
 
         eff = [e for e in pc.fitted.effectors if e.endswith("_foot")] or list(pc.fitted.effectors)
         data = foot_error_by_dimension(
-            [pc.fitted.features],
+            [c.features for c in pc.fitted.clips],
             effectors=tuple(eff),
             scale=np.asarray(pc.fitted.latent_map.scale),
         )

@@ -206,17 +206,33 @@ def _overview(pc) -> str:
     sw = fm.switched
     dropped = f" (dropped as too rare: {esc(', '.join(sw.dropped))})" if sw.dropped else ""
     st = s.get("settings", {})
+    clips = fm.clips
+    if len(clips) == 1:
+        train = [("clip", esc(s.get("clip", fm.motion.name))), ("frames", f"{frames}")]
+        cyclic = [("cyclic", "yes" if fm.cyclic else "no")]
+    else:
+        items = "".join(
+            f"<li>{esc(c.name)}: {c.motion.num_frames} frames{', cyclic' if c.cyclic else ''}</li>"
+            for c in clips
+        )
+        train = [
+            (f"training clips ({len(clips)})", f'<ul class="clips">{items}</ul>'),
+            ("frames", f"{frames}, all training clips together"),
+        ]
+        cyclic = [("rollouts start from", f"{esc(fm.motion.name)}, frame 0")]
     rows = [
-        ("clip", esc(s.get("clip", fm.motion.name))),
-        ("frames", f"{frames}"),
+        *train,
         ("frame rate", f"{num(rate)} frames/s"),
         ("duration", f"{num(frames / rate)} s"),
-        ("cyclic", "yes" if fm.cyclic else "no"),
+        *cyclic,
         ("latent dimension", f"{d}"),
         ("energy captured", f"{100 * energy:.1f} %"),
         ("states (labels)", f'<ul class="states">{states}</ul>'),
         ("switched model states", esc(", ".join(sw.alphabet)) + dropped),
-        ("held-out clip", esc(s.get("heldout_clip") or "none")),
+        (
+            "held-out clips" if len(s.get("heldout_clips") or []) > 1 else "held-out clip",
+            esc(s.get("heldout_clip") or "none"),
+        ),
         ("posterior draws (predictive)", esc(st.get("num_draws", "n/a"))),
         ("rollout steps", esc(st.get("num_steps", "n/a"))),
         ("seed", esc(s.get("seed", "n/a"))),
@@ -271,17 +287,31 @@ def summary_html(pc) -> str:
     frames, rate = s.get("frames"), s.get("frame_rate")
     held = s.get("heldout_clip")
     n_held = ((s.get("unswitched") or {}).get("heldout") or {}).get("num_transitions")
+    several = len(s.get("heldout_clips") or []) > 1
+    if len(fm.clips) == 1:
+        training = (
+            "training clip",
+            f"{esc(s.get('clip', fm.motion.name))}: {esc(frames)} frames at {num(rate)} "
+            f"frames/s{', cyclic' if fm.cyclic else ''} ({_section_link('overview')})",
+        )
+    else:
+        training = (
+            f"training clips ({len(fm.clips)})",
+            ", ".join(
+                f"{esc(c.name)} ({c.motion.num_frames}{', cyclic' if c.cyclic else ''})"
+                for c in fm.clips
+            )
+            + f": {esc(frames)} frames at {num(rate)} frames/s, one latent map, no transition "
+            f"across clips; rollouts start from {esc(fm.motion.name)}'s first frame "
+            f"({_section_link('overview')})",
+        )
     rows = [
         ("checks", status),
         ("verdict", f'<ol class="verdict" id="verdict">{items}</ol>'),
         ("models compared", f'<ul class="models">{models}</ul>'),
+        training,
         (
-            "training clip",
-            f"{esc(s.get('clip', fm.motion.name))}: {esc(frames)} frames at {num(rate)} "
-            f"frames/s{', cyclic' if fm.cyclic else ''} ({_section_link('overview')})",
-        ),
-        (
-            "held-out clip",
+            "held-out clips" if several else "held-out clip",
             f"{esc(held)}: {esc(n_held)} transitions scored ({_section_link('comparison')})"
             if held
             else "none (no held-out score)",
@@ -348,7 +378,8 @@ def _metrics_table(summary: Mapping, kind: str, reference: Mapping | None) -> st
         "excluded: diverged", "draws without value",
     ]  # fmt: skip
     if reference:
-        header.append("training clip")
+        several = len(summary.get("clips") or []) > 1
+        header.append("training clips (pooled)" if several else "training clip")
     return _diverged_note(summary, kind) + _table(header, rows, "metrics")
 
 
@@ -496,8 +527,15 @@ def comparison_html(summary: Mapping) -> str:
         '<p class="note">Held-out: log mean over posterior draws of the one-step predictive '
         "density of each held-out transition, summed; the ± is the Monte-Carlo error from the "
         "finite number of draws. PSIS-LOO: Pareto-smoothed importance-sampling leave-one-out "
-        "on the exact GP leave-one-out densities of the training transitions.</p>"
+        "on the exact GP leave-one-out densities of the training transitions"
+        + (
+            f" (all {len(summary['clips'])} training clips' transitions)"
+            if len(summary.get("clips") or []) > 1
+            else ""
+        )
+        + ".</p>"
     )
+    note += heldout_per_clip_html(summary)
     return _table(header, rows, "comparison") + note
 
 
@@ -599,6 +637,31 @@ table.glance {{ font-size: 0.95em; width: 100%; }}
 # --------------------------------------------------------------------------- page
 
 
+def heldout_per_clip_html(summary: Mapping) -> str:
+    """Held-out elpd per transition of each held-out clip, per model (empty with one clip)."""
+    names = list(summary.get("heldout_clips") or [])
+    if len(names) < 2:
+        return ""
+    rows = []
+    for name in names:
+        cells = []
+        n = None
+        for m in MODELS:
+            h = (((summary.get(m) or {}).get("heldout") or {}).get("per_clip") or {}).get(name)
+            if h is None:
+                cells.append("<td>n/a</td>")
+                continue
+            n = h.get("num_transitions") or 1
+            cells.append(f"<td>{num(h['elpd'] / n)} ± {num(h.get('mc_se', float('nan')) / n)}</td>")
+        rows.append(f"<tr><th>{esc(name)}</th>{''.join(cells)}<td>{esc(n)}</td></tr>")
+    header = [
+        "held-out clip",
+        *[f"{m} elpd per transition ± MC error (nats)" for m in MODELS],
+        "transitions",
+    ]
+    return _table(header, rows, "heldout-per-clip")
+
+
 def render_page(
     pc,
     figures: Mapping[str, tuple[bytes | str | os.PathLike, str]],
@@ -619,7 +682,8 @@ def render_page(
         animation_path: a GIF (embedded up to ``embed_limit`` bytes, else linked by file name).
         extra_files: downloads beside ``index.html``: names, or ``(name, description)`` pairs.
         title: page title (default from the clip).
-        reference_metrics: the training clip's metric values for the metrics table.
+        reference_metrics: the training clips' metric values for the metrics table (pooled
+            over the clips when several).
         embed_limit: largest embedded animation, bytes.
 
     Raises:
@@ -668,6 +732,9 @@ def figure_captions(pc) -> dict[str, str]:
     over the draws that did not diverge; trace plots interleave an ensemble's walkers.
     """
     name = pc.fitted.motion.name
+    several = len(pc.fitted.clips) > 1
+    # the figures' dashed references: the clip (several: the first, where the rollouts start)
+    ref = f"the first training clip ({name})" if several else "the training clip"
     T = pc.models["unswitched"].mean_latents.shape[1]
     level = pc.settings.verdict_level
     d = pc.fitted.latent_map.latent_dim
@@ -679,17 +746,19 @@ def figure_captions(pc) -> dict[str, str]:
         ),
         "figure1": (
             "PCA energy captured (left) and the feet's reconstruction error, mean ± 2 sd over "
-            "frames in cm (right), against latent dimension (the paper's Figure 1); the dashed "
-            f"line marks the dimension used, d = {d}."
+            "frames in cm (right), against latent dimension (the paper's Figure 1"
+            + (f", every frame of the {len(pc.fitted.clips)} training clips" if several else "")
+            + f"); the dashed line marks the dimension used, d = {d}."
         ),
         "latent_trajectory": (
-            "Training latents, each pair of latent coordinates, coloured by labelled contact "
+            ("Latents of the first training clip (" + name + ")" if several else "Training latents")
+            + ", each pair of latent coordinates, coloured by labelled contact "
             "state, with both models' mean rollouts at the posterior median θ."
         ),
         "mean_rollouts": (
             f"Latent coordinates of the mean rollouts of {T} steps: 5-95 % and 25-75 % bands "
             "over the per-draw mean rollouts that did not diverge, and the mean rollout at the "
-            "median θ (line); dashed: the training clip's latents; strip under the switched "
+            f"median θ (line); dashed: {ref}'s latents; strip under the switched "
             "panels: the median rollout's model state."
         ),
     }
@@ -698,14 +767,15 @@ def figure_captions(pc) -> dict[str, str]:
             "Posterior predictive bands (5-95 %, 25-75 %, median) of each foot's world height "
             f"(y, m) and world x position (m), {KIND_LABELS[k]}"
             + (" (the level the verdict reads)" if k == level else "")
-            + ", over the draws that did not diverge; dashed: the training clip."
+            + f", over the draws that did not diverge; dashed: {ref}."
         )
     out.update(
         {
             "metric_posteriors": (
                 f"Histograms over posterior draws of the per-draw metrics ({KIND_LABELS[level]}, "
                 "the verdict's level), both models overlaid; bars under each histogram: 90 % "
-                "credible interval, dot: median; dashed: the training clip's value."
+                "credible interval, dot: median; dashed: the training "
+                + ("clips' value, pooled over the clips." if several else "clip's value.")
             ),
             "corner": (
                 "Corner plot of the log hyperparameter posterior of both models, all chains "
