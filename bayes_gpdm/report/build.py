@@ -355,11 +355,15 @@ def _summary(
 
 def _downloads(files: dict) -> list[tuple[str, str]]:
     """The page's download list: ``(file name, description)`` of every data file."""
-    classifier = [(files["classifier_netcdf"], "the classifier's hyperparameter posterior")]
+    classifier = [  # only when the classifier's θ was sampled (its file written)
+        (files[k], "the classifier's hyperparameter posterior")
+        for k in ("classifier_netcdf",)
+        if k in files
+    ]
     return [
         ("summary.json", "every number on this page"),
         *[(files[f"{m}_netcdf"], f"InferenceData of the {m} model (NetCDF)") for m in MODELS],
-        *(classifier if "classifier_netcdf" in files else []),
+        *classifier,
         *[(files[f"{m}_bvh"], f"the {m} mean rollout at the median θ (BVH, cm)") for m in MODELS],
         *(
             [("labels.csv", "the state labels used (frame,state)")]
