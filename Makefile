@@ -1,11 +1,19 @@
 # bayes_gpdm: two commands set everything up on a fresh machine.
-#   make report   creates the environment and runs the main job on the bundled walk clip
+#   make report   creates the environment and runs the main job on the bundled walks (five
+#                 trained on, walker/0walk_forward held out)
 #   make test     creates the environment and runs the whole test suite
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
-OUT    ?= reports/walk
+OUT    ?= reports/walks
+# the main job's training set: the bundled walks less one held out. The held-out one is the
+# straight walker walk: the training set keeps a straight walk (walk, whose first frame starts
+# the rollouts as in the one-clip reports) and both turning directions, so the held-out score
+# asks whether the models generalise to another take of a gait they were trained on, not to a
+# turn whose direction they never saw
+TRAIN_WALKS  ?= walk walker/turn_left0 walker/turn_left1 walker/turn_right0 walker/turn_right1
+HELDOUT_WALK ?= walker/0walk_forward
 # test processes (pytest-xdist): one per core of the 2-core CI machine; each test file runs
 # whole in one process, so a module's fixtures (the tiny report) are built once
 TEST_WORKERS ?= 2
@@ -28,10 +36,10 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile --durations=25
 
 report: $(STAMP)
-	$(BIN)/bayes-gpdm report walk --out $(OUT)
+	$(BIN)/bayes-gpdm report $(TRAIN_WALKS) --heldout $(HELDOUT_WALK) --out $(OUT)
 
 report-quick: $(STAMP)
-	$(BIN)/bayes-gpdm report walk --quick --out $(OUT)
+	$(BIN)/bayes-gpdm report $(TRAIN_WALKS) --heldout $(HELDOUT_WALK) --quick --out $(OUT)
 
 bench-speed: $(STAMP)
 	$(BIN)/bayes-gpdm bench speed
