@@ -166,7 +166,7 @@ def test_heldout_several_clips_pooled_and_per_clip(fitted):
         both = heldout_metrics(fitted, [h1, h2], model)
         one = [heldout_metrics(fitted, h, model) for h in (h1, h2)]
         assert both["num_transitions"] == 37 + 14
-        assert set(both["per_clip"]) == {h1.name, h2.name} or h1.name == h2.name
+        assert set(both["per_clip"]) == {h1.name, h2.name}
         total = sum(r["one_step_log_density_total"] for r in one)
         np.testing.assert_allclose(both["one_step_log_density_total"], total, rtol=1e-10)
 
