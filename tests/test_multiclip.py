@@ -330,3 +330,21 @@ def test_report_on_two_clips_with_two_heldout_clips(tmp_path):
         assert name in html
     assert "rollouts start from walk" in html
     assert 'class="heldout-per-clip"' in html
+
+
+def test_metrics_when_every_draw_diverged(fitted):
+    """Every draw diverged: each metric is missing and ``diverged`` is 1 (no error), the names
+    those of a draw that did not diverge."""
+    from bayes_gpdm.experiment.predict import metrics_over_draws
+    from bayes_gpdm.predictive.feet import decode_latents
+
+    fm = fitted
+    Z = np.stack([fm.latents[:20], fm.latents[5:25]])
+    states = np.zeros(Z.shape[:2], dtype=int)
+    pos = decode_latents(fm.latent_map, fm.features.layout, fm.features.origin, Z)
+    ok = metrics_over_draws(fm, Z, states, pos, False, np.array([False, False]))
+    gone = metrics_over_draws(fm, Z, states, pos, False, np.array([True, True]))
+    assert set(gone) == set(ok)
+    np.testing.assert_array_equal(gone["diverged"], [1.0, 1.0])
+    assert all(np.isnan(v).all() for k, v in gone.items() if k != "diverged")
+    assert np.isfinite(ok["foot_skating_ratio"]).all()

@@ -20,7 +20,6 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import BayesGPDMError
 from ..features.pose import PoseFeatures
 from ..kinematics.fk import point_index
 from ..latent.pca import reconstruct
@@ -29,7 +28,7 @@ from ..predictive import rollouts_over_draws, transition_set
 from ..predictive.feet import decode_latents, foot_bands
 from ..switching.classifier import state_logits_mean
 from . import KINDS
-from .fit import FittedModels, Rollout, rollout_metrics
+from .fit import FittedModels, Rollout, rollout_metrics, training_positions
 from .sample import ModelDraws, Posteriors
 from .streams import Streams
 
@@ -121,7 +120,8 @@ def diverged_draws(fm: FittedModels, latents) -> np.ndarray:
 def metrics_over_draws(fm: FittedModels, latents, states, positions, switched, diverged) -> dict:
     """``{metric: (num_draws,)}`` of trajectories, ``diverged`` 0/1 for every draw and every
     other metric ``NaN`` (missing) for a diverged draw: a trajectory that left the data's region
-    counts only in the diverged fraction.
+    counts only in the diverged fraction (when every draw diverged, every other metric is
+    missing).
     """
     rows = []
     names = None
@@ -139,11 +139,10 @@ def metrics_over_draws(fm: FittedModels, latents, states, positions, switched, d
         row = metric_row(rollout_metrics(fm, ro)) | {"diverged": 0.0}
         rows.append(row)
         names = names or list(row)
-    if names is None:
-        raise BayesGPDMError(
-            "every predictive trajectory diverged (left the training region): no metric can be "
-            "computed"
-        )
+    if names is None:  # every draw diverged: the metrics' names from the first clip's own
+        c = fm.clips[0]
+        own = Rollout(c.latents, None, c.features, training_positions(fm, 0))
+        names = list(metric_row(rollout_metrics(fm, own)) | {"diverged": 0.0})
     nan_row = {k: np.nan for k in names} | {"diverged": 1.0}
     rows = [nan_row if r is None else r for r in rows]
     return {k: np.array([r.get(k, np.nan) for r in rows]) for k in names}
