@@ -198,9 +198,9 @@ def _overview(pc) -> str:
     frames = int(s.get("frames", fm.motion.num_frames))
     rate = float(s.get("frame_rate", fm.motion.frame_rate))
     colours = state_colours(tuple(labels.alphabet))
+    every = np.concatenate([c.labels.states for c in fm.clips])  # every training frame
     states = "".join(
-        f"<li>{_swatch(colours[n])}{esc(n)}: {100 * np.mean(labels.states == k):.0f} % of frames"
-        "</li>"
+        f"<li>{_swatch(colours[n])}{esc(n)}: {100 * np.mean(every == k):.0f} % of frames</li>"
         for k, n in enumerate(labels.alphabet)
     )
     sw = fm.switched
