@@ -26,7 +26,9 @@ at least ``10 τ``), or ``n = max_steps``. Then ``burn = ⌊2 max_j τ_j⌋`` st
 every ``thin = max(1, ⌊min_j τ_j / 2⌋)``-th step is kept, τ pooled over all walkers.
 
 Resuming. With ``backend_path`` the chain is an :class:`emcee.backends.HDFBackend` group
-``{backend_prefix}ensembles`` of one HDF5 file, written after every step. Calling again with
+``{backend_prefix}ensembles`` of one HDF5 file, written once per chunk of ``check_every`` steps
+and when a chunk is interrupted by an exception (:class:`ChunkedHDFBackend`; writing every step
+took most of the sampling time). Calling again with
 the same path continues from the last stored state and random state (emcee's
 ``run_mcmc(None, n)``): stored samples are kept as they are, and since the stopping rule is a
 function of the stored chain alone, an interrupted run continues, and stops at, the same Markov
@@ -780,6 +782,63 @@ def _warm_up(evaluate, x_map: np.ndarray, num_walkers: int) -> float:
     return time.perf_counter() - t0
 
 
+class ChunkedHDFBackend(emcee.backends.HDFBackend):
+    """emcee's :class:`~emcee.backends.HDFBackend` that writes a chunk of steps at once.
+
+    emcee's backend opens the HDF5 file, checks the shapes and writes one step at every step
+    (a file open and several small writes per step: most of a fast sampler's time). Here
+    :meth:`save_step` keeps the step in memory and :meth:`flush` appends every kept step in one
+    open: the same datasets and attributes (``chain``, ``log_prob``, ``accepted``, the random
+    state, ``iteration``), so the file reads back as emcee's and resumes as it does.
+    :func:`_run` flushes after every chunk of steps, also when the chunk is interrupted by an
+    exception; a killed process loses at most the steps since the last flush, and since the
+    stored random state is the one of the last stored step, the resumed run is still the same
+    Markov chain.
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._pending: list = []
+
+    def save_step(self, state, accepted):
+        """Keep the step for the next :meth:`flush` (emcee's API)."""
+        self._pending.append(
+            (
+                np.array(state.coords, dtype=np.float64),
+                np.array(state.log_prob, dtype=np.float64),
+                np.array(accepted, dtype=bool),
+                tuple(state.random_state),
+            )
+        )
+
+    def flush(self) -> None:
+        """Append the kept steps to the file in one open (nothing kept: nothing written)."""
+        if not self._pending:
+            return
+        coords = np.stack([p[0] for p in self._pending])
+        log_prob = np.stack([p[1] for p in self._pending])
+        accepted = np.sum([p[2] for p in self._pending], axis=0)
+        random_state = self._pending[-1][3]
+        with self.open("a") as f:
+            g = f[self.name]
+            it = int(g.attrs["iteration"])
+            n = it + coords.shape[0]
+            if g["chain"].shape[0] < n:  # emcee grows before a run; a safe guard otherwise
+                g["chain"].resize(n, axis=0)
+                g["log_prob"].resize(n, axis=0)
+            if coords.shape[1:] != g["chain"].shape[1:]:
+                raise ValueError(
+                    f"invalid coordinate dimensions; expected {g['chain'].shape[1:]}"
+                )
+            g["chain"][it:n] = coords
+            g["log_prob"][it:n] = log_prob
+            g["accepted"][:] += accepted
+            for i, v in enumerate(random_state):
+                g.attrs[f"random_state_{i}"] = v
+            g.attrs["iteration"] = n
+        self._pending = []
+
+
 def _open_sampler(evaluate, x_map, num_ensembles, walkers, seed, init_scale, backend_path, prefix):
     """The one sampler of all ensembles and its start.
 
@@ -789,7 +848,7 @@ def _open_sampler(evaluate, x_map, num_ensembles, walkers, seed, init_scale, bac
     """
     backend = None
     if backend_path is not None:
-        backend = emcee.backends.HDFBackend(os.fspath(backend_path), name=f"{prefix}ensembles")
+        backend = ChunkedHDFBackend(os.fspath(backend_path), name=f"{prefix}ensembles")
     sampler = emcee.EnsembleSampler(
         num_ensembles * walkers,
         x_map.size,
@@ -828,7 +887,11 @@ def _run(sampler, start, num_ensembles, max_steps, check_every, rule, progress) 
                 if check.stop or n >= max_steps:
                     return check
             steps = min(max_steps, (n // check_every + 1) * check_every) - n
-            sampler.run_mcmc(start, steps)
+            try:
+                sampler.run_mcmc(start, steps)
+            finally:  # one write per chunk (ChunkedHDFBackend), interrupted or not
+                if isinstance(sampler.backend, ChunkedHDFBackend):
+                    sampler.backend.flush()
             start = None  # afterwards emcee continues from its (or the backend's) last state
             bar.update(steps)
 

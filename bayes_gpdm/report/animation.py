@@ -5,13 +5,16 @@ effectors, as :func:`~bayes_gpdm.kinematics.fk.forward_kinematics` returns them;
 in a side view: the vertical axis is height ``y``; the horizontal axis is the position along the
 motion's main direction of travel ``u = (x, z) · d̂``, with ``d̂`` the first principal axis of the
 root's horizontal path (the x axis when the root hardly moves). The view follows the root:
-frame ``t`` shows ``u ∈ [u_root(t) - w/2, u_root(t) + w/2]``, with ground ticks every 0.5 m so
-that forward travel is visible. Bones join each point to its parent (:func:`point_parents`).
+frame ``t`` shows ``u - u_root(t) ∈ [-w/2, w/2]`` (fixed axes, the root at 0), with ground
+ticks every 0.5 m of ``u`` that slide backwards, so that forward travel is visible. Bones join
+each point to its parent (:func:`point_parents`).
 
 Frames are subsampled to at most ``max_frames`` (every ``k``-th step, ``k = ⌈T / max_frames⌉``)
-and played at ``fps / k`` frames per second, so the GIF runs in real time. The file is written by
-matplotlib's :class:`~matplotlib.animation.PillowWriter` (one shared palette,
-:class:`SharedPaletteWriter`) atomically (:func:`~bayes_gpdm.files.atomic_path`).
+and played at ``fps / k`` frames per second, so the GIF runs in real time. The axes, labels and
+ground line are drawn once; each frame restores that background and draws only the moving
+artists (matplotlib blitting: redrawing the whole figure per frame took a minute of the report
+for 250 frames). The frames share one palette (:func:`write_gif`) and the file is written
+atomically (:func:`~bayes_gpdm.files.atomic_path`).
 """
 
 from __future__ import annotations
@@ -24,7 +27,9 @@ from typing import NamedTuple
 
 import numpy as np
 from matplotlib.animation import PillowWriter
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from PIL import Image
 
 from ..errors import BayesGPDMError
 from ..files import atomic_path
@@ -40,41 +45,47 @@ PALETTE_SIZE = 64
 WHITE_FROM = 245
 
 
-class SharedPaletteWriter(PillowWriter):
-    """matplotlib's :class:`PillowWriter` with one palette for all frames and no dithering.
+def write_gif(frames, path: str | os.PathLike, fps: float) -> None:
+    """Write PIL images as a looping GIF at ``fps`` with one palette and no dithering.
 
-    The default per-frame quantisation dithers the anti-aliased lines, so consecutive frames
-    differ everywhere and the GIF barely compresses; with one median-cut palette (fitted on a
-    few frames spread over the animation) and nearest-colour mapping, unchanged pixels stay
-    equal and Pillow stores only each frame's changed region.
+    Per-frame quantisation dithers the anti-aliased lines, so consecutive frames differ
+    everywhere and the GIF barely compresses; with one median-cut palette (fitted on a few
+    frames spread over the animation) and nearest-colour mapping, unchanged pixels stay equal
+    and Pillow stores only each frame's changed region.
+    """
+    rgb = [f.convert("RGB") for f in frames]
+    picks = sorted({0, len(rgb) // 3, (2 * len(rgb)) // 3, len(rgb) - 1})
+    w, h = rgb[0].size
+    sheet = Image.new("RGB", (w, h * len(picks)))
+    for k, i in enumerate(picks):
+        sheet.paste(rgb[i], (0, k * h))
+    pal = sheet.quantize(
+        colors=PALETTE_SIZE, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE
+    )
+    # near-white entries (the background, split by median cut) become exactly white; the
+    # nearest-colour lookup is approximate, so every such entry must be white
+    colours = np.asarray(pal.getpalette()[: 3 * PALETTE_SIZE]).reshape(-1, 3)
+    colours[np.all(colours >= WHITE_FROM, axis=1)] = 255
+    pal = Image.new("P", (1, 1))
+    pal.putpalette(colours.astype(np.uint8).ravel().tolist())
+    frames = [f.quantize(palette=pal, dither=Image.Dither.NONE) for f in rgb]
+    frames[0].save(
+        path,
+        save_all=True,
+        append_images=frames[1:],
+        format="GIF",
+        duration=int(round(1000 / fps)),
+        loop=0,
+    )
+
+
+class SharedPaletteWriter(PillowWriter):
+    """matplotlib's :class:`PillowWriter` writing its frames with :func:`write_gif` (one
+    palette for all frames, no dithering).
     """
 
     def finish(self):
-        from PIL import Image
-
-        rgb = [f.convert("RGB") for f in self._frames]
-        picks = sorted({0, len(rgb) // 3, (2 * len(rgb)) // 3, len(rgb) - 1})
-        w, h = rgb[0].size
-        sheet = Image.new("RGB", (w, h * len(picks)))
-        for k, i in enumerate(picks):
-            sheet.paste(rgb[i], (0, k * h))
-        pal = sheet.quantize(
-            colors=PALETTE_SIZE, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE
-        )
-        # near-white entries (the background, split by median cut) become exactly white; the
-        # nearest-colour lookup is approximate, so every such entry must be white
-        colours = np.asarray(pal.getpalette()[: 3 * PALETTE_SIZE]).reshape(-1, 3)
-        colours[np.all(colours >= WHITE_FROM, axis=1)] = 255
-        pal = Image.new("P", (1, 1))
-        pal.putpalette(colours.astype(np.uint8).ravel().tolist())
-        frames = [f.quantize(palette=pal, dither=Image.Dither.NONE) for f in rgb]
-        frames[0].save(
-            self.outfile,
-            save_all=True,
-            append_images=frames[1:],
-            duration=int(round(1000 / self.fps)),
-            loop=0,
-        )
+        write_gif(self._frames, self.outfile, self.fps)
 
 
 def point_parents(skeleton) -> np.ndarray:
@@ -176,7 +187,8 @@ def skeleton_gif(
     idx = frame_indices(next(iter(pos.values())).shape[0], int(max_frames))
     step = int(idx[1] - idx[0]) if idx.size > 1 else 1
     views, y_lim = _side_views(pos)
-    fig = Figure(figsize=(width_px / ANIMATION_DPI, height_px / ANIMATION_DPI))
+    fig = Figure(figsize=(width_px / ANIMATION_DPI, height_px / ANIMATION_DPI), dpi=ANIMATION_DPI)
+    canvas = FigureCanvasAgg(fig)
     axes = np.atleast_1d(fig.subplots(1, len(pos)))
     fig.subplots_adjust(left=0.07, right=0.99, bottom=0.15, top=0.9, wspace=0.2)
     style = _Style.default()
@@ -186,14 +198,18 @@ def skeleton_gif(
         _panel(ax, n, views[n], parents, feet, y_lim, 0.5 * view_width_m, fps, style)
         for ax, n in zip(axes, pos, strict=True)
     ]
+    canvas.draw()  # the static background: axes, labels, ground line (moving artists excluded)
+    background = canvas.copy_from_bbox(fig.bbox)
+    frames = []
+    for t in idx:
+        canvas.restore_region(background)
+        for draw in draws:
+            for artist in draw(t):
+                fig.draw_artist(artist)
+        frames.append(Image.fromarray(np.asarray(canvas.buffer_rgba())).convert("RGB"))
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
-        writer = SharedPaletteWriter(fps=float(fps) / step)
-        with writer.saving(fig, tmp, dpi=ANIMATION_DPI):
-            for t in idx:
-                for draw in draws:
-                    draw(t)
-                writer.grab_frame()
+        write_gif(frames, tmp, float(fps) / step)
     return path
 
 
@@ -231,43 +247,49 @@ class _Style(NamedTuple):
 
 
 def _panel(ax, name, view, parents, feet, y_lim, half, fps, style: _Style):
-    """Lay out one model's axes; returns ``draw(t)``, which poses the figure at step ``t``.
+    """Lay out one model's axes; returns ``draw(t)``, which poses the figure at step ``t`` and
+    returns the moving artists to draw (they are ``animated``: not part of the background).
 
-    The view follows the root: ``u ∈ [u_root(t) - half, u_root(t) + half]``, with ground ticks
-    every :data:`GROUND_TICK_M`. ``feet`` is ``{foot: (point index, contact height)}``: a foot
-    dot is dark (in contact) at or below that height.
+    The view follows the root: ``u - u_root(t) ∈ [-half, half]`` on fixed axes, with ground
+    ticks every :data:`GROUND_TICK_M` of ``u``. ``feet`` is ``{foot: (point index, contact
+    height)}``: a foot dot is dark (in contact) at or below that height.
     """
     ax.set_aspect("equal", adjustable="box")
+    ax.set_xlim(-half, half)
     ax.set_ylim(y_lim[0] - 0.05, y_lim[1] + 0.15)
     ax.set_title(name, fontsize=10, color=style.model(name))
-    ax.set_xlabel("along travel (m)", fontsize=8)
+    ax.set_xlabel("along travel, from the root (m)", fontsize=8)
     ax.set_ylabel("height (m)", fontsize=8)
     ax.tick_params(labelsize=7)
     ax.axhline(0.0, color=style.ground, lw=1.5, zorder=0)
     (ticks,) = ax.plot([], [], "|", color=style.ground, ms=8, zorder=0)
     children = [i for i in range(parents.size) if parents[i] >= 0]
-    bones = [
-        ax.plot([], [], "-", color=style.model(name), lw=2, solid_capstyle="round")[0]
-        for _ in children
-    ]
+    # every bone in one line, segments apart by NaN breaks: one artist to draw per frame
+    (bones,) = ax.plot([], [], "-", color=style.model(name), lw=2, solid_capstyle="round")
+    ends = np.stack([children, parents[children]], axis=1).astype(np.int64)  # (bones, 2) points
     dots = {f: ax.plot([], [], "o", ms=5, color=style.dark, zorder=3)[0] for f in feet}
     text = ax.text(0.02, 0.95, "", transform=ax.transAxes, fontsize=8, va="top")
+    moving = [ticks, bones, *dots.values(), text]
+    for artist in moving:
+        artist.set_animated(True)
 
     def draw(t):
-        u, y = view[0][t], view[1][t]
-        c = float(u[0])
-        ax.set_xlim(c - half, c + half)
+        c = float(view[0][t][0])
+        u, y = view[0][t] - c, view[1][t]
         g = GROUND_TICK_M * np.arange(
             math.floor((c - half) / GROUND_TICK_M), math.ceil((c + half) / GROUND_TICK_M) + 1
         )
-        ticks.set_data(g, np.zeros(g.size))
-        for line, i in zip(bones, children, strict=True):
-            line.set_data([u[i], u[parents[i]]], [y[i], y[parents[i]]])
+        ticks.set_data(g - c, np.zeros(g.size))
+        gap = np.full((ends.shape[0], 1), np.nan)
+        bones.set_data(
+            np.hstack([u[ends], gap]).ravel(), np.hstack([y[ends], gap]).ravel()
+        )  # [u_child, u_parent, NaN] per bone
         for f, dot in dots.items():
             k, height = feet[f]
             dot.set_data([u[k]], [y[k]])
             dot.set_color(style.dark if y[k] <= height else style.light)
         text.set_text(f"t = {t / fps:5.2f} s")
+        return moving
 
     return draw
 
@@ -281,4 +303,5 @@ __all__ = [
     "point_parents",
     "skeleton_gif",
     "travel_direction",
+    "write_gif",
 ]
