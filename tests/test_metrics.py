@@ -462,3 +462,19 @@ def test_a_diverged_point_is_infinitely_far_without_a_warning():
             np.array([[1e200, 1e200], [0.5, 0.1]]), [np.array([[0.0, 0.0], [1.0, 0.0]])]
         )
     assert d["per_point"][0] == np.inf and d["per_point"][1] == pytest.approx(0.1)
+
+
+def test_quantile_bands_equal_numpys_nanpercentile_with_missing_draws():
+    """The fast path (whole draws missing) and the general one (scattered non-finite values)
+    give numpy's nanpercentile numbers exactly; a draw left in would change them."""
+    from bayes_gpdm.predictive.feet import BAND_QUANTILES, quantile_bands
+
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(60, 40, 2))
+    x[[4, 17]] = np.nan  # diverged draws, as the report masks them
+    ref = np.nanpercentile(x, list(BAND_QUANTILES), axis=0)
+    np.testing.assert_array_equal(quantile_bands(x), ref)
+    assert not np.array_equal(np.percentile(np.nan_to_num(x), list(BAND_QUANTILES), axis=0), ref)
+    x[9, 5, 1] = np.inf  # one overflowed value: left out at that time only
+    ref = np.nanpercentile(np.where(np.isfinite(x), x, np.nan), list(BAND_QUANTILES), axis=0)
+    np.testing.assert_array_equal(quantile_bands(x), ref)

@@ -57,10 +57,17 @@ def quantile_bands(x, quantiles: Sequence[float] = BAND_QUANTILES) -> np.ndarray
     """Per-time quantiles over draws: ``x (num_draws, ...)`` -> ``(len(quantiles), ...)``.
 
     Non-finite values (an overflowed trajectory) are left out of the quantiles at that time;
-    the ``diverged`` metric of the report counts such draws.
+    the ``diverged`` metric of the report counts such draws. When the non-finite values are
+    whole draws (the report's diverged draws, masked as NaN), the other draws' quantiles are
+    one vectorised :func:`numpy.percentile` (the same numbers as :func:`numpy.nanpercentile`,
+    which loops over every time in Python).
     """
     x = np.asarray(x, dtype=np.float64)
-    x = np.where(np.isfinite(x), x, np.nan)
+    finite = np.isfinite(x)
+    rows = finite.reshape(x.shape[0], -1).all(axis=1) if x.ndim > 1 else finite
+    if x.ndim > 1 and rows.any() and not finite[~rows].any():  # only whole draws missing
+        return np.percentile(x[rows], list(quantiles), axis=0)
+    x = np.where(finite, x, np.nan)
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN slices give NaN
         return np.nanpercentile(x, list(quantiles), axis=0)
