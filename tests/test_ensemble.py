@@ -811,3 +811,74 @@ def test_gp_posterior_agrees_with_plain_emcee(gp_run, gp_data):
         assert abs(row["mean"] - ref[:, j].mean()) < 4 * se, (name, row, ref[:, j].mean())
         rel_se = np.sqrt(0.5 / row["ess_bulk"] + 0.5 / ref_ess[j])  # of a Gaussian's sd ratio
         assert abs(row["sd"] / np.std(ref[:, j]) - 1) < 4 * rel_se, (name, row)
+
+
+# --------------------------------------------------------------------------- several problems
+
+
+def shifted_gaussian(theta, g, means, prec):
+    """Problem ``g``: ``log N(x | means[g], prec⁻¹)``."""
+    x = theta["x"] - means[g]
+    return -0.5 * x @ prec @ x
+
+
+def test_problems_in_one_run_each_sample_their_own_target():
+    """Three Gaussians of other means in one grouped run: each result has its own target's
+    moments (a walker mixed into another problem would pull the means together); one compiled
+    function; the same result as a run of each problem alone is not asked (other random
+    numbers), but problem 0 alone starts from the same balls."""
+    means = jnp.asarray([[0.0, 0.0], [3.0, -2.0], [-5.0, 1.0]])
+    kw = dict(num_ensembles=4, walkers_factor=8, max_steps=4000)
+    res = ens.sample_problems(
+        shifted_gaussian,
+        theta_maps=[{"x": m} for m in means],
+        seeds=[11, 12, 13],
+        args=(means, PREC),
+        **kw,
+    )
+    assert len(res) == 3
+    for r, m in zip(res, np.asarray(means), strict=True):
+        assert r.converged and np.all(r.ess_tau > 400)
+        assert _moments_agree(r, m, COV)
+    # negative control: problem 1's draws do not have problem 2's mean
+    assert not _moments_agree(res[1], np.asarray(means[2]), COV)
+    # the starting balls of problem 0 are those of a lone run with its seed
+    flat = lambda x: np.zeros(len(x))  # noqa: E731
+    x0, state0 = ens.problems_start(flat, np.zeros((3, 2)), 4, 16, 1.0, [11, 12, 13])
+    x1, state1 = ens.ensembles_start(flat, np.zeros(2), 4, 16, 1.0, 11)
+    np.testing.assert_array_equal(x0[: 4 * 16], x1)
+    assert str(state0) == str(state1)
+
+
+def test_fold_density_is_the_posterior_without_that_transition(gp_data):
+    """loo_fold_log_posterior equals gpdm_log_posterior on the data with the transition removed
+    (the reference), for a shared and a per-state θ, in state-major order."""
+    X, Y = gp_data
+    states = [(X[:12], Y[:12]), (X[12:], Y[12:])]
+    posterior = jax.jit(gpdm_log_posterior, static_argnums=4)  # compiled: fast, same numbers
+    fold_posterior = jax.jit(ens.loo_fold_log_posterior, static_argnums=5)
+    priors = default_priors(X, Y)
+    theta = {k: jnp.asarray(float(v) + 0.1) for k, v in TRUE_THETA.items()}
+    per = {k: jnp.asarray([float(v), float(v) - 0.2]) for k, v in TRUE_THETA.items()}
+    per_priors = stack_states([priors, priors])
+    for th, pr in ((theta, priors), (per, per_priors)):
+        for i in (11, 12):  # the last of state 0, the first of state 1
+            s, j = (0, i) if i < 12 else (1, i - 12)
+            keep = np.arange(len(states[s][0])) != j
+            without = list(states)
+            without[s] = (states[s][0][keep], states[s][1][keep])
+            ref = posterior(th, without, pr, {}, DEFAULT_JITTER)
+            got = fold_posterior(th, jnp.int32(i), states, pr, {}, DEFAULT_JITTER)
+            np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-8)
+        full = posterior(th, states, pr, {}, DEFAULT_JITTER)
+        assert abs(float(full) - float(ref)) > 1e-3  # removing a transition does change it
+    # a FITC set: its Gaussian over the other transitions is the FITC covariance's submatrix
+    U = (jnp.asarray(X[:12:3]), None)
+    for i in (2,):
+        s, j = (0, i) if i < 12 else (1, i - 12)
+        keep = np.arange(len(states[s][0])) != j
+        without = list(states)
+        without[s] = (states[s][0][keep], states[s][1][keep])
+        ref = posterior(theta, without, priors, {}, DEFAULT_JITTER, U)
+        got = fold_posterior(theta, jnp.int32(i), states, priors, {}, DEFAULT_JITTER, U)
+        np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-8)

@@ -22,13 +22,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..dynamics.model import stack_transitions
-from ..inference import sample_switched
 from ..inference.comparison import (
     heldout_pointwise_switched,
     loo_pointwise_switched,
     pointwise_over_draws,
     psis_loo,
 )
+from ..inference.ensemble import sample_loo_folds
 from ..switching.classifier import state_logits_mean
 from .sample import (
     MAX_REFITS,
@@ -116,7 +116,11 @@ def refit_loo(
 
     For such a transition ``i``: sample ``p(θ | y_-i)`` again (same prior, sampler settings and
     stopping rule; stream ``loo/<model>`` with index ``i``), then ``elpd_i = log (1/M) Σ_m
-    p(y_i | y_-i, θ_m)`` over the new draws, the GP's exact one-step density. ``elpd_loo``, its
+    p(y_i | y_-i, θ_m)`` over the new draws, the GP's exact one-step density (the leave-one-out
+    conditional of :func:`~bayes_gpdm.inference.comparison.loo_pointwise_switched`). The
+    refitted folds are one emcee run (:func:`~bayes_gpdm.inference.ensemble.sample_loo_folds`:
+    one compiled density, every fold's walkers in each call, each fold stopped by the rule),
+    started about the full posterior's median. ``elpd_loo``, its
     ``se`` (``√(n var_i elpd_i)``) and ``p_loo`` are recomputed as :func:`arviz.reloo` does;
     ``refitted`` lists the refitted points (their ``k`` is kept for the record), and
     ``reliable`` then asks that every *other* point's ``k`` is at most ``good_k``. At most
@@ -131,26 +135,32 @@ def refit_loo(
     spec = draws.spec
     loo_i = np.array(loo["per_transition"], dtype=np.float64)
     lppd = float(loo["p_loo"]) + float(loo["elpd"])
-    for i in bad:
-        per, s, x, y = without_transition(spec, i)
-        ens = sample_switched(
-            per,
-            seed=streams.entropy(f"loo/{spec.name}", i),
-            share_hyperparameters=spec.shared,
-            priors=model_priors(spec),
-            **{**emcee_kw, "backend_prefix": f"loo/{spec.name}/{i}/"},
-        )
-        z_next = x + y if difference else y  # the density of z_{t+1} (unit Jacobian)
-        ll = pointwise_over_draws(
-            heldout_pointwise_switched,
-            ens.theta_draws(),
-            [(jnp.asarray(a), jnp.asarray(b)) for a, b in per],
-            jnp.asarray(x),
-            jnp.asarray(z_next),
-            jnp.asarray([s], dtype=jnp.int32),
-            draw_axes=2,
-            difference=difference,
-        ).ravel()
+    data = [(np.asarray(X), np.asarray(Y)) for X, Y in spec.per_state]
+    ens = draws.ensemble
+    centre = ens.unravel(jnp.asarray(np.median(ens.chains.reshape(-1, ens.chains.shape[-1]), 0)))
+    fits = sample_loo_folds(
+        data,
+        bad,
+        seeds=[streams.entropy(f"loo/{spec.name}", i) for i in bad],
+        theta_centre=centre,
+        priors=model_priors(spec),
+        **{**emcee_kw, "backend_prefix": f"loo/{spec.name}/"},
+    )
+    # every fold's draws in one call; log p(y_i | y_-i, θ) whether targets are next points or
+    # differences (the shift by x_i has a unit Jacobian)
+    flat = [
+        {k: np.asarray(v).reshape(-1, *np.shape(v)[2:]) for k, v in f.theta_draws().items()}
+        for f in fits
+    ]
+    sizes = np.cumsum([0] + [len(next(iter(d.values()))) for d in flat])
+    lls = pointwise_over_draws(
+        loo_pointwise_switched,
+        {k: np.concatenate([d[k] for d in flat]) for k in flat[0]},
+        data,
+        draw_axes=1,
+    )
+    for g, i in enumerate(bad):
+        ll = lls[sizes[g] : sizes[g + 1], i]
         loo_i[i] = float(logsumexp(ll) - np.log(ll.size))
     n = loo_i.size
     elpd = float(loo_i.sum())

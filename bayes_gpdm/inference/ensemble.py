@@ -59,10 +59,16 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from ..config import require_float64
-from ..dynamics.gp import DEFAULT_JITTER, fitc_log_likelihood, log_marginal_likelihood
+from ..dynamics.gp import (
+    DEFAULT_JITTER,
+    fitc_log_likelihood,
+    log_marginal_likelihood,
+    training_covariance,
+)
 from ..dynamics.inducing import inducing_sets
 from ..dynamics.kernels import GPDM_PARAMS, gpdm_kernel
 from ..dynamics.model import initial_gpdm_theta
+from ..dynamics.solver import LOG_2PI, factorize
 from ..dynamics.theta import by_state, for_state, is_per_state, stack_states, state_dims
 from ..errors import BayesGPDMError
 from ..files import atomic_path
@@ -146,6 +152,79 @@ def gpdm_log_posterior(
         for k, (X, Y), U in zip(kernels, data, inducing, strict=True)
     )
     return value + log_prior(theta, priors)
+
+
+def loo_fold_log_posterior(
+    theta: Mapping[str, jax.Array],
+    fold: jax.Array,
+    data: Sequence[tuple[jax.Array, jax.Array]],
+    priors: Mapping[str, LogNormalPrior],
+    fixed: Mapping[str, jax.Array],
+    jitter: float,
+    inducing: Sequence[jax.Array | None] | None = None,
+) -> jax.Array:
+    """:func:`gpdm_log_posterior` without transition ``fold`` (state-major order, traced).
+
+    The transitions of a state are jointly Gaussian, ``Y_s[:, c] ~ N(0, C_s)``, so by the chain
+    rule ``log p(Y_-i | θ) = log p(Y | θ) - log p(y_i | y_-i, θ)``: the likelihood of the data
+    without transition ``i`` is the full likelihood less ``i``'s exact leave-one-out
+    conditional. For an exact set, with ``C = L Lᵀ``, ``A = L⁻¹ Y`` (the likelihood's own
+    whitened targets) and ``v = L⁻¹ e_j`` (one more triangular solve), ``[C⁻¹]_jj = vᵀv`` and
+    ``(C⁻¹ Y)_j = vᵀ A``, so ``log p(y_j | y_-j) = Σ_columns [-½ log 2π + ½ log c_j - α_jc² /
+    (2 c_j)]`` (R&W eqs. 5.10-5.12, as :func:`~bayes_gpdm.inference.comparison.loo_pointwise`)
+    costs ``O(N²)`` beside the factorisation; a FITC set subtracts
+    :func:`~bayes_gpdm.inference.comparison.loo_pointwise_fitc` (the FITC covariance's
+    Gaussian). Every fold has the data's shapes, so all folds share one compiled function
+    (:func:`sample_loo_folds`). The prior is the full data's (as in the refits of
+    :func:`~bayes_gpdm.experiment.score.refit_loo`); a FITC set keeps the full data's inducing
+    inputs. ``-inf`` where a factorisation fails. ``jitter`` must be a Python float.
+    """
+    from .comparison import loo_pointwise_fitc
+
+    full = {**fixed, **theta}
+    S = len(data)
+    if is_per_state(full):
+        full = by_state(full, S)
+        thetas = [for_state(full, s) for s in range(S)]
+        kernels = [gpdm_kernel(t) for t in thetas]
+    else:
+        thetas = [full] * S
+        kernels = [gpdm_kernel(full)] * S
+    inducing = (None,) * S if inducing is None else inducing
+    value, offset = 0.0, 0
+    for t, k, (X, Y), U in zip(thetas, kernels, data, inducing, strict=True):
+        n, d = Y.shape
+        j = fold - offset
+        inside = (j >= 0) & (j < n)
+        if U is None:
+            solver = factorize(training_covariance(k, X, jitter))
+            e = (jnp.arange(n) == j).astype(Y.dtype)
+            B = solver.whiten(jnp.concatenate([Y, e[:, None]], axis=1))  # L⁻¹ [Y, e_j]
+            A, v = B[:, :d], B[:, d]
+            lml = -d * solver.half_log_det() - 0.5 * jnp.sum(A * A) - 0.5 * n * d * LOG_2PI
+            c, a = v @ v, v @ A  # [C⁻¹]_jj, (C⁻¹ Y)_j
+            loo = -0.5 * d * LOG_2PI + 0.5 * d * jnp.log(c) - 0.5 * jnp.sum(a * a) / c
+            part = lml - jnp.where(inside, loo, 0.0)
+            part = jnp.where(solver.ok & jnp.isfinite(part), part, -jnp.inf)
+        else:
+            loo = loo_pointwise_fitc(t, X, Y, U, jitter=jitter)[jnp.clip(j, 0, n - 1)]
+            part = fitc_log_likelihood(k, X, Y, U, jitter=jitter) - jnp.where(inside, loo, 0.0)
+        value = value + part
+        offset += n
+    return value + log_prior(theta, priors)
+
+
+@functools.cache
+def _fold_problem(jitter: float) -> Callable:
+    """Problem ``g`` of :func:`sample_loo_folds`, fold ``folds[g]``, with a static ``jitter``
+    (the leave-one-out functions compile it in): one function object per jitter, so one
+    compilation per shapes.
+    """
+
+    def problem(theta, g, folds, data, priors, fixed, inducing):
+        return loo_fold_log_posterior(theta, folds[g], data, priors, fixed, jitter, inducing)
+
+    return problem
 
 
 def _neg_gpdm_log_posterior(theta, data, priors, fixed, jitter, inducing=None):
@@ -488,19 +567,47 @@ def ensembles_start(
     Raises:
         BayesGPDMError: still a non-finite density after ``_MAX_INIT_TRIES`` redraws.
     """
-    entropy = np.atleast_1d(np.asarray(seed, dtype=np.int64)).tolist()
-    seqs = [np.random.SeedSequence([*entropy, k]) for k in range(num_ensembles)]
-    rngs = [np.random.default_rng(q) for q in seqs]
-    state = np.random.RandomState(np.random.MT19937(seqs[0].spawn(1)[0])).get_state()
-    dim = x_map.size
-    x = np.stack([x_map + scale * rng.standard_normal((num_walkers, dim)) for rng in rngs])
+    return problems_start(
+        evaluate, np.asarray(x_map)[None], num_ensembles, num_walkers, scale, [seed]
+    )
+
+
+def problems_start(
+    evaluate, x_maps, num_ensembles: int, num_walkers: int, scale: float, seeds
+) -> tuple[np.ndarray, tuple]:
+    """:func:`ensembles_start` of ``G = len(seeds)`` problems in one array: ``(G · K · W, dim)``.
+
+    Problem ``g``'s ensembles start about ``x_maps[g]`` from the generators of
+    ``SeedSequence([*seeds[g], k])`` (as :func:`ensembles_start` with ``seeds[g]``), every row
+    evaluated in one call; emcee's random state comes from ``seeds[0]``. Walker ``(g · K + k) ·
+    W + w`` is walker ``w`` of ensemble ``k`` of problem ``g``.
+    """
+    x_maps = np.asarray(x_maps, dtype=np.float64)
+    G, dim = x_maps.shape
+    K = num_ensembles
+    seqs = [
+        [
+            np.random.SeedSequence([*np.atleast_1d(np.asarray(sd, dtype=np.int64)).tolist(), k])
+            for k in range(K)
+        ]
+        for sd in seeds
+    ]
+    rngs = [np.random.default_rng(q) for row in seqs for q in row]  # (G · K,) in walker order
+    centre = np.repeat(x_maps, K, axis=0)  # (G · K, dim)
+    state = np.random.RandomState(np.random.MT19937(seqs[0][0].spawn(1)[0])).get_state()
+    x = np.stack(
+        [
+            c + scale * rng.standard_normal((num_walkers, dim))
+            for c, rng in zip(centre, rngs, strict=True)
+        ]
+    )
     for _ in range(_MAX_INIT_TRIES):
-        bad = ~np.isfinite(evaluate(x.reshape(-1, dim))).reshape(num_ensembles, num_walkers)
+        bad = ~np.isfinite(evaluate(x.reshape(-1, dim))).reshape(G * K, num_walkers)
         if not bad.any():
             return x.reshape(-1, dim), state
         for k, rng in enumerate(rngs):
             if bad[k].any():
-                x[k, bad[k]] = x_map + scale * rng.standard_normal((int(bad[k].sum()), dim))
+                x[k, bad[k]] = centre[k] + scale * rng.standard_normal((int(bad[k].sum()), dim))
     raise BayesGPDMError(
         "could not start the walkers: the log density is not finite about theta_map "
         f"(ball sd {scale}); check theta_map and the data"
@@ -771,6 +878,165 @@ def _flat_target(logdensity_fn, theta_map, args):
     return theta_map, np.asarray(x_map), unravel, evaluate
 
 
+@functools.cache
+def batched_problem_log_density(logdensity_fn: Callable, treedef, shapes: tuple) -> Callable:
+    """``jit(vmap((x, g) -> logdensity_fn(unravel(x), g, *args)))``, non-finite as ``-inf``:
+    :func:`batched_log_density` with a per-row problem index ``g`` (int32).
+    """
+    template = jax.tree_util.tree_unflatten(
+        treedef, [jnp.zeros(s, dtype=jnp.float64) for s in shapes]
+    )
+    _, unravel = ravel_pytree(template)
+
+    def flat(x, g, args):
+        value = logdensity_fn(unravel(x), g, *args)
+        return jnp.where(jnp.isfinite(value), value, -jnp.inf)  # never NaN
+
+    return jax.jit(jax.vmap(flat, in_axes=(0, 0, None)))
+
+
+def sample_problems(
+    logdensity_fn: Callable[..., jax.Array],
+    *,
+    theta_maps: Sequence[Any],
+    seeds: Sequence[int | Sequence[int]],
+    args: tuple = (),
+    num_ensembles: int = 4,
+    walkers_factor: int = WALKERS_FACTOR,
+    num_walkers: int | None = None,
+    max_steps: int = 20_000,
+    check_every: int = CHECK_EVERY,
+    tau_factor: float = TAU_FACTOR,
+    tau_rtol: float = TAU_RTOL,
+    ess_target: float = ESS_MIN,
+    rhat_max: float = RHAT_MAX,
+    init_scale: float = INIT_SCALE,
+    backend_path: str | os.PathLike | None = None,
+    backend_prefix: str = "",
+    progress: bool = False,
+) -> list[EnsembleResult]:
+    """:func:`sample_hyperparameters` of ``G`` related posteriors in one emcee run.
+
+    Problem ``g`` is ``p_g(θ) ∝ exp(logdensity_fn(θ, g, *args))`` (``g`` a traced int32, so
+    every problem shares one compiled function), started about ``theta_maps[g]`` with seed
+    ``seeds[g]`` (:func:`problems_start`). Its ``K`` ensembles of ``W`` walkers are groups
+    ``g · K .. g · K + K - 1`` of one :class:`GroupedStretchMove` over ``G · K`` groups: no
+    walker ever sees another problem's walkers, so each problem is the Markov chain of its own
+    ``K`` ensembles, while every call of the vectorised log density evaluates all problems
+    (``G · K · W / 2`` rows; the move hands the rows over in walker order, so row ``r`` of a
+    call of ``R`` rows belongs to problem ``r // (R / G)``). Every ``check_every`` steps each
+    problem's chain is checked by the stopping rule of :func:`sample_hyperparameters`
+    (:func:`check_stopping`); the run stops at the first check where every problem meets it, or
+    at ``max_steps``, and each result keeps its own burn-in and thinning. Resumes from
+    ``backend_path`` as :func:`sample_hyperparameters` does (group
+    ``{backend_prefix}ensembles``).
+
+    Returns:
+        One :class:`EnsembleResult` per problem, in order (``wall_time`` and ``compile_time``
+        are those of the whole run).
+    """
+    require_float64()
+    G = len(theta_maps)
+    if G < 1 or len(seeds) != G:
+        raise ValueError(f"need one seed per problem (>= 1); got {G} problems, {len(seeds)} seeds")
+    if num_ensembles < 1 or max_steps < 1 or check_every < 1:
+        raise ValueError(
+            "num_ensembles, max_steps and check_every must be >= 1; got "
+            f"{num_ensembles}, {max_steps}, {check_every}"
+        )
+    rule = StoppingRule(rhat_max, ess_target, tau_factor, tau_rtol)
+    import arviz  # noqa: F401  (as in sample_hyperparameters)
+
+    theta_maps = [
+        jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype=jnp.float64), t) for t in theta_maps
+    ]
+    x_maps = np.stack([np.asarray(ravel_pytree(t)[0]) for t in theta_maps])
+    _, unravel = ravel_pytree(theta_maps[0])
+    leaves, treedef = jax.tree_util.tree_flatten(theta_maps[0])
+    batched = batched_problem_log_density(
+        logdensity_fn, treedef, tuple(np.shape(v) for v in leaves)
+    )
+    args = jax.tree_util.tree_map(jnp.asarray, tuple(args))
+
+    def evaluate(x):
+        x = np.asarray(x, dtype=np.float64)
+        g = np.repeat(np.arange(G, dtype=np.int32), x.shape[0] // G)
+        value = np.asarray(batched(x, g, args), dtype=np.float64)
+        return np.where(np.isfinite(value), value, -np.inf)
+
+    K = num_ensembles
+    W = _num_walkers(x_maps.shape[1], walkers_factor, num_walkers)
+    compile_time = _warm_up(evaluate, x_maps[0], G * K * W)
+    t0 = time.perf_counter()
+    backend = None
+    if backend_path is not None:
+        backend = ChunkedHDFBackend(os.fspath(backend_path), name=f"{backend_prefix}ensembles")
+    sampler = emcee.EnsembleSampler(
+        G * K * W,
+        x_maps.shape[1],
+        evaluate,
+        vectorize=True,
+        backend=backend,
+        moves=GroupedStretchMove(G * K),
+    )
+    start = None
+    if sampler.iteration == 0:
+        start, sampler.random_state = problems_start(evaluate, x_maps, K, W, init_scale, seeds)
+    checks = _run_problems(sampler, start, G, K, max_steps, check_every, rule, progress)
+    wall = time.perf_counter() - t0
+    chain, log_prob = sampler.get_chain(), sampler.get_log_prob()
+    acceptance = sampler.acceptance_fraction
+    rows = K * W
+    return [
+        _result_of(
+            chain[:, g * rows : (g + 1) * rows],
+            log_prob[:, g * rows : (g + 1) * rows],
+            acceptance[g * rows : (g + 1) * rows],
+            checks[g],
+            K,
+            theta_maps[g],
+            unravel,
+            wall,
+            compile_time,
+        )
+        for g in range(G)
+    ]
+
+
+def _run_problems(sampler, start, G, K, max_steps, check_every, rule, progress) -> list[StopCheck]:
+    """:func:`_run` of ``G`` problems: checks each problem's walkers, stops when all stop."""
+    from tqdm.auto import tqdm
+
+    taus: dict = {}  # (problem, step) -> τ, the next check's τ'
+    with tqdm(total=max_steps, initial=sampler.iteration, disable=not progress) as bar:
+        while True:
+            n = sampler.iteration
+            if n > 0 and (n % check_every == 0 or n >= max_steps):
+                chain = sampler.get_chain()
+                rows = chain.shape[1] // G
+                checks = []
+                for g in range(G):
+                    check = check_stopping(
+                        chain[:, g * rows : (g + 1) * rows],
+                        K,
+                        check_every,
+                        rule,
+                        taus.get((g, n - check_every)),
+                    )
+                    taus[(g, n)] = check.tau
+                    checks.append(check)
+                if all(c.stop for c in checks) or n >= max_steps:
+                    return checks
+            steps = min(max_steps, (n // check_every + 1) * check_every) - n
+            try:
+                sampler.run_mcmc(start, steps)
+            finally:
+                if isinstance(sampler.backend, ChunkedHDFBackend):
+                    sampler.backend.flush()
+            start = None
+            bar.update(steps)
+
+
 def _warm_up(evaluate, x_map: np.ndarray, num_walkers: int) -> float:
     """Compile (or find compiled) both batch shapes emcee uses, all walkers and half of them.
 
@@ -827,9 +1093,7 @@ class ChunkedHDFBackend(emcee.backends.HDFBackend):
                 g["chain"].resize(n, axis=0)
                 g["log_prob"].resize(n, axis=0)
             if coords.shape[1:] != g["chain"].shape[1:]:
-                raise ValueError(
-                    f"invalid coordinate dimensions; expected {g['chain'].shape[1:]}"
-                )
+                raise ValueError(f"invalid coordinate dimensions; expected {g['chain'].shape[1:]}")
             g["chain"][it:n] = coords
             g["log_prob"][it:n] = log_prob
             g["accepted"][:] += accepted
@@ -898,9 +1162,25 @@ def _run(sampler, start, num_ensembles, max_steps, check_every, rule, progress) 
 
 def _result(sampler, check: StopCheck, num_ensembles, theta_map, unravel, wall_time, compile_time):
     """The :class:`EnsembleResult`: the chains after the last check's burn-in and thinning."""
-    chain = sampler.get_chain()
+    return _result_of(
+        sampler.get_chain(),
+        sampler.get_log_prob(),
+        sampler.acceptance_fraction,
+        check,
+        num_ensembles,
+        theta_map,
+        unravel,
+        wall_time,
+        compile_time,
+    )
+
+
+def _result_of(
+    chain, log_prob, acceptance, check, num_ensembles, theta_map, unravel, wall_time, compile_time
+):
+    """:func:`_result` of a ``(steps, K · W, dim)`` chain, its log densities and acceptance."""
     n, walkers, dim = chain.shape
-    log_prob = sampler.get_log_prob()[..., None]
+    log_prob = log_prob[..., None]
     w = walkers // num_ensembles
     return EnsembleResult(
         names=_leaf_names(theta_map),
@@ -910,7 +1190,7 @@ def _result(sampler, check: StopCheck, num_ensembles, theta_map, unravel, wall_t
         tau_ensembles=np.stack(
             [autocorr_time(chain[:, k * w : (k + 1) * w]) for k in range(num_ensembles)]
         ),
-        acceptance=sampler.acceptance_fraction.reshape(num_ensembles, w),
+        acceptance=np.asarray(acceptance).reshape(num_ensembles, w),
         num_walkers=w,
         num_steps=int(n),
         burn=check.burn,
@@ -1042,6 +1322,60 @@ def sample_gpdm(
         args=(data, priors, fixed, float(jitter), inducing),
         **kwargs,
     )
+
+
+def sample_loo_folds(
+    per_state: Sequence[tuple[jax.Array, jax.Array]],
+    folds: Sequence[int],
+    *,
+    seeds: Sequence[int | Sequence[int]],
+    theta_centre: Mapping[str, Any],
+    priors: Mapping[str, LogNormalPrior] | Sequence[Mapping[str, LogNormalPrior]],
+    fixed: Mapping[str, float] | None = None,
+    jitter: float = DEFAULT_JITTER,
+    inducing: int | str | Sequence | None = "auto",
+    warn: bool = True,
+    **kwargs,
+) -> list[EnsembleResult]:
+    """Posteriors ``p(θ | y_-i)`` for every transition ``i`` of ``folds``, in one emcee run.
+
+    Each fold is a problem of :func:`sample_problems` with the log density
+    :func:`loo_fold_log_posterior` (the data without transition ``i``, state-major order as
+    :func:`~bayes_gpdm.inference.comparison.loo_pointwise_switched`), ``K`` ensembles started
+    about ``theta_centre`` (e.g. the full posterior's median) with seed ``seeds[k]``, and the
+    stopping rule of :func:`sample_hyperparameters` for every fold. θ, ``priors`` and the
+    solver (``inducing``, chosen on all the data) are as in :func:`sample_switched`: one
+    mapping shared by the states, or one per state (stacked).
+
+    Returns:
+        One :class:`EnsembleResult` per fold.
+    """
+    data = as_data(per_state)
+    if not isinstance(priors, Mapping):
+        priors = stack_states(list(priors))
+    fixed = _as_fixed(fixed)
+    centre = {k: v for k, v in theta_centre.items() if k not in fixed}
+    n = sum(int(X.shape[0]) for X, _ in data)
+    if not folds or any(not 0 <= int(i) < n for i in folds):
+        raise BayesGPDMError(f"folds must be transitions 0..{n - 1}; got {list(folds)}")
+    results = sample_problems(
+        _fold_problem(float(jitter)),
+        theta_maps=[centre] * len(folds),
+        seeds=list(seeds),
+        args=(
+            jnp.asarray(folds, dtype=jnp.int32),
+            data,
+            priors,
+            fixed,
+            _as_inducing(data, inducing),
+        ),
+        **kwargs,
+    )
+    if warn:
+        for r in results:
+            for message in summarize(r).warnings:
+                warnings.warn(message, ConvergenceWarning, stacklevel=2)
+    return results
 
 
 def sample_switched(
