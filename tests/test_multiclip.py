@@ -348,3 +348,16 @@ def test_metrics_when_every_draw_diverged(fitted):
     np.testing.assert_array_equal(gone["diverged"], [1.0, 1.0])
     assert all(np.isnan(v).all() for k, v in gone.items() if k != "diverged")
     assert np.isfinite(ok["foot_skating_ratio"]).all()
+
+
+def test_classifier_is_sampled_only_for_small_training_sets():
+    from bayes_gpdm.experiment.sample import CLASSIFIER_MAX_POINTS, samples_classifier
+
+    auto = PosteriorSettings()
+    assert samples_classifier(auto, 39)  # one walk
+    assert samples_classifier(auto, CLASSIFIER_MAX_POINTS)
+    assert not samples_classifier(auto, 191)  # the five training walks
+    assert samples_classifier(PosteriorSettings(sample_classifier=True), 191)
+    assert not samples_classifier(PosteriorSettings(sample_classifier=False), 39)
+    with pytest.raises(BayesGPDMError, match="sample_classifier"):
+        PosteriorSettings(sample_classifier="yes")

@@ -54,7 +54,13 @@ class PosteriorSettings:
             ``≥ ess_target``, τ changed by ``≤ 5 %`` since the previous check and the run is at
             least ``10 τ`` long; else at ``max_steps``.
         ess_target: the bulk ESS of every parameter the stopping rule asks for (default 400).
-        sample_classifier: sample the classifier's hyperparameters (else the ML classifier).
+        sample_classifier: sample the classifier's hyperparameters (else the point-fitted
+            classifier): ``True``, ``False`` or ``"auto"`` (default): sample when the classifier
+            has at most :data:`CLASSIFIER_MAX_POINTS` training points. Each step of its emcee run
+            finds a Laplace mode over every point and state, so its cost grows with the cube of
+            the points: on the five training walks (191 points) it made 200 of its steps in
+            12 minutes on two loaded cores, against about 1 minute for the whole run on one walk
+            (39 points).
         process_noise: simulations add the GP noise at every step.
         simulation: how function draws are made, one of
             :data:`~bayes_gpdm.predictive.simulate.METHODS`: ``"pathwise"`` (the default,
@@ -85,7 +91,7 @@ class PosteriorSettings:
     max_steps: int = 20_000
     check_every: int = CHECK_EVERY
     ess_target: float = ESS_MIN
-    sample_classifier: bool = True
+    sample_classifier: bool | str = "auto"
     process_noise: bool = True
     classifier_max_steps: int = 5_000
     max_refits: int = MAX_REFITS
@@ -103,6 +109,10 @@ class PosteriorSettings:
             raise BayesGPDMError(
                 f"inducing must be 'auto', an integer >= 0 or None, got {self.inducing!r}"
             )
+        if self.sample_classifier not in (True, False, "auto"):
+            raise BayesGPDMError(
+                f"sample_classifier must be True, False or 'auto', got {self.sample_classifier!r}"
+            )
         if self.simulation not in METHODS:
             raise BayesGPDMError(f"simulation must be one of {METHODS}, got {self.simulation!r}")
         if self.num_frequencies < 1:
@@ -115,6 +125,18 @@ class PosteriorSettings:
             raise BayesGPDMError(
                 f"verdict_level must be one of {KINDS}, got {self.verdict_level!r}"
             )
+
+
+#: ``sample_classifier="auto"`` samples the classifier's hyperparameters up to this many training
+#: points (frames of the training clips), and keeps the point-fitted classifier past it.
+CLASSIFIER_MAX_POINTS = 100
+
+
+def samples_classifier(settings: PosteriorSettings, num_points: int) -> bool:
+    """Whether the classifier's hyperparameters are sampled for ``num_points`` training points."""
+    if settings.sample_classifier == "auto":
+        return num_points <= CLASSIFIER_MAX_POINTS
+    return bool(settings.sample_classifier)
 
 
 #: The CI / smoke-test preset: a few minutes on two cores.
@@ -263,7 +285,7 @@ def sample_model(
     median = {k: np.median(v, axis=0) for k, v in flat.items()}
     if spec.classifier is None or spec.num_states == 1:
         return ModelDraws(spec, ens, picked, median)
-    if not settings.sample_classifier:
+    if not samples_classifier(settings, len(np.asarray(spec.classifier.Z))):
         return ModelDraws(spec, ens, picked, median, None, spec.classifier.params, False)
     clf, params = _sample_classifier(spec, settings, streams, emcee_kw)
     return ModelDraws(spec, ens, picked, median, clf, params, True)
@@ -286,6 +308,7 @@ def sample(
 
 
 __all__ = [
+    "CLASSIFIER_MAX_POINTS",
     "MAX_REFITS",
     "QUICK",
     "ModelDraws",
@@ -298,5 +321,6 @@ __all__ = [
     "model_specs",
     "pick_draws",
     "sample",
+    "samples_classifier",
     "sample_model",
 ]
