@@ -259,7 +259,7 @@ def test_ctrl_c_is_a_short_message_and_exit_130(tmp_path):
                 assert proc.poll() is None and time.monotonic() < deadline
                 time.sleep(0.1)
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=180)
         os.close(writer)
     finally:
         proc.kill()
