@@ -153,21 +153,27 @@ def test_a_diverged_draw_counts_only_as_diverged(walk_models):
     assert s["diverged"]["mean"] == 2 / 3 and "num_diverged" not in s["diverged"]
 
 
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("clip", WALK_CLIPS)
-def test_the_switched_model_keeps_walking_for_1000_steps_at_the_ml_fit(clip):
-    """The paper's Fig. 2: at the ML fit the switched model's mean rollout keeps cycling with the
-    training amplitude (persistence >= 0.9) for 1,000 steps, visiting every state it was trained
-    on (before the frame-19 glitch was treated it fell to a fixed point: persistence 2e-15).
-    The unswitched model is not held to it: at the chosen latent dimension it may collapse,
-    which is a finding of the comparison, not a defect."""
+def test_both_models_keep_walking_for_1000_steps_at_the_point_fit(clip):
+    """The paper's Fig. 2: at the default point fit (the posterior mode under the samplers'
+    priors) both models' mean rollouts keep cycling with the training amplitude (persistence
+    >= 0.9) for 1,000 steps inside the training region, and the switched one visits every state
+    it was trained on (before the frame-19 glitch was treated it fell to a fixed point:
+    persistence 2e-15; before the linear variance's prior the unswitched one collapsed). The
+    paper's ML fit is the negative control, in tests/test_walks_keep_walking.py."""
+    from bayes_gpdm.dynamics.model import close_cycles
+    from bayes_gpdm.experiment.predict import DIVERGED_FACTOR
+    from bayes_gpdm.metrics import left_training_region
     from bayes_gpdm.motion.deepmimic import load_clip
 
     motion = load_clip(clip)
     fm = fit_models(motion, label_contacts(motion), CompareSettings())
-    r = rollout_metrics(fm, generate(fm, "switched", 1000))
-    assert r["cycle_persistence"] >= 0.9, (clip, r["cycle_persistence"])
+    training = close_cycles([fm.latents], fm.cyclic)
+    for model in ("unswitched", "switched"):
+        ro = generate(fm, model, 1000)
+        r = rollout_metrics(fm, ro)
+        assert r["cycle_persistence"] >= 0.9, (clip, model, r["cycle_persistence"])
+        assert not np.any(left_training_region(ro.latents[None], training, DIVERGED_FACTOR))
     for state, frac in r["model_state_fraction"].items():
         assert frac > 0.05, (clip, state, r["model_state_fraction"])

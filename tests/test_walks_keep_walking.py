@@ -1,4 +1,7 @@
-"""Both models' mean rollouts keep cycling on the bundled walks (issue 11, item 4).
+"""The negative control of the walking test (issue 11, item 4): the paper's ML fit collapses.
+
+The positive half, on every bundled walk, is
+``tests/test_compare.py::test_both_models_keep_walking_for_1000_steps_at_the_point_fit``.
 
 At the point fit of the default settings (the posterior mode under the samplers' priors), the
 mean rollout ``z_t = μ(z_{t-1})`` of each model stays on a cycle of the training amplitude for
@@ -14,7 +17,6 @@ import pytest
 import bayes_gpdm  # noqa: F401
 from bayes_gpdm.contacts import label_contacts
 from bayes_gpdm.dynamics.model import close_cycles
-from bayes_gpdm.experiment import MODELS
 from bayes_gpdm.experiment.fit import CompareSettings, fit_models, generate
 from bayes_gpdm.experiment.predict import DIVERGED_FACTOR
 from bayes_gpdm.metrics import cycle_persistence, left_training_region
@@ -22,7 +24,6 @@ from bayes_gpdm.motion.deepmimic import load_clip
 
 pytestmark = pytest.mark.slow
 
-WALKS = ("walk", "walker/turn_left1")  # the five walker/ clips are one subject, alike
 STEPS = 1000
 
 
@@ -33,15 +34,6 @@ def _persistence(fm, model):
         np.asarray(left_training_region(ro.latents[None], training, DIVERGED_FACTOR)).reshape(-1)[0]
     )
     return float(cycle_persistence(ro.latents, fm.latents)), left
-
-
-@pytest.mark.parametrize("clip", WALKS)
-def test_mean_rollouts_of_the_point_fit_keep_walking(clip):
-    motion = load_clip(clip)
-    fm = fit_models(motion, label_contacts(motion), CompareSettings())
-    for model in MODELS:
-        p, left = _persistence(fm, model)
-        assert p >= 0.9 and not left, (clip, model, p, left)
 
 
 def test_the_maximum_likelihood_fit_collapses_on_the_walk():
