@@ -798,7 +798,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--max-refits",
         type=_non_negative_int,
         metavar="N",
-        help="most exact LOO refits per model where Pareto k > 0.7 (default 8; 0: none)",
+        help=(
+            "most MCMC LOO refits per model, for the points of Pareto k > 0.7 that importance "
+            "sampling cannot do (default 8; 0: none)"
+        ),
     )
     p.add_argument(
         "--simulation",

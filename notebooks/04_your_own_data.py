@@ -39,7 +39,7 @@
 #
 # `BAYES_GPDM_NOTEBOOK_PRESET` is read once, here. Unset (or `full`): 1,000-step rollouts and
 # the report's default settings (200 posterior predictive draws of 1,000 steps, emcee by its
-# stopping rule, up to 8 exact leave-one-out refits per model; this takes a while on a
+# stopping rule, leave-one-out recomputed where PSIS fails; this takes a while on a
 # laptop). `ci`: a tiny report that only checks the notebook runs; its numbers and its verdict
 # are not meant to be read.
 
@@ -65,7 +65,7 @@ elif PRESET == "ci":
         max_steps=100,
         check_every=100,
         classifier_max_steps=100,
-        max_refits=1,  # exact LOO refits where PSIS fails: one per model here, 8 by default
+        max_refits=1,  # MCMC LOO refits where PSIS and importance sampling fail: 1 here, 8 by default
     )
 else:
     raise BayesGPDMError(

@@ -67,10 +67,13 @@ def test_per_state_theta_has_a_state_axis_in_every_stage(pc):
         assert pc.models[m].sim_latents.shape == (M, PER_STATE.num_steps, d)
 
 
-def test_at_most_max_refits_exact_loo_refits_per_model(pc):
+def test_at_most_max_refits_mcmc_loo_refits_per_model(pc):
     for m in MODELS:
         loo = pc.summary[m]["loo"]
-        assert len(loo["refitted"]) <= PER_STATE.max_refits, m
+        # importance sampling has no limit; MCMC refits (the points it cannot do) do
+        assert set(loo["importance"]) <= set(loo["refitted"]), m
+        assert len(loo["refitted"]) - len(loo["importance"]) <= PER_STATE.max_refits, m
+        assert all(k <= 0.7 for k in loo["importance_k"]), m
         # a point above k = 0.7 beyond the limit stays flagged: LOO is then not reliable
         if loo["num_k_above_0_7"]:
             assert not loo["reliable"]

@@ -29,9 +29,10 @@ from . import KINDS, MODELS
 from .fit import CompareSettings, FittedModels
 from .streams import Streams
 
-#: Default of :attr:`PosteriorSettings.max_refits`: most points refitted exactly per model (the
-#: largest-``k`` ones; each is a full emcee run, minutes); any other point above the threshold
-#: stays flagged and the LOO check fails. The bundled walk needed 5 and 6.
+#: Default of :attr:`PosteriorSettings.max_refits`: most points per model refitted by MCMC (the
+#: largest-``k`` of those that importance sampling could not do, see
+#: :func:`~bayes_gpdm.experiment.score.refit_loo`; all in one emcee run, minutes); any other
+#: point above the threshold stays flagged and the LOO check fails.
 MAX_REFITS = 8
 
 
@@ -67,8 +68,9 @@ class PosteriorSettings:
             linear in the steps) or ``"exact"`` (sequential conditioning, the reference).
         num_frequencies: random Fourier frequencies of a pathwise function draw.
         classifier_max_steps: most emcee steps of the classifier posterior.
-        max_refits: most exact leave-one-out refits per model where PSIS fails (Pareto
-            ``k > 0.7``; each is a full emcee run); points beyond it stay flagged.
+        max_refits: most MCMC leave-one-out refits per model, for the points where PSIS fails
+            (Pareto ``k > 0.7``) that importance sampling cannot do either; points beyond it
+            stay flagged.
         verdict_level: the predictive level (a kind of
             :data:`~bayes_gpdm.experiment.predict.KINDS`) whose metrics the verdict compares.
             Default ``"mean_rollouts"``: on one walk cycle the function-consistent draws of

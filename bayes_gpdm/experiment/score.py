@@ -4,9 +4,10 @@
   conditional ``log p(y_i | y_-i, θ)`` of each state's GP
   (:func:`~bayes_gpdm.inference.comparison.loo_pointwise_switched`; one state unswitched), for
   PSIS-LOO.
-  Where PSIS fails (Pareto ``k`` above :data:`REFIT_K`), the point is refitted exactly
-  (:func:`refit_loo`): the θ posterior is sampled again without that transition and its density
-  averaged over the new draws, as :func:`arviz.reloo` does.
+  Where PSIS fails (Pareto ``k`` above :data:`REFIT_K`), the point's density is averaged over
+  the θ posterior without that transition (:func:`refit_loo`): by importance sampling from one
+  wide proposal (:mod:`~bayes_gpdm.inference.loo_importance`) where its own ``k`` allows, else
+  by sampling that posterior again, as :func:`arviz.reloo` does.
 * **Held out**, at the ``num_draws`` predictive draws: the one-step density of each transition
   of one or more held-out clips (each clip's own transitions, none across clips) under the GP
   of its source point's state, the state chosen by that draw's classifier
@@ -22,6 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..dynamics.inducing import inducing_sets
 from ..dynamics.model import stack_transitions
 from ..inference.comparison import (
     heldout_pointwise_switched,
@@ -30,6 +32,7 @@ from ..inference.comparison import (
     psis_loo,
 )
 from ..inference.ensemble import sample_loo_folds
+from ..inference.loo_importance import importance_loo
 from ..switching.classifier import state_logits_mean
 from .sample import (
     MAX_REFITS,
@@ -41,7 +44,7 @@ from .sample import (
 )
 from .streams import Streams
 
-#: Pareto ``k`` above which PSIS-LOO's estimate of a point is replaced by an exact refit
+#: Pareto ``k`` above which PSIS-LOO's estimate of a point is replaced (:func:`refit_loo`)
 #: (Vehtari, Gelman & Gabry 2017: above 0.7 the importance-sampling error is large).
 REFIT_K = 0.7
 
@@ -116,71 +119,111 @@ def refit_loo(
     *,
     k_thresh: float = REFIT_K,
     max_refits: int = MAX_REFITS,
+    importance: bool = True,
 ) -> dict:
-    """PSIS-LOO with every point of Pareto ``k > k_thresh`` computed exactly by refitting.
+    """PSIS-LOO with every point of Pareto ``k > k_thresh`` computed from ``p(θ | y_-i)`` itself.
 
-    For such a transition ``i``: sample ``p(θ | y_-i)`` again (same prior, sampler settings and
-    stopping rule; stream ``loo/<model>`` with index ``i``), then ``elpd_i = log (1/M) Σ_m
-    p(y_i | y_-i, θ_m)`` over the new draws, the GP's exact one-step density (the leave-one-out
-    conditional of :func:`~bayes_gpdm.inference.comparison.loo_pointwise_switched`). The
-    refitted folds are one emcee run (:func:`~bayes_gpdm.inference.ensemble.sample_loo_folds`:
-    one compiled density, every fold's walkers in each call, each fold stopped by the rule),
-    started about the full posterior's median. ``elpd_loo``, its
-    ``se`` (``√(n var_i elpd_i)``) and ``p_loo`` are recomputed as :func:`arviz.reloo` does;
-    ``refitted`` lists the refitted points (their ``k`` is kept for the record), and
-    ``reliable`` then asks that every *other* point's ``k`` is at most ``good_k``. At most
-    ``max_refits`` points (those of largest ``k``) are refitted.
+    For such a transition ``i``, ``elpd_i = log E_{p(θ | y_-i)} p(y_i | y_-i, θ)``, the GP's
+    exact one-step density (the leave-one-out conditional of
+    :func:`~bayes_gpdm.inference.comparison.loo_pointwise_switched`) averaged over the
+    posterior without ``i``, in two ways:
+
+    1. ``importance`` (default): importance sampling from one wide Student-t proposal shared by
+       every such point (:func:`~bayes_gpdm.inference.loo_importance.importance_loo`, stream
+       ``loo-importance/<model>``), each point with its own Pareto ``k``; used where that ``k``
+       is at most :data:`~bayes_gpdm.inference.loo_importance.IMPORTANCE_K` (``importance``
+       lists them). Seconds, and with no limit on the number of points.
+    2. For the points left (or all, ``importance=False``), at most ``max_refits`` of them (those
+       of largest ``k``): sample ``p(θ | y_-i)`` again by emcee (same prior, sampler settings and
+       stopping rule; stream ``loo/<model>`` with index ``i``), as :func:`arviz.reloo` does. The
+       folds are one emcee run (:func:`~bayes_gpdm.inference.ensemble.sample_loo_folds`: one
+       compiled density, every fold's walkers in each call, each fold stopped by the rule),
+       started about the full posterior's median.
+
+    ``elpd_loo``, its ``se`` (``√(n var_i elpd_i)``) and ``p_loo`` are recomputed as
+    :func:`arviz.reloo` does; ``refitted`` lists every point whose value was replaced (their
+    PSIS ``k`` is kept for the record), ``importance`` those done by importance sampling (with
+    ``importance_k`` their ``k``), and ``reliable`` then asks that every *other* point's ``k`` is
+    at most ``good_k``.
     """
-    from scipy.special import logsumexp
-
     k = np.asarray(loo["pareto_k"], dtype=np.float64)
-    bad = [int(i) for i in np.argsort(-k) if k[i] > k_thresh][: max(0, int(max_refits))]
+    bad = [int(i) for i in np.argsort(-k) if k[i] > k_thresh]
     if not bad:
-        return loo | {"refitted": []}
+        return loo | {"refitted": [], "importance": [], "importance_k": []}
     spec = draws.spec
     loo_i = np.array(loo["per_transition"], dtype=np.float64)
     lppd = float(loo["p_loo"]) + float(loo["elpd"])
     data = [(np.asarray(X), np.asarray(Y)) for X, Y in spec.per_state]
     ens = draws.ensemble
-    centre = ens.unravel(jnp.asarray(np.median(ens.chains.reshape(-1, ens.chains.shape[-1]), 0)))
+    flat = ens.chains.reshape(-1, ens.chains.shape[-1])
+    by_is, is_k = [], []
+    exact = inducing_sets(data, emcee_kw.get("inducing", "auto")) is None
+    if importance and exact:
+        res = importance_loo(
+            flat,
+            ens.unravel,
+            data,
+            bad,
+            priors=model_priors(spec),
+            seed=streams.entropy(f"loo-importance/{spec.name}"),
+        )
+        for i, value, ki, ok in zip(bad, res.elpd, res.pareto_k, res.reliable, strict=True):
+            if ok:
+                loo_i[i] = float(value)
+                by_is.append(i)
+                is_k.append(float(ki))
+    rest = [i for i in bad if i not in by_is][: max(0, int(max_refits))]
+    if rest:
+        _mcmc_refits(loo_i, draws, data, rest, flat, emcee_kw, streams)
+    done = by_is + rest
+    n = loo_i.size
+    elpd = float(loo_i.sum())
+    others = np.ones(n, dtype=bool)
+    others[done] = False
+    return loo | {
+        "elpd": elpd,
+        "se": float(np.sqrt(n * np.var(loo_i))),
+        "p_loo": lppd - elpd,
+        "per_transition": loo_i,
+        "refitted": sorted(done, key=lambda i: -k[i]),
+        "importance": by_is,
+        "importance_k": is_k,
+        "reliable": bool(np.all(k[others] <= float(loo["good_k"]))),
+        "max_k": float(k[others].max()) if others.any() else 0.0,
+        "num_k_above_0_7": int(np.sum(k[others] > 0.7)),
+    }
+
+
+def _mcmc_refits(loo_i, draws: ModelDraws, data, points, flat, emcee_kw, streams) -> None:
+    """``loo_i[i]`` for each of ``points`` from an emcee run on ``p(θ | y_-i)`` (in place)."""
+    from scipy.special import logsumexp
+
+    spec, ens = draws.spec, draws.ensemble
+    centre = ens.unravel(jnp.asarray(np.median(flat, 0)))
     fits = sample_loo_folds(
         data,
-        bad,
-        seeds=[streams.entropy(f"loo/{spec.name}", i) for i in bad],
+        points,
+        seeds=[streams.entropy(f"loo/{spec.name}", i) for i in points],
         theta_centre=centre,
         priors=model_priors(spec),
         **{**emcee_kw, "backend_prefix": f"loo/{spec.name}/"},
     )
     # every fold's draws in one call; log p(y_i | y_-i, θ) whether targets are next points or
     # differences (the shift by x_i has a unit Jacobian)
-    flat = [
+    folds = [
         {k: np.asarray(v).reshape(-1, *np.shape(v)[2:]) for k, v in f.theta_draws().items()}
         for f in fits
     ]
-    sizes = np.cumsum([0] + [len(next(iter(d.values()))) for d in flat])
+    sizes = np.cumsum([0] + [len(next(iter(d.values()))) for d in folds])
     lls = pointwise_over_draws(
         loo_pointwise_switched,
-        {k: np.concatenate([d[k] for d in flat]) for k in flat[0]},
+        {k: np.concatenate([d[k] for d in folds]) for k in folds[0]},
         data,
         draw_axes=1,
     )
-    for g, i in enumerate(bad):
+    for g, i in enumerate(points):
         ll = lls[sizes[g] : sizes[g + 1], i]
         loo_i[i] = float(logsumexp(ll) - np.log(ll.size))
-    n = loo_i.size
-    elpd = float(loo_i.sum())
-    rest = np.ones(n, dtype=bool)
-    rest[bad] = False
-    return loo | {
-        "elpd": elpd,
-        "se": float(np.sqrt(n * np.var(loo_i))),
-        "p_loo": lppd - elpd,
-        "per_transition": loo_i,
-        "refitted": bad,
-        "reliable": bool(np.all(k[rest] <= float(loo["good_k"]))),
-        "max_k": float(k[rest].max()) if rest.any() else 0.0,
-        "num_k_above_0_7": int(np.sum(k[rest] > 0.7)),
-    }
 
 
 def _segments(heldout_latents) -> list[np.ndarray] | None:

@@ -52,6 +52,8 @@ STREAMS: dict[str, int] = {
     "loo/unswitched": 15,  # exact LOO refits of the unswitched model (+ point, + ensemble)
     "loo/switched": 16,  # ... of the switched model
     "bench/simulation": 17,  # JAX key of the simulation speed benchmark
+    "loo-importance/unswitched": 18,  # proposal draws of the importance-sampled LOO refits
+    "loo-importance/switched": 19,  # ... of the switched model
 }
 
 

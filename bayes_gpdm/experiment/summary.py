@@ -21,8 +21,10 @@ adds ``report`` (preset, seed, package ``version``, the command's ``inputs``, fi
         metrics                {kind: {metric: posterior_summary}}, kind in KINDS; ``diverged``
                                is the fraction of draws that left the training region, and
                                every other metric is over the rest (``num_diverged`` excluded)
-        loo                    psis_loo(...) of the LOO pointwise densities, with exact refits
-                               where Pareto k > 0.7 (``refitted``: their indices)
+        loo                    psis_loo(...) of the LOO pointwise densities; the points of
+                               Pareto k > 0.7 computed from p(θ | y_-i) (``refitted``: their
+                               indices; ``importance``: those by importance sampling, with
+                               ``importance_k`` their k; the rest by MCMC refits)
         heldout                elpd_heldout(...) + per_draw_mean_per_transition over every
                                held-out transition (with held-out clips), and ``per_clip``
                                {name: the same of that clip's transitions} (since schema 4)

@@ -163,7 +163,28 @@ def loo_fold_log_posterior(
     jitter: float,
     inducing: Sequence[jax.Array | None] | None = None,
 ) -> jax.Array:
-    """:func:`gpdm_log_posterior` without transition ``fold`` (state-major order, traced).
+    """:func:`gpdm_log_posterior` without transition ``fold`` (state-major order, traced):
+    the difference of the two terms of :func:`loo_fold_terms`. Every fold has the data's
+    shapes, so all folds share one compiled function (:func:`sample_loo_folds`). The prior is
+    the full data's (as in the refits of :func:`~bayes_gpdm.experiment.score.refit_loo`); a
+    FITC set keeps the full data's inducing inputs. ``-inf`` where a factorisation fails.
+    ``jitter`` must be a Python float.
+    """
+    full, loo = loo_fold_terms(theta, fold, data, priors, fixed, jitter, inducing)
+    value = full - loo
+    return jnp.where(jnp.isfinite(value), value, -jnp.inf)
+
+
+def loo_fold_terms(
+    theta: Mapping[str, jax.Array],
+    fold: jax.Array,
+    data: Sequence[tuple[jax.Array, jax.Array]],
+    priors: Mapping[str, LogNormalPrior],
+    fixed: Mapping[str, jax.Array],
+    jitter: float,
+    inducing: Sequence[jax.Array | None] | None = None,
+) -> tuple[jax.Array, jax.Array]:
+    """``(log p(Y | θ) + log p(θ), log p(y_i | y_-i, θ))`` for transition ``i = fold``.
 
     The transitions of a state are jointly Gaussian, ``Y_s[:, c] ~ N(0, C_s)``, so by the chain
     rule ``log p(Y_-i | θ) = log p(Y | θ) - log p(y_i | y_-i, θ)``: the likelihood of the data
@@ -172,12 +193,9 @@ def loo_fold_log_posterior(
     whitened targets) and ``v = L⁻¹ e_j`` (one more triangular solve), ``[C⁻¹]_jj = vᵀv`` and
     ``(C⁻¹ Y)_j = vᵀ A``, so ``log p(y_j | y_-j) = Σ_columns [-½ log 2π + ½ log c_j - α_jc² /
     (2 c_j)]`` (R&W eqs. 5.10-5.12, as :func:`~bayes_gpdm.inference.comparison.loo_pointwise`)
-    costs ``O(N²)`` beside the factorisation; a FITC set subtracts
+    costs ``O(N²)`` beside the factorisation; a FITC set's term is
     :func:`~bayes_gpdm.inference.comparison.loo_pointwise_fitc` (the FITC covariance's
-    Gaussian). Every fold has the data's shapes, so all folds share one compiled function
-    (:func:`sample_loo_folds`). The prior is the full data's (as in the refits of
-    :func:`~bayes_gpdm.experiment.score.refit_loo`); a FITC set keeps the full data's inducing
-    inputs. ``-inf`` where a factorisation fails. ``jitter`` must be a Python float.
+    Gaussian). Both terms are ``-inf`` where a factorisation fails.
     """
     from .comparison import loo_pointwise_fitc
 
@@ -191,7 +209,7 @@ def loo_fold_log_posterior(
         thetas = [full] * S
         kernels = [gpdm_kernel(full)] * S
     inducing = (None,) * S if inducing is None else inducing
-    value, offset = 0.0, 0
+    value, loo_term, offset = 0.0, 0.0, 0
     for t, k, (X, Y), U in zip(thetas, kernels, data, inducing, strict=True):
         n, d = Y.shape
         j = fold - offset
@@ -204,14 +222,17 @@ def loo_fold_log_posterior(
             lml = -d * solver.half_log_det() - 0.5 * jnp.sum(A * A) - 0.5 * n * d * LOG_2PI
             c, a = v @ v, v @ A  # [C⁻¹]_jj, (C⁻¹ Y)_j
             loo = -0.5 * d * LOG_2PI + 0.5 * d * jnp.log(c) - 0.5 * jnp.sum(a * a) / c
-            part = lml - jnp.where(inside, loo, 0.0)
-            part = jnp.where(solver.ok & jnp.isfinite(part), part, -jnp.inf)
+            ok = solver.ok & jnp.isfinite(lml)
         else:
             loo = loo_pointwise_fitc(t, X, Y, U, jitter=jitter)[jnp.clip(j, 0, n - 1)]
-            part = fitc_log_likelihood(k, X, Y, U, jitter=jitter) - jnp.where(inside, loo, 0.0)
-        value = value + part
+            lml = fitc_log_likelihood(k, X, Y, U, jitter=jitter)
+            ok = jnp.isfinite(lml)
+        value = value + jnp.where(ok, lml, -jnp.inf)
+        # only the fold's own state has a leave-one-out term (elsewhere v = 0 and c = 0)
+        loo_ok = ok & jnp.isfinite(loo)
+        loo_term = loo_term + jnp.where(inside, jnp.where(loo_ok, loo, -jnp.inf), 0.0)
         offset += n
-    return value + log_prior(theta, priors)
+    return value + log_prior(theta, priors), loo_term
 
 
 @functools.cache

@@ -533,10 +533,39 @@ def comparison_html(summary: Mapping) -> str:
             if len(summary.get("clips") or []) > 1
             else ""
         )
-        + ".</p>"
+        + ". "
+        + refits_sentence(summary)
+        + "</p>"
     )
     note += heldout_per_clip_html(summary)
     return _table(header, rows, "comparison") + note
+
+
+def refits_sentence(summary: Mapping) -> str:
+    """How each model's points of Pareto ``k > 0.7`` were replaced (empty when none were)."""
+    parts = []
+    for m in MODELS:
+        lo = (summary.get(m) or {}).get("loo") or {}
+        done = list(lo.get("refitted") or [])
+        if not done:
+            continue
+        by_is = len(lo.get("importance") or [])
+        how = []
+        if by_is:
+            how.append(
+                f"{by_is} by importance sampling of p(θ | y<sub>−i</sub>) from a wide Student-t "
+                "proposal (each point's own Pareto k at most 0.7)"
+            )
+        if len(done) > by_is:
+            how.append(f"{len(done) - by_is} by an MCMC refit of p(θ | y<sub>−i</sub>)")
+        parts.append(f"{m}: {len(done)} point{'s' if len(done) > 1 else ''}, " + " and ".join(how))
+    if not parts:
+        return ""
+    return (
+        "Points of Pareto k above 0.7 were computed again from the posterior without them ("
+        + "; ".join(parts)
+        + "); the max k and the count above 0.7 are those of the other points."
+    )
 
 
 def accessibility_html(alphabet: Sequence[str]) -> str:
