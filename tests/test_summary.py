@@ -39,3 +39,17 @@ def test_verdict_fails_on_a_renamed_key_instead_of_skipping_the_sentence():
     del s["switched"]["loo"]  # e.g. a key renamed by a later version
     with pytest.raises(BayesGPDMError, match="switched/loo"):
         verdict.verdict(s)
+
+
+def test_the_comparison_note_says_how_each_models_refits_were_done():
+    from bayes_gpdm.report.page import refits_sentence
+
+    assert refits_sentence({"unswitched": {"loo": {"refitted": []}}}) == ""
+    text = refits_sentence(
+        {
+            "unswitched": {"loo": {"refitted": [3, 1, 2], "importance": [3, 1]}},
+            "switched": {"loo": {"refitted": [5], "importance": [5]}},
+        }
+    )
+    assert "unswitched 3 (2 by importance sampling, 1 by MCMC refit)" in text
+    assert "switched 1 (1 by importance sampling, 0 by MCMC refit)" in text

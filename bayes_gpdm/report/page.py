@@ -546,25 +546,20 @@ def refits_sentence(summary: Mapping) -> str:
     parts = []
     for m in MODELS:
         lo = (summary.get(m) or {}).get("loo") or {}
-        done = list(lo.get("refitted") or [])
-        if not done:
-            continue
-        by_is = len(lo.get("importance") or [])
-        how = []
-        if by_is:
-            how.append(
-                f"{by_is} by importance sampling of p(θ | y<sub>−i</sub>) from a wide Student-t "
-                "proposal (each point's own Pareto k at most 0.7)"
+        done = len(lo.get("refitted") or [])
+        if done:
+            by_is = len(lo.get("importance") or [])
+            parts.append(
+                f"{m} {done} ({by_is} by importance sampling, {done - by_is} by MCMC refit)"
             )
-        if len(done) > by_is:
-            how.append(f"{len(done) - by_is} by an MCMC refit of p(θ | y<sub>−i</sub>)")
-        parts.append(f"{m}: {len(done)} point{'s' if len(done) > 1 else ''}, " + " and ".join(how))
     if not parts:
         return ""
     return (
-        "Points of Pareto k above 0.7 were computed again from the posterior without them ("
-        + "; ".join(parts)
-        + "); the max k and the count above 0.7 are those of the other points."
+        "Points of Pareto k above 0.7 were computed again from the posterior without them, "
+        "p(θ | y<sub>−i</sub>): " + "; ".join(parts) + ". Importance sampling draws from a wide "
+        "Student-t proposal (adapted to the point where needed) and is used only where the "
+        "point's own Pareto k is at most 0.7; an MCMC refit samples p(θ | y<sub>−i</sub>) "
+        "again. The max k and the count above 0.7 are those of the other points."
     )
 
 
