@@ -8,7 +8,7 @@ import scipy.stats
 
 import bayes_gpdm  # noqa: F401  (turns on float64)
 from bayes_gpdm.dynamics import GPDM_PARAMS
-from bayes_gpdm.dynamics.model import initial_gpdm_theta
+from bayes_gpdm.dynamics.model import fit_gpdm, initial_gpdm_theta, map_starts, stack_transitions
 from bayes_gpdm.inference import (
     GPDMPriors,
     LogNormalPrior,
@@ -201,3 +201,29 @@ def test_prior_predictive_with_a_tight_prior_reproduces_the_fixed_kernel(data):
     out = prior_predictive_rollouts(point, jax.random.key(1), X, Y, X[0], 16, 30)
     ref = _numpy_mean_rollout(centre, X, Y, X[0], 30)
     np.testing.assert_allclose(np.asarray(out), np.broadcast_to(ref, (16, 30, 2)), atol=1e-6)
+
+
+def _decaying_spiral(n, noise, rng):
+    t, r = np.arange(n) * 0.37, np.exp(-0.02 * np.arange(n))
+    z = np.stack([r * np.cos(t), r * np.sin(t), 0.5 * r * np.cos(2 * t + 1)], 1)
+    return stack_transitions([z + noise * rng.normal(size=z.shape)])
+
+
+def test_the_posterior_mode_is_the_better_of_the_rbf_and_the_linear_basin():
+    """SCG is local and the posterior has an RBF mode and a linear mode: the point fit runs from
+    the prior's mode and from the data-driven start and keeps the higher posterior, whichever
+    start that is (on these two spirals, one each)."""
+    winners, rng = [], np.random.default_rng(0)
+    for n, noise in ((100, 0.01), (150, 0.005)):
+        X, Y = _decaying_spiral(n, noise, rng)
+        priors = default_priors(X, Y)
+        single = [fit_gpdm(X, Y, theta0=s, priors=priors) for s in map_starts(X, Y, priors)]
+        fit = fit_gpdm(X, Y, priors=priors)
+        values = [f.log_density for f in single]
+        assert abs(values[0] - values[1]) > 5  # two distinct modes, far apart
+        assert fit.log_density == pytest.approx(max(values), abs=1e-6)
+        winners.append(int(np.argmax(values)))
+        # the linear mode is the one with the large linear variance
+        lin = [float(f.theta["log_linear_variance"]) for f in single]
+        assert lin[1] > lin[0] + 5
+    assert sorted(winners) == [0, 1]

@@ -110,6 +110,28 @@ def _gpdm_objective(log_prior: Callable[[Theta], jax.Array] | None, jitter: floa
     return neg_log_density
 
 
+def map_starts(X, Y, priors) -> list[Theta]:
+    """Starts of the posterior-mode search (:func:`fit_gpdm` with ``priors`` and no ``theta0``).
+
+    SCG is a local method and the GPDM posterior has (at least) two modes: one where the RBF
+    term carries the dynamics and one where the linear term does. The prior's mode starts in
+    the first's basin, the data-driven start (:func:`initial_gpdm_theta`) in the second's, so
+    the fit runs from both and keeps the higher posterior (:func:`best_fit`). Measured with the
+    default priors: on the bundled walk the RBF mode is 32 nats higher; on the five training
+    walks of ``make report`` the linear mode is 44.6 nats higher (4418.1 against 4373.5), and
+    the samplers, which find it too, had left a point fit from the prior's mode alone behind.
+    """
+    prior_mode = {name: jnp.asarray(float(priors[name].mean)) for name in GPDM_PARAMS}
+    return [prior_mode, initial_gpdm_theta(X, Y)]
+
+
+def best_fit(fits) -> FitResult:
+    """The fit of highest finite log density among ``fits`` (the first on ties)."""
+    fits = list(fits)
+    finite = [f for f in fits if np.isfinite(f.log_density)]
+    return max(finite or fits, key=lambda f: f.log_density)
+
+
 def fit_gpdm(
     X: jax.Array,
     Y: jax.Array,
@@ -128,8 +150,8 @@ def fit_gpdm(
     Args:
         X: inputs ``Z₋``, ``(N, latent_dim)`` (fixed).
         Y: targets ``Z₊``, ``(N, d)`` (fixed).
-        theta0: starting point; default the priors' means when ``priors`` are given, else
-            :func:`initial_gpdm_theta`.
+        theta0: starting point; default :func:`initial_gpdm_theta`, or with ``priors`` both
+            starts of :func:`map_starts` (the better optimum is kept).
         method: ``"scg"`` or ``"lbfgs"`` (see :func:`fit_hyperparameters`).
         log_prior: optional pure JAX ``theta -> scalar`` added to the log-likelihood (pass the
             same function object across fits to reuse the compilation).
@@ -147,24 +169,24 @@ def fit_gpdm(
     require_float64()
     X = jnp.asarray(X, dtype=jnp.float64)
     Y = jnp.asarray(Y, dtype=jnp.float64)
-    if theta0 is None and priors is not None:
-        # the prior's mode: the data-driven start can sit in the basin of a mode the prior
-        # rules out (an almost linear fit), and SCG is a local method
-        theta0 = {name: jnp.asarray(float(priors[name].mean)) for name in GPDM_PARAMS}
-    elif theta0 is None:
-        theta0 = initial_gpdm_theta(X, Y)
     if priors is not None:
         if log_prior is not None:
             raise ValueError("pass either log_prior or priors, not both")
-        return fit_hyperparameters(
-            _map_objective(float(jitter)),
-            theta0,
-            args=(X, Y, priors),
-            method=method,
-            max_iter=max_iter,
-            gtol=gtol,
-            options=options,
+        starts = map_starts(X, Y, priors) if theta0 is None else [theta0]
+        return best_fit(
+            fit_hyperparameters(
+                _map_objective(float(jitter)),
+                start,
+                args=(X, Y, priors),
+                method=method,
+                max_iter=max_iter,
+                gtol=gtol,
+                options=options,
+            )
+            for start in starts
         )
+    if theta0 is None:
+        theta0 = initial_gpdm_theta(X, Y)
     return fit_hyperparameters(
         _gpdm_objective(log_prior, float(jitter)),
         theta0,

@@ -30,7 +30,14 @@ import numpy as np
 
 from ..dynamics.gp import DEFAULT_JITTER, condition, log_marginal_likelihood
 from ..dynamics.kernels import gpdm_kernel
-from ..dynamics.model import DynamicsModel, fit_dynamics, initial_gpdm_theta, prior_log_density
+from ..dynamics.model import (
+    DynamicsModel,
+    best_fit,
+    fit_dynamics,
+    initial_gpdm_theta,
+    map_starts,
+    prior_log_density,
+)
 from ..errors import BayesGPDMError
 from ..optim.fit import fit_hyperparameters
 from .classifier import GPClassifier, fit_classifier
@@ -160,16 +167,21 @@ def fit_shared(
     data = tuple((jnp.asarray(X), jnp.asarray(Y)) for X, Y in per_state)
     X = jnp.concatenate([d[0] for d in data])
     Y = jnp.concatenate([d[1] for d in data])
-    if theta0 is None and priors is not None:
-        theta0 = {name: float(prior.mean) for name, prior in priors.items()}  # the prior's mode
-    elif theta0 is None:
-        theta0 = initial_gpdm_theta(X, Y)
-    res = fit_hyperparameters(
-        neg_joint_log_likelihood if priors is None else neg_joint_log_posterior,
-        {k: jnp.asarray(v) for k, v in theta0.items()},
-        args=(data, jitter) if priors is None else (data, jitter, priors),
-        method=method,
-        max_iter=max_iter,
+    if theta0 is not None:
+        starts = [theta0]
+    elif priors is not None:
+        starts = map_starts(X, Y, priors)  # both modes' basins (see there)
+    else:
+        starts = [initial_gpdm_theta(X, Y)]
+    res = best_fit(
+        fit_hyperparameters(
+            neg_joint_log_likelihood if priors is None else neg_joint_log_posterior,
+            {k: jnp.asarray(v) for k, v in start.items()},
+            args=(data, jitter) if priors is None else (data, jitter, priors),
+            method=method,
+            max_iter=max_iter,
+        )
+        for start in starts
     )
     theta = {k: float(v) for k, v in res.theta.items()}
     kernel = gpdm_kernel(res.theta)
