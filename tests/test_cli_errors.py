@@ -248,6 +248,9 @@ def test_ctrl_c_is_a_short_message_and_exit_130(tmp_path):
         [sys.executable, "-m", "bayes_gpdm", "inspect", str(fifo)],
         stderr=subprocess.PIPE,
         text=True,
+        # SIGINT as a terminal delivers it: a pytest started in the background of a shell
+        # ignores SIGINT, its children inherit that and Python then never sees a Ctrl-C
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         deadline = time.monotonic() + 120
