@@ -15,7 +15,8 @@ OUT    ?= reports/walks
 TRAIN_WALKS  ?= walk walker/turn_left0 walker/turn_left1 walker/turn_right0 walker/turn_right1
 HELDOUT_WALK ?= walker/0walk_forward
 # test processes (pytest-xdist): one per core of the 2-core CI machine; each test file runs
-# whole in one process, so a module's fixtures (the tiny report) are built once
+# whole in one process, so a module's fixtures (the tiny report) are built once, but for the
+# few tests tests/conftest.py splits off; groups go out longest first (tests/conftest.py)
 TEST_WORKERS ?= 2
 # one OpenBLAS thread for JAX CPU LAPACK calls on small matrices (see bayes_gpdm/__init__.py)
 export OPENBLAS_NUM_THREADS ?= 1
@@ -33,7 +34,7 @@ $(STAMP): pyproject.toml
 test: $(STAMP)
 	$(BIN)/ruff check bayes_gpdm tests scripts
 	$(BIN)/python scripts/check_imports.py
-	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile --durations=25
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder --durations=25
 
 report: $(STAMP)
 	$(BIN)/bayes-gpdm report $(TRAIN_WALKS) --heldout $(HELDOUT_WALK) --out $(OUT)

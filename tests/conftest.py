@@ -29,3 +29,86 @@ def run_clip():
 @pytest.fixture(scope="session")
 def all_clips():
     return {name: load_clip(name) for name in list_clips()}
+
+
+# --------------------------------------------------------------------------- xdist balance
+# ``make test`` runs ``pytest -n 2 --dist loadgroup --no-loadscope-reorder``. Each test file is
+# one group (one worker runs it whole, so a module's fixtures are built once, as with
+# ``--dist loadfile``), except the files in SPLIT, whose tests go to groups of their own where
+# no module fixture is shared between them. The groups are handed out longest first (their
+# seconds in WEIGHT, measured on the 2-core CI machine; unlisted groups are short and keep
+# their order), so that the two workers finish together instead of one waiting on a long file
+# handed out last. Without ``--dist loadgroup`` nothing here changes the run.
+
+#: Files whose tests may run apart: test name (before any ``[``) -> its own group.
+SPLIT = {
+    # each notebook runs in a kernel of its own; the cheap checks stay together
+    "tests/test_notebooks.py": lambda name, param: (
+        f"notebook-{param}" if name == "test_notebook_runs_under_the_ci_preset" else None
+    ),
+    # the two-clip report uses none of the file's fixtures
+    "tests/test_multiclip.py": lambda name, param: (
+        "multiclip-report" if name == "test_report_on_two_clips_with_two_heldout_clips" else None
+    ),
+    # each walk's point fit and rollouts use none of the file's fixtures
+    "tests/test_compare.py": lambda name, param: (
+        f"compare-walk-{param}"
+        if name == "test_both_models_keep_walking_for_1000_steps_at_the_point_fit"
+        else None
+    ),
+}
+
+#: Approximate seconds of the long groups (a full run on the 2-core machine at load ~5, before
+#: the shared compilation cache; only their order matters).
+WEIGHT = {
+    "tests/test_bench_uncertainty.py": 500,
+    "tests/test_report.py": 490,
+    "tests/test_multiclip.py": 440,
+    "notebook-04_your_own_data": 305,
+    "multiclip-report": 290,
+    "tests/test_compare.py": 270,
+    "tests/test_latent_posterior.py": 210,
+    "tests/test_predictive_pathwise.py": 190,
+    "tests/test_features.py": 185,
+    "tests/test_experiment.py": 165,
+    "tests/test_predictive_simulate.py": 160,
+    "notebook-03_latent_trajectory_posterior": 156,
+    "tests/test_classifier_posterior.py": 155,
+    "tests/test_switched.py": 133,
+    "tests/test_fitc.py": 125,
+    "notebook-01_walk_switching": 120,
+    "tests/test_bench_speed.py": 112,
+    "tests/test_loo_refit.py": 100,
+    "tests/test_sbc.py": 84,
+    "tests/test_emcee_nuts_agree.py": 80,
+    "compare-walk-walker/0walk_forward": 78,
+    "notebook-02_hyperparameter_posterior": 78,
+    "compare-walk-walker/turn_left0": 66,
+    "tests/test_classifier.py": 66,
+    "tests/test_kinematics.py": 60,
+    "compare-walk-walker/turn_left1": 59,
+    "tests/test_ensemble.py": 55,
+}
+
+
+def _group(item) -> str:
+    path = item.nodeid.split("::", 1)[0]
+    split = SPLIT.get(path)
+    if split is not None:
+        name = getattr(item, "originalname", item.name)
+        param = item.callspec.id if hasattr(item, "callspec") else None
+        own = split(name, param)
+        if own is not None:
+            return own
+    return path
+
+
+def pytest_collection_modifyitems(config, items):
+    if not getattr(config.option, "loadgroup", False):
+        return
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(_group(item)))
+    first_seen = {}
+    for item in items:
+        first_seen.setdefault(_group(item), len(first_seen))
+    items.sort(key=lambda it: (-WEIGHT.get(_group(it), 0.0), first_seen[_group(it)]))
