@@ -244,14 +244,18 @@ def test_ctrl_c_is_a_short_message_and_exit_130(tmp_path):
     """SIGINT while the command reads its input (a FIFO that never ends): no traceback."""
     fifo = tmp_path / "stream.bvh"
     os.mkfifo(fifo)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "bayes_gpdm", "inspect", str(fifo)],
-        stderr=subprocess.PIPE,
-        text=True,
-        # SIGINT as a terminal delivers it: a pytest started in the background of a shell
-        # ignores SIGINT, its children inherit that and Python then never sees a Ctrl-C
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )
+    # the command gets SIGINT's default action, as from a terminal: a pytest started in the
+    # background of a non-interactive shell ignores SIGINT, a child inherits that and Python
+    # then never sees the signal (no preexec_fn: forking a JAX process warns)
+    ours = signal.signal(signal.SIGINT, signal.SIG_DFL)
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "bayes_gpdm", "inspect", str(fifo)],
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+    finally:
+        signal.signal(signal.SIGINT, ours)
     try:
         deadline = time.monotonic() + 120
         while True:  # a writer opens without blocking only once the command has the FIFO open
