@@ -46,6 +46,12 @@ def fitted(two_clips):
     return fit_models(list(two_clips), [label_contacts(m) for m in two_clips], SMALL)
 
 
+@pytest.fixture(scope="module")
+def walk_alone(two_clips):
+    """The walk alone under the same settings: a training set of one clip."""
+    return fit_models(two_clips[0], label_contacts(two_clips[0]), SMALL)
+
+
 def _pairs(n: int, cyclic: bool) -> list[tuple[int, int]]:
     out = [(t, t + 1) for t in range(n - 1)]
     return out + [(n - 1, 0)] if cyclic else out
@@ -82,7 +88,7 @@ def test_two_clip_fit_has_exactly_the_stacked_per_clip_transitions(two_clips, fi
     assert len(fm.segments) == 2 and [len(s) for s in fm.segments] == [40, 20]
 
 
-def test_one_latent_map_for_all_clips(two_clips, fitted):
+def test_one_latent_map_for_all_clips(two_clips, fitted, walk_alone):
     """The map's mean is the mean of every frame of both clips, its components the top right
     singular vectors of the stacked, centred, scaled features (numpy's SVD)."""
     Q = np.concatenate([encode(m).values for m in two_clips])
@@ -94,7 +100,7 @@ def test_one_latent_map_for_all_clips(two_clips, fitted):
     # the same subspace: each component's projection on the top two singular vectors is 1
     np.testing.assert_allclose(np.linalg.norm(W @ Vt[:2].T, axis=1), 1.0, atol=1e-8)
     # a fit to the walk alone gives another map (the test can fail)
-    alone = fit_models(two_clips[0], label_contacts(two_clips[0]), SMALL).latent_map
+    alone = walk_alone.latent_map
     assert not np.allclose(np.asarray(alone.mean), np.asarray(lm.mean))
 
 
@@ -108,9 +114,8 @@ def test_cyclic_option_overrides_every_clip(two_clips):
     assert len(off.unswitched.transitions[0][0]) == 38 + 19
 
 
-def test_single_motion_is_a_training_set_of_one(two_clips):
-    walk = two_clips[0]
-    fm = fit_models(walk, label_contacts(walk), dataclasses.replace(SMALL, latent_dim=1))
+def test_single_motion_is_a_training_set_of_one(two_clips, walk_alone):
+    walk, fm = two_clips[0], walk_alone
     assert fm.clip_names == (walk.name,) and fm.clips[0].motion is walk
     assert len(fm.unswitched.transitions[0][0]) == 39  # 38 and the wrap
 
