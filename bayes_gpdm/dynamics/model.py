@@ -117,9 +117,10 @@ def map_starts(X, Y, priors) -> list[Theta]:
     term carries the dynamics and one where the linear term does. The prior's mode starts in
     the first's basin, the data-driven start (:func:`initial_gpdm_theta`) in the second's, so
     the fit runs from both and keeps the higher posterior (:func:`best_fit`). Measured with the
-    default priors: on the bundled walk the RBF mode is 32 nats higher; on the five training
-    walks of ``make report`` the linear mode is 44.6 nats higher (4418.1 against 4373.5), and
-    the samplers, which find it too, had left a point fit from the prior's mode alone behind.
+    default priors: on each bundled walk alone both starts reach the same mode, or the prior's
+    is higher (``walker/turn_right0``: 432.4 against 414.5); on the five training walks of
+    ``make report`` the data-driven start's linear mode is 44.6 nats higher (4418.1 against
+    4373.5), and the samplers, which find it too, had left a fit from the prior's mode behind.
     """
     prior_mode = {name: jnp.asarray(float(priors[name].mean)) for name in GPDM_PARAMS}
     return [prior_mode, initial_gpdm_theta(X, Y)]

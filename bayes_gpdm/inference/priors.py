@@ -31,8 +31,11 @@ uses the data only through its scale, not through the fit. The spreads are weakl
   agrees: fitted to the bundled walk (d = 8), the one-step log density of the five
   ``walker/`` walks is 10.2 nats per transition with the linear term suppressed against 8.3 at
   the maximum-likelihood fit, the mean rollout keeps cycling (persistence 0.999 against 1e-5)
-  and no function draw diverges (0 % against 77 %). Data whose dynamics need the linear term
-  can still override the prior; ``default_priors(..., linear_log_share=0.0, linear_sd=2.0)``
+  and no function draws diverge (0 % against 77 %). Enough data can still override the prior:
+  the five training walks of ``make report`` (191 transitions) do, and their posterior sits in
+  the linear mode (``log a_lin ≈ -2.7``, ``log a_rbf ≈ -5.7``; see
+  :func:`~bayes_gpdm.dynamics.model.map_starts`), where 92-96 % of the function draws diverge.
+  ``default_priors(..., linear_log_share=0.0, linear_sd=2.0)``
   restores the symmetric prior;
 * lengthscale: ``sd = 1.5``, ``×/÷ 19`` about the median distance. Lengthscales much longer than
   the data's extent make the RBF term indistinguishable from a constant plus the linear term and
