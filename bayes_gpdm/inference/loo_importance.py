@@ -41,6 +41,7 @@ the exact one); :func:`importance_loo` says so with an error and the caller refi
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -250,15 +251,17 @@ def _evaluators(unravel, dim: int, data, priors, fixed, jitter: float):
     return shared, one_fold
 
 
+@functools.cache
 def _log_posterior(jitter: float) -> Callable:
-    """``(θ, data, priors, fixed) -> ℓ(θ)`` with the jitter bound (one function per value)."""
-    return _POSTERIORS.setdefault(
-        jitter,
-        lambda theta, data, priors, fixed: gpdm_log_posterior(theta, data, priors, fixed, jitter),
-    )
+    """``(θ, data, priors, fixed) -> ℓ(θ)`` with a static ``jitter``: one function object per
+    value (as :func:`~bayes_gpdm.inference.ensemble.sample_loo_folds`' problems), so one
+    compilation per shapes.
+    """
 
+    def log_posterior(theta, data, priors, fixed):
+        return gpdm_log_posterior(theta, data, priors, fixed, jitter)
 
-_POSTERIORS: dict[float, Callable] = {}
+    return log_posterior
 
 
 __all__ = [
