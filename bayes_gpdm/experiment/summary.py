@@ -196,9 +196,20 @@ def model_section(summary: dict, model: str, *path: str):
     return node
 
 
+def _metric_names(metric_draws: dict) -> list[str]:
+    """The metric names of the first level (every level has the same)."""
+    return list(next(iter(metric_draws.values())))
+
+
+def _metric_matrix(draws: dict, names: list[str]) -> np.ndarray:
+    """``{metric: (num_draws,)}`` as ``(num_draws, len(names))`` float64, in ``names``' order."""
+    return np.stack([np.asarray(draws[n], dtype=np.float64) for n in names], axis=-1)
+
+
 def inference_data(post: Posteriors, name: str, pred: ModelPredictive, scores: ModelScores):
     """Posterior (a ``state`` dim for per-state θ), sample_stats, observed_data, log_likelihood
-    and posterior_predictive of one model.
+    and posterior_predictive of one model; ``posterior_predictive["metrics_<level>"]`` holds
+    each draw's metrics (``metric`` coordinate; NaN for a diverged draw) at every level.
     """
     import arviz as az
 
@@ -208,6 +219,7 @@ def inference_data(post: Posteriors, name: str, pred: ModelPredictive, scores: M
     feet = foot_indices(fm)
     ii = list(feet.values())
     sim, mean, func = pred.sim, pred.mean, pred.levels["functions"]
+    names = _metric_names(pred.metric_draws)
     pp = {
         "latents": sim.latents[None],
         "foot_height": sim.positions[None][..., ii, 1],
@@ -218,6 +230,8 @@ def inference_data(post: Posteriors, name: str, pred: ModelPredictive, scores: M
         "function_latents": func.latents[None],
         "function_foot_height": func.positions[None][..., ii, 1],
         **{f"diverged_{k}": v[None] for k, v in pred.diverged.items()},
+        # each draw's metrics at every level (NaN where the draw diverged): what a study pools
+        **{f"metrics_{k}": _metric_matrix(v, names)[None] for k, v in pred.metric_draws.items()},
     }
     dims = {
         "latents": ["step", "latent"],
@@ -225,6 +239,7 @@ def inference_data(post: Posteriors, name: str, pred: ModelPredictive, scores: M
         "function_latents": ["step", "latent"],
         "latents_clip": ["step"],
         **{k: ["step", "foot"] for k in pp if "foot" in k},
+        **{f"metrics_{k}": ["metric"] for k in pred.metric_draws},
         "transition_source": ["transition", "latent"],
         "transition_target": ["transition", "latent"],
     }
@@ -241,7 +256,7 @@ def inference_data(post: Posteriors, name: str, pred: ModelPredictive, scores: M
                 "transition_target": Y,
             },
             dims=dims,
-            coords={"foot": list(feet)},
+            coords={"foot": list(feet), "metric": names},
         )
     )
     loo = scores.loo_pointwise
