@@ -209,7 +209,7 @@ def _estimate(log_post, loo_i, log_q) -> tuple[float, float, np.ndarray]:
     finite = np.isfinite(log_post) & np.isfinite(loo_i)
     if finite.sum() < 2:
         return np.nan, np.inf, np.full(len(log_post), 1.0 / len(log_post))
-    lw_fold = (log_post - loo_i - log_q)[finite]
+    lw_fold = log_post[finite] - loo_i[finite] - log_q[finite]  # no inf - inf off the mask
     lw, k_fold = smoothed_log_weights(lw_fold)
     _, k_int = smoothed_log_weights(lw_fold + loo_i[finite])  # the integrand's weights
     w = np.zeros(len(log_post))
