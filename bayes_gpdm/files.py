@@ -145,7 +145,18 @@ def _alive(pid: int, host: str) -> bool:
         return True
     except (OverflowError, ValueError):  # not a PID at all
         return False
-    return True
+    return not _zombie(pid)
+
+
+def _zombie(pid: int) -> bool:
+    """Whether ``pid`` has exited and waits for its parent to reap it (Linux ``/proc``; a
+    killed Dask worker is one until its nanny notices): it holds nothing any more.
+    """
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text(encoding="ascii", errors="replace")
+    except OSError:
+        return False
+    return stat.rpartition(")")[2].split()[:1] == ["Z"]
 
 
 def _remove_stale_lock(path: Path, owner: tuple[int, str] | None) -> None:
