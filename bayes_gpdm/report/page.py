@@ -119,13 +119,13 @@ def _cell(text: str, fail: bool = False, *, title: str = "", rowspan: int = 1) -
     return f"<td{t}>{text}</td>"
 
 
-def _table(header: Sequence[str], rows: Sequence[str], cls: str = "") -> str:
+def html_table(header: Sequence[str], rows: Sequence[str], cls: str = "") -> str:
     c = f' class="{cls}"' if cls else ""
     head = "".join(f"<th>{h}</th>" for h in header)
     return f"<table{c}><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
 
 
-def _data_uri(data: bytes, mime: str) -> str:
+def data_uri(data: bytes, mime: str) -> str:
     return f"data:{mime};base64,{base64.b64encode(data).decode('ascii')}"
 
 
@@ -179,7 +179,7 @@ def _figures_html(figures: Mapping, prefixes: Sequence[str], used: set) -> str:
         image, caption = value
         data = _image_bytes(image)
         out.append(
-            f'<figure id="fig-{esc(key)}"><img src="{_data_uri(data, _mime(data))}" '
+            f'<figure id="fig-{esc(key)}"><img src="{data_uri(data, _mime(data))}" '
             f'alt="{esc(caption)}"><figcaption>{esc(caption)}</figcaption></figure>'
         )
     return "".join(out)
@@ -380,7 +380,7 @@ def _metrics_table(summary: Mapping, kind: str, reference: Mapping | None) -> st
     if reference:
         several = len(summary.get("clips") or []) > 1
         header.append("training clips (pooled)" if several else "training clip")
-    return _diverged_note(summary, kind) + _table(header, rows, "metrics")
+    return _diverged_note(summary, kind) + html_table(header, rows, "metrics")
 
 
 def metrics_html(summary: Mapping, reference: Mapping | None = None) -> str:
@@ -470,7 +470,7 @@ def diagnostics_html(summary: Mapping, pc=None) -> str:
         "acceptance",
         "divergences",
     ]
-    out = _table(header, rows, "diagnostics")
+    out = html_table(header, rows, "diagnostics")
     out += (
         f'<p class="note">Fails: R-hat &gt; {RHAT_MAX}, ESS &lt; {ESS_MIN:g}, chain length ≤ '
         f"{TAU_FACTOR:g} τ, acceptance outside {ACCEPTANCE_BAND[0]}–{ACCEPTANCE_BAND[1]}, any "
@@ -538,7 +538,7 @@ def comparison_html(summary: Mapping) -> str:
         + "</p>"
     )
     note += heldout_per_clip_html(summary)
-    return _table(header, rows, "comparison") + note
+    return html_table(header, rows, "comparison") + note
 
 
 def refits_sentence(summary: Mapping) -> str:
@@ -578,7 +578,7 @@ def accessibility_html(alphabet: Sequence[str]) -> str:
             + "".join(f"<td>{num(rep[v], 3)}</td>" for v in VISIONS)
             + "</tr>"
         )
-    return _table(["colours"] + [f"min ΔE, {v}" for v in VISIONS], rows, "cvd") + (
+    return html_table(["colours"] + [f"min ΔE, {v}" for v in VISIONS], rows, "cvd") + (
         '<p class="note">Smallest pairwise colour difference ΔE in CAM16-UCS (≈ 1 is one just '
         "noticeable difference) of the colours as drawn, for normal vision and simulated "
         "protanopia, deuteranopia and tritanopia (Machado et al. 2009, full severity). A state "
@@ -595,7 +595,7 @@ def _animation_html(animation_path, embed_limit: int) -> str:
     alt = "stick figures of both models' mean rollouts at the posterior median θ, side by side"
     if p.stat().st_size <= embed_limit:
         data = p.read_bytes()
-        src = _data_uri(data, _mime(data))
+        src = data_uri(data, _mime(data))
     else:
         src = esc(_check_relative(p.name))
     return (
@@ -617,7 +617,7 @@ def _downloads_html(extra_files) -> str:
     return f"<ul>{''.join(items)}</ul>"
 
 
-def _css() -> str:
+def page_css() -> str:
     head_bg = neutral_colour()
     fail_bg = sequential_ramp(3, hue=30.0)[0]
     fail_fg = sequential_ramp(3, hue=30.0, lightness=(92.0, 30.0))[2]
@@ -683,7 +683,7 @@ def heldout_per_clip_html(summary: Mapping) -> str:
         *[f"{m} elpd per transition ± MC error (nats)" for m in MODELS],
         "transitions",
     ]
-    return _table(header, rows, "heldout-per-clip")
+    return html_table(header, rows, "heldout-per-clip")
 
 
 def render_page(
@@ -743,7 +743,7 @@ def render_page(
         "<!DOCTYPE html>\n"
         '<html lang="en"><head><meta charset="utf-8">'
         '<meta name="viewport" content="width=device-width, initial-scale=1">'
-        f"<title>{esc(title)}</title><style>{_css()}</style></head><body>"
+        f"<title>{esc(title)}</title><style>{page_css()}</style></head><body>"
         f"<h1>{esc(title)}</h1><nav>{nav}</nav>" + "".join(parts) + "</body></html>\n"
     )
 
@@ -862,13 +862,16 @@ __all__ = [
     "SECTIONS",
     "accessibility_html",
     "comparison_html",
+    "data_uri",
     "default_figures",
     "diagnostics_html",
     "EVIDENCE",
     "esc",
     "figure_captions",
+    "html_table",
     "metrics_html",
     "num",
+    "page_css",
     "render_page",
     "summary_html",
 ]
