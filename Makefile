@@ -21,7 +21,7 @@ TEST_WORKERS ?= 2
 # one OpenBLAS thread for JAX CPU LAPACK calls on small matrices (see bayes_gpdm/__init__.py)
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: env test report report-quick lint bench-fk bench-speed bench-uncertainty stance clean
+.PHONY: env test report report-quick study lint bench-fk bench-speed bench-uncertainty stance clean
 
 env: $(STAMP)
 
@@ -41,6 +41,12 @@ report: $(STAMP)
 
 report-quick: $(STAMP)
 	$(BIN)/bayes-gpdm report $(TRAIN_WALKS) --heldout $(HELDOUT_WALK) --quick --out $(OUT)
+
+# the study of the bundled walks (studies/bundled_walks.toml: each walk alone x 3 seeds, quick
+# preset) on a local Dask cluster of one worker process per core; STUDY_WORKERS to change it
+STUDY_CONFIG ?= studies/bundled_walks.toml
+study: $(STAMP)
+	$(BIN)/bayes-gpdm study $(STUDY_CONFIG) $(if $(STUDY_WORKERS),--workers $(STUDY_WORKERS))
 
 bench-speed: $(STAMP)
 	$(BIN)/bayes-gpdm bench speed

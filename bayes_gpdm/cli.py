@@ -3,7 +3,8 @@
 Subcommands: ``inspect`` (a motion's frames, skeleton, contacts and foot heights), ``clips``
 (the bundled clips with their frames, rate and whether they loop), ``compare`` (fit unswitched
 and switched GP dynamics, roll both out, print every metric), ``report`` (the Bayesian
-experiment and its HTML page) and ``bench``; ``--version`` prints the package version.
+experiment and its HTML page), ``study`` (the experiment over many clips and settings on Dask,
+pooled; :mod:`bayes_gpdm.study`) and ``bench``; ``--version`` prints the package version.
 ``compare`` and ``report`` train on one or more sources (bundled clip names, files, file globs;
 :func:`expand_sources`) and score one or more ``--heldout`` clips. Bad
 input ends with a one-line ``error: ...`` on stderr and exit status 2. Every option is checked
@@ -183,11 +184,14 @@ def expand_sources(patterns, option: str = "source") -> list[str]:
 
 def default_heldout(sources: list[str]) -> list[str]:
     """The held-out clips used when ``--heldout`` is not given: for the first training source
-    that is a bundled walk (:data:`DEFAULT_HELDOUT`), its partner walk, when it is not a
-    training clip too; else none.
+    that is a bundled walk, its partner walk
+    (:data:`~bayes_gpdm.motion.deepmimic.PARTNER_WALK`), when it is not a training clip too; else
+    none.
     """
+    from .motion.deepmimic import PARTNER_WALK
+
     for src in sources:
-        h = DEFAULT_HELDOUT.get(src)
+        h = PARTNER_WALK.get(src)
         if h is not None and h not in sources:
             return [h]
     return []
@@ -444,17 +448,6 @@ def cmd_inspect(args) -> int:
     else:
         _print_inspect(s)
     return 0
-
-
-#: Held-out clips used by default for bundled clips (train on one walk, test on another).
-#: Held-out clip per bundled walk: another bundled walk of the same skeleton.
-DEFAULT_HELDOUT = {
-    "walk": "walker/0walk_forward",
-    **{
-        f"walker/{w}": "walk"
-        for w in ("0walk_forward", "turn_left0", "turn_left1", "turn_right0", "turn_right1")
-    },
-}
 
 
 def _fmt(v):
@@ -729,6 +722,31 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_study(args) -> int:
+    from .study.config import load_config
+    from .study.run import run
+
+    config = load_config(args.config, out=args.out)  # every key and file, before any work
+    index = run(
+        config, scheduler=args.scheduler, workers=args.workers, progress=not args.no_progress
+    )
+    doc = json.loads((index.parent / "study.json").read_text(encoding="utf-8"))
+    failed = [c for c in doc["cells"] if c["status"] == "error"]
+    print(
+        f"study written to {index} ({len(doc['cells'])} cells, {len(failed)} failed; "
+        f"{doc['wall_time_s']:.0f} s wall, {doc['cell_seconds_sum']:.0f} s of cell time)"
+    )
+    for v in doc["variants"]:
+        p = (v.get("pooled") or {}).get("foot_skating_ratio")
+        if p is not None:
+            mu = p["mu"]
+            print(
+                f"pooled switched - unswitched foot-skating ratio: {mu['median']:+.3f} "
+                f"[90% {mu['q05']:+.3f}, {mu['q95']:+.3f}] over {p['num_clips']} clip(s)"
+            )
+    return 1 if failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="bayes-gpdm", description="Bayesian GP dynamical models of human motion with contact"
@@ -819,6 +837,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_report)
+    p = sub.add_parser(
+        "study",
+        help="run the experiment over many clips, seeds and settings on Dask, and pool it",
+    )
+    p.add_argument("config", help="the study's TOML file (see bayes_gpdm.study.config)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default: the config's out)")
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="a running Dask scheduler (e.g. tcp://host:8786); default: a local cluster",
+    )
+    p.add_argument(
+        "--workers",
+        type=_positive_int,
+        metavar="N",
+        help="worker processes of the local cluster (default: one per core)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_study)
     from .bench import add_bench_parser
 
     add_bench_parser(sub)

@@ -29,7 +29,7 @@ inside functions count (they are dependencies all the same). The layers, lowest 
 11    metrics                                         scores of those draws
 12    experiment                                      the experiment, as stages
 13    report                                          figures and the page of an experiment
-14    bench                                           benchmarks
+14    bench, study                                    benchmarks; studies over many clips
 15    cli, __main__, __init__ (the package facade)    entry points
 ====  =============================================  =========================================
 
@@ -65,7 +65,7 @@ LAYERS = (
     ("metrics",),
     ("experiment",),
     ("report",),
-    ("bench",),
+    ("bench", "study"),
     ("cli", "__main__", "__init__"),
 )
 LAYER = {unit: k for k, units in enumerate(LAYERS) for unit in units}

@@ -48,6 +48,17 @@ FRAME_JOINTS = (
 FRAME_SIZE = 1 + 3 + 4 + sum(n for _, n in FRAME_JOINTS)  # 44
 
 
+#: Each bundled walk's partner: another bundled walk of the same skeleton, its held-out clip by
+#: default (``report``, ``compare``, a study's source without ``heldout``).
+PARTNER_WALK = {
+    "walk": "walker/0walk_forward",
+    **{
+        f"walker/{w}": "walk"
+        for w in ("0walk_forward", "turn_left0", "turn_left1", "turn_right0", "turn_right1")
+    },
+}
+
+
 def data_path() -> Path:
     """The installed ``pybullet_data`` folder."""
     try:
