@@ -144,6 +144,20 @@ def test_csv_errors(tmp_path):
         read_labels_csv(_csv(tmp_path, "frame,state\n0,push,extra\n"), 1)
 
 
+def test_csv_lone_carriage_returns_end_lines_and_csv_errors_name_the_line(tmp_path):
+    # found by tests/test_fuzz_readers.py: a lone CR (old Mac line ends, or a stray byte) made
+    # csv raise its own _csv.Error instead of a MotionFileError
+    p = tmp_path / "lab.csv"
+    p.write_bytes(b"frame,state\r0,push\r1,pull\r")
+    assert read_labels_csv(p, 2).state_names == ["push", "pull"]
+    p.write_bytes(b"\r,state\n0,push\n")
+    with pytest.raises(MotionFileError, match=r"lab.csv, line 1: expected the header"):
+        read_labels_csv(p, 1)
+    p.write_bytes(b"frame,state\n0," + b"x" * 200_000 + b"\n")
+    with pytest.raises(MotionFileError, match=r"lab.csv, line 2: not a CSV file: field larger"):
+        read_labels_csv(p, 1)
+
+
 def test_labels_that_do_not_fit_the_motion(walk):
     lab = label_contacts(walk)
     with pytest.raises(BayesGPDMError, match="contact labels have 5 frames"):

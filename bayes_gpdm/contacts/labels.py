@@ -455,7 +455,12 @@ def read_labels_csv(path: str | Path, num_frames: int, alphabet=None) -> Contact
     """
     path = Path(path)
     text = read_input_text(path, "a frame,state label CSV")
-    rows = list(csv.reader(io.StringIO(text)))
+    # newline="": a lone CR ends a line, as LF and CRLF do (csv raises on one inside a field)
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        rows = list(reader)
+    except csv.Error as e:  # a field over csv.field_size_limit(), an unterminated quote...
+        raise MotionFileError(path, f"not a CSV file: {e}", line=reader.line_num) from None
     if not rows or [c.strip().lower() for c in rows[0]] != ["frame", "state"]:
         raise MotionFileError(path, "expected the header 'frame,state'", line=1)
     states: list[str] = []
