@@ -653,6 +653,17 @@ ASF_ERRORS = [
         "cycle in :hierarchy",
     ),
     ("not in hierarchy", sub("    rfemur rfoot\n", ""), ":hierarchy", 0, "'rfoot' is not in"),
+    (
+        # found reading the code while fuzzing: a bone hanging from a bone that hangs from
+        # nothing, defined before it in :bonedata, raised KeyError
+        "parent not in hierarchy",
+        lambda s: s.replace("root lfemur rfemur", "root rfemur").replace(
+            "lfemur lfoot", "lfoot lfemur"
+        ),
+        ":hierarchy",
+        0,
+        "bone 'lfoot' (the parent of 'lfemur') is not in :hierarchy",
+    ),
     ("length dof", sub("dof rz", "dof rz l"), "dof rz l", 0, "length dofs"),
     ("bad dof", sub("dof rz", "dof rw"), "dof rw", 0, "dof must list"),
     ("repeated dof", sub("dof rz", "dof rz rz"), "dof rz rz", 0, "dof must list"),
@@ -678,6 +689,9 @@ ASF_ERRORS = [
     ("root axis", sub("  axis XYZ\n", "  axis XY\n"), "axis XY", 0, "rotation order"),
     ("angle unit", sub("angle deg", "angle grad"), "angle grad", 0, "deg or rad"),
     ("zero length unit", sub("length 0.45", "length 0"), "length 0", 0, "positive"),
+    # found reading the code while fuzzing: metres per unit were inf, and the Motion's check
+    # of its root translation raised without naming the file or the line
+    ("tiny length unit", sub("length 0.45", "length 1e-320"), "length 1e-320", 0, "too small"),
     ("second root", lambda s: s + ":root\n  order TX\n", END, -1, "second :root"),
     ("text first", lambda s: "hello\n" + s, "hello", 0, "before the first section"),
 ]

@@ -307,6 +307,10 @@ def _parse_units(path: Path, body: list[_Line]) -> AcclaimUnits:
                 raise MotionFileError(
                     path, f"{ln.key} must be positive, got {value}", line=ln.number
                 )
+            if ln.key == "length" and not math.isfinite(INCH / value):
+                raise MotionFileError(
+                    path, f"length {value} is too small (metres per unit overflow)", line=ln.number
+                )
             units = replace(units, **{ln.key: value})
         elif ln.key == "angle":
             unit = _one_arg(path, ln).lower()
@@ -514,12 +518,14 @@ def _depth_first(children: dict[str, list[str]]) -> list[str]:
     return order
 
 
-def _cycle_through(start: str, parent: dict[str, tuple[str, int]]) -> list[str]:
-    """The cycle of the parent chain above ``start`` (a bone that does not reach the root)."""
+def _chain_above(start: str, parent: dict[str, tuple[str, int]]) -> list[str]:
+    """The parent chain from ``start`` (a bone that does not reach the root) up to a bone
+    without a parent, or round a cycle back to the first bone repeated (not included).
+    """
     chain = [start]
-    while parent[chain[-1]][0] not in chain:
+    while chain[-1] in parent and parent[chain[-1]][0] not in chain:
         chain.append(parent[chain[-1]][0])
-    return chain[chain.index(parent[chain[-1]][0]) :]
+    return chain
 
 
 def _link_bones(
@@ -532,9 +538,13 @@ def _link_bones(
     for b in bones:
         if b.name in order:
             continue
-        if b.name not in parent:
-            raise MotionFileError(path, f"bone {b.name!r} is not in :hierarchy", line=header.number)
-        cycle = _cycle_through(b.name, parent)
+        chain = _chain_above(b.name, parent)
+        if chain[-1] not in parent:  # hangs from a bone that hangs from nothing
+            below = f" (the parent of {chain[-2]!r})" if len(chain) > 1 else ""
+            raise MotionFileError(
+                path, f"bone {chain[-1]!r}{below} is not in :hierarchy", line=header.number
+            )
+        cycle = chain[chain.index(parent[chain[-1]][0]) :]
         raise MotionFileError(
             path,
             f"cycle in :hierarchy: {' -> '.join(reversed([*cycle, cycle[0]]))}",
