@@ -492,6 +492,8 @@ MALFORMED = {
     "frame_time_zero": (edited(l23="Frame Time: 0"), 23, "positive"),
     "frame_time_negative": (edited(l23="Frame Time: -0.01"), 23, "positive"),
     "frame_time_not_number": (edited(l23="Frame Time: fast"), 23, "not a number"),
+    # found probing while fuzzing: a denormal frame time gave a Motion with an infinite rate
+    "frame_time_tiny": (edited(l23="Frame Time: 1e-320"), 23, "too small (infinite frame rate)"),
     "value_not_number": (edited(l25="0 1 0 10 x 0 0 0 0 0 0 0"), 25, "value 5 (Hips Xrotation)"),
     "value_nan": (edited(l24="0 1 0 0 0 0 0 0 NaN 0 0 0"), 24, "value 9 (LeftFoot Yrotation)"),
     "value_inf": (edited(l25="0 1 0 10 0 0 0 0 0 0 0 -inf"), 25, "not finite"),

@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import numpy as np
@@ -117,6 +118,43 @@ def test_non_finite_value(tmp_path):
     )
     with pytest.raises(MotionFileError, match="non-finite"):
         read_deepmimic(p)
+
+
+def test_huge_quaternion_components_give_unit_quaternions(tmp_path):
+    # found by tests/test_fuzz_readers.py: a root quaternion w of 1.34e154 (finite, but its
+    # square overflows) became the zero quaternion (q / inf) in a Motion that was returned
+    fr = _frames()
+    fr[1][4] = 1.3407807929942597e154
+    m = read_deepmimic(_write(tmp_path, {"Loop": "none", "Frames": fr}))
+    np.testing.assert_allclose(np.linalg.norm(m.rotations, axis=-1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(m.rotations[1, 0], [1.0, 0.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_json_numbers_and_nesting_beyond_what_python_reads(tmp_path):
+    # a JSON integer too large for a float (fuzzing found OverflowError from numpy), one of more
+    # digits than Python converts, and arrays nested past the recursion limit
+    text = json.dumps({"Loop": "none", "Frames": _frames()})
+    first = str(_frames()[0][0])
+    p = _write(tmp_path, text.replace(first, "1" + "0" * 400, 1))
+    with pytest.raises(MotionFileError, match=r"clip.txt, frame 0: value at position 0 is too"):
+        read_deepmimic(p)
+    p = _write(tmp_path, text.replace(first, "1" * 5000, 1))
+    with pytest.raises(MotionFileError, match=r"clip.txt: not a DeepMimic motion: Exceeds"):
+        read_deepmimic(p)
+    p = _write(tmp_path, "[" * 100_000)
+    with pytest.raises(MotionFileError, match=r"clip.txt: .*nested too deeply"):
+        read_deepmimic(p)
+
+
+def test_a_frame_duration_too_small_for_a_frame_rate(tmp_path):
+    # found probing while fuzzing: a denormal duration gave a Motion with an infinite frame rate
+    fr = _frames()
+    for f in fr:
+        f[0] = 1e-320
+    with pytest.raises(MotionFileError, match=r"clip.txt: frame duration 1e-320 s is too small"):
+        read_deepmimic(_write(tmp_path, {"Loop": "none", "Frames": fr}))
+    with pytest.raises(BayesGPDMError, match=r"clip: frame time 1e-320 s is too small"):
+        dataclasses.replace(load_clip("walk"), frame_time=1e-320, name="clip")
 
 
 def test_missing_frames(tmp_path):

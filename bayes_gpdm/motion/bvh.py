@@ -512,6 +512,10 @@ def _parse_frame_time(text: str, path: str, line: int) -> float:
     value = _parse_number(text.strip(), path, line, "'Frame Time:'")
     if value <= 0:
         raise MotionFileError(path, f"'Frame Time:' must be positive, got {value:g}", line=line)
+    if not math.isfinite(1.0 / value):
+        raise MotionFileError(
+            path, f"'Frame Time:' {value:g} s is too small (infinite frame rate)", line=line
+        )
     return value
 
 

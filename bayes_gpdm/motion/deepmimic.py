@@ -123,6 +123,10 @@ def read_deepmimic(path: str | Path, *, name: str | None = None) -> Motion:
         doc = json.loads(text)
     except json.JSONDecodeError as e:
         raise MotionFileError(path, f"not valid JSON: {e.msg}", line=e.lineno) from None
+    except ValueError as e:  # an integer of more digits than sys.get_int_max_str_digits()
+        raise MotionFileError(path, f"not a DeepMimic motion: {e}") from None
+    except RecursionError:
+        raise MotionFileError(path, "not a DeepMimic motion: JSON nested too deeply") from None
     if not isinstance(doc, dict) or "Frames" not in doc:
         raise MotionFileError(path, "expected a JSON object with a 'Frames' list")
     frames = doc["Frames"]
@@ -136,7 +140,16 @@ def read_deepmimic(path: str | Path, *, name: str | None = None) -> Motion:
             )
         if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in f):
             raise MotionFileError(path, "frame values must be numbers", frame=t)
-    a = np.asarray(frames, dtype=np.float64)
+    try:
+        a = np.asarray(frames, dtype=np.float64)
+    except OverflowError:  # JSON integers have no bound; a float64 has
+        t, k = next(
+            (t, k) for t, f in enumerate(frames) for k, v in enumerate(f) if not _fits_float(v)
+        )
+        digits = len(str(abs(frames[t][k])))
+        raise MotionFileError(
+            path, f"value at position {k} is too large ({digits} digits)", frame=t
+        ) from None
     bad = np.argwhere(~np.isfinite(a))
     if bad.size:
         raise MotionFileError(
@@ -147,6 +160,8 @@ def read_deepmimic(path: str | Path, *, name: str | None = None) -> Motion:
     dt = float(np.median(durations[:-1] if len(durations) > 1 else durations))
     if dt <= 0:
         raise MotionFileError(path, f"frame duration must be positive, got {dt}")
+    if not np.isfinite(1.0 / dt):
+        raise MotionFileError(path, f"frame duration {dt} s is too small (infinite frame rate)")
     sk = humanoid_skeleton()
     n = a.shape[0]
     quats = np.zeros((n, sk.num_joints, 4))
@@ -160,7 +175,8 @@ def read_deepmimic(path: str | Path, *, name: str | None = None) -> Motion:
         else:
             quats[:, j] = from_axis_angle(sk.axes[j], a[:, col])
         col += size
-    norms = np.linalg.norm(quats, axis=-1)
+    with np.errstate(over="ignore"):  # huge finite components: Motion normalises them
+        norms = np.linalg.norm(quats, axis=-1)
     bad = np.argwhere(norms < 1e-8)
     if bad.size:
         raise MotionFileError(
@@ -174,6 +190,14 @@ def read_deepmimic(path: str | Path, *, name: str | None = None) -> Motion:
         name=name or path.stem,
         loop=doc.get("Loop") == "wrap",
     )
+
+
+def _fits_float(value: int | float) -> bool:
+    try:
+        float(value)
+    except OverflowError:
+        return False
+    return True
 
 
 def load_clip(name: str) -> Motion:

@@ -100,6 +100,10 @@ class Motion:
         object.__setattr__(self, "frame_time", float(self.frame_time))
         if not np.isfinite(self.frame_time) or self.frame_time <= 0:
             raise BayesGPDMError(f"{self.name}: frame time must be positive, got {self.frame_time}")
+        if not np.isfinite(1.0 / self.frame_time):
+            raise BayesGPDMError(
+                f"{self.name}: frame time {self.frame_time} s is too small (infinite frame rate)"
+            )
         if rt.ndim != 2 or rt.shape[1] != 3:
             raise BayesGPDMError(f"{self.name}: root_translation must be (num_frames, 3)")
         n = rt.shape[0]
@@ -109,11 +113,20 @@ class Motion:
             )
         _check_finite(self.name, "root translation", rt)
         _check_finite(self.name, "rotation", rq)
-        norms = np.linalg.norm(rq, axis=-1)
+        with np.errstate(over="ignore"):
+            norms = np.linalg.norm(rq, axis=-1)
         bad = np.argwhere(norms < 1e-8)
         if bad.size:
             t, j = bad[0]
             raise BayesGPDMError(f"{self.name}: frame {t}, joint {sk.names[j]!r}: zero quaternion")
+        huge = ~np.isfinite(norms)
+        if huge.any():
+            # |q|^2 overflows for finite components over ~1e154, and q / inf would be a zero
+            # quaternion: those are normalised once scaled to a largest component of 1
+            q = rq[huge] / np.abs(rq[huge]).max(axis=-1, keepdims=True)
+            rq = rq.copy()
+            rq[huge] = q
+            norms = np.where(huge, np.linalg.norm(rq, axis=-1), norms)
         object.__setattr__(self, "rotations", rq / norms[..., None])
         if self.joint_translations is not None:
             jt = np.asarray(self.joint_translations, dtype=np.float64)
