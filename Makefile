@@ -2,6 +2,7 @@
 #   make report   creates the environment and runs the main job on the bundled walks (five
 #                 trained on, walker/0walk_forward held out)
 #   make test     creates the environment and runs the whole test suite
+#   make fuzz     the file readers' fuzz tests with 20 times the examples of make test
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
@@ -21,7 +22,7 @@ TEST_WORKERS ?= 2
 # one OpenBLAS thread for JAX CPU LAPACK calls on small matrices (see bayes_gpdm/__init__.py)
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: env test report report-quick lint bench-fk bench-speed bench-uncertainty stance clean
+.PHONY: env test fuzz report report-quick lint bench-fk bench-speed bench-uncertainty stance clean
 
 env: $(STAMP)
 
@@ -35,6 +36,14 @@ test: $(STAMP)
 	$(BIN)/ruff check bayes_gpdm tests scripts
 	$(BIN)/python scripts/check_imports.py
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder --durations=25
+
+# the reader fuzzing of tests/test_fuzz_readers.py (make test runs it too, with the same
+# derandomized examples each time) with FUZZ_SCALE times the examples, fresh random ones each
+# run; a failure is kept in .hypothesis/ and replayed first by the next make fuzz
+FUZZ_SCALE ?= 20
+fuzz: $(STAMP)
+	BAYES_GPDM_FUZZ_SCALE=$(FUZZ_SCALE) BAYES_GPDM_FUZZ_RANDOM=1 \
+		$(BIN)/python -m pytest -q -s -p no:cacheprovider --durations=15 tests/test_fuzz_readers.py
 
 report: $(STAMP)
 	$(BIN)/bayes-gpdm report $(TRAIN_WALKS) --heldout $(HELDOUT_WALK) --out $(OUT)
