@@ -787,3 +787,10 @@ def test_bone_name_clashing_with_an_end_joint(tmp_path):
 def test_unknown_bone_lookup():
     with pytest.raises(KeyError, match="nose"):
         read_asf(WALK_ASF).bone("nose")
+
+
+def test_a_huge_direction_is_normalised_not_zeroed(tmp_path):
+    # found by fuzzing: |d|^2 overflowed past ~1e154 and the bone got direction (0, 0, 0)
+    text = MINI_ASF.replace("direction 0 0 1", "direction 0 3e200 4e200", 1)
+    asf = read_asf(write(tmp_path / "huge.asf", text))
+    np.testing.assert_allclose(asf.bone("lfoot").direction, [0.0, 0.6, 0.8])

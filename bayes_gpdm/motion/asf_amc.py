@@ -448,11 +448,14 @@ def _parse_bone(path: Path, begin: _Line, lines: list[_Line]) -> AcclaimBone:
     length = fields["length"]
     if length < 0:
         raise MotionFileError(path, f"{label}: negative length {length}", line=where["length"])
-    norm = float(np.linalg.norm(fields["direction"]))
+    d = np.asarray(fields["direction"], dtype=np.float64)
+    big = float(np.abs(d).max())
+    d = d / big if big > 0 else d  # scaled first: |d|^2 overflows past ~1e154 (fuzzing)
+    norm = float(np.linalg.norm(d))
     if norm == 0 and length > 0:
         raise MotionFileError(path, f"{label}: zero direction", line=where["direction"])
     if norm > 0:
-        fields["direction"] = tuple(float(v) / norm for v in fields["direction"])
+        fields["direction"] = tuple(float(v) / norm for v in d)
     n_dof, n_lim = len(fields.get("dof", ())), len(fields.get("limits", ()))
     if n_lim and n_lim != n_dof:
         raise MotionFileError(
