@@ -1,5 +1,6 @@
 """Pose features q_t (root, heading-relative velocities, exp maps), their exact inverse, and the
-robust despike of their rate columns applied before the models see them.
+robust despike of their rate columns applied before the models see them, and the seam of a clip
+closed into a cycle (its closing step against its largest step).
 """
 
 from .clean import RATE_COLUMNS, DespikeReport, despike, hampel_outliers
@@ -12,6 +13,7 @@ from .pose import (
     feature_kinematics,
     feature_layout,
 )
+from .seam import SEAM_FACTOR, Seam, SeamWarning, clip_seam
 
 __all__ = [
     "RATE_COLUMNS",
@@ -25,4 +27,8 @@ __all__ = [
     "encode",
     "feature_kinematics",
     "feature_layout",
+    "SEAM_FACTOR",
+    "Seam",
+    "SeamWarning",
+    "clip_seam",
 ]
