@@ -90,7 +90,8 @@ def _add_source_args(p: argparse.ArgumentParser, several: bool = False) -> None:
             action=argparse.BooleanOptionalAction,
             default=None,
             help="close every training clip into a cycle (its last frame leads into its first) "
-            "or not; default: each clip's own (bundled clips know theirs, files are not cyclic)",
+            "or not; default: each clip's own (bundled clips know theirs, files are not cyclic), "
+            "a clip whose closing step is a jump left open with a warning",
         )
         p.add_argument(
             "--heldout",

@@ -23,7 +23,10 @@ what is per clip:
   transitions, each clip decoded from its own origin);
 * one latent segment and one label segment per clip, each closed into a cycle or not by its own
   flag (``Motion.loop`` unless ``CompareSettings.cyclic`` overrides it), so no transition
-  crosses a clip boundary (:attr:`FittedModels.segments`);
+  crosses a clip boundary (:attr:`FittedModels.segments`); a clip whose own flag says cyclic
+  but whose seam is a jump (its closing step last -> first, in the scaled features, more than
+  :data:`~bayes_gpdm.features.seam.SEAM_FACTOR` times its largest step) is left open with a
+  :class:`~bayes_gpdm.features.seam.SeamWarning` (:func:`resolve_cyclic`);
 * one contact calibration for the set, from all clips' foot heights and speeds pooled
   (:func:`calibrate_training_set`);
 * the rollouts start from the *first* clip's first latent point and decode from its origin
@@ -33,6 +36,7 @@ what is per clip:
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 
@@ -48,6 +52,7 @@ from ..dynamics.rollout import rollout_switched
 from ..errors import BayesGPDMError
 from ..features.clean import DespikeReport, despike
 from ..features.pose import PoseFeatures, decode, encode, feature_kinematics
+from ..features.seam import Seam, SeamWarning, clip_seam
 from ..inference.priors import default_priors
 from ..kinematics.fk import point_index
 from ..latent.pca import LatentMap, fit_pca, project, reconstruct
@@ -114,8 +119,11 @@ class TrainingClip:
         labels: its states, in the training set's alphabet.
         features: its pose features ``q_t`` (despiked when the settings say so).
         latents: ``f(q_t)`` under the set's latent map ``(num_frames, latent_dim)``.
-        cyclic: its last frame leads into its first (adds the wrap transition).
+        cyclic: its last frame leads into its first (adds the wrap transition), as used.
         despiked: what despiking replaced (``None`` when off).
+        seam: its closing step and largest step in the scaled features
+            (:func:`~bayes_gpdm.features.seam.clip_seam`; ``None`` when not measured).
+        closure: why it is closed or open, with the seam's numbers (:func:`resolve_cyclic`).
     """
 
     motion: Motion
@@ -124,6 +132,8 @@ class TrainingClip:
     latents: np.ndarray
     cyclic: bool
     despiked: DespikeReport | None = None
+    seam: Seam | None = None
+    closure: str = ""
 
     @property
     def name(self) -> str:
@@ -380,6 +390,62 @@ def calibrate_training_set(
     return ContactCalibration(effectors, *calibrate_heights(y, v, thresholds))
 
 
+def resolve_cyclic(
+    name: str, loop: bool, seam: Seam, cyclic: bool | None = None, *, stacklevel: int = 2
+) -> tuple[bool, str]:
+    """Whether a training clip is closed into a cycle, and why: ``(closed, closure)``.
+
+    * ``cyclic=None`` (each clip's own): the clip's flag ``loop`` (``Motion.loop``), except that
+      a clip marked cyclic whose seam is a jump (``seam.is_jump``) is left **open**, with a
+      :class:`~bayes_gpdm.features.seam.SeamWarning` naming it and both numbers;
+    * ``cyclic=True`` (``--cyclic``): closed, whatever the seam (a ``SeamWarning`` when it is a
+      jump);
+    * ``cyclic=False`` (``--no-cyclic``): open.
+
+    ``closure`` says it in words, e.g. ``"open: its closing step 0.574 is 2.29x its largest step
+    0.25, more than 1.5x"``; ``stacklevel`` is the warning's, as in :func:`warnings.warn` from
+    here (2: the caller).
+    """
+    numbers = seam.describe()
+    if cyclic is False:
+        return False, f"open (--no-cyclic); {numbers}"
+    if cyclic:
+        if seam.is_jump:
+            warnings.warn(
+                f"training clip {name!r} is closed into a cycle as asked (--cyclic), although "
+                f"its seam is a jump: {numbers} (more than {seam.factor:g}x)",
+                SeamWarning,
+                stacklevel=stacklevel,
+            )
+        return True, f"cyclic (--cyclic); {numbers}"
+    if not loop:
+        return False, f"open (not marked cyclic); {numbers}"
+    if seam.is_jump:
+        warnings.warn(
+            f"training clip {name!r} is marked cyclic but its last frame does not lead into its "
+            f"first: {numbers} (more than {seam.factor:g}x), so it is left open (no transition "
+            "last -> first); --cyclic (cyclic=True) forces it closed",
+            SeamWarning,
+            stacklevel=stacklevel,
+        )
+        return False, f"open: {numbers}, more than {seam.factor:g}x"
+    return True, f"cyclic: {numbers}"
+
+
+def closure_record(clip: TrainingClip) -> dict:
+    """What the summaries record of a clip's closing: ``cyclic`` as used, the seam's
+    ``seam_step`` (last -> first) and ``max_step`` (largest inside the clip; both ``None`` when
+    not measured) and ``closure``, why (:func:`resolve_cyclic`).
+    """
+    sm = clip.seam
+    return {
+        "cyclic": bool(clip.cyclic),
+        "seam_step": None if sm is None else float(sm.closing_step),
+        "max_step": None if sm is None else float(sm.max_step),
+        "closure": clip.closure or ("cyclic" if clip.cyclic else "open"),
+    }
+
+
 def _as_list(x, kind):
     return [x] if isinstance(x, kind) else list(x)
 
@@ -414,7 +480,6 @@ def fit_models(
         )
     check_same_skeleton(motions)
     labs = merge_alphabets(labs)
-    cyclic = [m.loop if settings.cyclic is None else bool(settings.cyclic) for m in motions]
     feats, despiked = zip(*(model_features(m, settings) for m in motions), strict=True)
     # the training set's contact calibration judges generated motion (and the latent
     # dimension's reconstruction) on the training data's terms
@@ -425,6 +490,13 @@ def fit_models(
         np.concatenate([f.values for f in feats], axis=0), feats[0].origin, feats[0].layout
     )
     scale = column_scales(pooled, settings.feature_scaling, effectors)
+    # each clip's seam in the space the latent map sees (the set's column scales)
+    seams = [clip_seam(f.values, scale) for f in feats]
+    cyclic, closures = [], []
+    for m, sm in zip(motions, seams, strict=True):
+        closed, why = resolve_cyclic(m.name, m.loop, sm, settings.cyclic, stacklevel=3)
+        cyclic.append(closed)
+        closures.append(why)
     choice = None
     if settings.latent_dim == "auto":
         d, choice = choose_latent_dim(list(feats), scale, effectors, rest, settings.thresholds)
@@ -469,8 +541,10 @@ def fit_models(
         priors=switched_priors,
     )
     clips = tuple(
-        TrainingClip(m, lab, f, Z, c, dsp)
-        for m, lab, f, Z, c, dsp in zip(motions, labs, feats, Zs, cyclic, despiked, strict=True)
+        TrainingClip(m, lab, f, Z, c, dsp, sm, why)
+        for m, lab, f, Z, c, dsp, sm, why in zip(
+            motions, labs, feats, Zs, cyclic, despiked, seams, closures, strict=True
+        )
     )
     first = clips[0]
     return FittedModels(
@@ -746,7 +820,9 @@ def compare(
     """Fit both models, roll them out and measure them; a JSON-ready dict.
 
     :func:`compare_fitted` of :func:`fit_models` (``motion``: one clip or a training set).
-    Keys: ``clip`` (the training clips' names, joined), ``clips`` (one entry per training clip),
+    Keys: ``clip`` (the training clips' names, joined), ``clips`` (one entry per training clip:
+    ``name``, ``frames`` and :func:`closure_record`'s ``cyclic``, ``seam_step``, ``max_step``,
+    ``closure``),
     ``settings``, ``latent`` (energy captured), ``despiked`` (frames replaced in each rate
     column, per clip when several, or ``None`` when despiking is off), two references --
     ``training`` (the clips themselves, as the models see them: despiked) and
@@ -775,7 +851,7 @@ def compare_fitted(
     out = {
         "clip": ", ".join(fm.clip_names),
         "clips": [
-            {"name": c.name, "frames": c.motion.num_frames, "cyclic": c.cyclic} for c in fm.clips
+            {"name": c.name, "frames": c.motion.num_frames, **closure_record(c)} for c in fm.clips
         ],
         "frames": sum(c.motion.num_frames for c in fm.clips),
         "frame_rate": motion.frame_rate,

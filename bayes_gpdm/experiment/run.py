@@ -38,6 +38,7 @@ from .fit import (
     FittedModels,
     clip_metrics,
     clip_weights,
+    closure_record,
     fit_models,
     heldout_latents,
     pool_metrics,
@@ -129,7 +130,7 @@ def references(fm: FittedModels) -> References:
                 "name": c.name,
                 "frames": int(c.motion.num_frames),
                 "frame_rate": float(c.motion.frame_rate),
-                "cyclic": bool(c.cyclic),
+                **closure_record(c),
                 "transitions": int(w),
             }
             for c, w in zip(fm.clips, clip_weights(fm), strict=True)

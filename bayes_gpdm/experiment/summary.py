@@ -7,7 +7,9 @@ adds ``report`` (preset, seed, package ``version``, the command's ``inputs``, fi
 
     schema_version   int
     clip             the training clips' names, joined by ", " (one clip: its name)
-    clips            [{name, frames, frame_rate, cyclic}] of each training clip (since schema 4)
+    clips            [{name, frames, frame_rate, cyclic, seam_step, max_step, closure}] of each
+                     training clip (since schema 4; cyclic as used, the seam's steps and why:
+                     closure_record, since schema 5)
     frames           training frames, all clips together; frame_rate: the first clip's
     seed
     heldout_clip     the held-out clips' names, joined by ", ", or None
@@ -45,14 +47,16 @@ from ..inference import summarize
 from ..inference.comparison import elpd_heldout, psis_loo
 from ..predictive.feet import posterior_summary
 from ..serialize import to_jsonable
+from .fit import closure_record
 from .predict import ModelPredictive, foot_indices
 from .sample import ModelDraws, Posteriors
 from .score import ModelScores
 
 #: Version of the summary schema above; bump it with any change of keys. 3: ``settings.fit``
 #: keeps its ``thresholds``; a report adds ``report.version`` and ``report.inputs``. 4: training
-#: sets of several clips (``clips``, ``heldout_clips``, ``heldout.per_clip``).
-SCHEMA_VERSION = 4
+#: sets of several clips (``clips``, ``heldout_clips``, ``heldout.per_clip``). 5: each clip's seam
+#: (``clips[].seam_step``, ``max_step``, ``closure``; a cyclic clip whose seam is a jump is open).
+SCHEMA_VERSION = 5
 
 
 def theta_summary(draws: dict) -> dict:
@@ -163,7 +167,7 @@ def summarise(post: Posteriors, predictive: dict, scores: dict, heldout=None) ->
                 "name": c.name,
                 "frames": c.motion.num_frames,
                 "frame_rate": c.motion.frame_rate,
-                "cyclic": c.cyclic,
+                **closure_record(c),
             }
             for c in fm.clips
         ],

@@ -189,6 +189,27 @@ def _swatch(colour: str) -> str:
     return f'<span class="swatch" style="background:{esc(colour)}"></span>'
 
 
+def _seam_note(c) -> str:
+    """Why a training clip marked cyclic is open, or why one is closed over a jump: ``"open: its
+    closing step 0.574 is 2.29x its largest step 0.25"`` (empty when its seam is smooth or it was
+    never marked cyclic).
+    """
+    sm = c.seam
+    if sm is None or not sm.is_jump:
+        return ""
+    if c.cyclic:
+        return f"closed as asked, although {sm.describe()}"
+    return f"open: {sm.describe()}" if c.motion.loop else ""
+
+
+def _closing(c) -> str:
+    """``", cyclic"``, ``", open: ..."`` or nothing, after a clip's frames."""
+    note = esc(_seam_note(c))
+    if c.cyclic:
+        return ", cyclic" + (f" ({note})" if note else "")
+    return f", {note}" if note else ""
+
+
 def _overview(pc) -> str:
     fm = pc.fitted
     s = pc.summary
@@ -209,11 +230,11 @@ def _overview(pc) -> str:
     clips = fm.clips
     if len(clips) == 1:
         train = [("clip", esc(s.get("clip", fm.motion.name))), ("frames", f"{frames}")]
-        cyclic = [("cyclic", "yes" if fm.cyclic else "no")]
+        note = _seam_note(clips[0])
+        cyclic = [("cyclic", ("yes" if fm.cyclic else "no") + (f" ({esc(note)})" if note else ""))]
     else:
         items = "".join(
-            f"<li>{esc(c.name)}: {c.motion.num_frames} frames{', cyclic' if c.cyclic else ''}</li>"
-            for c in clips
+            f"<li>{esc(c.name)}: {c.motion.num_frames} frames{_closing(c)}</li>" for c in clips
         )
         train = [
             (f"training clips ({len(clips)})", f'<ul class="clips">{items}</ul>'),
@@ -292,15 +313,12 @@ def summary_html(pc) -> str:
         training = (
             "training clip",
             f"{esc(s.get('clip', fm.motion.name))}: {esc(frames)} frames at {num(rate)} "
-            f"frames/s{', cyclic' if fm.cyclic else ''} ({_section_link('overview')})",
+            f"frames/s{_closing(fm.clips[0])} ({_section_link('overview')})",
         )
     else:
         training = (
             f"training clips ({len(fm.clips)})",
-            ", ".join(
-                f"{esc(c.name)} ({c.motion.num_frames}{', cyclic' if c.cyclic else ''})"
-                for c in fm.clips
-            )
+            ", ".join(f"{esc(c.name)} ({c.motion.num_frames}{_closing(c)})" for c in fm.clips)
             + f": {esc(frames)} frames at {num(rate)} frames/s, one latent map, no transition "
             f"across clips; rollouts start from {esc(fm.motion.name)}'s first frame "
             f"({_section_link('overview')})",
