@@ -9,6 +9,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from presets import TINY
 from scipy.special import logsumexp
 
 import bayes_gpdm  # noqa: F401
@@ -269,19 +270,6 @@ def test_cli_parses_several_sources_and_heldout_clips(capsys):
         import re
 
         assert re.search(message, capsys.readouterr().err), argv
-
-
-#: The smallest Bayesian run that goes through every stage (seconds of emcee per model).
-TINY = PosteriorSettings(
-    fit=CompareSettings(latent_dim=2, num_steps=20),
-    num_draws=4,
-    num_steps=20,
-    num_ensembles=2,
-    max_steps=100,
-    check_every=50,
-    sample_classifier=False,
-    max_refits=0,
-)
 
 
 @pytest.mark.slow

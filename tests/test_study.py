@@ -8,16 +8,15 @@ import re
 import signal
 import threading
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+from presets import TINY  # the same experiment as report settings, written out by hand
 
 from bayes_gpdm.cli import main
 from bayes_gpdm.contacts import label_contacts
-from bayes_gpdm.experiment.fit import CompareSettings
-from bayes_gpdm.experiment.sample import QUICK, PosteriorSettings
+from bayes_gpdm.experiment.sample import PosteriorSettings
 from bayes_gpdm.motion.deepmimic import PARTNER_WALK, load_clip
 from bayes_gpdm.report.build import build_report
 from bayes_gpdm.study.config import load_config, settings_for
@@ -34,18 +33,6 @@ check_every = 50
 sample_classifier = false
 max_refits = 0
 """
-#: The same experiment as report settings, written out by hand (not through the config).
-TINY = replace(
-    QUICK,
-    fit=CompareSettings(latent_dim=2, num_steps=20),
-    num_draws=4,
-    num_steps=20,
-    num_ensembles=2,
-    max_steps=100,
-    check_every=50,
-    sample_classifier=False,
-    max_refits=0,
-)
 #: Three bundled walks of one length (38 frames) and one held-out clip (walk, their partner), so
 #: that the cells share compiled shapes where their models do.
 CLIPS = ("walker/0walk_forward", "walker/turn_left0", "walker/turn_left1")
@@ -261,7 +248,7 @@ def test_a_study_on_a_local_cluster_equals_its_cells_run_one_by_one(tmp_path, ca
             seed=3,
             settings=TINY,
             heldout=[load_clip(PARTNER_WALK[clip])],
-            preset="quick",
+            preset="default",
         )
         alone[clip] = json.loads((one.parent / "summary.json").read_text())
 
@@ -271,7 +258,7 @@ def test_a_study_on_a_local_cluster_equals_its_cells_run_one_by_one(tmp_path, ca
         'out = "study"\n'
         f"[[source]]\nclips = {json.dumps(list(CLIPS))}\n"
         '[[source]]\npaths = ["broken.bvh"]\nunits = "cm"\n'
-        "[grid]\nseed = [3]\nlatent_dim = [2]\npreset = ['quick']\n" + TINY_TOML,
+        "[grid]\nseed = [3]\nlatent_dim = [2]\npreset = ['default']\n" + TINY_TOML,
     )
     out = tmp_path / "study"
     cells_dir = out / "cells"
