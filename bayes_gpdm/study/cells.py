@@ -25,7 +25,7 @@ import json
 import os
 import time
 import traceback
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import BayesGPDMError
@@ -82,7 +82,6 @@ class CellResult:
     error: str | None = None
     worker: str = ""
     cell_in_worker: int = 0
-    extra: dict = field(default_factory=dict)
 
 
 def grid_points(grid: dict) -> list[dict]:
@@ -278,10 +277,6 @@ def cell_record(cell: Cell) -> dict:
     }
 
 
-def result_record(result: CellResult) -> dict:
-    return asdict(result)
-
-
 __all__ = [
     "Cell",
     "CellResult",
@@ -292,7 +287,6 @@ __all__ = [
     "grid_points",
     "is_finished",
     "read_source",
-    "result_record",
     "run_cell",
     "study_cells",
 ]
