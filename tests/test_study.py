@@ -296,7 +296,7 @@ def test_a_study_on_a_local_cluster_equals_its_cells_run_one_by_one(tmp_path, ca
     from bayes_gpdm.study.pooled import cell_metric_draws
 
     folder = out / by_clip[CLIPS[0]]["folder"]
-    draws = cell_metric_draws(folder, "foot_skating_ratio")
+    draws = cell_metric_draws(folder, ["foot_skating_ratio"])["foot_skating_ratio"]
     cell = json.loads((folder / "summary.json").read_text())
     for m, d in draws.items():
         summ = cell[m]["metrics"][cell["settings"]["verdict_level"]]["foot_skating_ratio"]

@@ -99,12 +99,10 @@ def _has_bokeh() -> bool:
 
 
 def dashboard_link(client) -> str | None:
-    """The Dask dashboard's address, when the scheduler serves one."""
-    try:
-        link = client.dashboard_link
-    except (AttributeError, KeyError, ValueError):
+    """The Dask dashboard's address, when the scheduler serves one (bokeh installed there)."""
+    if "dashboard" not in client.scheduler_info().get("services", {}):
         return None
-    return link if _has_bokeh() or client.scheduler_info().get("services", {}) else None
+    return client.dashboard_link
 
 
 def run_study(

@@ -70,20 +70,20 @@ def _summary(x: np.ndarray) -> dict:
     }
 
 
-def cell_metric_draws(folder: str | Path, metric: str) -> dict[str, np.ndarray]:
-    """``{model: (num_draws,)}`` of ``metric`` in a cell's report folder, at its verdict level
-    (NaN for diverged draws).
+def cell_metric_draws(folder: str | Path, metrics: Sequence[str]) -> dict[str, dict]:
+    """``{metric: {model: (num_draws,)}}`` of ``metrics`` in a cell's report folder, at its
+    verdict level (NaN for diverged draws); each model's InferenceData is read once.
     """
     from ..inference.ensemble import load_netcdf
 
     folder = Path(folder)
     summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
     level = summary["settings"]["verdict_level"]
-    out = {}
+    out: dict[str, dict] = {k: {} for k in metrics}
     for m in MODELS:
-        idata = load_netcdf(folder / f"{m}.nc")
-        da = idata.posterior_predictive[f"metrics_{level}"].sel(metric=metric)
-        out[m] = np.asarray(da.values, dtype=np.float64).reshape(-1)
+        table = load_netcdf(folder / f"{m}.nc").posterior_predictive[f"metrics_{level}"]
+        for k in metrics:
+            out[k][m] = np.asarray(table.sel(metric=k).values, dtype=np.float64).reshape(-1)
     return out
 
 
@@ -117,12 +117,16 @@ def clip_effect(folders: Sequence[str | Path]) -> dict:
     ``{effect: {"estimate", "se", "median", "q05", "q95", "n", "seeds"}}``; an effect with no
     usable value (every draw diverged, no held-out clip) is ``None``.
     """
+    summaries = [
+        json.loads((Path(f) / "summary.json").read_text(encoding="utf-8")) for f in folders
+    ]
+    drawn = [k for k in EFFECTS if k != "heldout_lpd"]
+    draws = [cell_metric_draws(f, drawn) for f in folders]
     out: dict = {}
     for metric in EFFECTS:
         if metric == "heldout_lpd":
             est = []
-            for f in folders:
-                s = json.loads((Path(f) / "summary.json").read_text(encoding="utf-8"))
+            for s in summaries:
                 e = heldout_difference(s)
                 if e is not None:
                     est.append(e)
@@ -145,7 +149,7 @@ def clip_effect(folders: Sequence[str | Path]) -> dict:
                 "seeds": len(est),
             }
             continue
-        d = np.concatenate([metric_difference(cell_metric_draws(f, metric)) for f in folders])
+        d = np.concatenate([metric_difference(d[metric]) for d in draws])
         if d.size < 2:
             out[metric] = None
             continue
