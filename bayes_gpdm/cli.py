@@ -64,7 +64,21 @@ def _add_source_args(p: argparse.ArgumentParser, several: bool = False) -> None:
     p.add_argument(
         "--scale", type=_positive_float, help="BVH length factor to metres (instead of --units)"
     )
-    p.add_argument("--drop-first-frame", action="store_true", help="drop a T-pose first frame")
+    first = p.add_mutually_exclusive_group()
+    first.add_argument(
+        "--drop-first-frame",
+        action="store_const",
+        const=True,
+        default=None,
+        help="drop the first frame (default: dropped when it is a T-pose, with a warning)",
+    )
+    first.add_argument(
+        "--keep-first-frame",
+        dest="drop_first_frame",
+        action="store_const",
+        const=False,
+        help="keep the first frame even when it looks like a T-pose",
+    )
     p.add_argument("--amc-rate", type=_positive_float, help="AMC frame rate (default 120)")
     p.add_argument(
         "--amc-missing",
@@ -401,6 +415,8 @@ def inspect_summary(motion, contacts) -> dict:
             for n, p, k in zip(sk.names, sk.parents, sk.kinds, strict=True)
         ],
         "end_effectors": {e.name: sk.names[e.joint] for e in sk.end_effectors},
+        "length_unit": None if motion.length_unit is None else motion.length_unit._asdict(),
+        "first_frame": motion.first_frame or "kept",
         "stance_fraction": {n: sf[n] for n in contacts.end_effectors},
         "side_stance_fraction": {s: sf[s] for s in ("left", "right") if s in sf},
         "states": state_summary(labels, motion.frame_time, cyclic=motion.loop),
@@ -426,6 +442,14 @@ def _print_inspect(s: dict) -> None:
     for j in s["joints"]:
         print(f"  {j['name']:<24} {j['kind']:<10} parent {j['parent']}")
     print("end effectors: " + ", ".join(f"{k} ({v})" for k, v in s["end_effectors"].items()))
+    u = s["length_unit"]
+    if u is not None:
+        how = "guessed from the rest skeleton's size" if u["guessed"] else "given"
+        print(
+            f"length unit: {u['unit']} ({u['metres_per_unit']:.4g} m per unit, {how}; "
+            f"rest skeleton {u['rest_size_m']:.2f} m)"
+        )
+    print(f"first frame: {s['first_frame']}")
     print("stance fraction:")
     for k, v in {**s["stance_fraction"], **s["side_stance_fraction"]}.items():
         print(f"  {k:<12} {v:6.1%}")
@@ -536,7 +560,7 @@ def _print_compare(r: dict) -> None:
 def cmd_compare(args) -> int:
     from .contacts import label_contacts
     from .experiment import MODELS
-    from .experiment.fit import CompareSettings, compare_fitted, fit_models, generate
+    from .experiment.fit import CompareSettings, compare_fitted, fit_models, generate, renamed
 
     loaded = load_sources(args)
     motions = [m for m, _ in loaded]
@@ -551,9 +575,10 @@ def cmd_compare(args) -> int:
         feature_scaling=args.feature_scaling,
         point_estimate=args.point_estimate,
         cyclic=args.cyclic,
+        rename=_rename_map(args.rename),
     )
     heldout = load_heldout(args)
-    heldout_labels = [label_contacts(h) for h in heldout]
+    heldout_labels = [renamed(label_contacts(h), settings.rename) for h in heldout]
     fm = fit_models(motions, labels, settings)
     r = compare_fitted(fm, heldout or None, heldout_labels or None)
     if args.plot:
@@ -675,6 +700,7 @@ def cmd_report(args) -> int:
         feature_scaling=args.feature_scaling,
         point_estimate=args.point_estimate,
         cyclic=args.cyclic,
+        rename=_rename_map(args.rename),
     )
     settings = replace(
         base,

@@ -98,3 +98,30 @@ def test_report_inputs_echo_every_option_resolved():
     assert inputs["labels"] == "contacts (automatic)" and inputs["cyclic"] == "each clip's own"
     off = report_inputs(build_parser().parse_args(["report", "walk", "--heldout", "none"]))
     assert off["heldout"] == []
+
+
+def test_a_renamed_state_has_its_new_name_in_every_metric(capsys):
+    # the run has flight frames ("none"); after --rename the metrics of the clip and of both
+    # models' rollouts call them "flight" too, as the labels and the switched model do
+    assert main(["compare", "run", "--rename", "none=flight", "--steps", "40", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["settings"]["rename"] == [["none", "flight"]]
+    text = json.dumps({k: v for k, v in out.items() if k != "settings"})
+    assert '"flight"' in text and '"none"' not in text
+    fractions = [
+        v["contact_state_fraction"]
+        for v in _metric_blocks(out)
+        if isinstance(v, dict) and "contact_state_fraction" in v
+    ]
+    assert fractions and all(set(f) == {"left", "right", "both", "flight"} for f in fractions)
+
+
+def _metric_blocks(tree):
+    """Every dict inside a JSON tree."""
+    if isinstance(tree, dict):
+        yield tree
+        for v in tree.values():
+            yield from _metric_blocks(v)
+    elif isinstance(tree, list):
+        for v in tree:
+            yield from _metric_blocks(v)

@@ -37,14 +37,14 @@ what is per clip:
 from __future__ import annotations
 
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..contacts import ContactCalibration, ContactThresholds, label_contacts
+from ..contacts import ContactCalibration, ContactThresholds, label_contacts, rename_states
 from ..contacts.labels import calibrate_heights, contact_effectors, contact_signals
 from ..dynamics.gp import predict
 from ..dynamics.model import DynamicsModel, close_cycles, fit_dynamics, stack_transitions
@@ -87,7 +87,10 @@ class CompareSettings:
     fitted models' settings hold the number chosen). ``feature_scaling`` is one of
     :data:`~bayes_gpdm.latent.scaling.FEATURE_SCALINGS`: ``"feet"`` (the default) weights each
     column by how far it moves the feet, chosen because it is the scaling whose reconstruction
-    skates like the clip at the smallest dimension on the bundled walks.
+    skates like the clip at the smallest dimension on the bundled walks. ``rename`` holds the
+    state renames ``(old, new)`` given for the training labels (``--rename none=flight``); the
+    contact states that the metrics find on generated motion and on the clips get them too, so
+    that a renamed state has one name everywhere.
     """
 
     latent_dim: int | str = "auto"
@@ -101,6 +104,11 @@ class CompareSettings:
     despike: bool = True  # replace isolated glitches of the root's rates (features.clean)
     thresholds: ContactThresholds = field(default_factory=ContactThresholds)
     point_estimate: str = "map"  # or "ml" (the paper's); see POINT_ESTIMATES
+    rename: tuple[tuple[str, str], ...] = ()
+
+    def __post_init__(self):
+        pairs = self.rename.items() if isinstance(self.rename, Mapping) else self.rename
+        object.__setattr__(self, "rename", tuple((str(a), str(b)) for a, b in pairs))
 
 
 #: How :func:`fit_models` estimates θ: ``"map"``, the posterior mode under the default priors
@@ -626,6 +634,12 @@ def _predict_fn(fm: FittedModels, model: str):
     return predict_fn
 
 
+def renamed(labels: ContactLabels, rename) -> ContactLabels:
+    """``labels`` with the renames ``(old, new)`` of states it has (the others do not apply)."""
+    mapping = {a: b for a, b in rename if a in labels.alphabet}
+    return rename_states(labels, mapping) if mapping else labels
+
+
 def rollout_metrics(fm: FittedModels, ro: Rollout) -> dict:
     """Every comparison metric of one rollout (see :mod:`bayes_gpdm.metrics` for definitions)."""
     sk = fm.features.layout.skeleton
@@ -647,8 +661,11 @@ def rollout_metrics(fm: FittedModels, ro: Rollout) -> dict:
             "floor": 0.0,
             "clearance": dict(zip(fm.effectors, fm.rest_heights.tolist(), strict=True)),
         }
-    labels = label_contacts(
-        gen, fm.effectors, thresholds=fm.settings.thresholds, positions=ro.positions, **judge
+    labels = renamed(
+        label_contacts(
+            gen, fm.effectors, thresholds=fm.settings.thresholds, positions=ro.positions, **judge
+        ),
+        fm.settings.rename,
     )
     durs = state_durations(labels.states, dt, len(labels.alphabet))
     out = {

@@ -41,7 +41,7 @@ import numpy as np
 from ..errors import BayesGPDMError, MotionFileError
 from ..files import read_input, write_text
 from . import rotations as rot
-from .motion import Motion
+from .motion import LengthUnit, Motion
 from .skeleton import Skeleton, detect_end_effectors
 
 logger = logging.getLogger(__name__)
@@ -204,6 +204,12 @@ def read_bvh(
     raw_offsets = np.array([n.offset for n in nodes])
     if metres is None:
         metres = _guessed_scale(raw_offsets, parents, str(path))
+        guess = guess_bvh_scale(raw_offsets, parents)
+        unit = LengthUnit(guess.unit, guess.scale, True, guess.height)
+    else:
+        guess = guess_bvh_scale(raw_offsets, parents)
+        size = guess.height / guess.scale * metres
+        unit = LengthUnit(units if units is not None else "scale", metres, False, size)
     skeleton = Skeleton(
         names=names,
         parents=parents,
@@ -226,6 +232,7 @@ def read_bvh(
         rotations=np.stack([_rotations(n, data) for n in nodes], axis=1),
         joint_translations=translations if animated else None,
         name=path.stem if name is None else name,
+        length_unit=unit,
     )
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -11,6 +12,7 @@ from ..errors import BayesGPDMError, MotionFileError, UnknownClipError
 from .deepmimic import list_clips, load_clip, read_deepmimic
 from .motion import Motion
 from .skeleton import EFFECTOR_ORDER, EndEffector
+from .tpose import first_frame_check
 
 
 def load_motion(
@@ -20,7 +22,7 @@ def load_motion(
     end_effectors: dict[str, str] | None = None,
     bvh_units: str | None = None,
     bvh_scale: float | None = None,
-    drop_first_frame: bool = False,
+    drop_first_frame: bool | None = None,
     amc_frame_rate: float = 120.0,
     amc_missing_bones: str = "error",
 ) -> Motion:
@@ -39,12 +41,58 @@ def load_motion(
         bvh_scale: BVH length factor to metres (instead of ``bvh_units``).
         drop_first_frame: drop the first frame (a converter's T-pose), for every source; a
             cyclic DeepMimic clip is then no longer cyclic (its last frame led into the first).
+            ``None`` (the default): dropped when :func:`~bayes_gpdm.motion.tpose.first_frame_check`
+            finds a T-pose, with a :class:`TPoseWarning` that gives the numbers; ``False``: kept.
+            ``Motion.first_frame`` says what was done.
         amc_frame_rate: AMC frame rate (the format does not store it; CMU is 120 Hz).
         amc_missing_bones: an AMC frame without a line for a bone with dofs is an error
             (``"error"``) or zero-filled with a warning (``"zero"``); see
             :func:`~bayes_gpdm.motion.asf_amc.read_amc`.
 
     """
+    if drop_first_frame is not None:
+        m = _read(
+            source,
+            asf,
+            end_effectors,
+            bvh_units,
+            bvh_scale,
+            drop_first_frame,
+            amc_frame_rate,
+            amc_missing_bones,
+        )
+        return replace(m, first_frame="dropped (as asked)") if drop_first_frame else m
+    m = _read(
+        source, asf, end_effectors, bvh_units, bvh_scale, False, amc_frame_rate, amc_missing_bones
+    )
+    check = first_frame_check(m)
+    if not check.is_tpose:
+        return m
+    warnings.warn(
+        f"{source}: the first frame is a T-pose, not motion: {check.describe()}. It is "
+        "dropped; keep it with drop_first_frame=False (--keep-first-frame).",
+        TPoseWarning,
+        stacklevel=2,
+    )
+    m = replace(m.slice(1), loop=False)
+    return replace(m, first_frame=f"dropped: a T-pose ({check.describe()})")
+
+
+class TPoseWarning(UserWarning):
+    """A motion's first frame was found to be a T-pose and dropped (:func:`load_motion`)."""
+
+
+def _read(
+    source,
+    asf,
+    end_effectors,
+    bvh_units,
+    bvh_scale,
+    drop_first_frame,
+    amc_frame_rate,
+    amc_missing_bones,
+) -> Motion:
+    """:func:`load_motion` with ``drop_first_frame`` a bool (no T-pose check)."""
     s = str(source)
     if asf is not None:
         from .asf_amc import read_asf_amc

@@ -15,6 +15,7 @@ with ``offset_j(t) = joint_translations[t, j]`` when the clip animates that join
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -67,6 +68,23 @@ class ContactLabels:
         )
 
 
+class LengthUnit(NamedTuple):
+    """A file's length unit.
+
+    Attributes:
+        unit: its name (``"m"``, ``"cm"``, ``"cmu"``, ...), or ``"scale"`` for a factor given as
+            a number.
+        metres_per_unit: the factor to metres.
+        guessed: the unit was guessed from the rest skeleton's size, not given.
+        rest_size_m: the rest skeleton's largest extent in metres at that unit.
+    """
+
+    unit: str
+    metres_per_unit: float
+    guessed: bool
+    rest_size_m: float
+
+
 @dataclass(frozen=True, eq=False)
 class Motion:
     """A clip. See the module docstring for conventions.
@@ -80,6 +98,10 @@ class Motion:
         contacts: optional per-frame contact labels.
         name: a label (clip name or file stem).
         loop: whether the clip is cyclic (DeepMimic ``"wrap"``).
+        length_unit: the file's length unit and whether it was guessed (BVH, ASF; ``None``
+            for sources in metres).
+        first_frame: what the loader did with the file's first frame: ``""`` (kept) or why it
+            was dropped (:func:`~bayes_gpdm.motion.io.load_motion`).
 
     """
 
@@ -91,6 +113,8 @@ class Motion:
     contacts: ContactLabels | None = None
     name: str = "motion"
     loop: bool = False
+    length_unit: LengthUnit | None = None
+    first_frame: str = ""
 
     def __post_init__(self):
         sk = self.skeleton

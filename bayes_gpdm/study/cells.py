@@ -171,7 +171,7 @@ def read_source(name: str, options: dict):
         end_effectors=dict(options.get("end_effector", {})),
         bvh_units=options.get("units"),
         bvh_scale=options.get("scale"),
-        drop_first_frame=bool(options.get("drop_first_frame", False)),
+        drop_first_frame=options.get("drop_first_frame"),  # absent: dropped if a T-pose
         amc_frame_rate=float(options.get("amc_rate", 120.0)),
         amc_missing_bones=options.get("amc_missing", "error"),
     )
@@ -234,7 +234,9 @@ def run_cell(cell: Cell) -> CellResult:
         if opts.get("rename"):
             labels = rename_states(labels, dict(opts["rename"]))
         heldout = [read_source(h, opts) for h in cell.source.heldout]
-        settings = settings_for(cell.settings, cell.point, cyclic=opts.get("cyclic"))
+        settings = settings_for(
+            cell.settings, cell.point, cyclic=opts.get("cyclic"), rename=opts.get("rename")
+        )
         build_report(
             motion.with_contacts(labels),
             labels,

@@ -392,10 +392,12 @@ def load_config(path: str | Path, out: str | Path | None = None) -> StudyConfig:
     return StudyConfig(path.resolve(), out_path.resolve(), sources, grid, settings)
 
 
-def settings_for(config_settings: dict, grid_point: dict, cyclic: bool | None = None) -> Any:
+def settings_for(
+    config_settings: dict, grid_point: dict, cyclic: bool | None = None, rename=None
+) -> Any:
     """The :class:`~bayes_gpdm.experiment.sample.PosteriorSettings` of one cell: its preset's,
-    the grid point's fit options, the ``[settings]`` overrides and the source's ``cyclic`` (as
-    ``report`` builds them from its options).
+    the grid point's fit options, the ``[settings]`` overrides and the source's ``cyclic`` and
+    ``rename`` (as ``report`` builds them from its options).
     """
     from dataclasses import replace
 
@@ -413,6 +415,7 @@ def settings_for(config_settings: dict, grid_point: dict, cyclic: bool | None = 
         feature_scaling=grid_point["feature_scaling"],
         point_estimate=grid_point["point_estimate"],
         cyclic=cyclic,
+        rename=dict(rename or {}),
     )
     return replace(
         base,
