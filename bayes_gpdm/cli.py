@@ -49,8 +49,14 @@ def _rename_map(pairs) -> dict[str, str]:
 def _add_source_args(p: argparse.ArgumentParser, several: bool = False) -> None:
     if several:
         p.add_argument(
+            "--config",
+            metavar="FILE.toml",
+            help="options from a TOML file, one key per option (draws = 40, heldout = [...], "
+            "[rename] none = 'flight', source = [...]); options given here override it",
+        )
+        p.add_argument(
             "source",
-            nargs="+",
+            nargs="*",
             help="training clips: bundled clip names (e.g. walk walker/turn_left0), .bvh files, "
             ".amc files with --asf, or file globs (quoted, e.g. 'walks/*.bvh'); one latent map "
             "for all, one segment per clip",
@@ -252,6 +258,11 @@ def check_options(args) -> None:
     from .motion.skeleton import EFFECTOR_ORDER
 
     several = isinstance(args.source, list | tuple)
+    if several and not args.source:
+        raise BayesGPDMError(
+            "no training clip: give one or more sources (bundled clip names, files, globs), "
+            "or source = [...] in --config"
+        )
     args.sources = expand_sources(_source_list(args)) if several else [args.source]
     if several:
         args.heldout_sources = heldout_sources(args)
@@ -886,13 +897,102 @@ def build_parser() -> argparse.ArgumentParser:
     from .bench import add_bench_parser
 
     add_bench_parser(sub)
+    parser.subcommands = sub.choices  # name -> its parser (with_config sets their defaults)
     return parser
+
+
+#: Config keys whose ``false`` is an option of its own (``true`` is ``--key``).
+CONFIG_NEGATIONS = {"drop_first_frame": "--keep-first-frame", "cyclic": "--no-cyclic"}
+#: Repeatable options: given on the command line they replace the config file's list.
+CONFIG_LISTS = ("heldout", "labels", "rename", "end_effector")
+
+
+def config_tokens(path: Path) -> tuple[list[str], dict[str, object], list[str]]:
+    """A ``--config`` file as command-line tokens: ``(tokens, keys, sources)``.
+
+    Each key is an option of the command, named as its ``--long-option`` with ``_`` for ``-``
+    (``latent_dim = 3``, ``draws = 40``); ``true`` and ``false`` are flags (``quick = true``;
+    ``false`` of ``drop_first_frame`` and ``cyclic`` is ``--keep-first-frame`` and
+    ``--no-cyclic``); a list repeats its option; a table gives ``NAME=VALUE`` pairs
+    (``[rename]``, ``[end_effector]``). ``source`` is the training clips and ``preset =
+    "quick"`` is ``--quick``, as in a study's config.
+    """
+    import tomllib
+
+    from .files import read_input
+
+    try:
+        doc = tomllib.loads(read_input(path, "a config file (.toml)").decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise BayesGPDMError(f"{path}: not UTF-8 text ({e.reason})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise BayesGPDMError(f"{path}: not valid TOML: {e}") from None
+    tokens: list[str] = []
+    sources: list[str] = []
+    for key, value in doc.items():
+        option = "--" + key.replace("_", "-")
+        if key == "source":
+            sources = [value] if isinstance(value, str) else list(value)
+            if not all(isinstance(v, str) for v in sources):
+                raise BayesGPDMError(f"{path}: source: expected a clip name or a list of them")
+        elif key == "preset":
+            if value not in ("quick", "default"):
+                raise BayesGPDMError(
+                    f"{path}: preset: expected 'quick' or 'default', got {value!r}"
+                )
+            tokens += ["--quick"] if value == "quick" else []
+        elif key in ("config", "keep_first_frame"):
+            raise BayesGPDMError(f"{path}: {key}: not a key of a config file")
+        elif isinstance(value, bool):
+            tokens += (
+                [option] if value else ([CONFIG_NEGATIONS[key]] if key in CONFIG_NEGATIONS else [])
+            )
+        elif isinstance(value, dict):
+            tokens += [t for k, v in value.items() for t in (option, f"{k}={v}")]
+        elif isinstance(value, list):
+            tokens += [t for v in value for t in (option, str(v))]
+        else:
+            tokens += [option, str(value)]
+    return tokens, doc, sources
+
+
+def with_config(parser: argparse.ArgumentParser, argv: list[str], args) -> argparse.Namespace:
+    """``args`` with the options of its ``--config`` file under those of the command line."""
+    import contextlib
+    import io
+
+    path = Path(args.config)
+    tokens, keys, sources = config_tokens(path)
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            from_file = parser.parse_args([args.command, *tokens])
+    except SystemExit:
+        why = captured.getvalue().strip().splitlines()[-1].split("error: ", 1)[-1]
+        raise BayesGPDMError(
+            f"{path}: {why.replace('unrecognized arguments', 'unknown keys (as options)')} "
+            f"(its keys are the options of `bayes-gpdm {args.command} --help`)"
+        ) from None
+    if from_file.source:  # a value left over: a non-flag value given to a flag
+        raise BayesGPDMError(f"{path}: a flag has a value that is not true or false")
+    dests = {"quick" if k == "preset" else k for k in keys} - {"source"}
+    parser.subcommands[args.command].set_defaults(**{d: getattr(from_file, d) for d in dests})
+    merged = parser.parse_args(argv)
+    for d in CONFIG_LISTS:
+        mine, theirs = getattr(merged, d, None), getattr(from_file, d, None)
+        if d in dests and mine and theirs and len(mine) > len(theirs):
+            setattr(merged, d, mine[len(theirs) :])  # the command line's replace the file's
+    merged.source = merged.source or sources
+    return merged
 
 
 def main(argv=None) -> int:
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
     try:
+        if getattr(args, "config", None):
+            args = with_config(parser, argv, args)
         if hasattr(args, "source"):
             check_options(args)
         return args.func(args)

@@ -62,7 +62,7 @@ SPLIT = {
 #: the shared compilation cache; only their order matters).
 WEIGHT = {
     "tests/test_bench_uncertainty.py": 500,
-    "tests/test_study.py": 320,
+    "tests/test_study.py": 230,
     "tests/test_report.py": 490,
     "tests/test_multiclip.py": 440,
     "notebook-04_your_own_data": 305,

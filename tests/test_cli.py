@@ -2,6 +2,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from bayes_gpdm.cli import main
 
 
@@ -125,3 +127,71 @@ def _metric_blocks(tree):
     elif isinstance(tree, list):
         for v in tree:
             yield from _metric_blocks(v)
+
+
+CONFIG = """
+source = ["walk", "walker/turn_left0"]
+heldout = ["walker/0walk_forward"]
+preset = "quick"
+seed = 4
+draws = 12
+steps = 50
+latent_dim = 3
+difference = true
+drop_first_frame = false
+cyclic = false
+simulation = "exact"
+[rename]
+none = "flight"
+"""
+SAME_ARGV = [
+    "report", "walk", "walker/turn_left0", "--heldout", "walker/0walk_forward", "--quick",
+    "--seed", "4", "--draws", "12", "--steps", "50", "--latent-dim", "3", "--difference",
+    "--keep-first-frame", "--no-cyclic", "--simulation", "exact", "--rename", "none=flight",
+]  # fmt: skip
+
+
+def _resolved(argv):
+    from bayes_gpdm.cli import build_parser, report_inputs, with_config
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.config:
+        args = with_config(parser, argv, args)
+    out = report_inputs(args)
+    out.pop("config")
+    return out
+
+
+def test_a_config_file_sets_what_the_same_options_set(tmp_path):
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(CONFIG)
+    assert _resolved(["report", "--config", str(cfg)]) == _resolved(SAME_ARGV)
+    # the command line wins over the file, lists included (replaced, not added to)
+    over = _resolved(
+        ["report", "--config", str(cfg), "--seed", "7", "--heldout", "walker/turn_right0"]
+    )
+    assert over["seed"] == 7 and over["heldout"] == ["walker/turn_right0"]
+    assert over["draws"] == 12 and over["rename"] == {"none": "flight"}
+    sources = _resolved(["report", "run", "--config", str(cfg), "--heldout", "none"])["source"]
+    assert sources == ["run"]
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("draws = 'many'", "--draws"),
+        ("no_such_option = 1", "--no-such-option"),
+        ("difference = 3", "not true or false"),
+        ("preset = 'fast'", "preset"),
+        ("source = [1, 2]", "source"),
+        ("draws = [", "not valid TOML"),
+    ],
+)
+def test_a_bad_config_is_an_error_naming_the_file(tmp_path, capsys, text, expected):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text('source = "walk"\n' + text if not text.startswith("source") else text)
+    assert main(["report", "--config", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert "bad.toml" in err and expected in err, err
+    assert not (tmp_path / "reports").exists()

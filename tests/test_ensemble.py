@@ -882,3 +882,27 @@ def test_fold_density_is_the_posterior_without_that_transition(gp_data):
         ref = posterior(theta, without, priors, {}, DEFAULT_JITTER, U)
         got = fold_posterior(theta, jnp.int32(i), states, priors, {}, DEFAULT_JITTER, U)
         np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-8)
+
+
+def test_the_projected_run_length_bounds_where_the_rule_stops():
+    # AR(1) walkers with ρ = 0.9 (τ = 19): at every check the progress bar's projected total is
+    # past the check and no later than where the stopping rule really stops (a lower bound:
+    # the τ estimate still grows), it reaches that stop one check before, and it says what the
+    # rule is waiting for
+    rng = np.random.default_rng(5)
+    steps, walkers, dim, rho = 2_000, 32, 2, 0.9
+    x = np.zeros((steps, walkers, dim))
+    x[0] = rng.normal(size=(walkers, dim))
+    for t in range(1, steps):
+        x[t] = rho * x[t - 1] + np.sqrt(1 - rho**2) * rng.normal(size=(walkers, dim))
+    every, rule = 50, ens.DEFAULT_RULE
+    checks = {n: ens.check_stopping(x[:n], 4, every) for n in range(every * 2, steps + 1, every)}
+    stop_at = min(n for n, c in checks.items() if c.stop)
+    projected = {n: ens.projected_steps(checks[n], n, walkers, every, rule) for n in checks}
+    assert all(p % every == 0 for p in projected.values())
+    assert all(n < projected[n] <= stop_at for n in checks if n < stop_at), (projected, stop_at)
+    assert projected[stop_at - every] == stop_at and projected[stop_at] == stop_at
+    assert max(projected[n] - n for n in checks if n < stop_at) > every  # more than "one more"
+    early = ens.progress_text(checks[every * 2], rule)
+    assert "waiting for" in early and "τ to settle" in early and "/400" in early
+    assert ens.progress_text(checks[stop_at], rule).endswith("stopped")

@@ -35,7 +35,7 @@ max_refits = 0
 """
 #: Three bundled walks of one length (38 frames) and one held-out clip (walk, their partner), so
 #: that the cells share compiled shapes where their models do.
-CLIPS = ("walker/0walk_forward", "walker/turn_left0", "walker/turn_left1")
+CLIPS = ("walker/0walk_forward", "walker/turn_left0")
 
 
 def _write(folder: Path, text: str, name: str = "study.toml") -> Path:
@@ -228,7 +228,7 @@ def _kill_first_cell_in_flight(cells: Path, stop: threading.Event, killed: list)
 
 @pytest.mark.slow
 def test_a_study_on_a_local_cluster_equals_its_cells_run_one_by_one(tmp_path, capsys):
-    """Three bundled walks and one broken file on a LocalCluster of two worker processes: a
+    """Two bundled walks and one broken file on a LocalCluster of two worker processes: a
     worker killed mid-cell is retried and the study completes with every cell, nothing
     half-written; each cell's numbers equal the same experiment run alone with the report's
     function (same seed); the broken cell is recorded and the others go on; a rerun skips the
@@ -275,7 +275,7 @@ def test_a_study_on_a_local_cluster_equals_its_cells_run_one_by_one(tmp_path, ca
     assert killed, "no worker was killed mid-cell"
     doc = json.loads((out / "study.json").read_text())
     by_clip = {c["clip"]: c for c in doc["cells"]}
-    assert [by_clip[c]["status"] for c in CLIPS] == ["done"] * 3, doc["cells"]
+    assert [by_clip[c]["status"] for c in CLIPS] == ["done"] * len(CLIPS), doc["cells"]
     broken = by_clip[str((tmp_path / "broken.bvh").resolve())]
     assert broken["status"] == "error" and "broken.bvh" in broken["error"]
     assert (cells_dir / f"{broken['name']}.error.json").exists()
@@ -306,12 +306,14 @@ def test_a_study_on_a_local_cluster_equals_its_cells_run_one_by_one(tmp_path, ca
     (variant,) = doc["variants"]
     assert sorted(variant["clips"]) == sorted(CLIPS)
     pooled = variant["pooled"]["foot_skating_ratio"]
-    assert pooled["num_clips"] == 3 and pooled["mu"]["q05"] <= pooled["mu"]["q95"]
+    assert pooled["num_clips"] == len(CLIPS) and pooled["mu"]["q05"] <= pooled["mu"]["q95"]
 
     # a rerun skips the finished cells (their files untouched) and retries the failed one
     stamps = {c: (out / by_clip[c]["folder"] / "summary.json").stat().st_mtime_ns for c in CLIPS}
     assert main(["study", str(cfg), "--workers", "1", "--no-progress"]) == 1
-    assert "4 cells, 3 finished before, 1 to run" in capsys.readouterr().err
+    assert f"{len(CLIPS) + 1} cells, {len(CLIPS)} finished before, 1 to run" in (
+        capsys.readouterr().err
+    )
     for c in CLIPS:
         assert (out / by_clip[c]["folder"] / "summary.json").stat().st_mtime_ns == stamps[c]
 

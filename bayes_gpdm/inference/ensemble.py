@@ -776,6 +776,56 @@ def check_stopping(
     return StopCheck(stop, tau, tau_prev, burn, thin, r_hat, ess_bulk, ess_tau, long_enough, stable)
 
 
+def projected_steps(
+    check: StopCheck, num_steps: int, num_walkers: int, check_every: int, rule: StoppingRule
+) -> int:
+    """The run length the stopping rule needs, projected from one check at ``num_steps``.
+
+    At the check's τ: ``n ≥ tau_factor · max τ`` and the τ-based ESS ``W (n − 2 max τ) / τ ≥
+    ess_target``; where the honest bulk ESS was computed and falls short, it is taken to grow
+    in proportion to the kept steps, and R-hat − 1 to fall in inverse proportion. Rounded up to
+    the next check, at least one check past ``num_steps`` unless the rule stopped there. A
+    lower bound more than a forecast (τ itself grows while its estimate settles, and the τ
+    stability condition has no projection): what a progress bar shows as its total, while the
+    rule (:func:`check_stopping`) decides when to stop.
+    """
+    if check.stop:
+        return num_steps
+    tau_max = float(np.max(check.tau))
+    if not np.isfinite(tau_max):
+        return num_steps + check_every
+    need = max(rule.tau_factor * tau_max, 2 * tau_max + rule.ess_target * tau_max / num_walkers)
+    if check.ess_bulk is not None:  # conditions 1 and 2 held: R-hat and the honest ESS
+        kept = num_steps - check.burn
+        shortfall = rule.ess_target / max(float(np.min(check.ess_bulk)), 1.0)
+        # R-hat − 1 falls about as 1 / kept steps
+        excess = (float(np.max(check.r_hat)) - 1.0) / (rule.rhat_max - 1.0)
+        need = max(need, check.burn + kept * max(shortfall, excess))
+    need = max(need, num_steps + check_every)
+    return int(np.ceil(need / check_every) * check_every)
+
+
+def progress_text(check: StopCheck, rule: StoppingRule) -> str:
+    """The stopping rule's state at a check, for a progress bar: τ, ESS and R-hat so far."""
+    ess = check.ess_tau if check.ess_bulk is None else check.ess_bulk
+    r_hat = "–" if check.r_hat is None else f"{float(np.max(check.r_hat)):.3f}"
+    waiting = [
+        what
+        for what, ok in (
+            (f"n ≥ {rule.tau_factor:g}τ", check.long_enough),
+            ("τ to settle", check.tau_stable),
+            ("ESS", float(np.min(ess)) >= rule.ess_target),
+            ("R-hat", check.r_hat is not None and float(np.max(check.r_hat)) <= rule.rhat_max),
+        )
+        if not ok
+    ]
+    state = "stopped" if check.stop else "waiting for " + ", ".join(waiting)
+    return (
+        f"τ {float(np.max(check.tau)):.1f}, ESS {float(np.min(ess)):.0f}/{rule.ess_target:.0f}, "
+        f"R-hat {r_hat}/{rule.rhat_max}; {state}"
+    )
+
+
 def sample_hyperparameters(
     logdensity_fn: Callable[..., jax.Array],
     *,
@@ -871,7 +921,8 @@ def sample_hyperparameters(
     sampler, start = _open_sampler(
         evaluate, x_map, num_ensembles, n_walk, seed, init_scale, backend_path, backend_prefix
     )
-    check = _run(sampler, start, num_ensembles, max_steps, check_every, rule, progress)
+    desc = backend_prefix.rstrip("/") or None
+    check = _run(sampler, start, num_ensembles, max_steps, check_every, rule, progress, desc)
     result = _result(
         sampler, check, num_ensembles, theta_map, unravel, time.perf_counter() - t0, compile_time
     )
@@ -1003,7 +1054,8 @@ def sample_problems(
     start = None
     if sampler.iteration == 0:
         start, sampler.random_state = problems_start(evaluate, x_maps, K, W, init_scale, seeds)
-    checks = _run_problems(sampler, start, G, K, max_steps, check_every, rule, progress)
+    desc = backend_prefix.rstrip("/") or None
+    checks = _run_problems(sampler, start, G, K, max_steps, check_every, rule, progress, desc)
     wall = time.perf_counter() - t0
     chain, log_prob = sampler.get_chain(), sampler.get_log_prob()
     acceptance = sampler.acceptance_fraction
@@ -1024,12 +1076,14 @@ def sample_problems(
     ]
 
 
-def _run_problems(sampler, start, G, K, max_steps, check_every, rule, progress) -> list[StopCheck]:
+def _run_problems(
+    sampler, start, G, K, max_steps, check_every, rule, progress, desc=None
+) -> list[StopCheck]:
     """:func:`_run` of ``G`` problems: checks each problem's walkers, stops when all stop."""
     from tqdm.auto import tqdm
 
     taus: dict = {}  # (problem, step) -> τ, the next check's τ'
-    with tqdm(total=max_steps, initial=sampler.iteration, disable=not progress) as bar:
+    with tqdm(total=None, initial=sampler.iteration, disable=not progress, desc=desc) as bar:
         while True:
             n = sampler.iteration
             if n > 0 and (n % check_every == 0 or n >= max_steps):
@@ -1046,6 +1100,11 @@ def _run_problems(sampler, start, G, K, max_steps, check_every, rule, progress) 
                     )
                     taus[(g, n)] = check.tau
                     checks.append(check)
+                slowest = max(
+                    range(G),
+                    key=lambda g: projected_steps(checks[g], n, rows, check_every, rule),
+                )
+                show_check(bar, checks[slowest], n, rows, check_every, rule, max_steps)
                 if all(c.stop for c in checks) or n >= max_steps:
                     return checks
             steps = min(max_steps, (n // check_every + 1) * check_every) - n
@@ -1150,7 +1209,16 @@ def _open_sampler(evaluate, x_map, num_ensembles, walkers, seed, init_scale, bac
     return sampler, start
 
 
-def _run(sampler, start, num_ensembles, max_steps, check_every, rule, progress) -> StopCheck:
+def show_check(bar, check, n, num_walkers, check_every, rule, max_steps) -> None:
+    """Set a tqdm bar to the rule's projected run length and its τ, ESS and R-hat."""
+    bar.total = min(max_steps, projected_steps(check, n, num_walkers, check_every, rule))
+    bar.set_postfix_str(progress_text(check, rule), refresh=False)
+    bar.refresh()
+
+
+def _run(
+    sampler, start, num_ensembles, max_steps, check_every, rule, progress, desc=None
+) -> StopCheck:
     """Advance in chunks up to the next multiple of ``check_every`` until the rule stops the run.
 
     Checks (:func:`check_stopping`) happen at multiples of ``check_every`` and at ``max_steps``,
@@ -1160,7 +1228,7 @@ def _run(sampler, start, num_ensembles, max_steps, check_every, rule, progress) 
     from tqdm.auto import tqdm
 
     taus = {}  # τ at each check, reused as τ' by the next one (the same numbers, computed once)
-    with tqdm(total=max_steps, initial=sampler.iteration, disable=not progress) as bar:
+    with tqdm(total=None, initial=sampler.iteration, disable=not progress, desc=desc) as bar:
         while True:
             n = sampler.iteration
             if n > 0 and (n % check_every == 0 or n >= max_steps):
@@ -1168,7 +1236,7 @@ def _run(sampler, start, num_ensembles, max_steps, check_every, rule, progress) 
                     sampler.get_chain(), num_ensembles, check_every, rule, taus.get(n - check_every)
                 )
                 taus[n] = check.tau
-                bar.set_postfix(tau=f"{np.max(check.tau):.1f}")
+                show_check(bar, check, n, sampler.nwalkers, check_every, rule, max_steps)
                 if check.stop or n >= max_steps:
                     return check
             steps = min(max_steps, (n // check_every + 1) * check_every) - n
