@@ -189,10 +189,11 @@ def all_figures(pc, fig1_data, reference):
         "mean_rollouts": figures.mean_rollouts(pc),
         "foot_bands": figures.foot_bands(pc),
         "metric_posteriors": figures.metric_posteriors(pc, reference=reference),
-        "corner": figures.corner(pc, seed=1),
-        "traces_unswitched": figures.traces(pc, "unswitched"),
-        "traces_switched": figures.traces(pc, "switched"),
+        "pair": figures.pair_plot(pc, seed=1),
+        **{f"rank_{m}": figures.rank_plot(pc, m) for m in figures.MODELS},
+        **{f"ess_evolution_{m}": figures.ess_evolution_plot(pc, m) for m in figures.MODELS},
         "heldout": figures.heldout(pc),
+        "khat": figures.khat_plot(pc),
     }
 
 
@@ -243,6 +244,8 @@ def test_every_figure_is_an_oo_figure_with_labelled_axes_and_units(all_figures):
     for name, fig in all_figures.items():
         assert isinstance(fig, Figure), name
         assert fig.axes, name
+        if name == "pair":  # shared axes: labels on the outer panels only (checked below)
+            continue
         for ax, xl, yl in _labels_of(fig):
             assert xl.strip() and yl.strip(), (name, ax.get_title(), xl, yl)
             assert UNIT.search(xl), (name, "x", xl)
@@ -351,16 +354,115 @@ def test_figures_work_for_another_alphabet_one_foot_and_per_state_theta(pc, refe
 
     per = _per_state_theta(pc)
     S = pc.fitted.switched.num_states
-    tr = figures.traces(per, "switched")
-    assert len([a for a in tr.axes if a.get_visible()]) == 4 * S
+    rank = figures.rank_plot(per, "switched")
+    assert len([a for a in rank.axes if a.get_visible()]) == 4 * S
+    ess = figures.ess_evolution_plot(per, "switched")
+    assert len([a for a in ess.axes if a.get_visible()]) == 4 * S
     groups = figures.theta_groups(per)
     colours = {label: c for _, label, c, _ in groups}
     sw_col = figures.switched_state_colours(per)
     for s, name in enumerate(pc.fitted.switched.alphabet):
         assert colours[f"switched: {name}"] == sw_col[s]
-    corner = figures.corner(per, seed=0, max_points=50)
-    for _, xl, yl in _labels_of(corner):
-        assert UNIT.search(xl) and UNIT.search(yl)
+    pair = figures.pair_plot(per, seed=0, max_points=50)
+    _check_pair(pair, list(per.models["switched"].idata.posterior.data_vars))
+    # one colour group per state, drawn in every scatter panel below the diagonal
+    assert len(pair.axes[1].collections) == 1 + S  # row 1, column 0
+
+
+def _check_pair(fig, names):
+    """A pair plot of ``names``: the lower triangle and diagonal of a ``len(names)²`` grid (the
+    upper cells removed), each bottom x label and each left y label the variable's (with its
+    unit), the top-left cell a density.
+    """
+    k = len(names)
+    cells = [a for a in fig.axes if a.get_visible()]
+    assert len(cells) == k * (k + 1) // 2  # row j holds cells 0..j
+    bottom = cells[k * (k - 1) // 2 :]
+    left = [cells[j * (j + 1) // 2] for j in range(k)]
+    assert [ax.get_xlabel() for ax in bottom] == [figures.theta_label(n) for n in names]
+    assert [ax.get_ylabel() for ax in left[1:]] == [figures.theta_label(n) for n in names[1:]]
+    assert left[0].get_ylabel() == "density (no unit)"
+    for label in [ax.get_xlabel() for ax in bottom] + [ax.get_ylabel() for ax in left]:
+        assert UNIT.search(label), label
+    return cells
+
+
+def test_rank_plot_has_a_row_per_variable_and_the_ensembles_as_chains(pc):
+    for m in figures.MODELS:
+        post = pc.models[m].idata.posterior
+        fig = figures.rank_plot(pc, m)
+        axes = [a for a in fig.axes if a.get_visible()]
+        assert len(axes) == len(post.data_vars)  # shared θ: one panel (row) per variable
+        for ax, name in zip(axes, post.data_vars, strict=True):
+            assert figures.theta_label(name) in ax.get_title()
+            # arviz's bars: one row of bars per chain, each chain an ensemble, its own colour
+            assert len(ax.get_yticks()) == post.sizes["chain"]
+            assert len({tuple(p.get_facecolor()) for p in ax.patches}) == post.sizes["chain"]
+            assert ax.get_ylabel() == "ensemble (index)"
+
+
+def test_pair_plot_has_the_posterior_variables(pc):
+    names = list(pc.models["unswitched"].idata.posterior.data_vars)
+    fig = figures.pair_plot(pc, seed=0, max_points=100)
+    _check_pair(fig, names)
+    # both models' draws in every scatter cell, at most max_points each
+    cell = fig.axes[1]  # row 1, column 0
+    assert [len(c.get_offsets()) for c in cell.collections] == [100, 100]
+    legend = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert legend == list(figures.MODELS)
+
+
+def test_ess_evolution_ends_at_the_tables_ess_with_ensembles_as_chains(pc):
+    from bayes_gpdm.inference.diagnostics import ess_evolution, summarize
+
+    for m in figures.MODELS:
+        idata = pc.models[m].idata
+        table = summarize(idata).table
+        n, bulk, tail = ess_evolution(idata)
+        assert n[-1] == idata.posterior.sizes["chain"] * idata.posterior.sizes["draw"]
+        assert np.all(np.diff(n) > 0)
+        fig = figures.ess_evolution_plot(pc, m)
+        for ax, name in zip(fig.axes, idata.posterior.data_vars, strict=True):
+            assert float(bulk[name][-1]) == pytest.approx(table[name]["ess_bulk"], rel=1e-12)
+            assert float(tail[name][-1]) == pytest.approx(table[name]["ess_tail"], rel=1e-12)
+            b, t, need = ax.lines[:3]
+            np.testing.assert_array_equal(b.get_xdata(), n)
+            np.testing.assert_allclose(b.get_ydata(), bulk[name].values)
+            np.testing.assert_allclose(t.get_ydata(), tail[name].values)
+
+
+def test_ess_evolution_reads_an_ensemble_walker_by_walker():
+    """On AR(1) walkers stored step-major (interleaved), the ESS of every length is that of the
+    walkers' concatenated series, not the interleaved order's (several times higher)."""
+    import arviz as az
+
+    from bayes_gpdm.inference.diagnostics import ess_evolution, walker_major
+
+    rng = np.random.default_rng(3)
+    C, W, S, rho = 2, 8, 200, 0.9
+    x = np.zeros((C, W, S))
+    for t in range(1, S):
+        x[..., t] = rho * x[..., t - 1] + np.sqrt(1 - rho**2) * rng.standard_normal((C, W))
+    stored = x.transpose(0, 2, 1).reshape(C, S * W)  # draw = step * W + walker
+    idata = az.from_dict(posterior={"a": stored}, sample_stats={"lp": np.zeros_like(stored)})
+    idata.sample_stats.attrs["num_walkers"] = W
+    n, bulk, _ = ess_evolution(idata, num_points=4)
+    np.testing.assert_array_equal(n, np.array([50, 100, 150, 200]) * C * W)
+    honest = az.ess(az.convert_to_dataset(x.reshape(C, W * S)), method="bulk")["x"].item()
+    assert float(bulk["a"][-1]) == pytest.approx(honest)
+    naive = az.ess(az.convert_to_dataset(stored), method="bulk")["x"].item()
+    assert naive > 3 * float(bulk["a"][-1])  # the negative control: interleaved overstates
+    assert walker_major(stored, W).shape == stored.shape
+
+
+def test_khat_plot_draws_one_point_per_transition(pc):
+    fig = figures.khat_plot(pc)
+    for ax, m in zip(fig.axes, figures.MODELS, strict=True):
+        k = np.asarray(pc.summary[m]["loo"]["pareto_k"])
+        points = np.asarray(ax.collections[0].get_offsets())
+        assert len(points) == k.size == pc.models[m].loo_pointwise.shape[-1]
+        np.testing.assert_allclose(points[:, 1], k)
+        assert f"{k.size} transitions" in ax.get_title()
 
 
 def test_missing_heldout_still_gives_labelled_figure_and_page(pc, tmp_path):
@@ -547,7 +649,10 @@ def test_captions_say_what_each_figure_plots(pc):
     for k in figures.KINDS:
         c = caps[f"foot_bands_{k}"]
         assert "world x position" in c and "forward" not in c
-    assert "interleaved" in caps["traces_switched"]  # the draw index of an emcee trace
+    for m in figures.MODELS:  # a chain of the rank plot is an ensemble, walkers together
+        assert "emcee ensembles" in caps[f"rank_{m}"] and "walkers together" in caps[f"rank_{m}"]
+        assert "walkers concatenated" in caps[f"ess_evolution_{m}"]
+    assert "training transition" in caps["khat"]
     assert "averaged over the held-out transitions" in caps["heldout"]
     d = pc.fitted.latent_map.latent_dim
     assert f"d = {d}" in caps["figure1"]
@@ -595,7 +700,7 @@ def test_page_rejects_network_downloads_and_missing_images(pc):
     with pytest.raises(BayesGPDMError, match="relative file name"):
         page.render_page(pc, {}, extra_files=["../secret.txt"])
     with pytest.raises(BayesGPDMError, match="does not exist"):
-        page.render_page(pc, {"corner": ("/nonexistent/c.png", "x")})
+        page.render_page(pc, {"pair": ("/nonexistent/c.png", "x")})
 
 
 def test_page_opens_offline_in_headless_chromium(rendered, tmp_path):

@@ -227,6 +227,48 @@ def rhat_ess(draws: np.ndarray, num_walkers: int = 0) -> tuple[np.ndarray, np.nd
     return np.asarray(r_hat, dtype=np.float64), np.asarray(ess, dtype=np.float64)
 
 
+def ess_evolution(obj, *, num_points: int = 20):
+    """Bulk and tail ESS of the start of the run, at ``num_points`` growing lengths.
+
+    The ESS of :func:`summarize` (:func:`arviz.ess`; for emcee runs on the walker-major order,
+    :func:`walker_major`) of the first ``k`` kept steps of every chain, for ``k`` evenly spaced
+    up to all of them (whole steps of all walkers, as ArviZ's ``plot_ess(kind="evolution")``
+    takes the first draws). Given arviz the whole run at once, its evolution plot would read
+    the stored, interleaved order of an ensemble (see the module docstring), or with one chain
+    per walker split chains of a few draws, whose ESS is noise.
+
+    Args:
+        obj: an :class:`arviz.InferenceData` (or an object with ``to_inference_data()``) as for
+            :func:`summarize`.
+        num_points: how many lengths (fewer when the run has fewer kept steps).
+
+    Returns:
+        ``(num_draws, bulk, tail)``: ``num_draws (n,)`` the draws (all chains and walkers) of
+        each length; ``bulk`` and ``tail`` the posterior's variables with a leading dimension
+        ``length`` of size ``n``. The last entry is :func:`summarize`'s ``ess_bulk`` and
+        ``ess_tail``.
+    """
+    import arviz as az
+    import xarray as xr
+
+    idata = obj.to_inference_data() if hasattr(obj, "to_inference_data") else obj
+    post = idata.posterior
+    ss = idata.get("sample_stats")
+    walkers = int(ss.attrs["num_walkers"]) if ss is not None and "num_walkers" in ss.attrs else 0
+    w = max(walkers, 1)
+    steps = post.sizes["draw"] // w
+    lengths = np.unique(np.linspace(steps / num_points, steps, num_points).astype(int))
+    lengths = lengths[lengths * w >= 4]  # arviz's shortest chain
+    bulk, tail = [], []
+    for k in lengths:
+        head = post.isel(draw=slice(0, int(k) * w))
+        series = walker_major(head, walkers) if walkers > 1 else head
+        bulk.append(az.ess(series, method="bulk"))
+        tail.append(az.ess(series, method="tail"))
+    num_draws = lengths * w * post.sizes["chain"]
+    return num_draws, xr.concat(bulk, dim="length"), xr.concat(tail, dim="length")
+
+
 def summarize(obj, **thresholds) -> Summary:
     """Posterior summary and convergence checks of an MCMC run.
 

@@ -11,9 +11,13 @@ Colours all come from :mod:`bayes_gpdm.report.palette`: a state has the colour
 dropped (its own alphabet ``pc.fitted.switched.alphabet`` is mapped to the label alphabet by
 name); the two models have :func:`~bayes_gpdm.report.palette.model_colours`; bands are the
 3-step sequential ramp of :func:`~bayes_gpdm.report.palette.quantile_band_colours` at each model's
-hue (5-95 %, 25-75 %, median: light to dark); chains of a trace plot are steps of
+hue (5-95 %, 25-75 %, median: light to dark); the chains of a rank plot are steps of
 :func:`~bayes_gpdm.report.palette.sequential_ramp`; reference lines (the training clip) are a dark
 neutral grey from a chroma-0 ramp.
+
+The standard MCMC plots (rank plots, the pair plot, ESS evolution, Pareto ``k``) are ArviZ's,
+drawn on this module's figures with the same colours (:func:`arviz_style`); our own figures are
+those ArviZ has no counterpart for (contacts, rollouts, foot bands, metrics, held-out scores).
 
 Shapes follow ``docs/notation.md``: quantile bands are ``(5, num_steps)`` at the percent levels
 ``BAND_QUANTILES = (5, 25, 50, 75, 95)``; posterior variables of a per-state θ are named
@@ -22,8 +26,11 @@ Shapes follow ``docs/notation.md``: quantile bands are ``(5, num_steps)`` at the
 
 from __future__ import annotations
 
+import contextlib
 import io
+import warnings
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -69,7 +76,7 @@ METRIC_UNITS = {
     "distance_to_training_curve": ("distance to training curve", "PCA units"),
     "contact_state_fraction": ("state fraction", "fraction of frames"),
 }
-#: Largest number of points of one model drawn in a corner-plot scatter.
+#: Largest number of points of one group drawn in a pair-plot scatter.
 MAX_CORNER_POINTS = 1500
 
 
@@ -612,29 +619,148 @@ def metric_posteriors(
     return fig
 
 
-def _posterior_arrays(idata) -> dict[tuple[str, int | None], np.ndarray]:
-    """``{(variable, state or None): (num_chains, num_draws)}`` of a posterior group.
+# --------------------------------------------------------------------------- MCMC diagnostics
+# Drawn by ArviZ on axes of our own Figure (no pyplot figure), in the palette's colours; ArviZ's
+# default colours ("C0", "C1"...) resolve to the palette inside :func:`arviz_style`.
 
-    A per-state θ has the dimension ``state`` (:mod:`bayes_gpdm.dynamics.theta`): one entry per
-    state.
+
+@contextlib.contextmanager
+def arviz_style():
+    """Within the block, matplotlib's colour cycle is the two model colours then the neutral
+    grey, ArviZ's ``plot.matplotlib.show`` is off, and matplotlib's deprecation warning about
+    ArviZ 0.23's own keyword handling (``normalize_kwargs``) is silenced; all are restored on
+    exit (no global state changes on import or after).
     """
-    out = {}
-    for k, v in idata.posterior.data_vars.items():
-        a = np.asarray(v.values)
-        if "state" not in v.dims:
-            out[(k, None)] = a
-            continue
-        a = np.moveaxis(a, v.dims.index("state"), -1)
-        for s in range(a.shape[-1]):
-            out[(k, s)] = a[..., s]
-    return out
+    import arviz as az
+    import matplotlib as mpl
+    from cycler import cycler
+
+    cycle = [*model_colours().values(), reference_colour()]
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(mpl.rc_context({"axes.prop_cycle": cycler(color=cycle)}))
+        stack.enter_context(az.rc_context({"plot.matplotlib.show": False}))
+        stack.enter_context(warnings.catch_warnings())
+        warnings.filterwarnings("ignore", message="Passing a dict or None as alias_mapping")
+        yield
 
 
-def theta_groups(pc) -> list[tuple[str, str, str, dict[str, np.ndarray]]]:
-    """``(model, group label, colour, {base name: flat draws})`` of every θ posterior.
+def model_idata(pc, model: str):
+    """``pc.models[model].idata``, checked to hold a posterior."""
+    if model not in pc.models:
+        raise BayesGPDMError(f"unknown model {model!r}; expected one of {tuple(pc.models)}")
+    idata = pc.models[model].idata
+    if idata is None or "posterior" not in idata.groups():
+        raise BayesGPDMError(f"model {model!r} has no posterior draws (idata is None)")
+    return idata
 
-    A shared θ is one group in the model's colour; a per-state θ (a ``state`` dimension) is one
-    group per state in that state's colour.
+
+def theta_label(name: str, sep: str = " ") -> str:
+    """Axis label of a log hyperparameter: its symbol and unit (``sep`` between them)."""
+    return f"{THETA_SYMBOLS.get(name, name)}{sep}({THETA_UNITS.get(name, 'log units')})"
+
+
+def _state_name(model: str, state) -> str:
+    return model if state is None else f"{model}: {state}"
+
+
+def _per_variable_grid(post, height_per_row: float):
+    """A figure with one row per θ variable and one column per state (one column for a
+    shared θ), and its rows ``(row axes, variable, states)``, ``states`` the variable's state
+    names (``[None]`` for a shared one). Unused cells are hidden.
+    """
+    names = list(post.data_vars)
+    states = list(post.coords["state"].values) if "state" in post.dims else [None]
+    fig = new_figure(height_per_row * len(names) + 0.7)
+    axes = np.asarray(fig.subplots(len(names), len(states), squeeze=False))
+    rows = []
+    for r, n in enumerate(names):
+        own = list(states) if "state" in post[n].dims else [None]
+        for ax in axes[r, len(own) :]:
+            ax.set_visible(False)
+        rows.append((axes[r, : len(own)], n, own))
+    return fig, rows
+
+
+def _label_panels(rows, model: str, xlabel: str, ylabel: str) -> None:
+    """Title (state, variable and unit) and axis labels of every panel of a
+    :func:`_per_variable_grid`; x labels on the bottom row only.
+    """
+    for r, (axes, name, states) in enumerate(rows):
+        for ax, s in zip(axes, states, strict=True):
+            ax.set_title(f"{_state_name(model, s)}: {theta_label(name)}", fontsize=9)
+            ax.set_xlabel(xlabel, fontsize=8)
+            ax.xaxis.label.set_visible(r == len(rows) - 1)
+            ax.set_ylabel(ylabel, fontsize=8)
+            ax.tick_params(labelsize=7)
+
+
+def rank_plot(pc, model: str) -> Figure:
+    """Rank plots (Vehtari et al. 2021, :func:`arviz.plot_rank`) of ``model``'s θ.
+
+    One row per log hyperparameter, a per-state θ one column per state; in each panel one bar
+    histogram per chain, a chain being one emcee ensemble (its walkers together: ranks do not
+    depend on the order of the draws), of the ranks of its draws among all ensembles' draws.
+    Chains that sample the same distribution give flat histograms at the dashed mean.
+    """
+    import arviz as az
+
+    idata = model_idata(pc, model)
+    post = idata.posterior
+    num_chains = post.sizes["chain"]
+    fig, rows = _per_variable_grid(post, 1.4)
+    colours = list(sequential_ramp(max(num_chains, 2), lightness=(78.0, 30.0)))[:num_chains]
+    with arviz_style():
+        for axes, name, _ in rows:
+            az.plot_rank(
+                post[[name]],
+                ax=axes,
+                colors=colours,
+                ref_line_kwargs={"color": reference_colour(), "linestyle": "--"},
+            )
+    _label_panels(rows, model, "rank among all draws (count)", "ensemble (index)")
+    return fig
+
+
+def ess_evolution_plot(pc, model: str) -> Figure:
+    """Bulk and tail ESS against the number of draws kept, of each θ coordinate of ``model``:
+    ArviZ's ESS evolution plot (Vehtari et al. 2021) with the library's estimator.
+
+    The values are :func:`~bayes_gpdm.inference.diagnostics.ess_evolution`'s: the ESS of the
+    diagnostics table (each emcee ensemble one chain of its walkers concatenated) of the first
+    kept steps of every walker, so the last point is the table's. They are drawn here, as
+    :func:`arviz.plot_ess` draws them (bulk and tail, ESS needed as a dashed line), because that
+    function computes them itself on the stored order, where an ensemble's walkers are
+    interleaved and the ESS is several times too high. One panel per θ coordinate.
+    """
+    from ..inference.diagnostics import ESS_MIN, ess_evolution
+
+    idata = model_idata(pc, model)
+    num_draws, bulk, tail = ess_evolution(idata)
+    fig, rows = _per_variable_grid(idata.posterior, 1.5)
+    colour = model_colours()[model]
+    light = band_colours(model)["q05_q95"]
+    for axes, name, states in rows:
+        for ax, s in zip(axes, states, strict=True):
+            sel = {} if s is None else {"state": s}
+            b, t = (np.asarray(e[name].sel(sel).values) for e in (bulk, tail))
+            ax.plot(num_draws, b, "o-", color=colour, ms=4, lw=1.2, label="bulk ESS")
+            ax.plot(
+                num_draws, t, "o-", color=colour, mfc=light, ms=4, lw=1.0, alpha=0.8,
+                label="tail ESS",
+            )  # fmt: skip
+            ax.axhline(ESS_MIN, color=reference_colour(), ls="--", lw=1, label="ESS needed")
+            ax.set_ylim(bottom=0)
+    _label_panels(rows, model, "draws kept, all walkers (count)", "ESS (draws)")
+    handles, labels = rows[0][0][0].get_legend_handles_labels()
+    labels = [f"ESS needed ({ESS_MIN:g})" if lab == "ESS needed" else lab for lab in labels]
+    fig.legend(handles, labels, loc="outside upper center", ncol=3, fontsize=8)
+    return fig
+
+
+def theta_groups(pc) -> list[tuple[str, str, str, Any]]:
+    """``(model, group label, colour, posterior)`` of every θ posterior: a model whose θ has no
+    per-state variable is one group in the model's colour, one with a ``state`` dimension one
+    group per state (its own θ with the shared ones) in that state's colour.
     """
     out = []
     sw_colours = switched_state_colours(pc)
@@ -642,124 +768,116 @@ def theta_groups(pc) -> list[tuple[str, str, str, dict[str, np.ndarray]]]:
         idata = pc.models[m].idata
         if idata is None or "posterior" not in idata.groups():
             continue
-        arrays = _posterior_arrays(idata)
-        by_state: dict[int | None, dict[str, np.ndarray]] = {}
-        for (base, s), v in arrays.items():
-            by_state.setdefault(s, {})[base] = v.reshape(-1)
-        for s, group in sorted(by_state.items(), key=lambda kv: -1 if kv[0] is None else kv[0]):
-            if s is None:
-                out.append((m, m, model_colours()[m], group))
-            else:
-                name = pc.fitted.switched.alphabet[s]
-                out.append((m, f"{m}: {name}", sw_colours[s], group))
+        post = idata.posterior
+        if "state" not in post.dims:
+            out.append((m, m, model_colours()[m], post))
+            continue
+        for s, name in enumerate(post.coords["state"].values):
+            colour = sw_colours[s] if s < len(sw_colours) else neutral_colour()
+            out.append((m, f"{m}: {name}", colour, post.isel(state=s, drop=True)))
     return out
 
 
-def _theta_label(name: str, sep: str = " ") -> str:
-    return f"{THETA_SYMBOLS.get(name, name)}{sep}({THETA_UNITS.get(name, 'log units')})"
+def pair_plot(pc, *, seed: int, max_points: int = MAX_CORNER_POINTS) -> Figure:
+    """Pair plot of the log hyperparameter posteriors (:func:`arviz.plot_pair`), both models
+    overlaid, a per-state θ one group per state (:func:`theta_groups`).
 
-
-def corner(pc, *, seed: int, max_points: int = MAX_CORNER_POINTS) -> Figure:
-    """Corner plot of the hyperparameter posteriors, both models (and per-state θ) overlaid.
-
-    Diagonal: histograms of each log hyperparameter; below: pairwise scatter of (a random
-    subset, ``max_points`` per group, from the stream ``report/corner`` of ``seed``) of the draws.
+    Diagonal: each group's marginal density (kde); below: scatter of a random subset of each
+    group's draws (``max_points``, all chains pooled, from the stream ``report/corner`` of
+    ``seed``). Axes are shared by column (and by row below the diagonal); limits are the
+    0.1-99.9 % quantiles of all groups' draws.
     """
+    import arviz as az
+    from matplotlib.patches import Patch
+
     groups = theta_groups(pc)
     if not groups:
         raise BayesGPDMError("no hyperparameter posterior in pc.models[*].idata")
-    names = []
-    for _, _, _, g in groups:
-        names += [n for n in g if n not in names]
+    names = [n for n in groups[0][3].data_vars if all(n in g for *_, g in groups)]
     k = len(names)
     rng = Streams(seed).rng("report/corner")
-    fig = new_figure(min(WIDTH_IN, 2.3 * k + 0.6), min(WIDTH_IN, 2.3 * k + 0.6))
-    axes = np.asarray(fig.subplots(k, k, squeeze=False))
-    lims = {}
-    for n in names:
-        v = np.concatenate([g[n] for *_, g in groups if n in g])
+    side = min(WIDTH_IN, 2.2 * k + 0.6)
+    fig = new_figure(side, side)
+    axes = np.asarray(fig.subplots(k, k, squeeze=False, sharex="col"))
+    for j in range(2, k):
+        for i in range(1, j):
+            axes[j, i].sharey(axes[j, 0])
+    values = {}
+    for _, label, _, post in groups:
+        flat = {n: np.asarray(post[n].values).reshape(-1) for n in names}
+        size = next(iter(flat.values())).size
+        pick = rng.choice(size, size=min(max_points, size), replace=False)
+        values[label] = {n: v[pick][None] for n, v in flat.items()}
+    with arviz_style():
+        for _, label, colour, _ in groups:
+            az.plot_pair(
+                values[label],
+                var_names=names,
+                kind="scatter",
+                marginals=True,
+                ax=axes,
+                scatter_kwargs={"color": colour, "alpha": 0.35, "s": 2, "lw": 0},
+                marginal_kwargs={"color": colour, "fill_kwargs": {"alpha": 0.2}},
+            )
+    for i, n in enumerate(names):
+        v = np.concatenate([np.asarray(post[n].values).ravel() for *_, post in groups])
         lo, hi = np.quantile(v, [0.001, 0.999])
         pad = 0.05 * (hi - lo + 1e-9)
-        lims[n] = (lo - pad, hi + pad)
-    for i, ni in enumerate(names):
-        for j, nj in enumerate(names):
-            ax = axes[i, j]
-            if j > i:
-                ax.set_visible(False)
-                continue
-            for _, label, colour, g in groups:
-                if ni not in g or nj not in g:
-                    continue
-                if i == j:
-                    ax.hist(
-                        g[ni], bins=30, range=lims[ni], color=colour, alpha=0.5, label=label,
-                        histtype="stepfilled",
-                    )  # fmt: skip
-                else:
-                    sel = rng.choice(g[ni].size, size=min(max_points, g[ni].size), replace=False)
-                    ax.scatter(g[nj][sel], g[ni][sel], s=2, color=colour, alpha=0.35, lw=0)
-            ax.set_xlim(lims[nj])
-            if i != j:
-                ax.set_ylim(lims[ni])
-            ax.set_xlabel(_theta_label(nj), fontsize=7)
-            ax.set_ylabel("draws (count)" if i == j else _theta_label(ni), fontsize=7)
+        axes[-1, i].set_xlim(lo - pad, hi + pad)
+        if i:
+            axes[i, 0].set_ylim(lo - pad, hi + pad)
+        axes[i, i].set_yticks([])
+        axes[i, i].set_ylim(bottom=0)
+    for j in range(k):
+        for i in range(j + 1):
+            ax = axes[j, i]
+            ax.set_xlabel(theta_label(names[i]) if j == k - 1 else "", fontsize=7)
+            ylabel = "density (no unit)" if i == j else theta_label(names[j])
+            ax.set_ylabel(ylabel if i == 0 else "", fontsize=7)
             ax.tick_params(labelsize=6)
-    axes[0, 0].legend(
-        fontsize=7, loc="upper left", bbox_to_anchor=(1.05, 1.0), frameon=False
-    )  # in the empty upper triangle
+    handles = [Patch(color=c, label=label) for _, label, c, _ in groups]
+    fig.legend(handles=handles, loc="upper right", fontsize=8, frameon=False)
     fig.suptitle("hyperparameter posterior (all chains pooled)", fontsize=10)
     return fig
 
 
-def traces(pc, model: str) -> Figure:
-    """Trace plots of each θ coordinate of ``model``: one line per chain (ensemble), ramp colours.
+def khat_plot(pc) -> Figure:
+    """Pareto shape ``k`` of each training transition's PSIS-LOO weights
+    (:func:`arviz.plot_khat`, the summary's values), one panel per model.
 
-    Rows are the log hyperparameters; a per-state θ has one column per state. The draw index
-    is the stored draw order (emcee: kept step × walkers + walker, so one ensemble's walkers
-    are interleaved).
+    Lines at 0, ArviZ's ``good_k`` and 1; the points above 0.7 were computed again from the
+    posterior without them (the summary's ``loo.refitted``); their PSIS ``k`` is drawn.
     """
-    if model not in pc.models:
-        raise BayesGPDMError(f"unknown model {model!r}; expected one of {tuple(pc.models)}")
-    idata = pc.models[model].idata
-    if idata is None or "posterior" not in idata.groups():
-        raise BayesGPDMError(f"model {model!r} has no posterior draws (idata is None)")
-    arrays = _posterior_arrays(idata)
-    bases: list[str] = []
-    states: list[int | None] = []
-    for b, s in arrays:
-        if b not in bases:
-            bases.append(b)
-        if s not in states:
-            states.append(s)
-    ncol = len(states)
-    fig = new_figure(1.5 * len(bases) + 0.6)
-    axes = np.asarray(fig.subplots(len(bases), ncol, sharex=True, squeeze=False))
-    num_chains = next(iter(arrays.values())).shape[0]
-    ramp = sequential_ramp(max(num_chains, 2), lightness=(78.0, 30.0))
-    for c, s in enumerate(states):
-        for r, b in enumerate(bases):
-            ax = axes[r, c]
-            key = (b, s)
-            if key not in arrays:
-                ax.set_visible(False)
-                continue
-            v = arrays[key]
-            for ch in range(v.shape[0]):
-                ax.plot(v[ch], color=ramp[ch], lw=0.4, alpha=0.8, label=f"chain {ch}")
-            ax.set_ylabel(_theta_label(b, "\n"), fontsize=8)  # two lines: fits a 1.5 in row
-            ax.set_xlabel("draw (index)", fontsize=8)
-            ax.tick_params(labelsize=7)
-            if r == 0:
-                where = model if s is None else f"{model}: {pc.fitted.switched.alphabet[s]}"
-                ax.set_title(where, fontsize=9)
-    for ax in axes[:-1].ravel():
-        ax.xaxis.label.set_visible(False)
-    fig.legend(
-        *axes[0, 0].get_legend_handles_labels(), loc="outside upper right", ncol=num_chains,
-        fontsize=7,
-    )  # fmt: skip
-    for line in fig.legends[0].get_lines():
-        line.set_linewidth(2.0)
+    import arviz as az
+    import xarray as xr
+
+    fig = new_figure(3.0)
+    axes = np.atleast_1d(fig.subplots(1, len(MODELS), sharey=True))
+    with arviz_style():
+        for ax, m in zip(axes, MODELS, strict=True):
+            loo = (pc.summary.get(m) or {}).get("loo") or {}
+            k = np.asarray(loo.get("pareto_k", []), dtype=np.float64)
+            if not k.size:
+                ax.text(0.5, 0.5, "no PSIS-LOO", transform=ax.transAxes, ha="center")
+            else:
+                good_k = float(loo.get("good_k", 0.7))
+                elpd = az.ELPDData(
+                    data=[xr.DataArray(k, dims=["transition"]), good_k],
+                    index=["pareto_k", "good_k"],
+                )
+                az.plot_khat(
+                    elpd,
+                    ax=ax,
+                    textsize=8,
+                    color=model_colours()[m],
+                    show_hlines=True,
+                    hlines_kwargs={"color": reference_colour()},
+                )
+            above = int(np.sum(k > 0.7))
+            ax.set_xlabel("training transition (index)", fontsize=9)
+            ax.set_ylabel("Pareto k (no unit)", fontsize=9)
+            ax.set_title(f"{m}: {k.size} transitions, {above} with k > 0.7", fontsize=9)
+    axes[-1].yaxis.label.set_visible(False)
     return fig
 
 
@@ -807,25 +925,30 @@ __all__ = [
     "MODELS",
     "THETA_UNITS",
     "WIDTH_IN",
+    "arviz_style",
     "band_colours",
     "contact_timeline",
-    "corner",
     "draw_state_strip",
+    "ess_evolution_plot",
     "feet",
     "figure1",
     "figure_png",
     "foot_bands",
     "heldout",
+    "khat_plot",
     "label_colours",
     "latent_trajectory",
     "mean_rollouts",
     "metric_names",
     "metric_posteriors",
+    "model_idata",
     "new_figure",
+    "pair_plot",
+    "rank_plot",
     "reference_colour",
     "switched_state_colours",
     "theta_groups",
-    "traces",
+    "theta_label",
     "training_metrics",
     "training_positions",
 ]

@@ -62,9 +62,9 @@ SECTIONS = (
     ("rollouts", "Mean rollouts", ("mean_rollouts",)),
     ("foot-bands", "Posterior predictive foot bands", ("foot_bands",)),
     ("metrics", "Metric posteriors", ("metric_posteriors",)),
-    ("hyperparameters", "Hyperparameter posterior", ("corner", "traces")),
-    ("diagnostics", "Sampler diagnostics", ()),
-    ("comparison", "Model comparison", ("heldout",)),
+    ("hyperparameters", "Hyperparameter posterior", ("pair",)),
+    ("diagnostics", "Sampler diagnostics", ("rank", "ess_evolution")),
+    ("comparison", "Model comparison", ("heldout", "khat")),
     ("animation", "Animation", ()),
     ("downloads", "Downloads", ()),
     ("accessibility", "Colour accessibility", ()),
@@ -719,8 +719,8 @@ def render_page(
     Args:
         pc: the :class:`~bayes_gpdm.experiment.run.PosteriorComparison`.
         figures: ``{key: (png bytes or image path, caption)}``; a figure goes into the first
-            section of :data:`SECTIONS` with a prefix of its key (e.g. ``"traces_switched"`` into
-            the hyperparameter section); keys matching none go into a last "More figures".
+            section of :data:`SECTIONS` with a prefix of its key (e.g. ``"rank_switched"`` into
+            the diagnostics section); keys matching none go into a last "More figures".
         animation_path: a GIF (embedded up to ``embed_limit`` bytes, else linked by file name).
         extra_files: downloads beside ``index.html``: names, or ``(name, description)`` pairs.
         title: page title (default from the clip).
@@ -741,7 +741,7 @@ def render_page(
         body[sid] = _figures_html(figures, prefixes, used) if prefixes else ""
     body["overview"] = _overview(pc) + body["overview"]
     body["metrics"] = metrics_html(summary, reference_metrics) + body["metrics"]
-    body["diagnostics"] = diagnostics_html(summary, pc)
+    body["diagnostics"] = diagnostics_html(summary, pc) + body["diagnostics"]
     body["comparison"] = comparison_html(summary) + body["comparison"]
     body["summary"] = summary_html(pc)
     body["animation"] = _animation_html(animation_path, embed_limit)
@@ -771,10 +771,17 @@ def figure_captions(pc) -> dict[str, str]:
 
     Checked against :mod:`.figures`: heights are world heights (the y coordinate of the decoded
     points), not heights above a floor; foot bands show the world ``x`` coordinate; bands are
-    over the draws that did not diverge; trace plots interleave an ensemble's walkers.
+    over the draws that did not diverge; a rank plot's chains are the emcee ensembles, as are
+    the ESS evolution's (walkers concatenated); Pareto k is drawn per training transition, in
+    the order the pipeline scores them (the switched model's grouped by state).
     """
+    from . import figures as F
+
     name = pc.fitted.motion.name
     several = len(pc.fitted.clips) > 1
+    idata = {m: pc.models[m].idata for m in MODELS}
+    num_chains = {m: "the" if d is None else d.posterior.sizes["chain"] for m, d in idata.items()}
+    per_state = idata["switched"] is not None and "state" in idata["switched"].posterior.dims
     # the figures' dashed references: the clip (several: the first, where the rollouts start)
     ref = f"the first training clip ({name})" if several else "the training clip"
     T = pc.models["unswitched"].mean_latents.shape[1]
@@ -819,23 +826,42 @@ def figure_captions(pc) -> dict[str, str]:
                 "credible interval, dot: median; dashed: the training "
                 + ("clips' value, pooled over the clips." if several else "clip's value.")
             ),
-            "corner": (
-                "Corner plot of the log hyperparameter posterior of both models, all chains "
-                "pooled (per-state θ of the switched model in state colours)."
+            "pair": (
+                "Pair plot (ArviZ plot_pair) of the log hyperparameter posterior of both models, "
+                "all chains pooled: marginal densities on the diagonal, scatter of up to "
+                f"{F.MAX_CORNER_POINTS} draws per model below it"
+                + (" (per-state θ of the switched model in state colours)." if per_state else ".")
             ),
-            "traces_unswitched": (
-                "Trace plots of the unswitched model's log hyperparameters, one line per "
-                "ensemble; the draw index runs over kept steps × walkers, so one ensemble's "
-                "walkers are interleaved on its line."
-            ),
-            "traces_switched": (
-                "Trace plots of the switched model's log hyperparameters, one line per "
-                "ensemble; the draw index runs over kept steps × walkers, so one ensemble's "
-                "walkers are interleaved on its line."
-            ),
+            **{
+                f"rank_{m}": (
+                    f"Rank plots (ArviZ plot_rank; Vehtari et al. 2021) of the {m} model's log "
+                    f"hyperparameters: for each of the {num_chains[m]} emcee ensembles, the "
+                    "histogram of its draws' ranks among all ensembles' draws (an ensemble's "
+                    "walkers together); flat bars at the dashed mean mean that the ensembles "
+                    "sample the same distribution."
+                )
+                for m in MODELS
+            },
+            **{
+                f"ess_evolution_{m}": (
+                    f"Bulk and tail effective sample size of the {m} model's log "
+                    "hyperparameters against the draws kept, the first kept steps of every "
+                    "walker (ArviZ's ESS evolution plot, with the diagnostics table's "
+                    "estimator: each ensemble one chain of its walkers concatenated; the last "
+                    "point is the table's bulk and tail ESS); dashed: the ESS the checks ask "
+                    "for. It should grow about in proportion to the draws."
+                )
+                for m in MODELS
+            },
             "heldout": (
                 "Histogram over posterior draws of the held-out one-step log density, averaged "
                 "over the held-out transitions (nats per transition); lines: each model's median."
+            ),
+            "khat": (
+                "Pareto shape k (ArviZ plot_khat) of the PSIS-LOO importance weights of each "
+                "training transition, per model (the switched model's transitions grouped by "
+                "state); lines at 0, ArviZ's good_k and 1. Points above 0.7 were computed again "
+                "from the posterior without them; the PSIS k drawn is theirs before that."
             ),
         }
     )
@@ -848,7 +874,7 @@ def default_figures(pc, *, seed: int, figure1_data: Mapping | None = None) -> di
 
     Args:
         pc: the comparison.
-        seed: seed of the corner plot's point subsample.
+        seed: seed of the pair plot's point subsample.
         figure1_data: :func:`~bayes_gpdm.latent.foot_error_by_dimension` output (computed when
             ``None``).
     """
@@ -865,10 +891,11 @@ def default_figures(pc, *, seed: int, figure1_data: Mapping | None = None) -> di
             for k in [level] + [k for k in KINDS if k != level]
         },
         "metric_posteriors": lambda: F.metric_posteriors(pc, reference=None),
-        "corner": lambda: F.corner(pc, seed=seed),
-        "traces_unswitched": lambda: F.traces(pc, "unswitched"),
-        "traces_switched": lambda: F.traces(pc, "switched"),
+        "pair": lambda: F.pair_plot(pc, seed=seed),
+        **{f"rank_{m}": (lambda m=m: F.rank_plot(pc, m)) for m in MODELS},
+        **{f"ess_evolution_{m}": (lambda m=m: F.ess_evolution_plot(pc, m)) for m in MODELS},
         "heldout": lambda: F.heldout(pc),
+        "khat": lambda: F.khat_plot(pc),
     }
     captions = figure_captions(pc)
     return {key: (F.figure_png(make()), captions[key]) for key, make in todo.items()}
