@@ -83,8 +83,8 @@ def test_per_state_figures_show_one_group_per_state(pc):
     groups = figures.theta_groups(pc)
     labels = [label for model, label, _, _ in groups if model == "switched"]
     assert labels == [f"switched: {s}" for s in pc.fitted.switched.alphabet]
-    rank = figures.rank_plot(pc, "switched")
-    assert len([a for a in rank.axes if a.get_visible()]) == 4 * pc.fitted.switched.num_states
+    rank = figures.rank_plot(pc)  # four θ rows; unswitched, then one column per state
+    assert len([a for a in rank.axes if a.get_visible()]) == 4 * (1 + pc.fitted.switched.num_states)
 
 
 def test_heldout_scores_next_points_with_difference_targets():

@@ -190,8 +190,8 @@ def all_figures(pc, fig1_data, reference):
         "foot_bands": figures.foot_bands(pc),
         "metric_posteriors": figures.metric_posteriors(pc, reference=reference),
         "pair": figures.pair_plot(pc, seed=1),
-        **{f"rank_{m}": figures.rank_plot(pc, m) for m in figures.MODELS},
-        **{f"ess_evolution_{m}": figures.ess_evolution_plot(pc, m) for m in figures.MODELS},
+        "rank": figures.rank_plot(pc),
+        "ess_evolution": figures.ess_evolution_plot(pc),
         "heldout": figures.heldout(pc),
         "khat": figures.khat_plot(pc),
     }
@@ -354,10 +354,14 @@ def test_figures_work_for_another_alphabet_one_foot_and_per_state_theta(pc, refe
 
     per = _per_state_theta(pc)
     S = pc.fitted.switched.num_states
-    rank = figures.rank_plot(per, "switched")
-    assert len([a for a in rank.axes if a.get_visible()]) == 4 * S
-    ess = figures.ess_evolution_plot(per, "switched")
-    assert len([a for a in ess.axes if a.get_visible()]) == 4 * S
+    for fig in (figures.rank_plot(per), figures.ess_evolution_plot(per)):
+        cells = [a for a in fig.axes if a.get_visible()]
+        assert len(cells) == 4 * (1 + S)  # four θ rows: unswitched, then one column per state
+        titles = [a.get_title() for a in cells[: 1 + S]]
+        assert titles == [
+            f"{m}: {figures.theta_label('log_lengthscale')}"
+            for m in ["unswitched", *(f"switched: {s}" for s in pc.fitted.switched.alphabet)]
+        ]
     groups = figures.theta_groups(per)
     colours = {label: c for _, label, c, _ in groups}
     sw_col = figures.switched_state_colours(per)
@@ -388,13 +392,14 @@ def _check_pair(fig, names):
 
 
 def test_rank_plot_has_a_row_per_variable_and_the_ensembles_as_chains(pc):
-    for m in figures.MODELS:
+    fig = figures.rank_plot(pc)
+    grid = np.asarray(fig.axes, dtype=object).reshape(-1, len(figures.MODELS))
+    names = list(pc.models["unswitched"].idata.posterior.data_vars)
+    assert grid.shape[0] == len(names)  # shared θ: one row per variable, a column per model
+    for c, m in enumerate(figures.MODELS):
         post = pc.models[m].idata.posterior
-        fig = figures.rank_plot(pc, m)
-        axes = [a for a in fig.axes if a.get_visible()]
-        assert len(axes) == len(post.data_vars)  # shared θ: one panel (row) per variable
-        for ax, name in zip(axes, post.data_vars, strict=True):
-            assert figures.theta_label(name) in ax.get_title()
+        for ax, name in zip(grid[:, c], post.data_vars, strict=True):
+            assert ax.get_title() == f"{m}: {figures.theta_label(name)}"
             # arviz's bars: one row of bars per chain, each chain an ensemble, its own colour
             assert len(ax.get_yticks()) == post.sizes["chain"]
             assert len({tuple(p.get_facecolor()) for p in ax.patches}) == post.sizes["chain"]
@@ -413,19 +418,21 @@ def test_pair_plot_has_the_posterior_variables(pc):
 
 
 def test_ess_evolution_ends_at_the_tables_ess_with_ensembles_as_chains(pc):
-    from bayes_gpdm.inference.diagnostics import ess_evolution, summarize
+    from bayes_gpdm.inference.diagnostics import ESS_MIN, ess_evolution, summarize
 
+    fig = figures.ess_evolution_plot(pc)
     for m in figures.MODELS:
         idata = pc.models[m].idata
         table = summarize(idata).table
         n, bulk, tail = ess_evolution(idata)
         assert n[-1] == idata.posterior.sizes["chain"] * idata.posterior.sizes["draw"]
         assert np.all(np.diff(n) > 0)
-        fig = figures.ess_evolution_plot(pc, m)
-        for ax, name in zip(fig.axes, idata.posterior.data_vars, strict=True):
+        column = fig.axes[figures.MODELS.index(m) :: len(figures.MODELS)]
+        for ax, name in zip(column, idata.posterior.data_vars, strict=True):
             assert float(bulk[name][-1]) == pytest.approx(table[name]["ess_bulk"], rel=1e-12)
             assert float(tail[name][-1]) == pytest.approx(table[name]["ess_tail"], rel=1e-12)
             b, t, need = ax.lines[:3]
+            assert need.get_ydata()[0] == ESS_MIN
             np.testing.assert_array_equal(b.get_xdata(), n)
             np.testing.assert_allclose(b.get_ydata(), bulk[name].values)
             np.testing.assert_allclose(t.get_ydata(), tail[name].values)
@@ -649,9 +656,9 @@ def test_captions_say_what_each_figure_plots(pc):
     for k in figures.KINDS:
         c = caps[f"foot_bands_{k}"]
         assert "world x position" in c and "forward" not in c
-    for m in figures.MODELS:  # a chain of the rank plot is an ensemble, walkers together
-        assert "emcee ensembles" in caps[f"rank_{m}"] and "walkers together" in caps[f"rank_{m}"]
-        assert "walkers concatenated" in caps[f"ess_evolution_{m}"]
+    # a chain of the rank plot is an ensemble, walkers together
+    assert "the 4 emcee ensembles" in caps["rank"] and "walkers together" in caps["rank"]
+    assert "walkers concatenated" in caps["ess_evolution"]
     assert "training transition" in caps["khat"]
     assert "averaged over the held-out transitions" in caps["heldout"]
     d = pc.fitted.latent_map.latent_dim

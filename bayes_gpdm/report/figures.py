@@ -659,101 +659,112 @@ def theta_label(name: str, sep: str = " ") -> str:
     return f"{THETA_SYMBOLS.get(name, name)}{sep}({THETA_UNITS.get(name, 'log units')})"
 
 
-def _state_name(model: str, state) -> str:
-    return model if state is None else f"{model}: {state}"
+def _theta_grid(pc, height_per_row: float):
+    """A figure with one row per θ variable and one column per model, a per-state θ one column
+    per state, and its used cells ``(ax, model, posterior, variable, state or None)``.
 
-
-def _per_variable_grid(post, height_per_row: float):
-    """A figure with one row per θ variable and one column per state (one column for a
-    shared θ), and its rows ``(row axes, variable, states)``, ``states`` the variable's state
-    names (``[None]`` for a shared one). Unused cells are hidden.
+    A variable shared by the states of a per-state model is drawn in that model's first
+    column; cells without a variable are hidden.
     """
-    names = list(post.data_vars)
-    states = list(post.coords["state"].values) if "state" in post.dims else [None]
+    cols = []
+    for m in MODELS:
+        post = model_idata(pc, m).posterior
+        states = list(post.coords["state"].values) if "state" in post.dims else [None]
+        cols += [(m, post, s, k == 0) for k, s in enumerate(states)]
+    names = list(dict.fromkeys(n for _, post, _, _ in cols for n in post.data_vars))
     fig = new_figure(height_per_row * len(names) + 0.7)
-    axes = np.asarray(fig.subplots(len(names), len(states), squeeze=False))
-    rows = []
+    axes = np.asarray(fig.subplots(len(names), len(cols), squeeze=False))
+    cells = []
     for r, n in enumerate(names):
-        own = list(states) if "state" in post[n].dims else [None]
-        for ax in axes[r, len(own) :]:
-            ax.set_visible(False)
-        rows.append((axes[r, : len(own)], n, own))
-    return fig, rows
+        for c, (m, post, s, first) in enumerate(cols):
+            per_state = n in post.data_vars and "state" in post[n].dims
+            if n not in post.data_vars or not (per_state or first):
+                axes[r, c].set_visible(False)
+                continue
+            cells.append((axes[r, c], m, post, n, s if per_state else None))
+    return fig, cells
 
 
-def _label_panels(rows, model: str, xlabel: str, ylabel: str) -> None:
-    """Title (state, variable and unit) and axis labels of every panel of a
-    :func:`_per_variable_grid`; x labels on the bottom row only.
+def _cell_data(post, name: str, state):
+    """The variable ``name`` of ``post`` (one state's when ``state`` is given) as a Dataset."""
+    data = post[[name]]
+    return data if state is None else data.sel(state=state)
+
+
+def _label_cells(fig, cells, xlabel: str, ylabel: str) -> None:
+    """Title (model, state, variable and unit) and axis labels of every cell of a
+    :func:`_theta_grid`; x labels on the bottom panel of each column only.
     """
-    for r, (axes, name, states) in enumerate(rows):
-        for ax, s in zip(axes, states, strict=True):
-            ax.set_title(f"{_state_name(model, s)}: {theta_label(name)}", fontsize=9)
-            ax.set_xlabel(xlabel, fontsize=8)
-            ax.xaxis.label.set_visible(r == len(rows) - 1)
-            ax.set_ylabel(ylabel, fontsize=8)
-            ax.tick_params(labelsize=7)
+    bottom = {}
+    for ax, m, _, name, s in cells:
+        ax.set_title(f"{m if s is None else f'{m}: {s}'}: {theta_label(name)}", fontsize=9)
+        ax.set_xlabel(xlabel, fontsize=8)
+        ax.set_ylabel(ylabel, fontsize=8)
+        ax.tick_params(labelsize=7)
+        bottom[ax.get_subplotspec().colspan.start] = ax
+    for ax, *_ in cells:
+        ax.xaxis.label.set_visible(ax in bottom.values())
 
 
-def rank_plot(pc, model: str) -> Figure:
-    """Rank plots (Vehtari et al. 2021, :func:`arviz.plot_rank`) of ``model``'s θ.
+def rank_plot(pc) -> Figure:
+    """Rank plots (Vehtari et al. 2021, :func:`arviz.plot_rank`) of both models' θ.
 
-    One row per log hyperparameter, a per-state θ one column per state; in each panel one bar
-    histogram per chain, a chain being one emcee ensemble (its walkers together: ranks do not
-    depend on the order of the draws), of the ranks of its draws among all ensembles' draws.
-    Chains that sample the same distribution give flat histograms at the dashed mean.
+    One row per log hyperparameter, one column per model (a per-state θ one per state); in
+    each panel one bar histogram per chain, a chain being one emcee ensemble (its walkers
+    together: ranks do not depend on the order of the draws), of the ranks of its draws among
+    all ensembles' draws. Chains that sample the same distribution give flat histograms at the
+    dashed mean.
     """
     import arviz as az
 
-    idata = model_idata(pc, model)
-    post = idata.posterior
-    num_chains = post.sizes["chain"]
-    fig, rows = _per_variable_grid(post, 1.4)
-    colours = list(sequential_ramp(max(num_chains, 2), lightness=(78.0, 30.0)))[:num_chains]
+    fig, cells = _theta_grid(pc, 1.4)
     with arviz_style():
-        for axes, name, _ in rows:
+        for ax, _, post, name, s in cells:
+            num_chains = post.sizes["chain"]
+            ramp = sequential_ramp(max(num_chains, 2), lightness=(78.0, 30.0))[:num_chains]
             az.plot_rank(
-                post[[name]],
-                ax=axes,
-                colors=colours,
+                _cell_data(post, name, s),
+                ax=np.array([ax]),
+                colors=list(ramp),
                 ref_line_kwargs={"color": reference_colour(), "linestyle": "--"},
             )
-    _label_panels(rows, model, "rank among all draws (count)", "ensemble (index)")
+    _label_cells(fig, cells, "rank among all draws (count)", "ensemble (index)")
     return fig
 
 
-def ess_evolution_plot(pc, model: str) -> Figure:
-    """Bulk and tail ESS against the number of draws kept, of each θ coordinate of ``model``:
-    ArviZ's ESS evolution plot (Vehtari et al. 2021) with the library's estimator.
+def ess_evolution_plot(pc) -> Figure:
+    """Bulk and tail ESS against the number of draws kept, of each θ coordinate of both
+    models: ArviZ's ESS evolution plot (Vehtari et al. 2021) with the library's estimator.
 
     The values are :func:`~bayes_gpdm.inference.diagnostics.ess_evolution`'s: the ESS of the
     diagnostics table (each emcee ensemble one chain of its walkers concatenated) of the first
     kept steps of every walker, so the last point is the table's. They are drawn here, as
     :func:`arviz.plot_ess` draws them (bulk and tail, ESS needed as a dashed line), because that
     function computes them itself on the stored order, where an ensemble's walkers are
-    interleaved and the ESS is several times too high. One panel per θ coordinate.
+    interleaved and the ESS is several times too high. Rows and columns as :func:`rank_plot`.
     """
+    from matplotlib.lines import Line2D
+
     from ..inference.diagnostics import ESS_MIN, ess_evolution
 
-    idata = model_idata(pc, model)
-    num_draws, bulk, tail = ess_evolution(idata)
-    fig, rows = _per_variable_grid(idata.posterior, 1.5)
-    colour = model_colours()[model]
-    light = band_colours(model)["q05_q95"]
-    for axes, name, states in rows:
-        for ax, s in zip(axes, states, strict=True):
-            sel = {} if s is None else {"state": s}
-            b, t = (np.asarray(e[name].sel(sel).values) for e in (bulk, tail))
-            ax.plot(num_draws, b, "o-", color=colour, ms=4, lw=1.2, label="bulk ESS")
-            ax.plot(
-                num_draws, t, "o-", color=colour, mfc=light, ms=4, lw=1.0, alpha=0.8,
-                label="tail ESS",
-            )  # fmt: skip
-            ax.axhline(ESS_MIN, color=reference_colour(), ls="--", lw=1, label="ESS needed")
-            ax.set_ylim(bottom=0)
-    _label_panels(rows, model, "draws kept, all walkers (count)", "ESS (draws)")
-    handles, labels = rows[0][0][0].get_legend_handles_labels()
-    labels = [f"ESS needed ({ESS_MIN:g})" if lab == "ESS needed" else lab for lab in labels]
-    fig.legend(handles, labels, loc="outside upper center", ncol=3, fontsize=8)
+    fig, cells = _theta_grid(pc, 1.5)
+    evolution = {m: ess_evolution(model_idata(pc, m)) for m in MODELS}
+    for ax, m, _, name, s in cells:
+        num_draws, bulk, tail = evolution[m]
+        colour = model_colours()[m]
+        b, t = (np.asarray(_cell_data(e, name, s)[name].values) for e in (bulk, tail))
+        ax.plot(num_draws, b, "o-", color=colour, ms=4, lw=1.2)
+        ax.plot(num_draws, t, "o-", color=colour, mfc="white", ms=4, lw=1.0, alpha=0.8)
+        ax.axhline(ESS_MIN, color=reference_colour(), ls="--", lw=1)
+        ax.set_ylim(bottom=0)
+    _label_cells(fig, cells, "draws kept, all walkers (count)", "ESS (draws)")
+    grey = reference_colour()
+    handles = [
+        Line2D([], [], color=grey, marker="o", ms=4, label="bulk ESS"),
+        Line2D([], [], color=grey, marker="o", mfc="white", ms=4, label="tail ESS"),
+        Line2D([], [], color=grey, ls="--", label=f"ESS needed ({ESS_MIN:g})"),
+    ]
+    fig.legend(handles=handles, loc="outside upper center", ncol=3, fontsize=8)
     return fig
 
 

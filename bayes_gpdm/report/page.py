@@ -780,7 +780,8 @@ def figure_captions(pc) -> dict[str, str]:
     name = pc.fitted.motion.name
     several = len(pc.fitted.clips) > 1
     idata = {m: pc.models[m].idata for m in MODELS}
-    num_chains = {m: "the" if d is None else d.posterior.sizes["chain"] for m, d in idata.items()}
+    chains = {d.posterior.sizes["chain"] for d in idata.values() if d is not None}
+    ensembles = chains.pop() if len(chains) == 1 else "independent"
     per_state = idata["switched"] is not None and "state" in idata["switched"].posterior.dims
     # the figures' dashed references: the clip (several: the first, where the rollouts start)
     ref = f"the first training clip ({name})" if several else "the training clip"
@@ -832,27 +833,21 @@ def figure_captions(pc) -> dict[str, str]:
                 f"{F.MAX_CORNER_POINTS} draws per model below it"
                 + (" (per-state θ of the switched model in state colours)." if per_state else ".")
             ),
-            **{
-                f"rank_{m}": (
-                    f"Rank plots (ArviZ plot_rank; Vehtari et al. 2021) of the {m} model's log "
-                    f"hyperparameters: for each of the {num_chains[m]} emcee ensembles, the "
-                    "histogram of its draws' ranks among all ensembles' draws (an ensemble's "
-                    "walkers together); flat bars at the dashed mean mean that the ensembles "
-                    "sample the same distribution."
-                )
-                for m in MODELS
-            },
-            **{
-                f"ess_evolution_{m}": (
-                    f"Bulk and tail effective sample size of the {m} model's log "
-                    "hyperparameters against the draws kept, the first kept steps of every "
-                    "walker (ArviZ's ESS evolution plot, with the diagnostics table's "
-                    "estimator: each ensemble one chain of its walkers concatenated; the last "
-                    "point is the table's bulk and tail ESS); dashed: the ESS the checks ask "
-                    "for. It should grow about in proportion to the draws."
-                )
-                for m in MODELS
-            },
+            "rank": (
+                "Rank plots (ArviZ plot_rank; Vehtari et al. 2021) of each model's log "
+                f"hyperparameters{' (switched: per state)' if per_state else ''}: for each of "
+                f"the {ensembles} emcee ensembles, the histogram of its draws' ranks among all "
+                "ensembles' draws (an ensemble's walkers together); flat bars at the dashed "
+                "mean mean that the ensembles sample the same distribution."
+            ),
+            "ess_evolution": (
+                "Bulk (filled) and tail (open) effective sample size of each model's log "
+                "hyperparameters against the draws kept, the first kept steps of every walker "
+                "(ArviZ's ESS evolution plot, with the diagnostics table's estimator: each "
+                "ensemble one chain of its walkers concatenated; the last point is the "
+                "table's bulk and tail ESS); dashed: the ESS the checks ask for. It should "
+                "grow about in proportion to the draws."
+            ),
             "heldout": (
                 "Histogram over posterior draws of the held-out one-step log density, averaged "
                 "over the held-out transitions (nats per transition); lines: each model's median."
@@ -892,8 +887,8 @@ def default_figures(pc, *, seed: int, figure1_data: Mapping | None = None) -> di
         },
         "metric_posteriors": lambda: F.metric_posteriors(pc, reference=None),
         "pair": lambda: F.pair_plot(pc, seed=seed),
-        **{f"rank_{m}": (lambda m=m: F.rank_plot(pc, m)) for m in MODELS},
-        **{f"ess_evolution_{m}": (lambda m=m: F.ess_evolution_plot(pc, m)) for m in MODELS},
+        "rank": lambda: F.rank_plot(pc),
+        "ess_evolution": lambda: F.ess_evolution_plot(pc),
         "heldout": lambda: F.heldout(pc),
         "khat": lambda: F.khat_plot(pc),
     }
