@@ -358,10 +358,11 @@ def test_figures_work_for_another_alphabet_one_foot_and_per_state_theta(pc, refe
         cells = [a for a in fig.axes if a.get_visible()]
         assert len(cells) == 4 * (1 + S)  # four θ rows: unswitched, then one column per state
         titles = [a.get_title() for a in cells[: 1 + S]]
-        assert titles == [
-            f"{m}: {figures.theta_label('log_lengthscale')}"
+        assert titles == [  # four columns: the title on two lines
+            f"{m}:\n{figures.theta_label('log_lengthscale')}"
             for m in ["unswitched", *(f"switched: {s}" for s in pc.fitted.switched.alphabet)]
         ]
+        assert text_layout_problems(*figure_text_boxes(fig)) == ()
     groups = figures.theta_groups(per)
     colours = {label: c for _, label, c, _ in groups}
     sw_col = figures.switched_state_colours(per)

@@ -692,12 +692,15 @@ def _cell_data(post, name: str, state):
 
 
 def _label_cells(fig, cells, xlabel: str, ylabel: str) -> None:
-    """Title (model, state, variable and unit) and axis labels of every cell of a
-    :func:`_theta_grid`; x labels on the bottom panel of each column only.
+    """Title (model, state, variable and unit; on two lines with more than two columns) and
+    axis labels of every cell of a :func:`_theta_grid`; x labels on the bottom panel of each
+    column only.
     """
     bottom = {}
+    sep = "\n" if fig.axes[0].get_gridspec().ncols > 2 else " "  # per-state: two lines
     for ax, m, _, name, s in cells:
-        ax.set_title(f"{m if s is None else f'{m}: {s}'}: {theta_label(name)}", fontsize=9)
+        where = m if s is None else f"{m}: {s}"
+        ax.set_title(f"{where}:{sep}{theta_label(name)}", fontsize=9)
         ax.set_xlabel(xlabel, fontsize=8)
         ax.set_ylabel(ylabel, fontsize=8)
         ax.tick_params(labelsize=7)
@@ -717,7 +720,7 @@ def rank_plot(pc) -> Figure:
     """
     import arviz as az
 
-    fig, cells = _theta_grid(pc, 1.4)
+    fig, cells = _theta_grid(pc, 1.6)
     with arviz_style():
         for ax, _, post, name, s in cells:
             num_chains = post.sizes["chain"]
@@ -747,7 +750,7 @@ def ess_evolution_plot(pc) -> Figure:
 
     from ..inference.diagnostics import ESS_MIN, ess_evolution
 
-    fig, cells = _theta_grid(pc, 1.5)
+    fig, cells = _theta_grid(pc, 1.7)
     evolution = {m: ess_evolution(model_idata(pc, m)) for m in MODELS}
     for ax, m, _, name, s in cells:
         num_draws, bulk, tail = evolution[m]
