@@ -47,7 +47,7 @@ STREAMS: dict[str, int] = {
     "bench/speed": 10,  # sampler speed benchmark (+ size, + repeat)
     "bench/sbc/emcee": 11,  # posteriors of the SBC replicates (+ model, + replicate, + ensemble)
     "bench/simulated/emcee": 12,  # ... of the simulated-data replicates (same indices)
-    "report/corner": 13,  # which draws the report's corner plot scatters
+    "report/corner": 13,  # which draws the report's pair (corner) plot scatters
     "predictive/functions": 14,  # JAX key of the function draws without process noise
     "loo/unswitched": 15,  # exact LOO refits of the unswitched model (+ point, + ensemble)
     "loo/switched": 16,  # ... of the switched model
