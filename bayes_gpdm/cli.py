@@ -735,6 +735,7 @@ def cmd_report(args) -> int:
         preset="quick" if args.quick else "default",
         progress=not args.no_progress,
         inputs=report_inputs(args, names),
+        force=args.force,
     )
     summary = json.loads((index.parent / "summary.json").read_text())
     level = settings.verdict_level
@@ -766,7 +767,11 @@ def cmd_study(args) -> int:
 
     config = load_config(args.config, out=args.out)  # every key and file, before any work
     index = run(
-        config, scheduler=args.scheduler, workers=args.workers, progress=not args.no_progress
+        config,
+        scheduler=args.scheduler,
+        workers=args.workers,
+        progress=not args.no_progress,
+        force=args.force,
     )
     doc = json.loads((index.parent / "study.json").read_text(encoding="utf-8"))
     failed = [c for c in doc["cells"] if c["status"] == "error"]
@@ -873,6 +878,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="FITC dynamics likelihood with M farthest-point inducing inputs in the emcee runs "
         "(0: exact; default: exact up to 1000 transitions per state, FITC with M = 64 past it)",
     )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace --out even when it holds files that are not a report (never the home "
+        "folder or one holding the working directory)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_report)
     p = sub.add_parser(
@@ -891,6 +902,11 @@ def build_parser() -> argparse.ArgumentParser:
         type=_positive_int,
         metavar="N",
         help="worker processes of the local cluster (default: one per core)",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="use --out even when it holds other files (the study adds its own, removes none)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_study)
@@ -976,6 +992,12 @@ def with_config(parser: argparse.ArgumentParser, argv: list[str], args) -> argpa
     if from_file.source:  # a value left over: a non-flag value given to a flag
         raise BayesGPDMError(f"{path}: a flag has a value that is not true or false")
     dests = {"quick" if k == "preset" else k for k in keys} - {"source"}
+    unknown = sorted(d for d in dests if not hasattr(from_file, d))  # e.g. an abbreviation
+    if unknown:
+        raise BayesGPDMError(
+            f"{path}: unknown key {unknown[0]!r} (its keys are the options of "
+            f"`bayes-gpdm {args.command} --help`, written in full with _ for -)"
+        )
     parser.subcommands[args.command].set_defaults(**{d: getattr(from_file, d) for d in dests})
     merged = parser.parse_args(argv)
     for d in CONFIG_LISTS:

@@ -1,6 +1,7 @@
 """The report end to end on the bundled walk (a tiny preset), seen in headless Chromium."""
 
 import json
+from pathlib import Path
 
 import arviz as az
 import numpy as np
@@ -246,3 +247,30 @@ def test_an_earlier_report_may_be_replaced_but_not_with_extra_files(report, tmp_
     (copy / "my_notes.md").write_text("mine")
     with pytest.raises(BayesGPDMError, match="my_notes.md"):
         check_replaceable(copy)
+
+
+def test_force_replaces_a_users_folder_but_never_home_or_the_working_directory(
+    tmp_path, monkeypatch
+):
+    from bayes_gpdm import BayesGPDMError
+    from bayes_gpdm.report.build import check_replaceable, staged_output
+    from bayes_gpdm.study.run import check_study_folder
+
+    out = tmp_path / "mine"
+    (out / "sub").mkdir(parents=True)
+    (out / "notes.txt").write_text("mine")
+    with pytest.raises(BayesGPDMError, match="--force"):
+        check_replaceable(out)
+    with staged_output(out, "k", force=True) as (tmp, _):
+        (tmp / "index.html").write_text("<p>report</p>")
+    assert sorted(p.name for p in out.iterdir()) == ["index.html"]  # replaced, as asked
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine"]  # no work or temp folder
+    monkeypatch.chdir(out / "..")
+    (out / "notes.txt").write_text("mine")
+    monkeypatch.setenv("HOME", str(out))
+    for never in (out, tmp_path, Path(".")):
+        with pytest.raises(BayesGPDMError, match="home folder or holds the working directory"):
+            check_replaceable(Path(never), force=True)
+    with pytest.raises(BayesGPDMError, match="--force"):
+        check_study_folder(out)
+    check_study_folder(out, force=True)  # a study only adds its files

@@ -133,8 +133,12 @@ def build_report(
     preset: str = "custom",
     progress: bool = False,
     inputs: Mapping | None = None,
+    force: bool = False,
 ) -> Path:
     """Fit, sample, draw and write the report folder ``out`` (see the module docstring).
+
+    ``force``: ``out`` may be a folder of other files, which the report replaces
+    (:func:`check_replaceable`); without it only a new, empty or earlier report's folder is.
 
     ``motion`` is the training clip or a list of clips (``labels`` one per clip), ``heldout``
     none, one or a list of held-out clips
@@ -155,7 +159,7 @@ def build_report(
     held = _as_list(heldout, Motion)
     key = _run_key(motions, labs, settings, seed, held)
     t0 = time.perf_counter()
-    with staged_output(out, key) as (tmp, work):
+    with staged_output(out, key, force=force) as (tmp, work):
         pc = posterior_compare(
             motions if len(motions) > 1 else motions[0],
             labs if len(labs) > 1 else labs[0],
@@ -182,10 +186,13 @@ def build_report(
 
 
 @contextlib.contextmanager
-def staged_output(out: str | os.PathLike, key: str) -> Iterator[tuple[Path, Path]]:
+def staged_output(
+    out: str | os.PathLike, key: str, *, force: bool = False
+) -> Iterator[tuple[Path, Path]]:
     """Yield ``(tmp, work)``: an empty folder to fill and the work folder of run ``key``.
 
-    Before anything is created, ``out`` must be replaceable (:func:`check_replaceable`); the
+    Before anything is created, ``out`` must be replaceable (:func:`check_replaceable`, with
+    ``force``); the
     missing parents of ``out`` are created and the lock ``.<out>.lock`` taken
     (:func:`~bayes_gpdm.files.hold_lock`; another live run on ``out`` raises at once), then
     ``out`` is checked again under the lock. When the block succeeds ``tmp`` is renamed over
@@ -198,13 +205,13 @@ def staged_output(out: str | os.PathLike, key: str) -> Iterator[tuple[Path, Path
         BayesGPDMError: ``out`` holds files that are not a report, or another run holds it.
     """
     out = Path(out)
-    check_replaceable(out)  # before any work: a user's folder is never replaced
+    check_replaceable(out, force=force)  # before any work: a user's folder is never replaced
     created = _make_parents(out.parent)
     try:
         if not out.parent.is_dir():
             raise BayesGPDMError(f"--out {out}: {out.parent} is not a folder")
         with hold_lock(out.parent / f".{out.name}.lock", f"--out {out}"):
-            check_replaceable(out)
+            check_replaceable(out, force=force)
             work = out.parent / f".{out.name}.work-{key}"
             work.mkdir(exist_ok=True)
             tmp = new_folder(out.parent, f".{out.name}.tmp-")
@@ -388,14 +395,28 @@ REPORT_FILES = (
 )
 
 
-def check_replaceable(out: Path) -> None:
+def check_replaceable(out: Path, *, force: bool = False) -> None:
     """``out`` is new, empty, or an earlier report (only report files, a ``summary.json`` with
     ``report`` and ``clip``); otherwise :class:`BayesGPDMError` naming a file that would be lost.
+
+    With ``force`` any folder is replaceable but one that holds the working directory or is the
+    home folder (``--out .``, ``--out ~``, ``--out /``): those are refused whatever the flag.
     """
     if not out.exists():
         return
     if not out.is_dir():
         raise BayesGPDMError(f"--out {out}: exists and is not a folder")
+    real = out.resolve()
+    if real == Path.home().resolve() or real in (
+        Path.cwd().resolve(),
+        *Path.cwd().resolve().parents,
+    ):
+        raise BayesGPDMError(
+            f"--out {out}: is the home folder or holds the working directory; a report never "
+            "replaces it (give a folder of its own, e.g. reports/my_run)"
+        )
+    if force:
+        return
     entries = sorted(out.iterdir())
     if not entries:
         return
@@ -409,7 +430,8 @@ def check_replaceable(out: Path) -> None:
         what = f"e.g. {foreign[0].name!r}" if foreign else "no summary.json of a report"
         raise BayesGPDMError(
             f"--out {out}: the folder holds files that are not a bayes_gpdm report ({what}); "
-            "they would be replaced: give a new or empty folder, or an earlier report's"
+            "they would be replaced: give a new or empty folder, or an earlier report's (or "
+            "--force to replace it)"
         )
 
 

@@ -29,21 +29,26 @@ from .pooled import clip_effect, pooled_effects
 STUDY_FILES = ("index.html", "study.json", "cells")
 
 
-def check_study_folder(out: Path) -> None:
+def check_study_folder(out: Path, *, force: bool = False) -> None:
     """``out`` is new, empty or an earlier study's (a ``study.json`` and only study files);
-    otherwise :class:`BayesGPDMError` naming a file that is not a study's.
+    otherwise :class:`BayesGPDMError` naming a file that is not a study's. With ``force`` a
+    folder of other files is used too: a study adds ``cells/``, ``study.json`` and
+    ``index.html`` and never removes a file of the folder.
     """
     if not out.exists():
         return
     if not out.is_dir():
         raise BayesGPDMError(f"--out {out}: exists and is not a folder")
+    if force:
+        return
     entries = sorted(p.name for p in out.iterdir())
     foreign = [e for e in entries if e not in STUDY_FILES]
     if entries and (foreign or "study.json" not in entries and "cells" not in entries):
         what = f"e.g. {foreign[0]!r}" if foreign else "no study.json"
         raise BayesGPDMError(
             f"--out {out}: the folder holds files that are not a bayes_gpdm study ({what}); "
-            "give a new or empty folder, or an earlier study's"
+            "give a new or empty folder, or an earlier study's (or --force to add the study "
+            "to it)"
         )
 
 
@@ -107,6 +112,7 @@ def run(
     workers: int | None = None,
     progress: bool = True,
     log="stderr",
+    force: bool = False,
 ) -> Path:
     """Run the study ``config`` and write its folder (module docstring); the page's path.
 
@@ -120,7 +126,7 @@ def run(
 
     log = sys.stderr if log == "stderr" else log
     out = config.out
-    check_study_folder(out)
+    check_study_folder(out, force=force)
     cells = study_cells(config)
     with open_client(scheduler, workers) as client:  # an unreachable scheduler: nothing written
         link = dashboard_link(client)
@@ -133,7 +139,7 @@ def run(
         }
         out.parent.mkdir(parents=True, exist_ok=True)
         with hold_lock(out.parent / f".{out.name}.study.lock", f"--out {out}"):
-            check_study_folder(out)
+            check_study_folder(out, force=force)
             (out / "cells").mkdir(parents=True, exist_ok=True)
             t0 = time.perf_counter()
             results = run_study(cells, client, progress=progress, log=log)
