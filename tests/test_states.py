@@ -1,0 +1,201 @@
+"""The unsupervised switched GPDM (:mod:`bayes_gpdm.inference.states`) against independent
+references: brute-force enumeration of every label sequence, the library's JAX likelihood, a
+full refactorisation, quadrature, and recovery of simulated switching dynamics.
+"""
+
+import itertools
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.special import gammaln
+
+from bayes_gpdm.dynamics.gp import log_marginal_likelihood
+from bayes_gpdm.dynamics.kernels import gpdm_kernel
+from bayes_gpdm.inference import states as st
+from bayes_gpdm.inference.diagnostics import rhat_ess
+from bayes_gpdm.switching.model import state_transitions
+
+THETA = {
+    "log_rbf_variance": 0.0,
+    "log_lengthscale": 0.0,
+    "log_linear_variance": -3.0,
+    "log_noise_variance": np.log(0.05),
+}
+
+
+def tiny_segments(seed=3):
+    """Two clips of 5 frames (8 transitions) whose labels the data leave uncertain."""
+    rng = np.random.default_rng(seed)
+    return [np.cumsum(0.4 * rng.standard_normal((5, 2)), axis=0) for _ in range(2)]
+
+
+def reference_log_likelihood(segments, labels, theta, num_states):
+    """``Σ_k log p(Y_k | X_k, θ_k)`` by the library's JAX GP and the supervised split."""
+    frame_labels, start = [], 0
+    for z in segments:
+        n = z.shape[0] - 1
+        frame_labels.append(np.r_[labels[start : start + n], 0])  # the last frame has no transition
+        start += n
+    per = state_transitions(segments, frame_labels, num_states)
+    total = 0.0
+    for k, (X, Y) in enumerate(per):
+        if X.shape[0]:
+            th = {n: jnp.asarray(np.ravel(v)[k if np.size(v) > 1 else 0]) for n, v in theta.items()}
+            total += float(log_marginal_likelihood(gpdm_kernel(th), X, Y))
+    return total
+
+
+def reference_log_prior(labels, lengths, num_states, alpha, kappa):
+    """The Dirichlet-multinomial of the sticky prior, uniform start per segment."""
+    beta = alpha + kappa * np.eye(num_states)
+    n = np.zeros((num_states, num_states))
+    start = 0
+    for m in lengths:
+        s = labels[start : start + m]
+        for a, b in zip(s[:-1], s[1:], strict=True):
+            n[a, b] += 1
+        start += m
+    value = 0.0
+    for k in range(num_states):
+        value += gammaln(beta[k].sum()) - gammaln(beta[k].sum() + n[k].sum())
+        value += np.sum(gammaln(beta[k] + n[k]) - gammaln(beta[k]))
+    return value - len(lengths) * np.log(num_states)
+
+
+def statistics(S, lengths, num_states):
+    """Indicators whose means the checks compare, ``(..., num_stats)``: ``[s_t = k]`` per site and
+    state, ``[s_t = s_u]`` per pair of sites (label-invariant: informative when the posterior is
+    symmetric in the state names) and the number of runs.
+    """
+    S = np.asarray(S)
+    T = S.shape[-1]
+    parts = [(S[..., :, None] == np.arange(num_states)).reshape(*S.shape[:-1], -1)]
+    iu, ju = np.triu_indices(T, k=1)
+    parts.append(S[..., iu] == S[..., ju])
+    parts.append(num_runs(S, lengths)[..., None])
+    return np.concatenate([p.astype(float) for p in parts], axis=-1)
+
+
+def enumerate_statistics(segments, num_states, theta, alpha, kappa):
+    """Exact posterior means of :func:`statistics` given θ, summing over all K^T sequences."""
+    lengths = [z.shape[0] - 1 for z in segments]
+    T = sum(lengths)
+    seqs = np.array(list(itertools.product(range(num_states), repeat=T)))
+    logp = np.array(
+        [
+            reference_log_likelihood(segments, s, theta, num_states)
+            + reference_log_prior(s, lengths, num_states, alpha, kappa)
+            for s in seqs
+        ]
+    )
+    w = np.exp(logp - logp.max())
+    w /= w.sum()
+    stats = statistics(seqs, lengths, num_states)
+    mean = w @ stats
+    var = w @ (stats - mean) ** 2
+    return mean, var
+
+
+def num_runs(S, lengths):
+    """Runs of equal labels of each sequence in ``S (..., T)`` (a label-invariant statistic)."""
+    S = np.asarray(S)
+    ends = np.cumsum(lengths)
+    within = np.ones(S.shape[-1] - 1, bool)
+    within[ends[:-1] - 1] = False  # no run continues across segments
+    return len(lengths) + np.sum((np.diff(S, axis=-1) != 0) & within, axis=-1)
+
+
+def z_scores(exact, res):
+    """|sampled - exact| of every statistic in units of its Monte-Carlo sd (bulk ESS over the
+    chains, the exact posterior sd), for the statistics that are not constant.
+    """
+    mean, var = exact
+    stats = statistics(res.states, res.problem.segment_lengths, res.problem.num_states)
+    keep = var > 1e-6
+    _, ess = rhat_ess(stats[..., keep])
+    return np.abs(stats[..., keep].mean(axis=(0, 1)) - mean[keep]) / np.sqrt(var[keep] / ess)
+
+
+#: Per-state θ that break the symmetry between the state names (so P(s_t = k) is informative).
+THETA_PER_STATE = dict(THETA, log_noise_variance=np.log([0.02, 0.2]))
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    segs = tiny_segments()
+    kw = dict(alpha=st.DEFAULT_ALPHA, kappa=st.DEFAULT_KAPPA)
+    return segs, {
+        "shared": enumerate_statistics(segs, 2, THETA, **kw),
+        "per-state": enumerate_statistics(segs, 2, THETA_PER_STATE, **kw),
+    }
+
+
+def test_numpy_likelihood_is_the_library_gp_likelihood():
+    """The sampler's numpy GPDM likelihood equals the JAX one of the supervised split."""
+    rng = np.random.default_rng(0)
+    segs = tiny_segments(1) + [np.cumsum(rng.standard_normal((7, 2)), axis=0)]
+    for shared in (True, False):
+        prob = st.states_problem(segs, 3, share_hyperparameters=shared)
+        theta = {n: rng.normal(v, 0.5, size=() if shared else 3) for n, v in THETA.items()}
+        s = rng.integers(3, size=prob.num_transitions)
+        ref = reference_log_likelihood(segs, s, theta, 3)
+        np.testing.assert_allclose(st.log_likelihood(prob, s, theta), ref, rtol=1e-10)
+        prior = reference_log_prior(s, prob.segment_lengths, 3, prob.alpha, prob.kappa)
+        np.testing.assert_allclose(st.log_markov_prior(prob, s), prior, rtol=1e-12)
+    bad = dict(THETA, log_noise_variance=200.0)  # outside the support: -inf, never NaN
+    assert st.log_likelihood(prob, s, bad) == -np.inf
+
+
+def test_leave_and_join_updates_equal_a_full_refactorisation():
+    """The closed-form changes of a state's GP likelihood (the Gibbs step's) against recomputing."""
+    rng = np.random.default_rng(2)
+    prob = st.states_problem(tiny_segments(2), 2)
+    s = rng.integers(2, size=prob.num_transitions)
+    chain = st.SamplerState(prob, s, THETA, rng)
+    d = prob.Y.shape[1]
+    for t in range(prob.num_transitions):
+        a, b = s[t], 1 - s[t]
+        moved = s.copy()
+        moved[t] = b
+        full = st.log_likelihood(prob, moved, THETA) - st.log_likelihood(prob, s, THETA)
+        sa = chain.sets[a]
+        fast = st.join_one(chain.sets[b], chain.grams[b], prob.Y, t) - st.leave_one_out(
+            sa, int(np.searchsorted(sa.idx, t)), d
+        )
+        np.testing.assert_allclose(fast, full, rtol=1e-8, atol=1e-8)
+
+
+@pytest.mark.parametrize(
+    "case, moves",
+    [
+        ("shared", dict(num_temperatures=2)),  # the default sweep, tempered
+        ("per-state", dict(num_temperatures=1)),  # Gibbs and block moves, untempered
+        ("per-state", dict(gibbs=False, num_temperatures=1)),  # block moves and shifts only
+    ],
+    ids=["shared-tempered", "per-state", "per-state-blocks-only"],
+)
+def test_posterior_of_labels_equals_enumeration(tiny, case, moves):
+    """θ fixed, T = 8 over two segments: the sampler's P(s_t = k), P(s_t = s_u) and E[runs]
+    equal the sums over all 2^8 sequences within 4.5 Monte-Carlo sd (ESS over 4 chains).
+    """
+    segs, exact = tiny
+    mean, var = exact[case]
+    assert np.sum(var > 0.1) >= 10  # the posterior is spread over many sequences
+    theta = THETA if case == "shared" else THETA_PER_STATE
+    prob = st.states_problem(segs, 2, share_hyperparameters=case == "shared")
+    res = st.sample_states(
+        prob, num_sweeps=1000, num_warmup=100, seed=11, theta0=theta, sample_theta=False, **moves
+    )
+    assert z_scores(exact[case], res).max() < 4.5
+
+
+def test_enumeration_check_fails_for_the_wrong_stickiness(tiny):
+    """Negative control: a sampler of another prior (κ = 0) is caught by the same check."""
+    segs, exact = tiny
+    prob = st.states_problem(segs, 2, kappa=0.0)
+    res = st.sample_states(
+        prob, num_sweeps=1000, num_warmup=100, seed=11, theta0=THETA, sample_theta=False,
+        num_temperatures=1,
+    )  # fmt: skip
+    assert z_scores(exact["shared"], res).max() > 4.5
