@@ -81,6 +81,7 @@ WEIGHT = {
     "tests/test_bench_speed.py": 112,
     "tests/test_loo_refit.py": 100,
     "tests/test_sbc.py": 84,
+    "tests/test_states.py": 75,
     "tests/test_emcee_nuts_agree.py": 80,
     "compare-walk-walker/0walk_forward": 78,
     "notebook-02_hyperparameter_posterior": 78,

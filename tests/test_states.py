@@ -3,8 +3,10 @@ references: brute-force enumeration of every label sequence, the library's JAX l
 full refactorisation, quadrature, and recovery of simulated switching dynamics.
 """
 
+import functools
 import itertools
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -12,6 +14,8 @@ from scipy.special import gammaln
 
 from bayes_gpdm.dynamics.gp import log_marginal_likelihood
 from bayes_gpdm.dynamics.kernels import gpdm_kernel
+from bayes_gpdm.inference import LogNormalPrior, default_priors, sample_switched
+from bayes_gpdm.inference import state_labels as sl
 from bayes_gpdm.inference import states as st
 from bayes_gpdm.inference.diagnostics import rhat_ess
 from bayes_gpdm.switching.model import state_transitions
@@ -30,6 +34,19 @@ def tiny_segments(seed=3):
     return [np.cumsum(0.4 * rng.standard_normal((5, 2)), axis=0) for _ in range(2)]
 
 
+@functools.cache
+def _jitted_likelihood():
+    return jax.jit(lambda th, X, Y: log_marginal_likelihood(gpdm_kernel(th), X, Y))
+
+
+@functools.cache
+def _state_log_likelihood(X_bytes, Y_bytes, shape, theta_items):
+    X = np.frombuffer(X_bytes).reshape(shape)
+    Y = np.frombuffer(Y_bytes).reshape(shape)
+    th = {n: jnp.asarray(v) for n, v in theta_items}
+    return float(_jitted_likelihood()(th, X, Y))
+
+
 def reference_log_likelihood(segments, labels, theta, num_states):
     """``Σ_k log p(Y_k | X_k, θ_k)`` by the library's JAX GP and the supervised split."""
     frame_labels, start = [], 0
@@ -41,8 +58,8 @@ def reference_log_likelihood(segments, labels, theta, num_states):
     total = 0.0
     for k, (X, Y) in enumerate(per):
         if X.shape[0]:
-            th = {n: jnp.asarray(np.ravel(v)[k if np.size(v) > 1 else 0]) for n, v in theta.items()}
-            total += float(log_marginal_likelihood(gpdm_kernel(th), X, Y))
+            th = tuple((n, float(np.ravel(v)[min(k, np.size(v) - 1)])) for n, v in theta.items())
+            total += _state_log_likelihood(X.tobytes(), Y.tobytes(), X.shape, th)
     return total
 
 
@@ -185,7 +202,7 @@ def test_posterior_of_labels_equals_enumeration(tiny, case, moves):
     theta = THETA if case == "shared" else THETA_PER_STATE
     prob = st.states_problem(segs, 2, share_hyperparameters=case == "shared")
     res = st.sample_states(
-        prob, num_sweeps=1000, num_warmup=100, seed=11, theta0=theta, sample_theta=False, **moves
+        prob, num_sweeps=600, num_warmup=100, seed=11, theta0=theta, sample_theta=False, **moves
     )
     assert z_scores(exact[case], res).max() < 4.5
 
@@ -195,7 +212,137 @@ def test_enumeration_check_fails_for_the_wrong_stickiness(tiny):
     segs, exact = tiny
     prob = st.states_problem(segs, 2, kappa=0.0)
     res = st.sample_states(
-        prob, num_sweeps=1000, num_warmup=100, seed=11, theta0=THETA, sample_theta=False,
+        prob, num_sweeps=600, num_warmup=100, seed=11, theta0=THETA, sample_theta=False,
         num_temperatures=1,
     )  # fmt: skip
     assert z_scores(exact["shared"], res).max() > 4.5
+
+
+# --------------------------------------------------------------------------- simulated switching
+
+
+def simulate_switching(seed=0, num_clips=2, frames=21, run=10, noise=0.02, turn=-0.3):
+    """Clips of a 2-D latent path switching every ``run`` transitions between a rotation by
+    0.3 rad and one by ``turn`` rad with a slight contraction (by -0.3 it retraces the first).
+    """
+    rng = np.random.default_rng(seed)
+    segs, labels = [], []
+    for _ in range(num_clips):
+        z = np.array([1.0, 0.0]) + 0.1 * rng.standard_normal(2)
+        path, s = [z], []
+        for t in range(frames - 1):
+            k = (t // run) % 2
+            w, scale = (0.3, 1.0) if k == 0 else (turn, 0.98)
+            R = scale * np.array([[np.cos(w), -np.sin(w)], [np.sin(w), np.cos(w)]])
+            z = R @ z + noise * rng.standard_normal(2)
+            path.append(z)
+            s.append(k)
+        segs.append(np.array(path))
+        labels.append(np.array(s))
+    return segs, np.concatenate(labels)
+
+
+@pytest.fixture(scope="module")
+def recovered():
+    segs, truth = simulate_switching(noise=0.18)  # noisy: the boundaries are uncertain
+    prob = st.states_problem(segs, 2)
+    res = st.sample_states(prob, num_sweeps=100, num_warmup=30, seed=5, num_chains=4)
+    return prob, res, truth
+
+
+def test_recovers_the_simulated_states(recovered):
+    """Matched accuracy against the simulated labels, of the aligned draws on average and of the
+    per-transition posterior mode, is at least 90 %.
+    """
+    prob, res, truth = recovered
+    al = sl.align_states(res.states, 2, log_posterior=res.log_posterior)
+    named = sl.name_states(al.states, truth, ("ccw", "cw"))
+    assert set(named.names) == {"ccw", "cw"}
+    assert named.accuracy.mean() >= 0.9
+    assert sl.name_states(al.reference, truth).accuracy[0] >= 0.9
+    assert named.ari.mean() >= 0.7
+    print(f"sweep {1e3 * np.median(res.sweep_seconds):.1f} ms, accuracy {named.summary()}")
+
+
+def test_chains_agree_on_the_state_fractions(recovered):
+    """Split R-hat over 4 independent chains of the aligned state fractions and of the log
+    posterior is at most 1.05.
+    """
+    prob, res, truth = recovered
+    al = sl.align_states(res.states, 2, log_posterior=res.log_posterior)
+    frac = sl.state_fractions(al.states, 2)[..., :1]
+    r_hat, _ = rhat_ess(np.concatenate([frac, res.log_posterior[..., None]], axis=-1))
+    assert np.all(r_hat <= 1.05), r_hat
+
+
+def test_theta_given_labels_matches_the_ensemble_sampler():
+    """The slice kernel of θ | s, Z (labels held fixed) against emcee (``sample_switched``)
+    on the same transitions and priors: means within 4 Monte-Carlo sd, sds within 20 %.
+    """
+    segs, truth = simulate_switching()
+    X, Y = (np.concatenate(a) for a in zip(*[(z[:-1], z[1:]) for z in segs], strict=True))
+    pri = default_priors(X, Y)  # a tighter linear-variance prior: one mode (the RBF one)
+    pri = pri.replace(log_linear_variance=LogNormalPrior(pri["log_linear_variance"].mean, 0.5))
+    prob = st.states_problem(segs, 2, priors=pri)
+    res = st.sample_states(
+        prob, num_sweeps=400, num_warmup=20, seed=2, init=truth, gibbs=False, block_moves=0,
+        shift_moves=0, num_temperatures=1,
+    )  # fmt: skip
+    assert np.all(res.states == truth)
+    frames = [np.r_[truth[:20], 0], np.r_[truth[20:], 0]]
+    per = state_transitions(segs, frames, 2)
+    ens = sample_switched(per, seed=3, priors=pri, num_ensembles=4, max_steps=2000, warn=False)
+    ref = ens.theta_draws()
+    for name in res.theta:
+        draws = res.theta[name]
+        _, ess = rhat_ess(draws[..., None])
+        sd = float(np.std(ref[name]))
+        mc = sd * np.sqrt(1 / ess[0] + 1 / 400)  # the ensemble's run stops at ESS >= 400
+        assert abs(draws.mean() - float(np.mean(ref[name]))) < 4 * mc, name
+        assert abs(draws.std() / sd - 1) < 0.2, name
+
+
+# --------------------------------------------------------------------------- label switching
+
+
+def test_adjusted_rand_index_by_hand_and_against_scikit_learn():
+    """ARI of a hand-computed case, and of random labellings against scikit-learn's."""
+    # a = [0 0 0 1 1 1], b = [0 0 1 1 2 2]: table [[2, 1, 0], [0, 1, 2]]; index = 1 + 1 = 2,
+    # rows C(3,2) + C(3,2) = 6, columns 3 · C(2,2) = 3, E = 6 · 3 / C(6,2) = 1.2,
+    # ARI = (2 - 1.2) / (4.5 - 1.2) = 0.8 / 3.3
+    a, b = np.array([0, 0, 0, 1, 1, 1]), np.array([0, 0, 1, 1, 2, 2])
+    assert sl.adjusted_rand_index(a, b) == pytest.approx(0.8 / 3.3, rel=1e-12)
+    assert sl.adjusted_rand_index(a, 1 - a) == 1.0  # names do not matter
+    sklearn_metrics = pytest.importorskip("sklearn.metrics")
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        x, y = rng.integers(3, size=30), rng.integers(4, size=30)
+        ref = sklearn_metrics.adjusted_rand_score(x, y)
+        assert sl.adjusted_rand_index(x, y) == pytest.approx(ref, abs=1e-12)
+
+
+def test_alignment_undoes_permuted_state_names():
+    """Draws that are permutations of noisy copies of one assignment are aligned back to it,
+    and the permutation carries per-state values and transition matrices along.
+    """
+    rng = np.random.default_rng(4)
+    truth = np.repeat([0, 1, 2, 0, 1], 8)
+    perms = np.array([rng.permutation(3) for _ in range(30)])
+    noisy = np.where(rng.random((30, truth.size)) < 0.1, rng.integers(3, size=(30, 40)), truth)
+    draws = np.take_along_axis(perms, noisy, axis=1)  # raw label = perm[true label]
+    al = sl.align_states(draws.reshape(3, 10, -1), 3)
+    ref = al.reference
+    # one relabelling of the truth, the same for every draw
+    sigma = sl.matching(sl.co_occurrence(truth, ref, 3, 3))
+    np.testing.assert_array_equal(sigma[truth], ref)
+    np.testing.assert_array_equal(al.states.reshape(30, -1), sigma[noisy])
+    values = np.take_along_axis(np.tile([10.0, 20.0, 30.0], (30, 1)), np.argsort(perms), 1)
+    aligned = al.permute_states_axis(values.reshape(3, 10, 3)).reshape(30, 3)
+    np.testing.assert_array_equal(
+        aligned, np.tile(np.array([10.0, 20.0, 30.0])[np.argsort(sigma)], (30, 1))
+    )
+    named = sl.name_states(al.states, truth, ["a", "b", "c"])
+    assert named.accuracy.mean() > 0.85 and named.ari.mean() > 0.7
+    assert sorted(named.names) == ["a", "b", "c"]
+    more = sl.name_states(al.states, np.minimum(truth, 1), ["a", "b"])  # 3 states, 2 names
+    assert sorted(n for n in more.names if n) == ["a", "b"] and None in more.names

@@ -8,7 +8,11 @@
 * :mod:`.nuts`: the same hyperparameter posterior with NUTS (a check on the ensembles);
 * :mod:`.latent`: the latent-trajectory posterior with NUTS;
 * :mod:`.comparison`: exact GP leave-one-out and held-out pointwise densities, PSIS-LOO, elpd;
-* :mod:`.diagnostics`: R-hat, ESS, τ, acceptance, E-BFMI and divergence checks for any sampler.
+* :mod:`.diagnostics`: R-hat, ESS, τ, acceptance, E-BFMI and divergence checks for any sampler;
+* :mod:`.states`: the switched GPDM with unknown labels (sticky Markov prior, exact MCMC over the
+  labels and θ);
+* :mod:`.state_labels`: label switching (alignment of draws and chains) and naming inferred
+  states by contact states (matched accuracy, adjusted Rand index).
 """
 
 from .classifier_posterior import (
@@ -56,6 +60,24 @@ from .priors import (
     prior_predictive_rollouts,
     sample_prior,
 )
+from .state_labels import (
+    Alignment,
+    StateNames,
+    adjusted_rand_index,
+    align_result,
+    align_states,
+    name_states,
+    state_fractions,
+    transition_labels,
+)
+from .states import (
+    DEFAULT_ALPHA,
+    DEFAULT_KAPPA,
+    StatesProblem,
+    StatesResult,
+    sample_states,
+    states_problem,
+)
 
 __all__ = [
     "compare_models",
@@ -93,4 +115,18 @@ __all__ = [
     "sample_switched",
     "save_netcdf",
     "summarize",
+    "Alignment",
+    "DEFAULT_ALPHA",
+    "DEFAULT_KAPPA",
+    "StateNames",
+    "StatesProblem",
+    "StatesResult",
+    "adjusted_rand_index",
+    "align_result",
+    "align_states",
+    "name_states",
+    "sample_states",
+    "state_fractions",
+    "states_problem",
+    "transition_labels",
 ]

@@ -93,6 +93,12 @@ BLOCK_MAX = 8
 SHIFT_MAX = 3
 #: Weight ``ε`` of the uniform component of the block proposal (keeps ``q > 0`` everywhere).
 BLOCK_UNIFORM = 0.1
+#: Default replicas of the parallel-tempering ladder (likelihood powers 1, 1/2, 1/4, 1/8).
+#: Measured on two clips of 20 transitions simulated from two rotations (a turning point whose
+#: transitions both states explain: a mislabelling shared by the two clips is a local mode that
+#: single-clip moves cannot leave): of 16 untempered chains 5 stayed in it for 200 sweeps; with
+#: 2 replicas every chain reached the true labels within 35 sweeps, with 4 within 4.
+NUM_TEMPERATURES = 4
 #: Initial width of the slice sampler's interval (log units of a hyperparameter).
 SLICE_WIDTH = 1.0
 #: Most stepping-out steps on each side, and most shrinkage steps, of one slice update.
@@ -228,12 +234,17 @@ def _gram(D, G, theta_k, jitter) -> np.ndarray | None:
         -0.5 * D * math.exp(-2.0 * theta_k["log_lengthscale"])
     )
     K += math.exp(theta_k["log_linear_variance"]) * G
-    K[np.diag_indices_from(K)] += math.exp(theta_k["log_noise_variance"]) + jitter
+    K.flat[:: K.shape[0] + 1] += math.exp(theta_k["log_noise_variance"]) + jitter
     return K
 
 
 def _theta_k(theta: Mapping[str, Any], k: int) -> dict[str, float]:
-    return {n: float(np.ravel(theta[n])[k if np.size(theta[n]) > 1 else 0]) for n in GPDM_PARAMS}
+    """State ``k``'s log hyperparameters as floats (a leaf of one value is shared)."""
+    out = {}
+    for n in GPDM_PARAMS:
+        v = theta[n]
+        out[n] = float(v[k] if getattr(v, "ndim", 0) and v.shape[0] > 1 else np.ravel(v)[0])
+    return out
 
 
 def _set_log_likelihood(K: np.ndarray, Y: np.ndarray) -> float:
@@ -709,7 +720,7 @@ def sample_states(
     gibbs: bool = True,
     block_moves: int | None = None,
     shift_moves: int | None = None,
-    num_temperatures: int = 1,
+    num_temperatures: int = NUM_TEMPERATURES,
     powers: Sequence[float] | None = None,
 ) -> StatesResult:
     """Sample ``p(s, θ, P | Z)`` of the unsupervised switched GPDM (module docstring).
