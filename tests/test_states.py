@@ -16,6 +16,7 @@ from bayes_gpdm.dynamics.gp import log_marginal_likelihood
 from bayes_gpdm.dynamics.kernels import gpdm_kernel
 from bayes_gpdm.inference import LogNormalPrior, default_priors, sample_switched
 from bayes_gpdm.inference import state_labels as sl
+from bayes_gpdm.inference import state_sampler as ss
 from bayes_gpdm.inference import states as st
 from bayes_gpdm.inference.diagnostics import rhat_ess
 from bayes_gpdm.switching.model import state_transitions
@@ -169,7 +170,7 @@ def test_leave_and_join_updates_equal_a_full_refactorisation():
     rng = np.random.default_rng(2)
     prob = st.states_problem(tiny_segments(2), 2)
     s = rng.integers(2, size=prob.num_transitions)
-    chain = st.SamplerState(prob, s, THETA, rng)
+    chain = ss.SamplerState(prob, s, THETA, rng)
     d = prob.Y.shape[1]
     for t in range(prob.num_transitions):
         a, b = s[t], 1 - s[t]
@@ -177,7 +178,7 @@ def test_leave_and_join_updates_equal_a_full_refactorisation():
         moved[t] = b
         full = st.log_likelihood(prob, moved, THETA) - st.log_likelihood(prob, s, THETA)
         sa = chain.sets[a]
-        fast = st.join_one(chain.sets[b], chain.grams[b], prob.Y, t) - st.leave_one_out(
+        fast = ss.join_one(chain.sets[b], chain.grams[b], prob.Y, t) - ss.leave_one_out(
             sa, int(np.searchsorted(sa.idx, t)), d
         )
         np.testing.assert_allclose(fast, full, rtol=1e-8, atol=1e-8)
@@ -201,7 +202,7 @@ def test_posterior_of_labels_equals_enumeration(tiny, case, moves):
     assert np.sum(var > 0.1) >= 10  # the posterior is spread over many sequences
     theta = THETA if case == "shared" else THETA_PER_STATE
     prob = st.states_problem(segs, 2, share_hyperparameters=case == "shared")
-    res = st.sample_states(
+    res = ss.sample_states(
         prob, num_sweeps=600, num_warmup=100, seed=11, theta0=theta, sample_theta=False, **moves
     )
     assert z_scores(exact[case], res).max() < 4.5
@@ -211,7 +212,7 @@ def test_enumeration_check_fails_for_the_wrong_stickiness(tiny):
     """Negative control: a sampler of another prior (κ = 0) is caught by the same check."""
     segs, exact = tiny
     prob = st.states_problem(segs, 2, kappa=0.0)
-    res = st.sample_states(
+    res = ss.sample_states(
         prob, num_sweeps=600, num_warmup=100, seed=11, theta0=THETA, sample_theta=False,
         num_temperatures=1,
     )  # fmt: skip
@@ -246,7 +247,7 @@ def simulate_switching(seed=0, num_clips=2, frames=21, run=10, noise=0.02, turn=
 def recovered():
     segs, truth = simulate_switching(noise=0.18)  # noisy: the boundaries are uncertain
     prob = st.states_problem(segs, 2)
-    res = st.sample_states(prob, num_sweeps=100, num_warmup=30, seed=5, num_chains=4)
+    res = ss.sample_states(prob, num_sweeps=100, num_warmup=30, seed=5, num_chains=4)
     return prob, res, truth
 
 
@@ -284,7 +285,7 @@ def test_theta_given_labels_matches_the_ensemble_sampler():
     pri = default_priors(X, Y)  # a tighter linear-variance prior: one mode (the RBF one)
     pri = pri.replace(log_linear_variance=LogNormalPrior(pri["log_linear_variance"].mean, 0.5))
     prob = st.states_problem(segs, 2, priors=pri)
-    res = st.sample_states(
+    res = ss.sample_states(
         prob, num_sweeps=400, num_warmup=20, seed=2, init=truth, gibbs=False, block_moves=0,
         shift_moves=0, num_temperatures=1,
     )  # fmt: skip

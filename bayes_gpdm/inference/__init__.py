@@ -9,8 +9,8 @@
 * :mod:`.latent`: the latent-trajectory posterior with NUTS;
 * :mod:`.comparison`: exact GP leave-one-out and held-out pointwise densities, PSIS-LOO, elpd;
 * :mod:`.diagnostics`: R-hat, ESS, τ, acceptance, E-BFMI and divergence checks for any sampler;
-* :mod:`.states`: the switched GPDM with unknown labels (sticky Markov prior, exact MCMC over the
-  labels and θ);
+* :mod:`.states`: the switched GPDM with unknown labels (sticky Markov prior, collapsed);
+* :mod:`.state_sampler`: its exact MCMC over the labels and θ (Gibbs, block moves, tempering);
 * :mod:`.state_labels`: label switching (alignment of draws and chains) and naming inferred
   states by contact states (matched accuracy, adjusted Rand index).
 """
@@ -70,14 +70,8 @@ from .state_labels import (
     state_fractions,
     transition_labels,
 )
-from .states import (
-    DEFAULT_ALPHA,
-    DEFAULT_KAPPA,
-    StatesProblem,
-    StatesResult,
-    sample_states,
-    states_problem,
-)
+from .state_sampler import StatesResult, sample_states
+from .states import DEFAULT_ALPHA, DEFAULT_KAPPA, StatesProblem, states_problem
 
 __all__ = [
     "compare_models",

@@ -128,7 +128,7 @@ def align_states(
 
 
 def align_result(result, **kwargs):
-    """A :class:`~bayes_gpdm.inference.states.StatesResult` with aligned state names: labels,
+    """A :class:`~bayes_gpdm.inference.state_sampler.StatesResult` with aligned state names: labels,
     per-state θ leaves and transition matrices permuted together (:func:`align_states`, with
     the draws' log posterior; ``kwargs`` passed on). Returns ``(result, alignment)``.
     """
