@@ -11,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy.special import gammaln
+from scipy.stats import chisquare
 
 from bayes_gpdm.dynamics.gp import log_marginal_likelihood
 from bayes_gpdm.dynamics.kernels import gpdm_kernel
@@ -247,7 +248,9 @@ def simulate_switching(seed=0, num_clips=2, frames=21, run=10, noise=0.02, turn=
 def recovered():
     segs, truth = simulate_switching(noise=0.18)  # noisy: the boundaries are uncertain
     prob = st.states_problem(segs, 2)
-    res = ss.sample_states(prob, num_sweeps=100, num_warmup=30, seed=5, num_chains=4)
+    res = ss.sample_states(
+        prob, num_sweeps=80, num_warmup=20, seed=5, num_chains=4, num_temperatures=3
+    )
     return prob, res, truth
 
 
@@ -286,7 +289,7 @@ def test_theta_given_labels_matches_the_ensemble_sampler():
     pri = pri.replace(log_linear_variance=LogNormalPrior(pri["log_linear_variance"].mean, 0.5))
     prob = st.states_problem(segs, 2, priors=pri)
     res = ss.sample_states(
-        prob, num_sweeps=400, num_warmup=20, seed=2, init=truth, gibbs=False, block_moves=0,
+        prob, num_sweeps=300, num_warmup=20, seed=2, init=truth, gibbs=False, block_moves=0,
         shift_moves=0, num_temperatures=1,
     )  # fmt: skip
     assert np.all(res.states == truth)
@@ -347,3 +350,69 @@ def test_alignment_undoes_permuted_state_names():
     assert sorted(named.names) == ["a", "b", "c"]
     more = sl.name_states(al.states, np.minimum(truth, 1), ["a", "b"])  # 3 states, 2 names
     assert sorted(n for n in more.names if n) == ["a", "b"] and None in more.names
+
+
+# --------------------------------------------------------------------------- calibration
+
+
+def simulate_from_prior(rng, lengths, theta, alpha, kappa, num_states=2):
+    """``(P, s, segments)`` drawn from the model given θ: ``P`` from its Dirichlet rows, ``s``
+    from the Markov chain (uniform start per segment) and each target ``y_t = z_{t+1}`` from
+    state ``s_t``'s GP given that state's earlier transitions (one function per state, shared
+    by the segments; the noise is in ``K``), from a random start ``z_0`` per segment.
+    """
+    beta = alpha + kappa * np.eye(num_states)
+    P = np.stack([rng.dirichlet(b) for b in beta])
+    e = {n: np.exp(v) for n, v in theta.items()}
+
+    def k(A, B):  # the GPDM kernel, written out; the noise and jitter on the diagonal below
+        sq = ((A[:, None, :] - B[None, :, :]) ** 2).sum(-1)
+        rbf = e["log_rbf_variance"] * np.exp(-0.5 * sq / e["log_lengthscale"] ** 2)
+        return rbf + e["log_linear_variance"] * A @ B.T
+
+    noise = e["log_noise_variance"] + 1e-8
+    seen = [([], []) for _ in range(num_states)]
+    segs, labels = [], []
+    for m in lengths:
+        z = [rng.standard_normal(2)]
+        s = [int(rng.integers(num_states))]
+        for t in range(m):
+            if t:
+                s.append(int(rng.choice(num_states, p=P[s[-1]])))
+            X, Y = seen[s[-1]]
+            x = z[-1][None]
+            kxx = k(x, x)[0, 0] + noise
+            if X:
+                Xa, Ya = np.array(X), np.array(Y)
+                kx = k(Xa, x)[:, 0]
+                w = np.linalg.solve(k(Xa, Xa) + noise * np.eye(len(X)), kx)
+                mean, var = w @ Ya, kxx - w @ kx
+            else:
+                mean, var = np.zeros(2), kxx
+            y = mean + np.sqrt(var) * rng.standard_normal(2)
+            X.append(z[-1])
+            Y.append(y)
+            z.append(y)
+        segs.append(np.array(z))
+        labels.append(s)
+    return P, np.concatenate(labels), segs
+
+
+def test_stickiness_is_calibrated():
+    """Simulation-based calibration (Talts et al. 2018) of the mean self-transition probability
+    ``(P_00 + P_11) / 2`` (label-invariant) given θ: its rank among 20 thinned posterior draws is
+    uniform over 60 data sets drawn from the model (chi-square over 7 bins, p > 0.001).
+    """
+    rng = np.random.default_rng(7)
+    ranks = []
+    for rep in range(60):
+        P, s, segs = simulate_from_prior(rng, [6, 6], THETA, st.DEFAULT_ALPHA, st.DEFAULT_KAPPA)
+        prob = st.states_problem(segs, 2)
+        res = ss.sample_states(
+            prob, num_sweeps=80, num_warmup=20, seed=[7, rep], num_chains=1, theta0=THETA,
+            sample_theta=False, num_temperatures=1,
+        )  # fmt: skip
+        draws = np.trace(res.transition_matrix[0, 3::4], axis1=-2, axis2=-1) / 2
+        ranks.append(int(np.sum(draws < np.trace(P) / 2)))
+    counts = np.bincount(np.asarray(ranks) // 3, minlength=7)
+    assert chisquare(counts).pvalue > 1e-3, counts

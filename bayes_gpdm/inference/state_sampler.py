@@ -505,7 +505,7 @@ def sample_states(
         num_warmup: sweeps discarded first (default ``num_sweeps // 2``).
         init: ``"prior"`` (a draw from the sticky Markov prior, per chain), ``"random"``
             (labels uniform and independent) or labels ``(T,)`` or ``(num_chains, T)``.
-        theta0: starting θ (default the prior centre of state 0,
+        theta0: starting θ (default the prior means: the data-driven
             :func:`~bayes_gpdm.dynamics.model.initial_gpdm_theta` under the default priors).
         sample_theta: update θ (``False`` holds it at ``theta0``: the posterior of ``s`` given θ).
         gibbs: run the single-site Gibbs sweep.
@@ -520,7 +520,7 @@ def sample_states(
     block_moves = max(1, T // 4) if block_moves is None else int(block_moves)
     shift_moves = max(1, T // 4) if shift_moves is None else int(shift_moves)
     if theta0 is None:
-        theta0 = {n: float(problem.prior_mean[n][0]) for n in GPDM_PARAMS}
+        theta0 = {n: problem.prior_mean[n] for n in GPDM_PARAMS}
     total = num_warmup + num_sweeps
     K = problem.num_states
     S = np.zeros((num_chains, num_sweeps, T), dtype=np.int64)
