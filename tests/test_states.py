@@ -416,3 +416,25 @@ def test_stickiness_is_calibrated():
         ranks.append(int(np.sum(draws < np.trace(P) / 2)))
     counts = np.bincount(np.asarray(ranks) // 3, minlength=7)
     assert chisquare(counts).pvalue > 1e-3, counts
+
+
+def test_per_state_theta_of_an_empty_state_is_its_prior():
+    """Per-state θ, labels held with no transition in state 1: θ_1's conditional is its prior
+    (exact), so its slice draws have the prior's mean and sd; state 0's follow its data.
+    """
+    segs, _ = simulate_switching()
+    prob = st.states_problem(segs, 2, share_hyperparameters=False)
+    res = ss.sample_states(
+        prob, num_sweeps=300, num_warmup=10, seed=4, num_chains=2, init=np.zeros(40, int),
+        gibbs=False, block_moves=0, shift_moves=0, num_temperatures=1,
+    )  # fmt: skip
+    assert all(v.shape == (2, 300, 2) for v in res.theta.values())
+    for name, draws in res.theta.items():
+        empty = draws[..., 1]
+        _, ess = rhat_ess(empty[..., None])
+        mean, sd = prob.prior_mean[name][1], prob.prior_sd[name][1]
+        assert abs(empty.mean() - mean) < 4 * sd / np.sqrt(ess[0]), name
+        assert abs(empty.std() / sd - 1) < 0.2, name
+    assert (
+        res.theta["log_noise_variance"][..., 0].std() < 0.5 * prob.prior_sd["log_noise_variance"][0]
+    )

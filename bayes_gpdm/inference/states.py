@@ -235,7 +235,16 @@ def log_dirichlet_multinomial(n: np.ndarray, beta: np.ndarray) -> float:
 
 
 def log_markov_prior(problem: StatesProblem, s: np.ndarray) -> float:
-    """``log p(s)`` with ``P`` integrated out (the module docstring's Dirichlet-multinomial)."""
+    """``log p(s)`` with ``P`` integrated out (the module docstring's Dirichlet-multinomial).
+
+    With ``α = 1, κ = 0`` and one segment ``s = (0, 0, 1)``: the start ``1/2``, then ``0 -> 0``
+    with ``(β_00 + 0) / (Σβ_0 + 0) = 1/2`` and ``0 -> 1`` with ``(β_01 + 0) / (Σβ_0 + 1) = 1/3``:
+
+    >>> import numpy as np
+    >>> prob = states_problem([np.arange(8.0).reshape(4, 2)], 2, kappa=0.0)
+    >>> round(float(np.exp(log_markov_prior(prob, np.array([0, 0, 1])))), 12)  # 1/12
+    0.083333333333
+    """
     start = len(problem.segment_lengths) * math.log(problem.num_states)
     return log_dirichlet_multinomial(transition_counts(problem, s), problem.beta) - start
 
