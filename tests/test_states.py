@@ -438,3 +438,21 @@ def test_per_state_theta_of_an_empty_state_is_its_prior():
     assert (
         res.theta["log_noise_variance"][..., 0].std() < 0.5 * prob.prior_sd["log_noise_variance"][0]
     )
+
+
+def test_three_states_equal_enumeration():
+    """K = 3 (the two-run proposals and label pairs of the block and flip moves with K - 1 > 1),
+    per-state θ, T = 6 over two segments: the sampler against all 3^6 sequences.
+    """
+    segs = [z[:4] for z in tiny_segments(5)]
+    theta = dict(THETA, log_noise_variance=np.log([0.02, 0.1, 0.3]))
+    exact = enumerate_statistics(segs, 3, theta, alpha=1.0, kappa=2.0)
+    assert np.sum(exact[1] > 0.1) >= 10
+    prob = st.states_problem(segs, 3, share_hyperparameters=False, kappa=2.0)
+    res = ss.sample_states(
+        prob, num_sweeps=600, num_warmup=100, seed=12, theta0=theta, sample_theta=False,
+        num_temperatures=1,
+    )  # fmt: skip
+    z = z_scores(exact, res)
+    print(f"K = 3: largest z {z.max():.2f} of {z.size} statistics")
+    assert z.max() < 4.5
