@@ -95,7 +95,7 @@ SLICE_WIDTH = 1.0
 SLICE_MAX_STEPS = 50
 
 
-class _StateSet:
+class StateSet:
     """One state's transitions and its GP's inverse Gram matrix, kept current."""
 
     __slots__ = ("idx", "Kinv", "A", "ll")
@@ -120,7 +120,7 @@ class _StateSet:
         self.ll = ll if math.isfinite(ll) else -math.inf
 
 
-def leave_one_out(state: _StateSet, pos: int, d: int) -> float:
+def leave_one_out(state: StateSet, pos: int, d: int) -> float:
     """``log p(y_t | Y_{S∖t})`` of the transition at position ``pos`` of ``state``'s set:
     ``var = 1 / [K⁻¹]_tt``, residual ``[K⁻¹ Y]_t / [K⁻¹]_tt`` (Rasmussen & Williams eq. 5.12).
     """
@@ -129,7 +129,7 @@ def leave_one_out(state: _StateSet, pos: int, d: int) -> float:
     return -0.5 * d * (LOG_2PI - math.log(c)) - 0.5 * float(a @ a) / c
 
 
-def join_one(state: _StateSet, K: np.ndarray, Y: np.ndarray, t: int) -> float:
+def join_one(state: StateSet, K: np.ndarray, Y: np.ndarray, t: int) -> float:
     """``log p(y_t | Y_S)``: the GP predictive of state ``S`` at ``x_t`` (with its noise),
     ``μ = k_St K_S⁻¹ Y_S``, ``σ² = K_tt - k_St K_S⁻¹ k_St`` (``K_tt`` includes noise + jitter).
     """
@@ -167,6 +167,8 @@ class SamplerState:
         if self.grams is None:
             raise BayesGPDMError("the initial θ is outside the support (|log θ| <= LOG_BOUND)")
         self.refresh_all()
+        if not math.isfinite(self.log_likelihood()):
+            raise BayesGPDMError("a state's Gram matrix cannot be factorised at the initial θ")
         self.accepted = {"block": [0, 0], "flip": [0, 0], "shift": [0, 0]}
 
     # -- caches
@@ -179,7 +181,7 @@ class SamplerState:
         return None if any(g is None for g in out) else out
 
     def refresh(self, k: int):
-        self.sets[k] = _StateSet(self.grams[k], self.p.Y, np.flatnonzero(self.s == k))
+        self.sets[k] = StateSet(self.grams[k], self.p.Y, np.flatnonzero(self.s == k))
 
     def refresh_all(self):
         self.sets = [None] * self.p.num_states
@@ -422,8 +424,10 @@ class StatesResult:
         transition_matrix: ``P`` draws from ``P | s``, ``(num_chains, num_draws, K, K)``.
         log_posterior: ``log p(Z | s, θ) + log p(s) + log p(θ)`` per draw (``P`` integrated).
         sweep_seconds: wall time of every sweep, warm-up included, ``(num_chains, num_sweeps)``.
-        acceptance: acceptance rates of the block and the boundary-shift moves (proposals of a
-            boundary shift that would remove a run count as rejections).
+        acceptance: acceptance rates, over every replica, of the ``"block"``, ``"flip"`` and
+            ``"shift"`` moves (proposals of the current labels are not counted; a boundary
+            shift that would empty a run counts as a rejection) and of the tempering
+            swaps (``"swap"``).
         problem: the model.
     """
 
@@ -493,9 +497,10 @@ def sample_states(
 ) -> StatesResult:
     """Sample ``p(s, θ, P | Z)`` of the unsupervised switched GPDM (module docstring).
 
-    A sweep is: single-site Gibbs over every ``s_t`` (if ``gibbs``), ``block_moves`` block
-    proposals, ``shift_moves`` boundary shifts, one slice update of every log hyperparameter
-    (if ``sample_theta``), then a draw of ``P | s``.
+    A sweep is, in every replica of the tempering ladder: single-site Gibbs over every ``s_t``
+    (if ``gibbs``), ``block_moves`` block proposals and as many flips, ``shift_moves`` boundary
+    shifts, one slice update of every log hyperparameter (if ``sample_theta``); then swaps of
+    neighbouring replicas and a draw of ``P | s`` of the ``β = 1`` replica, which is kept.
 
     Args:
         problem: the model (:func:`states_problem`).
@@ -509,7 +514,7 @@ def sample_states(
             :func:`~bayes_gpdm.dynamics.model.initial_gpdm_theta` under the default priors).
         sample_theta: update θ (``False`` holds it at ``theta0``: the posterior of ``s`` given θ).
         gibbs: run the single-site Gibbs sweep.
-        block_moves: block proposals per sweep (default ``max(1, T // 4)``).
+        block_moves: block proposals, and flips, per sweep (default ``max(1, T // 4)``).
         shift_moves: boundary shifts per sweep (default ``max(1, T // 4)``).
         num_temperatures: replicas of the parallel-tempering ladder (1: no tempering).
         powers: the ladder's likelihood powers ``1 = β_0 > β_1 > ... > 0`` (default
@@ -584,6 +589,7 @@ __all__ = [
     "NUM_TEMPERATURES",
     "SHIFT_MAX",
     "SamplerState",
+    "StateSet",
     "StatesResult",
     "join_one",
     "leave_one_out",
