@@ -158,6 +158,7 @@ class SamplerState:
         lengths = np.asarray(problem.segment_lengths)
         self.seg_end = np.repeat(ends, lengths)  # one past the last transition of t's segment
         self.seg_start = np.repeat(ends - lengths, lengths)
+        self.linked = np.flatnonzero(problem.next >= 0)  # transitions followed in their segment
         self.s = np.asarray(s, dtype=np.int64).copy()
         self.theta = {n: np.broadcast_to(np.asarray(theta[n], float), (problem.num_states,)).copy()
                       for n in GPDM_PARAMS}  # fmt: skip
@@ -261,7 +262,7 @@ class SamplerState:
         if changed.size == 0:
             return  # proposed the current labels: not counted in the acceptance rate
         self.accepted[kind][1] += 1
-        touched = np.union1d(self.s[changed], s_new[changed])
+        touched = set(self.s[changed].tolist()) | set(s_new[changed].tolist())
         new_ll = {}
         for k in touched:
             idx = np.flatnonzero(s_new == k)
@@ -324,7 +325,7 @@ class SamplerState:
 
     def shift_move(self):
         """One boundary shift (module docstring); a shift that would empty a run is rejected."""
-        src = np.flatnonzero(self.p.next >= 0)
+        src = self.linked
         bounds = src[self.s[src] != self.s[src + 1]]  # boundary between b and b + 1
         self.accepted["shift"][1] += 1
         if bounds.size == 0:

@@ -216,10 +216,9 @@ def set_log_likelihood(K: np.ndarray, Y: np.ndarray) -> float:
 def transition_counts(problem: StatesProblem, s: np.ndarray) -> np.ndarray:
     """``n_kj``: transitions ``k -> j`` of ``s`` within segments, ``(K, K)`` integers."""
     s = np.asarray(s)
-    has_next = problem.next >= 0
-    n = np.zeros((problem.num_states, problem.num_states), dtype=np.int64)
-    np.add.at(n, (s[has_next], s[problem.next[has_next]]), 1)
-    return n
+    K = problem.num_states
+    src = np.flatnonzero(problem.next >= 0)
+    return np.bincount(s[src] * K + s[src + 1], minlength=K * K).reshape(K, K)
 
 
 def log_dirichlet_multinomial(n: np.ndarray, beta: np.ndarray) -> float:
