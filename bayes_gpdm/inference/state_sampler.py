@@ -44,8 +44,10 @@ The sampler (:func:`sample_states`): one sweep of several exact MCMC kernels, ea
    lowers the density; at a lower power the fix is affordable (:data:`NUM_TEMPERATURES`).
 
 Cost. Sweep times are stored per sweep (all replicas). On two clips of 20 transitions (2 states,
-``latent_dim = 2``) one replica's sweep took about 10 ms on a loaded 2-core machine (Gibbs
-1-2 ms, 30 block, flip and shift proposals 3-4 ms, θ 4-5 ms), so a 4-replica sweep 35-45 ms.
+``latent_dim = 2``) on a 2-core machine at load average 7, one replica's sweep took 10-18 ms:
+Gibbs over the 40 sites 3-3.5 ms, 10 block proposals and 10 flips 4.4-4.8 ms, 10 boundary
+shifts 2-3 ms, θ 2.5-4 ms; a sweep of 3 replicas 30-40 ms, of 4 replicas 40-55 ms. On the
+bundled walk (39 transitions, ``latent_dim = 8``) a 4-replica sweep took about 57 ms.
 
 Chains are independent (their own seed, their own random start of ``s``); state names are not
 identified (the posterior is invariant to permuting them), so compare chains and draws after
