@@ -79,6 +79,7 @@ WEIGHT = {
     "tests/test_fitc.py": 125,
     "notebook-01_walk_switching": 120,
     "tests/test_bench_speed.py": 112,
+    "tests/test_states.py": 110,
     "tests/test_loo_refit.py": 100,
     "tests/test_sbc.py": 84,
     "tests/test_emcee_nuts_agree.py": 80,
