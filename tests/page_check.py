@@ -1,8 +1,8 @@
 """Check a generated HTML report in headless Chromium: content, loaded images, no network.
 
 A report is *self-contained* when it opens from disk, offline, and looks right. This module opens
-the page in a real browser (headless Chromium) and checks, from the DOM and from a full-page
-screenshot, that
+the page in a real browser (Debian's ``chromium``, driven by Playwright) and checks, from the DOM
+and from a full-page screenshot, that
 
 * the page has content (body text, or images / SVG / video),
 * every ``<img>`` loaded (``complete`` and a non-zero natural size),
@@ -17,17 +17,16 @@ screenshot, that
 * the screenshot is not blank (the fraction of pixels that differ from the modal, background
   colour is at least a threshold).
 
-Network requests are *recorded* (``Network.requestWillBeSent``) and also *blocked*
-(``Network.setBlockedURLs`` for ``http``/``https``/``ws``/``wss``/``ftp``, and a host-resolver rule
-that resolves no name), so the check is hermetic and quick: a page that needs the internet shows up
-as a listed request and a broken image, never as a slow or flaky download.
+Every request the page makes goes through Playwright's request routing (``BrowserContext.route``
+and ``route_web_socket``): it is *recorded*, and anything but a ``file:`` URL inside the report
+folder is *failed* (``ERR_BLOCKED_BY_CLIENT``; a host-resolver rule that resolves no name is a
+second guard), so the check is hermetic and quick: a page that needs the internet, or a file
+elsewhere on this machine, shows up as a listed request and a broken image, never as a slow or
+flaky download or a page that works only here.
 
-The browser is driven over the Chrome DevTools Protocol (CDP) through ``--remote-debugging-pipe``:
-JSON messages separated by NUL bytes on file descriptors 3 (to the browser) and 4 (from it). That
-needs only the standard library, no TCP port (no other local process can drive the browser, and
-nothing to parse from stderr), and the pipe's end is the browser's end: a dead browser is an EOF,
-not a hang. Every wait has a deadline; the browser runs in its own process group, which is killed
-and its temporary profile removed in every case.
+Playwright starts the browser given by :func:`find_chromium` (``executable_path``; it downloads no
+browser of its own), in a fresh context per page, with a deadline on every wait; it removes the
+browser's temporary profile and ends its process group on close.
 
 Usage from a test::
 
@@ -42,18 +41,15 @@ tests import it as ``page_check`` (``tests/conftest.py`` puts ``tests/`` on ``sy
 from __future__ import annotations
 
 import argparse
-import base64
+import atexit
 import dataclasses
-import fcntl
 import io
 import json
 import os
-import select
+import re
 import shutil
-import signal
 import struct
 import sys
-import tempfile
 import time
 import urllib.parse
 import urllib.request
@@ -62,6 +58,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from playwright.sync_api import Error as PlaywrightError
+from playwright.sync_api import TimeoutError as PlaywrightTimeout
+from playwright.sync_api import sync_playwright
 
 from bayes_gpdm.errors import BayesGPDMError
 
@@ -71,8 +70,6 @@ LOCAL_SCHEMES = frozenset({"file", "data", "blob", "about"})
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")
 #: Environment variable naming the browser executable.
 CHROMIUM_ENV = "BAYES_GPDM_CHROMIUM"
-#: URL patterns blocked in the page (recorded first, then failed with ERR_BLOCKED_BY_CLIENT).
-BLOCKED_URL_PATTERNS = ("http://*", "https://*", "ws://*", "wss://*", "ftp://*")
 #: Tallest screenshot taken, in CSS pixels (Chromium's own limit is near 2**15).
 MAX_SCREENSHOT_HEIGHT = 16384
 #: Characters of a ``data:`` image source kept in :attr:`PageCheck.images`.
@@ -100,15 +97,17 @@ class PageCheck:
             ``natural_height``.
         broken_images: the ``src`` of every image that is not ``complete`` or has a zero natural
             size.
-        requests: every URL the page requested (``Network.requestWillBeSent``), in order, once.
+        requests: every URL the page requested, in order, once: those that went through the
+            request routing (every scheme but ``data:``) and WebSocket URLs.
         network_requests: those whose scheme is not in :data:`LOCAL_SCHEMES`.
         outside_requests: local paths of ``file:`` requests outside the report folder.
         text_length: characters of ``document.body.innerText``, whitespace stripped at both ends.
         num_headings, num_tables, num_figures, num_svg, num_video: element counts
             (``h1``-``h6``, ``table``, ``figure``, ``svg``, ``video``).
         page_width, page_height: the document's scroll size in CSS pixels.
-        console_errors: script exceptions, ``console.error``/``console.assert`` messages and
-            error-level browser log entries (e.g. a failed resource load), as text.
+        console_errors: uncaught script errors (``pageerror``), and ``console.error`` /
+            ``console.assert`` messages and error-level browser log entries (e.g. a failed
+            resource load), which Playwright reports as ``console`` events, as text.
         screenshot_path: where the full-page PNG was saved (``None`` if not asked for).
         screenshot_size: ``(width, height)`` of the screenshot, read from its PNG header.
         nonblank_fraction: fraction of screenshot pixels whose colour differs from the modal
@@ -350,152 +349,16 @@ def find_chromium() -> str:
     )
 
 
-def chromium_args(executable: str, profile_dir: str | Path, *, width: int, height: int) -> list:
-    """Command line of a headless Chromium driven over ``--remote-debugging-pipe``."""
-    return [
-        executable,
-        "--headless=new",
-        "--remote-debugging-pipe",
-        f"--user-data-dir={profile_dir}",
-        "--no-sandbox",  # we may run as root in CI containers
-        "--disable-gpu",
-        "--disable-dev-shm-usage",  # small /dev/shm in containers
-        "--no-first-run",
-        "--no-default-browser-check",
-        "--disable-extensions",
-        "--disable-default-apps",
-        "--disable-sync",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--host-resolver-rules=MAP * ~NOTFOUND",  # no name resolves: a second guard
-        "--mute-audio",
-        "--hide-scrollbars",
-        "--force-color-profile=srgb",
-        f"--window-size={width},{height}",
-        "about:blank",
-    ]
+#: Chromium switches besides Playwright's own (which include ``--headless``, ``--no-sandbox``
+#: for root in CI containers, ``--disable-dev-shm-usage``, ``--hide-scrollbars`` and
+#: ``--force-color-profile=srgb``).
+CHROMIUM_ARGS = ("--disable-gpu", "--host-resolver-rules=MAP * ~NOTFOUND")
 
 
-# --------------------------------------------------------------------------------------------
-# CDP over a pipe
-# --------------------------------------------------------------------------------------------
-
-
-def _high_fd(fd: int) -> int:
-    """A close-on-exec duplicate of ``fd`` numbered 10 or more (so it cannot be 3 or 4)."""
-    new = fcntl.fcntl(fd, fcntl.F_DUPFD_CLOEXEC, 10)
-    os.close(fd)
-    return new
-
-
-class _Pipe:
-    """CDP messages over Chromium's fds 3 (commands in) and 4 (replies and events out)."""
-
-    def __init__(self, write_fd: int, read_fd: int, describe_exit):
-        self._write_fd = write_fd
-        self._read_fd = read_fd
-        self._buffer = bytearray()
-        self._scanned = 0
-        self._next_id = 0
-        self._describe_exit = describe_exit
-        self.events: list[dict] = []
-
-    def close(self) -> None:
-        for fd in (self._write_fd, self._read_fd):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
-
-    def send(self, method: str, params: dict | None = None, session_id: str | None = None) -> int:
-        self._next_id += 1
-        message = {"id": self._next_id, "method": method, "params": params or {}}
-        if session_id is not None:
-            message["sessionId"] = session_id
-        data = json.dumps(message).encode() + b"\0"
-        try:
-            while data:
-                data = data[os.write(self._write_fd, data) :]
-        except BrokenPipeError:
-            raise BrowserError(
-                f"Chromium closed its pipe before {method}: {self._describe_exit()}"
-            ) from None
-        return self._next_id
-
-    def _receive(self, deadline: float, waiting_for: str) -> dict:
-        """Block until one whole message arrived (or the deadline passed)."""
-        while True:
-            end = self._buffer.find(b"\0", self._scanned)
-            if end >= 0:
-                raw = bytes(self._buffer[:end])
-                del self._buffer[: end + 1]
-                self._scanned = 0
-                return json.loads(raw)
-            self._scanned = len(self._buffer)
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                raise BrowserError(f"timed out waiting for {waiting_for}")
-            ready, _, _ = select.select([self._read_fd], [], [], remaining)
-            if ready:
-                chunk = os.read(self._read_fd, 1 << 20)
-                if not chunk:
-                    raise BrowserError(
-                        f"Chromium exited while we waited for {waiting_for}: "
-                        f"{self._describe_exit()}"
-                    )
-                self._buffer += chunk
-
-    def call(
-        self,
-        method: str,
-        params: dict | None = None,
-        *,
-        deadline: float,
-        session_id: str | None = None,
-    ) -> dict:
-        """Send a command and return its ``result``; events that arrive meanwhile are kept."""
-        wanted = self.send(method, params, session_id)
-        while True:
-            message = self._receive(deadline, f"the reply to {method}")
-            if message.get("id") == wanted:
-                if "error" in message:
-                    raise BrowserError(f"{method} failed: {message['error']}")
-                return message.get("result", {})
-            if "method" in message:
-                self.events.append(message)
-
-    def wait_event(self, method: str, session_id: str, *, start: int, deadline: float) -> int:
-        """Index in :attr:`events` of the first ``method`` event of the session at or after
-        ``start``, reading more messages until it arrives.
-        """
-        index = start
-        while True:
-            while index < len(self.events):
-                event = self.events[index]
-                if event.get("method") == method and event.get("sessionId") == session_id:
-                    return index
-                index += 1
-            message = self._receive(deadline, method)
-            if "method" in message:
-                self.events.append(message)
-
-    def drain(self, seconds: float) -> None:
-        """Collect events for ``seconds`` (a short settle after the load event)."""
-        deadline = time.monotonic() + seconds
-        try:
-            while True:
-                message = self._receive(deadline, "events")
-                if "method" in message:
-                    self.events.append(message)
-        except BrowserError as err:
-            if "timed out" not in str(err):
-                raise
-
-
-# The script run in the page once it has loaded: waits (bounded) for every image to finish,
+# The function run in the page once it has loaded: waits (bounded) for every image to finish,
 # lazy ones switched to eager so a long page is checked whole, then reads what PageCheck needs.
 _PAGE_SCRIPT = """
-(async (waitMs, srcPrefix) => {
+async ([waitMs, srcPrefix]) => {
   const images = Array.from(document.images);
   for (const im of images) { if (im.loading === 'lazy') im.loading = 'eager'; }
   const settled = im => im.complete ? Promise.resolve() : new Promise(resolve => {
@@ -506,8 +369,25 @@ _PAGE_SCRIPT = """
                       new Promise(resolve => setTimeout(resolve, waitMs))]);
   const body = document.body, root = document.documentElement;
   const count = selector => document.querySelectorAll(selector).length;
+  const textBoxes = [];
+  const walker = document.createTreeWalker(body || root, NodeFilter.SHOW_TEXT);
+  let index = 0;
+  for (let node = walker.nextNode(); node && body; node = walker.nextNode(), index++) {
+    const text = node.textContent.trim();
+    const parent = node.parentElement;
+    if (!text || !parent || ['STYLE', 'SCRIPT', 'TITLE'].includes(parent.tagName)) continue;
+    // not rendered: display none, visibility hidden, or inside a closed <details>
+    if (!parent.checkVisibility({visibilityProperty: true})) continue;
+    if (parent.closest('details:not([open]) > :not(summary)')) continue;
+    const range = document.createRange();
+    range.selectNodeContents(node);
+    for (const r of range.getClientRects()) {
+      if (r.width <= 0 || r.height <= 0) continue;
+      textBoxes.push({index, text, box: [r.left + scrollX, r.top + scrollY,
+                                         r.right + scrollX, r.bottom + scrollY]});
+    }
+  }
   return {
-    readyState: document.readyState,
     images: images.map(im => {
       const src = im.currentSrc || im.src || im.getAttribute('src') || '';
       return {src: src.startsWith('data:') ? src.slice(0, srcPrefix) : src,
@@ -523,76 +403,33 @@ _PAGE_SCRIPT = """
     width: Math.max(root.scrollWidth, body ? body.scrollWidth : 0),
     height: Math.max(root.scrollHeight, body ? body.scrollHeight : 0),
     viewportWidth: root.clientWidth,
-    textBoxes: (() => {
-      const out = [];
-      if (!body) return out;
-      const walker = document.createTreeWalker(body, NodeFilter.SHOW_TEXT);
-      let index = 0;
-      for (let node = walker.nextNode(); node; node = walker.nextNode(), index++) {
-        const text = node.textContent.trim();
-        const parent = node.parentElement;
-        if (!text || !parent || ['STYLE', 'SCRIPT', 'TITLE'].includes(parent.tagName)) continue;
-        // not rendered: display none, visibility hidden, or inside a closed <details>
-        if (!parent.checkVisibility({visibilityProperty: true})) continue;
-        if (parent.closest('details:not([open]) > :not(summary)')) continue;
-        const range = document.createRange();
-        range.selectNodeContents(node);
-        for (const r of range.getClientRects()) {
-          if (r.width <= 0 || r.height <= 0) continue;
-          out.push({index, text, box: [r.left + scrollX, r.top + scrollY,
-                                       r.right + scrollX, r.bottom + scrollY]});
-        }
-      }
-      return out;
-    })(),
+    textBoxes,
   };
-})
+}
 """
 
-
-def _remote_text(obj: dict) -> str:
-    if "value" in obj:
-        return str(obj["value"])
-    return str(obj.get("description") or obj.get("unserializableValue") or obj.get("type", ""))
+_DRIVER = None
 
 
-def _console_errors(events: Sequence[dict]) -> list[str]:
-    out = []
-    for event in events:
-        method, params = event.get("method"), event.get("params", {})
-        if method == "Runtime.exceptionThrown":
-            details = params.get("exceptionDetails", {})
-            exc = details.get("exception") or {}
-            text = exc.get("description") or details.get("text", "exception")
-            where = details.get("url", "")
-            out.append(f"{text.splitlines()[0]} ({where}:{details.get('lineNumber', 0) + 1})")
-        elif method == "Runtime.consoleAPICalled" and params.get("type") in ("error", "assert"):
-            text = " ".join(_remote_text(a) for a in params.get("args", []))
-            out.append(f"console.{params['type']}: {text}")
-        elif method == "Log.entryAdded" and params.get("entry", {}).get("level") == "error":
-            entry = params["entry"]
-            url = f" ({entry['url']})" if entry.get("url") else ""
-            out.append(f"{entry.get('source', 'log')}: {entry.get('text', '')}{url}")
-    return out
-
-
-# --------------------------------------------------------------------------------------------
-# The browser
-# --------------------------------------------------------------------------------------------
+def _driver():
+    """The process's one Playwright driver (its sync API allows one at a time per thread)."""
+    global _DRIVER
+    if _DRIVER is None:
+        _DRIVER = sync_playwright().start()
+        atexit.register(_DRIVER.stop)
+    return _DRIVER
 
 
 class Chromium:
-    """A headless Chromium process; :meth:`check` opens pages in fresh, isolated contexts.
+    """A headless Chromium; :meth:`check` opens pages in fresh, isolated browser contexts.
 
     Use as a context manager (``with Chromium() as browser: browser.check(path)``) to reuse one
-    browser for several pages; :func:`check_page` launches one for a single page. The process
-    runs in its own process group; :meth:`close` ends the group and removes the temporary
-    profile.
+    browser for several pages; :func:`check_page` launches one for a single page.
 
     Args:
         executable: browser to run (default :func:`find_chromium`).
         timeout_s: limit on the start-up.
-        width, height: window size in CSS pixels (pages are laid out at this viewport).
+        width, height: viewport size in CSS pixels (pages are laid out at this viewport).
     """
 
     def __init__(
@@ -604,41 +441,21 @@ class Chromium:
         height: int = 800,
     ):
         self.executable = executable or find_chromium()
-        self._tmp = Path(tempfile.mkdtemp(prefix="bayes_gpdm_chromium_"))
-        self._log = self._tmp / "stderr.log"
-        self._pid: int | None = None
-        self._pipe: _Pipe | None = None
+        self.height = height
         try:
-            self._start(timeout_s, width, height)
-        except BaseException:
-            self.close()
-            raise
-
-    def _start(self, timeout_s: float, width: int, height: int) -> None:
-        to_browser_r, to_browser_w = map(_high_fd, os.pipe())
-        from_browser_r, from_browser_w = map(_high_fd, os.pipe())
-        args = chromium_args(self.executable, self._tmp / "profile", width=width, height=height)
-        actions = [
-            (os.POSIX_SPAWN_OPEN, 0, os.devnull, os.O_RDONLY, 0),
-            (os.POSIX_SPAWN_OPEN, 1, os.devnull, os.O_WRONLY, 0),
-            (os.POSIX_SPAWN_OPEN, 2, str(self._log), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600),
-            (os.POSIX_SPAWN_DUP2, to_browser_r, 3),  # dup2 clears close-on-exec on 3 and 4
-            (os.POSIX_SPAWN_DUP2, from_browser_w, 4),
-        ]
-        try:
-            self._pid = os.posix_spawn(
-                self.executable, args, os.environ, file_actions=actions, setpgroup=0
+            self._browser = _driver().chromium.launch(
+                executable_path=self.executable,
+                args=list(CHROMIUM_ARGS),
+                chromium_sandbox=False,
+                timeout=1000 * timeout_s,
             )
-        except OSError as err:
-            for fd in (to_browser_r, to_browser_w, from_browser_r, from_browser_w):
-                os.close(fd)
-            raise BrowserError(f"could not start {self.executable}: {err}") from err
-        os.close(to_browser_r)
-        os.close(from_browser_w)
-        self._pipe = _Pipe(to_browser_w, from_browser_r, self._describe_exit)
-        self.version = self._pipe.call(
-            "Browser.getVersion", deadline=time.monotonic() + timeout_s
-        ).get("product", "")
+        except PlaywrightError as err:
+            raise BrowserError(f"could not start {self.executable}: {err.message}") from None
+        self.version = self._browser.version
+        cdp = self._browser.new_browser_cdp_session()
+        info = cdp.send("SystemInfo.getProcessInfo")["processInfo"]
+        cdp.detach()
+        self._pid: int | None = next(int(p["id"]) for p in info if p["type"] == "browser")
 
     @property
     def pid(self) -> int | None:
@@ -647,48 +464,15 @@ class Chromium:
 
     @property
     def temp_dir(self) -> Path:
-        """Temporary folder of the profile and the browser's stderr log (removed on close)."""
-        return self._tmp
+        """The browser's temporary profile (``--user-data-dir``, removed on close; Linux)."""
+        args = Path(f"/proc/{self._pid}/cmdline").read_bytes().decode().split("\0")
+        return Path(next(a for a in args if a.startswith("--user-data-dir=")).split("=", 1)[1])
 
-    def _describe_exit(self) -> str:
-        try:
-            tail = self._log.read_text(errors="replace").strip().splitlines()[-10:]
-        except OSError:
-            tail = []
-        return "stderr ends:\n" + "\n".join(tail) if tail else "(no stderr)"
-
-    def close(self, grace_s: float = 5.0) -> None:
-        """Ask the browser to quit, then kill its process group and delete the profile."""
-        if self._pipe is not None:
-            try:
-                self._pipe.send("Browser.close")
-            except BrowserError:
-                pass
-        if self._pid is not None:
-            deadline = time.monotonic() + grace_s
-            # WNOWAIT: look without reaping, so the group id stays ours until the killpg below
-            while time.monotonic() < deadline:
-                if os.waitid(os.P_PID, self._pid, os.WEXITED | os.WNOHANG | os.WNOWAIT):
-                    break
-                time.sleep(0.02)
-            try:
-                os.killpg(self._pid, signal.SIGKILL)  # stragglers (renderers, zygote)
-            except (ProcessLookupError, PermissionError):
-                pass
-            os.waitpid(self._pid, 0)
-            # the killed children are zombies until init reaps them; wait (briefly) for that
-            gone_by = time.monotonic() + 2.0
-            while time.monotonic() < gone_by:
-                try:
-                    os.killpg(self._pid, 0)
-                except (ProcessLookupError, PermissionError):
-                    break
-                time.sleep(0.02)
-            self._pid = None
-        if self._pipe is not None:
-            self._pipe.close()
-            self._pipe = None
-        shutil.rmtree(self._tmp, ignore_errors=True)
+    def close(self) -> None:
+        """Close the browser (Playwright ends its process group and deletes the profile)."""
+        if self._browser is not None:
+            self._browser.close()
+            self._browser, self._pid = None, None
 
     def __enter__(self) -> Chromium:
         return self
@@ -715,114 +499,72 @@ class Chromium:
             width: viewport width in CSS pixels.
             timeout_s: limit on the whole check.
             report_dir: folder the page's local files must stay in (default: the page's).
-            settle_s: events are still collected this long after the load event.
+            settle_s: requests and console messages are still collected this long after the
+                load event.
 
         Raises:
             BrowserError: the page does not exist, failed to load, or the browser timed out.
         """
-        if self._pipe is None:
+        if self._browser is None:
             raise BrowserError("this Chromium was closed; start a new one")
         html_path = Path(html_path).resolve()
         if not html_path.is_file():
             raise BrowserError(f"no page to check at {html_path} (expected an HTML file)")
         report_dir = html_path.parent if report_dir is None else Path(report_dir)
         deadline = time.monotonic() + timeout_s
-        pipe = self._pipe
-        pipe.events.clear()
-
-        context = pipe.call("Target.createBrowserContext", deadline=deadline)["browserContextId"]
-        try:
-            target = pipe.call(
-                "Target.createTarget",
-                {"url": "about:blank", "browserContextId": context},
-                deadline=deadline,
-            )["targetId"]
-            session = pipe.call(
-                "Target.attachToTarget", {"targetId": target, "flatten": True}, deadline=deadline
-            )["sessionId"]
-            return self._check_in(
-                pipe, session, html_path, report_dir, screenshot_path, width, deadline, settle_s
-            )
-        finally:
-            try:  # best effort: an error here must not hide the one that got us here
-                pipe.call(
-                    "Target.disposeBrowserContext",
-                    {"browserContextId": context},
-                    deadline=max(deadline, time.monotonic() + 5.0),
-                )
-            except BrowserError:
-                pass
-
-    def _check_in(
-        self, pipe, session, html_path, report_dir, screenshot_path, width, deadline, settle_s
-    ) -> PageCheck:
-        def call(method, params=None):
-            return pipe.call(method, params, deadline=deadline, session_id=session)
-
-        for domain in ("Network", "Page", "Runtime", "Log"):
-            call(f"{domain}.enable")
-        call("Network.setBlockedURLs", {"urls": list(BLOCKED_URL_PATTERNS)})
-        call(
-            "Emulation.setDeviceMetricsOverride",
-            {"width": width, "height": 800, "deviceScaleFactor": 1, "mobile": False},
-        )
         url = html_path.as_uri()
-        start = len(pipe.events)
-        nav = call("Page.navigate", {"url": url})
-        if nav.get("errorText"):
-            raise BrowserError(f"{url} did not load: {nav['errorText']}")
-        pipe.wait_event("Page.loadEventFired", session, start=start, deadline=deadline)
-        pipe.drain(min(settle_s, max(0.0, deadline - time.monotonic())))
+        requests, errors = [], []
 
-        wait_ms = int(1000 * max(0.0, min(10.0, deadline - time.monotonic() - 1.0)))
-        while True:
-            result = call(
-                "Runtime.evaluate",
-                {
-                    "expression": f"{_PAGE_SCRIPT}({wait_ms}, {SRC_PREFIX})",
-                    "awaitPromise": True,
-                    "returnByValue": True,
-                },
-            )
-            if "exceptionDetails" in result:
-                raise BrowserError(f"the page check script failed: {result['exceptionDetails']}")
-            dom = result["result"]["value"]
-            if dom["readyState"] == "complete":
-                break
-            pipe.drain(min(0.1, max(0.0, deadline - time.monotonic())))
-            wait_ms = 0
+        def route(r):
+            requests.append(r.request.url)
+            if any(classify_requests([r.request.url], report_dir)):
+                r.abort("blockedbyclient")
+            else:
+                r.continue_()
 
-        shot_height = max(1, min(int(dom["height"]), MAX_SCREENSHOT_HEIGHT))
-        shot_width = max(width, int(dom["width"]))
-        png = base64.b64decode(
-            call(
-                "Page.captureScreenshot",
-                {
-                    "format": "png",
-                    "captureBeyondViewport": True,
-                    "clip": {
-                        "x": 0,
-                        "y": 0,
-                        "width": shot_width,
-                        "height": shot_height,
-                        "scale": 1,
-                    },
-                },
-            )["data"]
+        def console(m):
+            if m.type in ("error", "assert"):  # a failed resource load has no place in a line
+                at, line, col = (m.location[k] for k in ("url", "lineNumber", "columnNumber"))
+                at += f":{line + 1}" if line or col else ""
+                errors.append(f"console.{m.type}: {m.text} ({at})")
+
+        def ms_left():
+            return max(1, round(1000 * (deadline - time.monotonic())))
+
+        context = self._browser.new_context(
+            viewport={"width": width, "height": self.height}, service_workers="block"
         )
+        try:
+            context.route("**/*", route)
+            context.route_web_socket(
+                re.compile(".*"), lambda ws: (requests.append(ws.url), ws.close())
+            )
+            page = context.new_page()
+            page.on("console", console)
+            page.on("pageerror", lambda e: errors.append(f"{e.name}: {e.message}"))
+            page.goto(url, wait_until="load", timeout=ms_left())
+            page.wait_for_timeout(min(1000 * settle_s, ms_left()))
+            wait_ms = int(max(0.0, min(10_000.0, ms_left() - 1000.0)))
+            dom = page.evaluate(_PAGE_SCRIPT, [wait_ms, SRC_PREFIX])
+            clip = {
+                "x": 0,
+                "y": 0,
+                "width": max(width, int(dom["width"])),
+                "height": max(1, min(int(dom["height"]), MAX_SCREENSHOT_HEIGHT)),
+            }
+            png = page.screenshot(full_page=True, clip=clip, timeout=ms_left())
+        except PlaywrightTimeout as err:
+            raise BrowserError(f"{url} timed out after {timeout_s:g} s: {err.message}") from None
+        except PlaywrightError as err:
+            raise BrowserError(f"{url} did not load: {err.message}") from None
+        finally:
+            context.close()
         if screenshot_path is not None:
             screenshot_path = Path(screenshot_path)
             screenshot_path.parent.mkdir(parents=True, exist_ok=True)
             screenshot_path.write_bytes(png)
 
-        events = [e for e in pipe.events if e.get("sessionId") == session]
-        requests = tuple(
-            dict.fromkeys(
-                e["params"]["request"]["url"]
-                for e in events
-                if e.get("method") == "Network.requestWillBeSent"
-            )
-        )
+        requests = tuple(dict.fromkeys(requests))
         network, outside = classify_requests(requests, report_dir)
         images = tuple(dom["images"])
         broken = tuple(
@@ -845,7 +587,7 @@ class Chromium:
             num_video=int(dom["numVideo"]),
             page_width=int(dom["width"]),
             page_height=int(dom["height"]),
-            console_errors=tuple(_console_errors(events)),
+            console_errors=tuple(errors),
             screenshot_path=screenshot_path,
             screenshot_size=png_size(png),
             nonblank_fraction=nonblank_fraction(_decode_png(png)),

@@ -256,8 +256,8 @@ def _negative_cases(tmp_path):
         (
             "absolute path outside the folder",
             _page(PARAGRAPHS + f'<img src="{elsewhere.resolve().as_uri()}">'),
-            {"file outside the report folder"},
-            set(),
+            {"file outside the report folder", "broken image"},  # recorded and failed
+            {"console error"},  # Chromium also logs the blocked load
             ("outside_requests", str(elsewhere.resolve())),
         ),
         (
@@ -345,7 +345,10 @@ def test_hung_page_times_out_and_leaves_nothing_behind(tmp_path):
     assert time.monotonic() - t0 < 20
     assert not temp_dir.exists()
     assert b.pid is None
+    # the whole process group is gone, once init has reaped the renderers' zombies (~1 s here)
     with pytest.raises(ProcessLookupError):
-        os.killpg(pid, 0)  # the whole process group is gone
+        for _ in range(100):
+            os.killpg(pid, 0)
+            time.sleep(0.05)
     with pytest.raises(BrowserError, match="closed"):
         b.check(html)
