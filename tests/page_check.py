@@ -452,9 +452,13 @@ class Chromium:
         except PlaywrightError as err:
             raise BrowserError(f"could not start {self.executable}: {err.message}") from None
         self.version = self._browser.version
-        cdp = self._browser.new_browser_cdp_session()
-        info = cdp.send("SystemInfo.getProcessInfo")["processInfo"]
-        cdp.detach()
+        try:
+            cdp = self._browser.new_browser_cdp_session()
+            info = cdp.send("SystemInfo.getProcessInfo")["processInfo"]
+            cdp.detach()
+        except BaseException:
+            self._browser.close()
+            raise
         self._pid: int | None = next(int(p["id"]) for p in info if p["type"] == "browser")
 
     @property
@@ -609,7 +613,7 @@ def check_page(
 ) -> PageCheck:
     """Open one page in a fresh headless Chromium and check it; see :class:`PageCheck`.
 
-    ``timeout_s`` bounds the start-up and the check (closing has its own few seconds of grace).
+    ``timeout_s`` bounds the start-up and the check.
     """
     deadline = time.monotonic() + timeout_s
     with Chromium(executable, timeout_s=timeout_s, width=width) as browser:

@@ -247,6 +247,13 @@ def _negative_cases(tmp_path):
             ("network_requests", "https://example.com/a.css"),
         ),
         (
+            "websocket",
+            _page(PARAGRAPHS + "<script>new WebSocket('ws://127.0.0.1:9/socket')</script>"),
+            {"network request"},
+            {"console error"},
+            ("network_requests", "ws://127.0.0.1:9/socket"),
+        ),
+        (
             "missing local image",
             _page(PARAGRAPHS + '<img src="figures/missing.png">'),
             {"broken image"},
