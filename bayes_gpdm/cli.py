@@ -172,6 +172,16 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text}")
+    return value
+
+
 _GLOB_CHARS = frozenset("*?[")
 
 
@@ -761,6 +771,76 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_states(args) -> int:
+    from .contacts import write_labels_csv
+    from .experiment.fit import CompareSettings, fit_models
+    from .experiment.states import infer_states, mode_labels
+
+    motions = [m for m, _ in load_sources(args)]
+    settings = CompareSettings(
+        latent_dim=args.latent_dim,
+        difference=args.difference,
+        share_hyperparameters=not args.independent_states,
+        despike=not args.no_despike,
+        feature_scaling=args.feature_scaling,
+        point_estimate=args.point_estimate,
+        cyclic=args.cyclic,
+    )
+    fm = fit_models(motions, [m.contacts for m in motions], settings)
+    inf = infer_states(
+        fm,
+        args.num_states,
+        num_sweeps=args.sweeps,
+        num_chains=args.chains,
+        seed=args.seed,
+        kappa=args.kappa,
+    )
+    written = []
+    if args.write_labels:
+        out = Path(args.write_labels)
+        labels = mode_labels(inf, fm)
+        for clip, lab in zip(fm.clips, labels, strict=True):
+            path = out if len(labels) == 1 else out.with_name(f"{out.stem}_{clip.name}{out.suffix}")
+            written.append(str(write_labels_csv(lab, path)))
+    s = inf.summary() | {
+        "clips": [c.name for c in fm.clips],
+        "latent_dim": fm.latent_map.latent_dim,
+        "transitions": int(sum(inf.lengths)),
+        "labels_written": written,
+    }
+    if args.json:
+        print(json.dumps(s, indent=2))
+        return 0
+    a = s["agreement"]
+    print(
+        f"{s['transitions']} transitions of {', '.join(s['clips'])} (d = {s['latent_dim']}): "
+        f"K = {s['num_states']}, {s['chains']} chains x {s['draws_per_chain']} sweeps after as "
+        f"many warm-up; {s['sweep_ms']['median']:.0f} ms per sweep"
+    )
+    for st in s["states"]:
+        f = st["fraction"]
+        if st["empty"]:
+            print(f"  state {st['state']}: empty in every draw")
+            continue
+        mixing = (
+            "the same in every draw"
+            if st["r_hat"] is None
+            else f"R-hat {st['r_hat']:.3f}, autocorrelation {st['tau_sweeps']:.1f} sweeps"
+        )
+        print(
+            f"  state {st['state']} ~ {st['matches'] or '(no contact state left)':<8} "
+            f"{f['mean']:6.1%} of transitions [{f['q05']:.1%}, {f['q95']:.1%}]; {mixing}"
+        )
+    print(
+        f"agreement with the contact labels: matched accuracy {a['accuracy']['mean']:.2f} "
+        f"[{a['accuracy']['q05']:.2f}, {a['accuracy']['q95']:.2f}], adjusted Rand index "
+        f"{a['ari']['mean']:.2f} [{a['ari']['q05']:.2f}, {a['ari']['q95']:.2f}] (90 % intervals)"
+    )
+    for w in written:
+        print(f"labels written to {w} (use with report --labels)")
+    return 0
+
+
 def cmd_study(args) -> int:
     from .study.config import load_config
     from .study.run import run
@@ -825,6 +905,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="PNG", help="save the latent trajectory coloured by state")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_compare)
+    p = sub.add_parser(
+        "states",
+        help="learn K contact states without labels (MCMC over the switching sequence) and "
+        "compare them with the contact labels",
+    )
+    _add_source_args(p, several=True)
+    p.add_argument(
+        "-K", "--num-states", type=_positive_int, default=3, help="states to learn (default 3)"
+    )
+    p.add_argument(
+        "--sweeps", type=_positive_int, default=400, help="kept sweeps per chain (default 400)"
+    )
+    p.add_argument("--chains", type=_positive_int, default=4, help="chains (default 4)")
+    p.add_argument(
+        "--kappa",
+        type=_non_negative_float,
+        default=10.0,
+        help="extra prior weight on staying in a state (sticky Dirichlet; default 10)",
+    )
+    p.add_argument("--seed", type=_seed, default=0, help="seed (default 0)")
+    p.add_argument("--difference", action="store_true", help="GPs predict z_{t+1} - z_t")
+    _add_fit_args(p)
+    p.add_argument(
+        "--independent-states", action="store_true", help="one θ per state (default: shared)"
+    )
+    p.add_argument(
+        "--write-labels",
+        metavar="CSV",
+        help="write the posterior mode's labels (frame,state; one file per clip, the clip's "
+        "name added when several) for report --labels",
+    )
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_states)
     p = sub.add_parser(
         "report",
         help="fit both models with MCMC and write an HTML report with posterior spread",

@@ -1,0 +1,195 @@
+"""Contact states learned without labels, on a fitted training set (the paper's future work).
+
+:func:`infer_states` samples the unsupervised switched GPDM (:mod:`bayes_gpdm.inference.states`,
+:func:`~bayes_gpdm.inference.state_sampler.sample_states`) on the training set's latent segments
+(the latent map of :func:`~bayes_gpdm.experiment.fit.fit_models`, each cyclic clip closed), aligns
+the state names of every draw (:func:`~bayes_gpdm.inference.state_labels.align_result`), names
+each inferred state by its best-matching contact state and scores the agreement with the contact
+labels (matched accuracy, adjusted Rand index). The labels' mixing is stated as split R-hat over
+the chains and the integrated autocorrelation time (in sweeps) of the state fractions.
+:func:`mode_labels` turns the posterior mode of each transition into per-frame labels that
+``report --labels`` takes, so the switched model can be fitted on learned states.
+
+Only the hyperparameter posterior of the dynamics given the learned labels is this module's; the
+switched-by-inference model in the report (its predictive, held-out density, LOO) is not built
+here yet.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import arviz as az
+import emcee
+import numpy as np
+
+from ..dynamics.model import close_cycles
+from ..inference.state_labels import (
+    StateNames,
+    align_result,
+    name_states,
+    state_fractions,
+    transition_labels,
+)
+from ..inference.state_sampler import StatesResult, sample_states
+from ..inference.states import DEFAULT_ALPHA, DEFAULT_KAPPA, states_problem
+from ..motion.motion import ContactLabels
+from .fit import FittedModels
+
+
+@dataclass(frozen=True)
+class InferredStates:
+    """The posterior of learned states on a training set (:func:`infer_states`).
+
+    Attributes:
+        result: the sampler's draws with aligned state names.
+        names: each inferred state's best-matching contact state and the agreement per draw.
+        fractions: state fractions per draw ``(num_chains, num_draws, K)``.
+        r_hat: split R-hat of each state's fraction over the chains ``(K,)``.
+        tau: integrated autocorrelation time of each state's fraction, in sweeps ``(K,)``.
+        alphabet: the contact labels' state names.
+        lengths: transitions per clip (the model's order).
+    """
+
+    result: StatesResult
+    names: StateNames
+    fractions: np.ndarray
+    r_hat: np.ndarray
+    tau: np.ndarray
+    alphabet: tuple[str, ...]
+    lengths: tuple[int, ...]
+
+    @property
+    def num_states(self) -> int:
+        return int(self.fractions.shape[-1])
+
+    def summary(self) -> dict:
+        """JSON-ready: per state its name and fraction, the agreement, the mixing and the cost."""
+        frac = self.fractions.reshape(-1, self.num_states)
+        sweeps = self.result.sweep_seconds
+        return {
+            "num_states": self.num_states,
+            "chains": int(self.result.states.shape[0]),
+            "draws_per_chain": int(self.result.states.shape[1]),
+            "states": [
+                {
+                    "state": k,
+                    "matches": self.names.names[k],
+                    "fraction": {
+                        "mean": float(frac[:, k].mean()),
+                        "q05": float(np.quantile(frac[:, k], 0.05)),
+                        "q95": float(np.quantile(frac[:, k], 0.95)),
+                    },
+                    "empty": bool(frac[:, k].max() == 0),
+                    "r_hat": None if np.isnan(self.r_hat[k]) else float(self.r_hat[k]),
+                    "tau_sweeps": None if np.isnan(self.tau[k]) else float(self.tau[k]),
+                }
+                for k in range(self.num_states)
+            ],
+            "agreement": self.names.summary(),
+            "sweep_ms": {
+                "median": float(np.median(sweeps) * 1e3),
+                "max": float(np.max(sweeps) * 1e3),
+            },
+            "acceptance": {k: float(v) for k, v in self.result.acceptance.items()},
+        }
+
+
+def transition_contact_states(fm: FittedModels) -> np.ndarray:
+    """The contact state of every training transition, in the model's order (its source frame's
+    state; a cyclic clip's closing transition has its last frame's).
+    """
+    states = close_cycles([c.labels.states for c in fm.clips], [c.cyclic for c in fm.clips])
+    return transition_labels(states)
+
+
+def infer_states(
+    fm: FittedModels,
+    num_states: int,
+    *,
+    num_sweeps: int = 400,
+    num_chains: int = 4,
+    seed: int = 0,
+    kappa: float = DEFAULT_KAPPA,
+    alpha: float = DEFAULT_ALPHA,
+) -> InferredStates:
+    """Sample learned states on ``fm``'s training set and compare them with its contact labels.
+
+    Args:
+        fm: the fitted training set (its latent map, segments and labels are used; its dynamics
+            are not: the learned model has its own hyperparameter posterior).
+        num_states: ``K``.
+        num_sweeps: kept sweeps per chain (as many again are warm-up).
+        num_chains: independent chains (for R-hat).
+        seed: the sampler's seed.
+        kappa: the sticky Dirichlet prior's extra weight on staying in a state.
+        alpha: the Dirichlet prior's weight on every state.
+    """
+    problem = states_problem(
+        fm.segments,
+        num_states,
+        alpha=alpha,
+        kappa=kappa,
+        share_hyperparameters=fm.settings.share_hyperparameters,
+        difference=fm.settings.difference,
+    )
+    raw = sample_states(
+        problem, num_sweeps=num_sweeps, seed=seed, num_chains=num_chains, num_warmup=num_sweeps
+    )
+    result, _ = align_result(raw)
+    alphabet = tuple(fm.labels.alphabet)
+    names = name_states(
+        result.states, transition_contact_states(fm), alphabet, num_states=num_states
+    )
+    fractions = state_fractions(result.states, num_states)
+    # a state whose fraction never changes (empty, or the same in every draw) has no R-hat or
+    # autocorrelation time: NaN, shown as such
+    moves = fractions.reshape(-1, num_states).std(axis=0) > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r_hat = np.array(
+            [
+                float(az.rhat(fractions[..., k], method="rank")) if moves[k] else np.nan
+                for k in range(num_states)
+            ]
+        )
+        # emcee's estimator: steps first, the chains as walkers (averaged), one series a state
+        tau = np.full(num_states, np.nan)
+        if moves.any():
+            series = np.swapaxes(fractions[..., moves], 0, 1)
+            tau[moves] = emcee.autocorr.integrated_time(series, quiet=True)
+    lengths = tuple(int(s.shape[0] - 1) for s in fm.segments if s.shape[0] >= 2)
+    return InferredStates(result, names, fractions, r_hat, tau, alphabet, lengths)
+
+
+def mode_labels(inferred: InferredStates, fm: FittedModels) -> list[ContactLabels]:
+    """Per-frame labels of every training clip from the posterior mode of each transition.
+
+    A frame gets the mode of the transition it starts; an open clip's last frame (which starts
+    none) gets its previous frame's. States are named ``state0 .. state{K-1}`` with the contact
+    state each matches, e.g. ``state1_left``, so that the labels read as what they are.
+    """
+    K = inferred.num_states
+    flat = inferred.result.states.reshape(-1, inferred.result.states.shape[-1])
+    counts = np.stack([(flat == k).sum(0) for k in range(K)])
+    mode = np.argmax(counts, axis=0)
+    alphabet = tuple(
+        f"state{k}" if n is None else f"state{k}_{n}" for k, n in enumerate(inferred.names.names)
+    )
+    out, start = [], 0
+    clips = [c for c in fm.clips if c.latents.shape[0] + int(c.cyclic) >= 2]
+    for clip, n in zip(clips, inferred.lengths, strict=True):
+        s = mode[start : start + n]
+        start += n
+        frames = clip.latents.shape[0]
+        states = s[:frames] if clip.cyclic else np.append(s, s[-1])
+        lab = clip.labels
+        out.append(ContactLabels(lab.end_effectors, lab.in_contact, states, alphabet))
+    return out
+
+
+__all__ = [
+    "InferredStates",
+    "infer_states",
+    "mode_labels",
+    "transition_contact_states",
+]
