@@ -328,6 +328,17 @@ def _check_plot_path(path: Path) -> None:
         raise BayesGPDMError(f"--plot {path}: is a folder, expected an image file name")
 
 
+def _add_model_args(p: argparse.ArgumentParser) -> None:
+    """The target form, the latent map's options and whether the states share θ."""
+    p.add_argument("--difference", action="store_true", help="GPs predict z_{t+1} - z_t")
+    _add_fit_args(p)
+    p.add_argument(
+        "--independent-states",
+        action="store_true",
+        help="one θ per state (default: shared by the states)",
+    )
+
+
 def _add_fit_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--latent-dim",
@@ -925,11 +936,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="extra prior weight on staying in a state (sticky Dirichlet; default 10)",
     )
     p.add_argument("--seed", type=_seed, default=0, help="seed (default 0)")
-    p.add_argument("--difference", action="store_true", help="GPs predict z_{t+1} - z_t")
-    _add_fit_args(p)
-    p.add_argument(
-        "--independent-states", action="store_true", help="one θ per state (default: shared)"
-    )
+    _add_model_args(p)
     p.add_argument(
         "--write-labels",
         metavar="CSV",
@@ -960,13 +967,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--draws", type=_positive_int, help="posterior predictive draws (default 200; quick 40)"
     )
     p.add_argument("--steps", type=_rollout_steps, help="rollout length (default 1000; quick 300)")
-    p.add_argument("--difference", action="store_true", help="GPs predict z_{t+1} - z_t")
-    _add_fit_args(p)
-    p.add_argument(
-        "--independent-states",
-        action="store_true",
-        help="one θ per state (default: shared by the states)",
-    )
+    _add_model_args(p)
     p.add_argument("--rename", action="append", metavar="OLD=NEW", help="rename or merge states")
     p.add_argument(
         "--max-refits",

@@ -50,21 +50,18 @@ def load_motion(
             :func:`~bayes_gpdm.motion.asf_amc.read_amc`.
 
     """
-    if drop_first_frame is not None:
-        m = _read(
-            source,
-            asf,
-            end_effectors,
-            bvh_units,
-            bvh_scale,
-            drop_first_frame,
-            amc_frame_rate,
-            amc_missing_bones,
-        )
-        return replace(m, first_frame="dropped (as asked)") if drop_first_frame else m
     m = _read(
-        source, asf, end_effectors, bvh_units, bvh_scale, False, amc_frame_rate, amc_missing_bones
+        source,
+        asf,
+        end_effectors,
+        bvh_units,
+        bvh_scale,
+        bool(drop_first_frame),
+        amc_frame_rate,
+        amc_missing_bones,
     )
+    if drop_first_frame is not None:  # asked: no check
+        return replace(m, first_frame="dropped (as asked)") if drop_first_frame else m
     check = first_frame_check(m)
     if not check.is_tpose:
         return m
