@@ -833,10 +833,12 @@ def cmd_states(args) -> int:
         if st["empty"]:
             print(f"  state {st['state']}: empty in every draw")
             continue
+        tau = st["tau_sweeps"]
         mixing = (
             "the same in every draw"
             if st["r_hat"] is None
-            else f"R-hat {st['r_hat']:.3f}, autocorrelation {st['tau_sweeps']:.1f} sweeps"
+            else f"R-hat {st['r_hat']:.3f}, autocorrelation "
+            + ("not estimable" if tau is None else f"{tau:.1f} sweeps")
         )
         print(
             f"  state {st['state']} ~ {st['matches'] or '(no contact state left)':<8} "
