@@ -50,6 +50,7 @@ def _add_source_args(p: argparse.ArgumentParser, several: bool = False) -> None:
     if several:
         p.add_argument(
             "--config",
+            dest="config_file",
             metavar="FILE.toml",
             help="options from a TOML file, one key per option (draws = 40, heldout = [...], "
             "[rename] none = 'flight', source = [...]); options given here override it",
@@ -1073,7 +1074,7 @@ def config_tokens(path: Path) -> tuple[list[str], dict[str, object], list[str]]:
                     f"{path}: preset: expected 'quick' or 'default', got {value!r}"
                 )
             tokens += ["--quick"] if value == "quick" else []
-        elif key in ("config", "keep_first_frame"):
+        elif key in ("config", "config_file", "keep_first_frame"):
             raise BayesGPDMError(f"{path}: {key}: not a key of a config file")
         elif isinstance(value, bool):
             tokens += (
@@ -1093,7 +1094,7 @@ def with_config(parser: argparse.ArgumentParser, argv: list[str], args) -> argpa
     import contextlib
     import io
 
-    path = Path(args.config)
+    path = Path(args.config_file)
     tokens, keys, sources = config_tokens(path)
     captured = io.StringIO()
     try:
@@ -1129,7 +1130,7 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
     try:
-        if getattr(args, "config", None):
+        if getattr(args, "config_file", None):  # (study's positional config is its own)
             args = with_config(parser, argv, args)
         if hasattr(args, "source"):
             check_options(args)

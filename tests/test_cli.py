@@ -156,10 +156,10 @@ def _resolved(argv):
 
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.config:
+    if args.config_file:
         args = with_config(parser, argv, args)
     out = report_inputs(args)
-    out.pop("config")
+    out.pop("config_file")
     return out
 
 
