@@ -850,6 +850,12 @@ def cmd_states(args) -> int:
         f"[{a['accuracy']['q05']:.2f}, {a['accuracy']['q95']:.2f}], adjusted Rand index "
         f"{a['ari']['mean']:.2f} [{a['ari']['q05']:.2f}, {a['ari']['q95']:.2f}] (90 % intervals)"
     )
+    worst = max((st["r_hat"] for st in s["states"] if st["r_hat"] is not None), default=None)
+    if worst is not None and worst > 1.01:
+        print(
+            f"not converged: the chains disagree (R-hat up to {worst:.2f} > 1.01); the numbers "
+            "above are not a posterior yet: run more --sweeps or --chains"
+        )
     for w in written:
         print(f"labels written to {w} (use with report --labels)")
     return 0
