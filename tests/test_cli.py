@@ -105,7 +105,22 @@ def test_report_inputs_echo_every_option_resolved():
 def test_a_renamed_state_has_its_new_name_in_every_metric(capsys):
     # the run has flight frames ("none"); after --rename the metrics of the clip and of both
     # models' rollouts call them "flight" too, as the labels and the switched model do
-    assert main(["compare", "run", "--rename", "none=flight", "--steps", "40", "--json"]) == 0
+    assert (
+        main(
+            [
+                "compare",
+                "run",
+                "--rename",
+                "none=flight",
+                "--steps",
+                "40",
+                "--latent-dim",
+                "2",
+                "--json",
+            ]
+        )
+        == 0
+    )
     out = json.loads(capsys.readouterr().out)
     assert out["settings"]["rename"] == [["none", "flight"]]
     text = json.dumps({k: v for k, v in out.items() if k != "settings"})

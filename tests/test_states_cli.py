@@ -11,7 +11,20 @@ from bayes_gpdm.contacts import label_contacts, read_labels_csv
 
 def test_learned_states_on_the_walk_are_scored_and_written_as_labels(tmp_path, capsys, walk):
     csv = tmp_path / "learned.csv"
-    argv = ["states", "walk", "-K", "2", "--sweeps", "40", "--chains", "2", "--seed", "1"]
+    argv = [
+        "states",
+        "walk",
+        "-K",
+        "2",
+        "--sweeps",
+        "40",
+        "--chains",
+        "2",
+        "--seed",
+        "1",
+        "--latent-dim",
+        "3",
+    ]
     assert main([*argv, "--json", "--write-labels", str(csv)]) == 0
     s = json.loads(capsys.readouterr().out)
     assert s["num_states"] == 2 and s["transitions"] == 39 and s["labels_written"] == [str(csv)]
