@@ -329,6 +329,26 @@ def _check_plot_path(path: Path) -> None:
         raise BayesGPDMError(f"--plot {path}: is a folder, expected an image file name")
 
 
+def model_settings(args, **command):
+    """The :class:`~bayes_gpdm.experiment.fit.CompareSettings` of the model options
+    (:func:`_add_model_args`, ``--cyclic``, ``--rename``); ``command``: the command's own fields
+    (``num_steps``, ``method``).
+    """
+    from .experiment.fit import CompareSettings
+
+    return CompareSettings(
+        latent_dim=args.latent_dim,
+        difference=args.difference,
+        share_hyperparameters=not args.independent_states,
+        despike=not args.no_despike,
+        feature_scaling=args.feature_scaling,
+        point_estimate=args.point_estimate,
+        cyclic=args.cyclic,
+        rename=_rename_map(getattr(args, "rename", None)),
+        **command,
+    )
+
+
 def _add_model_args(p: argparse.ArgumentParser) -> None:
     """The target form, the latent map's options and whether the states share θ."""
     p.add_argument("--difference", action="store_true", help="GPs predict z_{t+1} - z_t")
@@ -593,23 +613,12 @@ def _print_compare(r: dict) -> None:
 def cmd_compare(args) -> int:
     from .contacts import label_contacts
     from .experiment import MODELS
-    from .experiment.fit import CompareSettings, compare_fitted, fit_models, generate, renamed
+    from .experiment.fit import compare_fitted, fit_models, generate, renamed
 
     loaded = load_sources(args)
     motions = [m for m, _ in loaded]
     labels = [m.contacts for m in motions]
-    settings = CompareSettings(
-        latent_dim=args.latent_dim,
-        num_steps=args.steps,
-        method=args.method,
-        difference=args.difference,
-        share_hyperparameters=not args.independent_states,
-        despike=not args.no_despike,
-        feature_scaling=args.feature_scaling,
-        point_estimate=args.point_estimate,
-        cyclic=args.cyclic,
-        rename=_rename_map(args.rename),
-    )
+    settings = model_settings(args, num_steps=args.steps, method=args.method)
     heldout = load_heldout(args)
     heldout_labels = [renamed(label_contacts(h), settings.rename) for h in heldout]
     fm = fit_models(motions, labels, settings)
@@ -716,7 +725,6 @@ def cmd_clips(args) -> int:
 
 def cmd_report(args) -> int:
     from .experiment import MODELS
-    from .experiment.fit import CompareSettings
     from .experiment.sample import QUICK, PosteriorSettings
     from .experiment.summary import model_section
     from .report.build import build_report
@@ -724,17 +732,7 @@ def cmd_report(args) -> int:
     motions = [m for m, _ in load_sources(args)]
     labels = [m.contacts for m in motions]
     base = QUICK if args.quick else PosteriorSettings()
-    fit = CompareSettings(
-        latent_dim=args.latent_dim,
-        num_steps=base.num_steps if args.steps is None else args.steps,
-        share_hyperparameters=not args.independent_states,
-        difference=args.difference,
-        despike=not args.no_despike,
-        feature_scaling=args.feature_scaling,
-        point_estimate=args.point_estimate,
-        cyclic=args.cyclic,
-        rename=_rename_map(args.rename),
-    )
+    fit = model_settings(args, num_steps=base.num_steps if args.steps is None else args.steps)
     settings = replace(
         base,
         fit=fit,
@@ -785,20 +783,11 @@ def cmd_report(args) -> int:
 
 def cmd_states(args) -> int:
     from .contacts import write_labels_csv
-    from .experiment.fit import CompareSettings, fit_models
+    from .experiment.fit import fit_models
     from .experiment.states import infer_states, mode_labels
 
     motions = [m for m, _ in load_sources(args)]
-    settings = CompareSettings(
-        latent_dim=args.latent_dim,
-        difference=args.difference,
-        share_hyperparameters=not args.independent_states,
-        despike=not args.no_despike,
-        feature_scaling=args.feature_scaling,
-        point_estimate=args.point_estimate,
-        cyclic=args.cyclic,
-    )
-    fm = fit_models(motions, [m.contacts for m in motions], settings)
+    fm = fit_models(motions, [m.contacts for m in motions], model_settings(args))
     inf = infer_states(
         fm,
         args.num_states,
@@ -1058,12 +1047,10 @@ def config_tokens(path: Path) -> tuple[list[str], dict[str, object], list[str]]:
     """
     import tomllib
 
-    from .files import read_input
+    from .files import read_input_text
 
     try:
-        doc = tomllib.loads(read_input(path, "a config file (.toml)").decode("utf-8"))
-    except UnicodeDecodeError as e:
-        raise BayesGPDMError(f"{path}: not UTF-8 text ({e.reason})") from None
+        doc = tomllib.loads(read_input_text(path, "a config file (.toml)"))
     except tomllib.TOMLDecodeError as e:
         raise BayesGPDMError(f"{path}: not valid TOML: {e}") from None
     tokens: list[str] = []
