@@ -3,6 +3,7 @@
 #                 trained on, walker/0walk_forward held out)
 #   make test     creates the environment and runs the whole test suite
 #   make fuzz     the file readers' fuzz tests with 20 times the examples of make test
+#   make docs     the documentation site in site/ (open site/index.html; no network needed)
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
@@ -22,7 +23,7 @@ TEST_WORKERS ?= 2
 # one OpenBLAS thread for JAX CPU LAPACK calls on small matrices (see bayes_gpdm/__init__.py)
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: env test fuzz report report-quick study lint bench-fk bench-speed bench-uncertainty stance clean
+.PHONY: env test fuzz docs docs-clean report report-quick study lint bench-fk bench-speed bench-uncertainty stance clean
 
 env: $(STAMP)
 
@@ -44,6 +45,22 @@ FUZZ_SCALE ?= 20
 fuzz: $(STAMP)
 	BAYES_GPDM_FUZZ_SCALE=$(FUZZ_SCALE) BAYES_GPDM_FUZZ_RANDOM=1 \
 		$(BIN)/python -m pytest -q -s -p no:cacheprovider --durations=15 tests/test_fuzz_readers.py
+
+# the documentation site (mkdocs.yml): the notebooks executed into DOCS_NOTEBOOKS under
+# DOCS_NOTEBOOK_PRESET (ci by default: the four run in about 9 minutes on 2 cores, where the
+# researcher's full preset takes from minutes to an hour or more each; each rendered notebook
+# prints its preset in its first cell), each one again only when its .ipynb or the preset
+# changed (DOCS_FORCE=1 runs them all, e.g. after a library change the outputs should show);
+# then the site, built with warnings as errors, to site/
+DOCS_NOTEBOOK_PRESET ?= ci
+DOCS_NOTEBOOKS ?= build/docs/notebooks
+docs: $(STAMP)
+	$(BIN)/python scripts/execute_notebooks.py --preset $(DOCS_NOTEBOOK_PRESET) \
+		--out $(DOCS_NOTEBOOKS) $(if $(DOCS_FORCE),--force)
+	BAYES_GPDM_DOCS_NOTEBOOKS=$(DOCS_NOTEBOOKS) NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
+
+docs-clean:
+	rm -rf site build/docs
 
 report: $(STAMP)
 	$(BIN)/bayes-gpdm report $(TRAIN_WALKS) --heldout $(HELDOUT_WALK) --out $(OUT)

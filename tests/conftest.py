@@ -86,6 +86,7 @@ WEIGHT = {
     "compare-walk-walker/0walk_forward": 78,
     "notebook-02_hyperparameter_posterior": 78,
     "compare-walk-walker/turn_left0": 66,
+    "tests/test_docs.py": 85,  # the site's build (11 s) and its Chromium check (32 pages)
     "tests/test_classifier.py": 66,
     "tests/test_kinematics.py": 60,
     "compare-walk-walker/turn_left1": 59,

@@ -358,7 +358,7 @@ CHROMIUM_ARGS = ("--disable-gpu", "--host-resolver-rules=MAP * ~NOTFOUND")
 # The function run in the page once it has loaded: waits (bounded) for every image to finish,
 # lazy ones switched to eager so a long page is checked whole, then reads what PageCheck needs.
 _PAGE_SCRIPT = """
-async ([waitMs, srcPrefix]) => {
+async ([waitMs, srcPrefix, layout]) => {
   const images = Array.from(document.images);
   for (const im of images) { if (im.loading === 'lazy') im.loading = 'eager'; }
   const settled = im => im.complete ? Promise.resolve() : new Promise(resolve => {
@@ -372,7 +372,7 @@ async ([waitMs, srcPrefix]) => {
   const textBoxes = [];
   const walker = document.createTreeWalker(body || root, NodeFilter.SHOW_TEXT);
   let index = 0;
-  for (let node = walker.nextNode(); node && body; node = walker.nextNode(), index++) {
+  for (let node = walker.nextNode(); node && body && layout; node = walker.nextNode(), index++) {
     const text = node.textContent.trim();
     const parent = node.parentElement;
     if (!text || !parent || ['STYLE', 'SCRIPT', 'TITLE'].includes(parent.tagName)) continue;
@@ -493,6 +493,8 @@ class Chromium:
         timeout_s: float = 60.0,
         report_dir: str | Path | None = None,
         settle_s: float = 0.25,
+        full_page: bool = True,
+        layout: bool = True,
     ) -> PageCheck:
         """Open ``html_path`` in a fresh browser context and check it (see :class:`PageCheck`).
 
@@ -505,6 +507,10 @@ class Chromium:
             report_dir: folder the page's local files must stay in (default: the page's).
             settle_s: requests and console messages are still collected this long after the
                 load event.
+            full_page: screenshot (and measure) the whole page; ``False``: the first viewport
+                only, which is much quicker on a long page (the site check of the docs).
+            layout: check the text layout (``False``: :attr:`PageCheck.text_layout` is empty,
+                and the text's line boxes are not measured).
 
         Raises:
             BrowserError: the page does not exist, failed to load, or the browser timed out.
@@ -549,13 +555,15 @@ class Chromium:
             page.goto(url, wait_until="load", timeout=ms_left())
             page.wait_for_timeout(min(1000 * settle_s, ms_left()))
             wait_ms = int(max(0.0, min(10_000.0, ms_left() - 1000.0)))
-            dom = page.evaluate(_PAGE_SCRIPT, [wait_ms, SRC_PREFIX])
+            dom = page.evaluate(_PAGE_SCRIPT, [wait_ms, SRC_PREFIX, layout])
             clip = {
                 "x": 0,
                 "y": 0,
                 "width": max(width, int(dom["width"])),
                 "height": max(1, min(int(dom["height"]), MAX_SCREENSHOT_HEIGHT)),
             }
+            if not full_page:
+                clip["height"] = min(clip["height"], self.height)
             png = page.screenshot(full_page=True, clip=clip, timeout=ms_left())
         except PlaywrightTimeout as err:
             raise BrowserError(f"{url} timed out after {timeout_s:g} s: {err.message}") from None

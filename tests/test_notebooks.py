@@ -5,14 +5,13 @@
 * stripped: no stored outputs or execution counts;
 * executed (marker ``notebooks``): each notebook runs end to end with nbclient under the ``ci``
   preset (``BAYES_GPDM_NOTEBOOK_PRESET=ci``), in a fresh kernel of this interpreter, working
-  folder and temporary folder inside ``tmp_path``; no cell may fail, every notebook must draw
+  folder and temporary folder inside ``tmp_path`` (``scripts/execute_notebooks.py``, which
+  ``make docs`` uses too); no cell may fail, every notebook must draw
   its figures (PNG outputs of the headless inline backend) and write its files (the NetCDF of
   02, the report of 04).
 """
 
-import os
-import sys
-import time
+import importlib.util
 from pathlib import Path
 
 import jupytext
@@ -22,15 +21,20 @@ import pytest
 # float64, and XLA_FLAGS / PJRT_NPROC in os.environ, which the notebook kernels inherit
 import bayes_gpdm  # noqa: F401
 
-NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
+ROOT = Path(__file__).resolve().parent.parent
+NOTEBOOKS = ROOT / "notebooks"
+# the one way the notebooks are executed, shared with make docs
+_spec = importlib.util.spec_from_file_location(
+    "execute_notebooks", ROOT / "scripts" / "execute_notebooks.py"
+)
+execute_notebooks = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(execute_notebooks)
 NAMES = (
     "01_walk_switching",
     "02_hyperparameter_posterior",
     "03_latent_trajectory_posterior",
     "04_your_own_data",
 )
-#: Seconds any one cell may run under the ci preset (a loaded 2-core machine).
-CELL_TIMEOUT_S = 600
 #: Figures each notebook draws (PNG outputs), at least.
 MIN_FIGURES = {
     "01_walk_switching": 5,
@@ -79,26 +83,8 @@ def test_preset_is_read_once_in_a_visible_cell(name):
 
 
 def _execute(name: str, tmp_path: Path):
-    from nbclient import NotebookClient
-
     nb = _ipynb(name)
-    env = {
-        **os.environ,
-        "BAYES_GPDM_NOTEBOOK_PRESET": "ci",
-        # headless, and figures still land in the outputs (Agg would display nothing)
-        "MPLBACKEND": "module://matplotlib_inline.backend_inline",
-        "TMPDIR": str(tmp_path),
-        "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
-    }
-    client = NotebookClient(
-        nb,
-        timeout=CELL_TIMEOUT_S,
-        kernel_name="python3",  # its "python" is replaced by sys.executable: this venv's kernel
-        resources={"metadata": {"path": str(tmp_path)}},
-    )
-    t0 = time.perf_counter()
-    client.execute(env=env)
-    return nb, time.perf_counter() - t0
+    return nb, execute_notebooks.execute(nb, preset="ci", work_dir=tmp_path)
 
 
 def _outputs(nb):

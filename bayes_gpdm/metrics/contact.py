@@ -148,8 +148,8 @@ def foot_skating(
         * ``skating``: ``(num_frames - 1, num_effectors)`` booleans, per transition;
         * ``speed``: ``(num_frames - 1, num_effectors)`` horizontal speeds (m/s);
         * ``skating_ratio``: ``(num_effectors,)``; ``any_skating_ratio``: scalar;
-        * ``mean_contact_speed``: ``(num_effectors,)`` m/s; ``contact_transitions``:
-          ``(num_effectors,)`` ints;
+        * ``mean_contact_speed``: ``(num_effectors,)`` m/s;
+        * ``contact_transitions``: ``(num_effectors,)`` ints;
         * ``pooled_mean_contact_speed``: scalar m/s; ``pooled_contact_transitions``: scalar int;
         * ``num_transitions``: ``num_frames - 1``.
 
