@@ -47,12 +47,13 @@ fuzz: $(STAMP)
 		$(BIN)/python -m pytest -q -s -p no:cacheprovider --durations=15 tests/test_fuzz_readers.py
 
 # the documentation site (mkdocs.yml): the notebooks executed into DOCS_NOTEBOOKS under
-# DOCS_NOTEBOOK_PRESET (ci by default: the four run in about 9 minutes on 2 cores, where the
+# DOCS_NOTEBOOK_PRESET (ci by default: the four run in 6 to 9 minutes on 2 cores, where the
 # researcher's full preset takes from minutes to an hour or more each; each rendered notebook
 # prints its preset in its first cell), each one again only when its .ipynb or the preset
 # changed (DOCS_FORCE=1 runs them all, e.g. after a library change the outputs should show);
 # then the site, built with warnings as errors, to site/
 DOCS_NOTEBOOK_PRESET ?= ci
+# DOCS_NOTEBOOKS: a folder named notebooks (scripts/mkdocs_hooks.py adds it as the site's)
 DOCS_NOTEBOOKS ?= build/docs/notebooks
 docs: $(STAMP)
 	$(BIN)/python scripts/execute_notebooks.py --preset $(DOCS_NOTEBOOK_PRESET) \

@@ -7,7 +7,10 @@ they are rendered (the source is not changed):
 * ``.. math:: tex`` becomes display mathematics (``$$tex$$``, converted to MathML by
   ``scripts/mkdocs_hooks.py``);
 * a doctest (a run of lines from one starting ``>>>`` to the next blank line) becomes a fenced
-  ``pycon`` block, so that its brackets are not read as Markdown links.
+  ``pycon`` block, so that its brackets are not read as Markdown links;
+* a simple table (``====  ====`` borders) becomes a fenced ``text`` block, shown as written;
+* a literal block's ``::`` becomes ``:`` (alone on its line, it goes): the indented block after
+  it is a Markdown code block already.
 """
 
 from __future__ import annotations
@@ -17,6 +20,8 @@ import re
 import griffe
 
 _ROLE = re.compile(r":(?:py:)?(?:func|class|data|meth|attr|mod|exc|obj|const):`(~?)([^`]+)`")
+_BORDER = re.compile(r"^[ \t]*=+([ \t]+=+)+[ \t]*$")
+_LITERAL = re.compile(r"(?m)(\S)::$|^[ \t]*::$")
 _MATH = re.compile(r"^(?P<indent>[ \t]*)\.\. math::[ \t]*(?P<tex>.*)$")
 
 
@@ -46,6 +51,30 @@ def _math_blocks(text: str) -> str:
     return "\n".join(out)
 
 
+def _fence_tables(text: str) -> str:
+    """Each reStructuredText simple table as a fenced ``text`` block (borders to last border)."""
+    lines, out, i = text.split("\n"), [], 0
+    while i < len(lines):
+        if not _BORDER.match(lines[i]):
+            out.append(lines[i])
+            i += 1
+            continue
+        end = i + 1
+        while end < len(lines) and not (
+            _BORDER.match(lines[end]) and (end + 1 == len(lines) or not lines[end + 1].strip())
+        ):
+            end += 1
+        if end == len(lines):  # no closing border: not a table
+            out.append(lines[i])
+            i += 1
+            continue
+        indent = lines[i][: len(lines[i]) - len(lines[i].lstrip())]
+        block = [ln[len(indent) :] if ln.startswith(indent) else ln for ln in lines[i : end + 1]]
+        out += [f"{indent}```text", *(f"{indent}{b}" for b in block), f"{indent}```"]
+        i = end + 1
+    return "\n".join(out)
+
+
 def _fence_doctests(text: str) -> str:
     lines, out, i = text.split("\n"), [], 0
     while i < len(lines):
@@ -68,6 +97,8 @@ def markdown_of(text: str) -> str:
     """The docstring text with the rewrites above."""
     text = _ROLE.sub(_role, text)
     text = _math_blocks(text)
+    text = _fence_tables(text)
+    text = _LITERAL.sub(lambda m: f"{m[1]}:" if m[1] else "", text)
     return _fence_doctests(text)
 
 

@@ -9,6 +9,8 @@
   ``pymdownx.arithmatex`` in its generic mode) and in the notebooks' Markdown cells are
   converted to MathML by ``latex2mathml``, which Chromium renders natively: no MathJax, no
   script, nothing fetched. nbconvert's MathJax ``<script>`` tags are removed from the notebooks.
+* **The preset**: a notebook page starts with a note of the preset it was executed under (from
+  the metadata ``scripts/execute_notebooks.py`` writes), or that it is shown without outputs.
 * **Links a notebook's run printed** to a file of its own temporary folder (``file://``; the
   folder is gone after the run) become the path as code, so that no link leaves the site.
 """
@@ -16,6 +18,7 @@
 from __future__ import annotations
 
 import html
+import json
 import os
 import re
 from pathlib import Path
@@ -34,6 +37,8 @@ NOTEBOOK_NAMES = (
 )
 NOTEBOOKS_ENV = "BAYES_GPDM_DOCS_NOTEBOOKS"
 DEFAULT_NOTEBOOKS = "build/docs/notebooks"
+#: Metadata key of an executed notebook (``scripts/execute_notebooks.py``, ``META_KEY``).
+EXECUTED_KEY = "bayes_gpdm_docs"
 
 _ARITHMATEX = re.compile(
     r'<(?P<tag>span|div) class="arithmatex">(?P<body>.*?)</(?P=tag)>', re.DOTALL
@@ -125,9 +130,36 @@ def notebook_math(page_html: str) -> str:
     return "".join(out)
 
 
+def preset_note(path: str | Path) -> str:
+    """An admonition saying under which preset the notebook at ``path`` was executed."""
+    meta = json.loads(Path(path).read_text(encoding="utf-8")).get("metadata", {})
+    run = meta.get(EXECUTED_KEY)
+    if run is None:
+        title, text = (
+            "Shown without outputs",
+            "This build rendered the stored notebook, which holds no outputs; "
+            "<code>make docs</code> executes it.",
+        )
+    else:
+        preset = html.escape(str(run.get("preset")))
+        title = f"Executed by <code>make docs</code> under the preset <code>{preset}</code>"
+        text = (
+            "The <code>ci</code> preset's tiny settings only check that the notebook runs: "
+            "its numbers and diagnostics are not meant to be read. "
+            "<code>make docs DOCS_NOTEBOOK_PRESET=full</code> runs the researcher's settings."
+            if run.get("preset") == "ci"
+            else "The first output below lists the settings of this preset."
+        )
+    return (
+        f'<div class="admonition note"><p class="admonition-title">{title}</p>'
+        f"<p>{text}</p></div>"
+    )
+
+
 def on_page_content(html_text, page, config, files):
     html_text = _ARITHMATEX.sub(_arithmatex, html_text)
     if page.file.src_uri.endswith(".ipynb"):
         html_text = notebook_math(html_text)
         html_text = _FILE_LINK.sub(r"<code>\1</code>", html_text)
+        html_text = preset_note(page.file.abs_src_path) + html_text
     return html_text

@@ -9,12 +9,14 @@ the check must name; and a tiny MkDocs project whose strict build must fail on a
 missing page and on a cross-reference to a missing API object.
 """
 
+import importlib.util
 import os
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
+import nbformat
 import pytest
 import site_check
 
@@ -148,3 +150,30 @@ def test_the_strict_build_fails_on_a_broken_cross_reference(tmp_path):
     assert proc.returncode != 0
     assert "nowhere.md" in proc.stderr
     assert "bayes_gpdm.motion.bvh.no_such_function" in proc.stderr
+
+
+def test_notebook_pages_say_how_they_were_rendered(site):
+    for page in sorted((site / "notebooks").glob("0*.html")):
+        assert "Shown without outputs" in page.read_text(), page.name
+
+
+def test_an_executed_notebook_is_current_until_its_source_or_preset_changes(tmp_path):
+    spec = importlib.util.spec_from_file_location(
+        "execute_notebooks", ROOT / "scripts" / "execute_notebooks.py"
+    )
+    ex = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ex)
+    source = tmp_path / "src" / "01_walk_switching.ipynb"
+    source.parent.mkdir()
+    shutil.copy(ROOT / "notebooks" / source.name, source)
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    nb = nbformat.read(source, as_version=4)
+    nb.metadata[ex.META_KEY] = {"source_sha256": ex.source_digest(source), "preset": "ci"}
+    nbformat.write(nb, out_dir / source.name)
+    # current: returned as it is, nothing executed
+    assert ex.execute_cached(source, out_dir, preset="ci") == (out_dir / source.name, None)
+    assert not ex.is_current(out_dir / source.name, ex.source_digest(source), "full")
+    source.write_text(source.read_text().replace("01 ·", "01 -", 1))
+    assert not ex.is_current(out_dir / source.name, ex.source_digest(source), "ci")
+    assert not ex.is_current(tmp_path / "nothing.ipynb", ex.source_digest(source), "ci")
