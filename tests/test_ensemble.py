@@ -277,6 +277,20 @@ def test_netcdf_is_compressed_and_trajectories_float32(tmp_path):
     assert not (tmp_path / "x.nc").exists()
 
 
+def test_a_diverged_value_past_float32_is_stored_as_inf_without_a_warning(tmp_path):
+    import warnings
+
+    idata = _trajectory_idata(0)
+    fh = idata.posterior_predictive["foot_height"].values  # a view: edits the dataset
+    fh.flat[0], fh.flat[1], fh.flat[2] = 1e140, -7.4e300, 3.0e38  # the last one still fits
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        save_netcdf(idata, tmp_path / "d.nc", float32_groups=("posterior_predictive",))
+    back = load_netcdf(tmp_path / "d.nc").posterior_predictive["foot_height"].values
+    assert back.flat[0] == np.inf and back.flat[1] == -np.inf
+    assert back.flat[2] == np.float32(3.0e38) and np.isfinite(back.flat[3:]).all()
+
+
 def _log_lik(theta, X, Y):
     return log_marginal_likelihood(gpdm_kernel(theta), X, Y)
 

@@ -455,8 +455,10 @@ def save_netcdf(idata, path: str | os.PathLike, *, float32_groups: Sequence[str]
     group per InferenceData group), so ``arviz.from_netcdf`` and :func:`load_netcdf` read it.
     The float64 variables of the groups ``float32_groups`` are stored as float32 (e.g. the
     ``posterior_predictive`` trajectories, whose Monte-Carlo spread is far above float32's
-    rounding); every other group keeps its dtype. A reader never sees a half-written file, and
-    an existing file is replaced only once the new one is complete.
+    rounding); every other group keeps its dtype. A magnitude past float32's largest (3.4e38:
+    only a diverged draw's, which the predictive flags) is stored as ±inf, the float32 value
+    nearest to it, without numpy's overflow warning. A reader never sees a half-written file,
+    and an existing file is replaced only once the new one is complete.
 
     Raises:
         ValueError: a group of ``float32_groups`` is not in ``idata``.
@@ -475,7 +477,8 @@ def save_netcdf(idata, path: str | os.PathLike, *, float32_groups: Sequence[str]
         for g in groups:
             data = idata[g]
             enc = netcdf_encoding(data, float32=g in float32_groups)
-            data.to_netcdf(tmp, mode=mode, group=g, engine="h5netcdf", encoding=enc)
+            with np.errstate(over="ignore"):  # past float32's range: ±inf (see above)
+                data.to_netcdf(tmp, mode=mode, group=g, engine="h5netcdf", encoding=enc)
             mode = "a"
         if mode == "w":  # no attributes, no group: an empty file, as ArviZ writes it
             xr.Dataset().to_netcdf(tmp, engine="h5netcdf")
