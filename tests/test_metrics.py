@@ -358,6 +358,26 @@ def test_distance_matches_brute_force_in_3d():
     np.testing.assert_allclose(r["max"], brute.max(axis=-1), atol=1e-3)
 
 
+def test_distance_over_many_blocks_and_points_that_are_not_numbers():
+    """Points split into many compiled blocks (the last one padded) give numpy's closest-point
+    projection; an infinite coordinate is infinitely far, a NaN one is NaN."""
+    from bayes_gpdm.metrics.latent import point_to_segments_distance
+
+    rng = np.random.default_rng(11)
+    curve = np.cumsum(rng.normal(size=(3001, 3)) * 0.05, axis=0)  # 3,000 segments: blocks of 128
+    a, b = curve[:-1], curve[1:]
+    points = rng.normal(size=(1001, 3))
+    points[7], points[8] = [np.inf, 0.0, 0.0], [0.0, np.nan, 1.0]
+    d = point_to_segments_distance(points, a, b)
+    finite = np.isfinite(points).all(axis=1)
+    p = points[finite][:, None, :]
+    u = b - a
+    s = np.clip(np.sum((p - a) * u, axis=-1) / np.sum(u * u, axis=-1), 0.0, 1.0)
+    want = np.sqrt(np.min(np.sum((p - a - s[..., None] * u) ** 2, axis=-1), axis=-1))
+    np.testing.assert_allclose(d[finite], want, rtol=1e-12)
+    assert d[7] == np.inf and np.isnan(d[8])
+
+
 # --- predictive metrics -------------------------------------------------------------------------
 
 

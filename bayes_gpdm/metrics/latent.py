@@ -9,13 +9,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from ..errors import BayesGPDMError
 
-#: Most elements of one ``(chunk, num_segments, latent_dim)`` block in
-#: :func:`distance_to_training_curve` (bounds its memory at about 32 MiB of float64).
-_MAX_BLOCK = 1 << 22
+#: Most elements of one ``(block, num_segments)`` block of points against segments in
+#: :func:`point_to_segments_distance`: 4 MiB of float64 per array, so that a block's arrays stay
+#: in the cache (larger blocks are 2-3x slower per pair on CPU).
+_MAX_BLOCK = 1 << 19
 
 
 def _as_points(x, name: str, *, batch: bool) -> np.ndarray:
@@ -104,6 +107,19 @@ def _polyline_segments(segs: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(starts, axis=0), np.concatenate(ends, axis=0)
 
 
+@jax.jit
+def _nearest_squared_distance(points, a, u, inv):
+    """``min_segments ||p - a - s u||²`` of each point of a block (one compiled program per
+    block and segment shape).
+    """
+    # one (block, num_segments) array per latent coordinate k: 1.5-2x faster on CPU than one
+    # (block, num_segments, latent_dim) array reduced over its short last axis
+    rel = [points[:, k, None] - a[None, :, k] for k in range(points.shape[1])]  # p - a
+    s = jnp.clip(sum(r * u[None, :, k] for k, r in enumerate(rel)) * inv, 0.0, 1.0)
+    gap2 = sum((r - s * u[None, :, k]) ** 2 for k, r in enumerate(rel))  # ||p - (a + s u)||²
+    return jnp.min(gap2, axis=-1)
+
+
 def point_to_segments_distance(
     points: np.ndarray, starts: np.ndarray, ends: np.ndarray
 ) -> np.ndarray:
@@ -111,8 +127,10 @@ def point_to_segments_distance(
 
     For a segment ``a -> b`` with ``u = b - a``, the closest point to ``p`` is
     ``a + s u`` with ``s = clip(((p - a)·u) / ||u||², 0, 1)`` (``s = 0`` when ``a = b``), and
-    ``d(p) = min_segments ||p - a - s u||``. Exact (no expansion of squares), vectorised over
-    blocks of points.
+    ``d(p) = min_segments ||p - a - s u||``. Exact (no expansion of squares), in float64, by one
+    compiled JAX program over blocks of points of a power-of-two size (the last block padded),
+    so that a predictive's 200,000 points take a fraction of a second and the number of
+    programs stays small.
 
     Args:
         points: ``(n, latent_dim)``.
@@ -121,21 +139,30 @@ def point_to_segments_distance(
 
     Returns:
         ``(n,)`` distances, in latent units (``inf`` for a point too far for float64, as a
-        diverged trajectory's: the overflow is the answer, not a warning).
+        diverged trajectory's, or with an infinite coordinate: the overflow is the answer,
+        not a warning; ``nan`` for a point with a coordinate that is not a number).
     """
-    points = np.asarray(points, dtype=float)
-    a = np.asarray(starts, dtype=float)
-    u = np.asarray(ends, dtype=float) - a
+    points = np.asarray(points, dtype=np.float64)
+    a = np.asarray(starts, dtype=np.float64)
+    u = np.asarray(ends, dtype=np.float64) - a
     uu = np.sum(u * u, axis=-1)  # ||u||², (num_segments,)
     inv = np.divide(1.0, uu, out=np.zeros_like(uu), where=uu > 0)
-    chunk = max(1, _MAX_BLOCK // max(1, a.size))
-    out = np.empty(points.shape[0])
-    with np.errstate(over="ignore", invalid="ignore"):
-        for i in range(0, points.shape[0], chunk):
-            rel = points[i : i + chunk, None, :] - a[None]  # p - a, (chunk, num_segments, d)
-            s = np.clip(np.einsum("psd,sd->ps", rel, u) * inv, 0.0, 1.0)
-            gap = rel - s[..., None] * u  # p - (a + s u)
-            out[i : i + chunk] = np.sqrt(np.min(np.sum(gap * gap, axis=-1), axis=-1))
+    n = points.shape[0]
+    if n == 0:
+        return np.empty(0)
+    most = max(1, _MAX_BLOCK // max(1, a.shape[0]))
+    block = 1 << (min(most, n) - 1).bit_length()  # the power of two >= min(most, n)
+    block = block if block <= most else block >> 1
+    a, u, inv = jnp.asarray(a), jnp.asarray(u), jnp.asarray(inv)
+    out = np.empty(n)
+    for i in range(0, n, block):
+        part = points[i : i + block]
+        if len(part) < block:
+            part = np.concatenate([part, np.zeros((block - len(part), points.shape[1]))])
+        sq = np.asarray(_nearest_squared_distance(jnp.asarray(part), a, u, inv))
+        out[i : i + block] = np.sqrt(sq[: min(block, n - i)])
+    out[np.isinf(points).any(axis=1)] = np.inf  # infinitely far from every segment
+    out[np.isnan(points).any(axis=1)] = np.nan
     return out
 
 
