@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -1118,7 +1119,67 @@ def with_config(parser: argparse.ArgumentParser, argv: list[str], args) -> argpa
     return merged
 
 
+#: ``BAYES_GPDM_JAX_CACHE``: the folder of the command line's compiled programs, or ``off``.
+CACHE_ENV = "BAYES_GPDM_JAX_CACHE"
+#: Most bytes the compiled-program cache keeps (JAX evicts the least recently used past it).
+CACHE_MAX_BYTES = 2 << 30
+
+
+def compilation_cache_dir() -> Path | None:
+    """Where the command line keeps JAX's compiled programs between runs, or None (off).
+
+    ``$BAYES_GPDM_JAX_CACHE`` when set (``off``, ``0`` or ``none`` turn the cache off), else
+    ``$XDG_CACHE_HOME/bayes_gpdm/jax-<jax version>`` (``~/.cache`` without XDG_CACHE_HOME).
+    """
+    setting = os.environ.get(CACHE_ENV, "").strip()
+    if setting.lower() in ("off", "0", "none", "false"):
+        return None
+    if setting:
+        return Path(setting).expanduser()
+    import jax
+
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "bayes_gpdm" / f"jax-{jax.__version__}"
+
+
+def use_compilation_cache() -> Path | None:
+    """Turn on JAX's persistent compilation cache (:func:`compilation_cache_dir`) for this
+    process and the processes it starts (a study's workers), unless one is set already.
+
+    Compiling is a large part of a run's time (about 80 of the 110 s of the smallest report,
+    measured on 2 cores), and a researcher reruns the same commands with other seeds, clips or
+    options: a second run of a command loads the programs it compiled before. Every program is
+    kept (no minimum compile time); the cache holds at most :data:`CACHE_MAX_BYTES`. A folder
+    that cannot be made leaves the cache off; so does a call after this process compiled
+    something (JAX reads the setting at its first compilation). Returns the folder in use, or
+    None.
+    """
+    import jax
+
+    given = os.environ.get("JAX_COMPILATION_CACHE_DIR") or jax.config.jax_compilation_cache_dir
+    if given:  # the user's (or a test run's) own cache
+        return Path(given)
+    folder = compilation_cache_dir()
+    if folder is None:
+        return None
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    settings = {
+        "JAX_COMPILATION_CACHE_DIR": str(folder),
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+        "JAX_COMPILATION_CACHE_MAX_SIZE": str(CACHE_MAX_BYTES),
+    }
+    os.environ.update(settings)  # read by JAX in the processes this one starts
+    jax.config.update("jax_compilation_cache_dir", str(folder))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_compilation_cache_max_size", CACHE_MAX_BYTES)
+    return folder
+
+
 def main(argv=None) -> int:
+    use_compilation_cache()
     parser = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
