@@ -80,6 +80,7 @@ class ModelPosterior:
     metric_draws = property(lambda self: self.predictive.metric_draws)
     loo_pointwise = property(lambda self: self.scores.loo_pointwise)
     heldout_pointwise = property(lambda self: self.scores.heldout_pointwise)
+    heldout_pit = property(lambda self: self.scores.heldout_pit)
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,7 @@ import numpy as np
 from ..dynamics.inducing import inducing_sets
 from ..dynamics.model import stack_transitions
 from ..inference.comparison import (
+    heldout_pit,
     heldout_pointwise_switched,
     loo_pointwise_switched,
     pointwise_over_draws,
@@ -61,12 +62,16 @@ class ModelScores:
             of :func:`refit_loo`.
         heldout_sizes: transitions of each held-out clip, in order (they split the columns of
             ``heldout_pointwise``).
+        heldout_pit: ``(num_heldout_transitions, latent_dim)`` probability integral transform
+            of each held-out next point's coordinate under the posterior predictive
+            (:func:`heldout_pit_draws`), or ``None``.
     """
 
     loo_pointwise: np.ndarray
     heldout_pointwise: np.ndarray | None
     loo: dict | None = None
     heldout_sizes: tuple[int, ...] | None = None
+    heldout_pit: np.ndarray | None = None
 
 
 def heldout_states(draws: ModelDraws, Xh: np.ndarray) -> np.ndarray:
@@ -94,6 +99,21 @@ def heldout_pointwise_draws(draws: ModelDraws, Xh, Yh, difference: bool) -> np.n
             np.asarray(heldout_pointwise_switched(th, data, Xh, Yh, s, difference=difference))
         )
     return np.stack(rows)
+
+
+def heldout_pit_draws(draws: ModelDraws, Xh, Yh, difference: bool) -> np.ndarray:
+    """The probability integral transform of every held-out next point, ``(n, d)``, under
+    the draws' one-step predictive (:func:`~bayes_gpdm.inference.comparison.heldout_pit`),
+    each draw with its classifier's states (as :func:`heldout_pointwise_draws`).
+    """
+    return heldout_pit(
+        draws.theta_draws,
+        draws.spec.per_state,
+        Xh,
+        Yh,
+        heldout_states(draws, Xh),
+        difference=difference,
+    )
 
 
 def without_transition(spec: ModelSpec, i: int):
@@ -261,15 +281,16 @@ def score_model(
             *refit,
             max_refits=max_refits,
         )
-    held = sizes = None
+    held = sizes = pit = None
     segs = _segments(heldout_latents)
     if segs is not None:
         # test targets are next points z_{t+1} whatever the training targets: a difference
         # model predicts z_t + μ(z_t) (scoring differences here was a bug with --difference)
         Xh, Yh = stack_transitions(segs)  # each clip's own transitions
         held = heldout_pointwise_draws(draws, Xh, Yh, difference)
+        pit = heldout_pit_draws(draws, Xh, Yh, difference)
         sizes = tuple(max(len(z) - 1, 0) for z in segs)
-    return ModelScores(loo_pw, held, loo, sizes)
+    return ModelScores(loo_pw, held, loo, sizes, pit)
 
 
 def score(
@@ -296,6 +317,7 @@ __all__ = [
     "MAX_REFITS",
     "REFIT_K",
     "ModelScores",
+    "heldout_pit_draws",
     "heldout_pointwise_draws",
     "heldout_states",
     "refit_loo",

@@ -29,7 +29,11 @@ adds ``report`` (preset, seed, package ``version``, the command's ``inputs``, fi
                                ``importance_k`` their k; the rest by MCMC refits)
         heldout                elpd_heldout(...) + per_draw_mean_per_transition over every
                                held-out transition (with held-out clips), and ``per_clip``
-                               {name: the same of that clip's transitions} (since schema 4)
+                               {name: the same of that clip's transitions} (since schema 4);
+                               ``calibration``: pit_calibration(...) of the held-out next
+                               points' probability integral transforms, pooled over their
+                               coordinates (coverage of the 50/80/95 % central predictive
+                               intervals, KS distance; since schema 6)
 
 A ``posterior_summary`` is ``{mean, sd, median, q05, q95, ...}`` of the finite draws
 (:func:`~bayes_gpdm.predictive.feet.posterior_summary`). Readers use :func:`model_section`, which
@@ -45,6 +49,7 @@ import numpy as np
 from ..errors import BayesGPDMError
 from ..inference import summarize
 from ..inference.comparison import elpd_heldout, psis_loo
+from ..metrics.calibration import pit_calibration
 from ..predictive.feet import posterior_summary
 from ..serialize import to_jsonable
 from .fit import closure_record
@@ -56,7 +61,8 @@ from .score import ModelScores
 #: keeps its ``thresholds``; a report adds ``report.version`` and ``report.inputs``. 4: training
 #: sets of several clips (``clips``, ``heldout_clips``, ``heldout.per_clip``). 5: each clip's seam
 #: (``clips[].seam_step``, ``max_step``, ``closure``; a cyclic clip whose seam is a jump is open).
-SCHEMA_VERSION = 5
+#: 6: ``heldout.calibration`` (the held-out predictive's PIT coverage).
+SCHEMA_VERSION = 6
 
 
 def theta_summary(draws: dict) -> dict:
@@ -127,6 +133,7 @@ def model_summary(
         res["heldout"] = heldout_summary(pw)
         sizes = scores.heldout_sizes or (pw.shape[1],)
         res["heldout"]["per_clip"] = heldout_by_clip(pw, sizes, heldout_names)
+        res["heldout"]["calibration"] = pit_calibration(scores.heldout_pit)
     return res
 
 

@@ -324,6 +324,84 @@ def _heldout_switched(theta, per_state, Xtest, Ytest, test_states, *, difference
     return jnp.take_along_axis(rows, test_states[None, :], axis=0)[0]
 
 
+@functools.partial(jax.jit, static_argnames=("difference", "jitter"))
+def heldout_moments_switched(
+    theta, per_state, Xtest, test_states, *, difference: bool = False, jitter=DEFAULT_JITTER
+):
+    """The one-step predictive of each test transition under the GP of its state, as moments.
+
+    ``y*_j | x*_j, s_j, θ ~ N(μ_s(x*_j), σ²_s(x*_j) I)`` with ``s = s_j``, noise and jitter in
+    ``σ²`` and ``μ`` a next point whatever ``difference``: the Gaussian whose log density is
+    :func:`heldout_pointwise_switched` (the same plug-in state). NaN where a state's
+    factorisation failed.
+
+    Args:
+        theta: the model's θ (leaves ``()`` shared or ``(num_states,)``).
+        per_state: ``[(X_s, Y_s), ...]`` training transitions per state.
+        Xtest: test inputs ``(N_test, latent_dim)``.
+        test_states: ``(N_test,)`` integer states in ``[0, num_states)``.
+        difference: training targets are differences.
+        jitter: absolute diagonal jitter.
+
+    Returns:
+        ``(mean (N_test, d), variance (N_test,))``.
+    """
+    thetas = _per_state_theta(theta, len(per_state))
+    Xtest = jnp.atleast_2d(jnp.asarray(Xtest, jnp.float64))
+    means, variances = [], []
+    for t, (X, Y) in zip(thetas, per_state, strict=True):
+        X, Y = _pairs(X, Y)
+        post = condition(gpdm_kernel(t), X, Y, jitter=jitter)
+        mean, var = predict(post, Xtest, include_noise=True, difference=difference)
+        means.append(jnp.where(post.ok, mean, jnp.nan))
+        variances.append(jnp.where(post.ok, var, jnp.nan))
+    pick = jnp.asarray(test_states)[None, :]
+    mean = jnp.take_along_axis(jnp.stack(means), pick[..., None], axis=0)[0]
+    return mean, jnp.take_along_axis(jnp.stack(variances), pick, axis=0)[0]
+
+
+def heldout_pit(
+    theta_draws, per_state, Xtest, Ytest, test_states, *, difference=False, jitter=DEFAULT_JITTER
+) -> np.ndarray:
+    """The probability integral transform of every test next point under the posterior
+    predictive, ``(N_test, d)``.
+
+    The one-step posterior predictive of transition ``j`` is the mixture over the ``M`` θ draws
+    of ``N(μ_m(x*_j), σ²_m(x*_j) I)`` (:func:`heldout_moments_switched`, each draw with its own
+    states), so coordinate ``c`` of ``y*_j`` has ``u_jc = (1/M) Σ_m Φ((y*_jc - μ_mjc) /
+    σ_mj)``: uniform on ``(0, 1)`` when the predictive is calibrated (Dawid 1984; the held-out
+    counterpart of LOO-PIT). Draws whose factorisation failed are left out of the mixture; a
+    transition without any draw left is NaN. Consecutive transitions of a clip are dependent,
+    so the ``u`` are not independent uniforms even then.
+
+    Args:
+        theta_draws: θ with a leading ``M`` axis on every leaf (``(M,)`` or ``(M, num_states)``).
+        per_state: ``[(X_s, Y_s), ...]`` training transitions per state.
+        Xtest: test inputs ``(N_test, latent_dim)``.
+        Ytest: test next points ``(N_test, d)``.
+        test_states: ``(M, N_test)`` integer states (zeros for one state).
+        difference: training targets are differences.
+        jitter: absolute diagonal jitter.
+    """
+    from scipy.special import ndtr
+
+    data = [tuple(jnp.asarray(a, jnp.float64) for a in pair) for pair in per_state]
+    theta = {k: jnp.asarray(v, jnp.float64) for k, v in theta_draws.items()}
+    Xtest, Ytest = _pairs(Xtest, Ytest, "Xtest, Ytest")
+    states = jnp.asarray(np.asarray(test_states, dtype=np.int32))
+    moments = jax.vmap(
+        lambda th, s: heldout_moments_switched(
+            th, data, Xtest, s, difference=difference, jitter=jitter
+        )
+    )
+    mean, var = (np.asarray(a) for a in moments(theta, states))  # (M, n, d), (M, n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = ndtr((np.asarray(Ytest)[None] - mean) / np.sqrt(var)[..., None])  # (M, n, d)
+    ok = np.isfinite(u)
+    count = ok.sum(axis=0)
+    return np.where(count > 0, np.where(ok, u, 0.0).sum(axis=0) / np.maximum(count, 1), np.nan)
+
+
 # --------------------------------------------------------------------------- over draws
 
 

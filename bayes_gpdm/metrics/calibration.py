@@ -252,16 +252,48 @@ def inside_from_pit(pit, level: float) -> np.ndarray:
     return np.abs(np.asarray(pit) - 0.5) <= 0.5 * float(level)
 
 
+#: Central predictive intervals whose coverage :func:`pit_calibration` states.
+PIT_LEVELS = (0.5, 0.8, 0.95)
+
+
+def pit_calibration(pit, levels: Sequence[float] = PIT_LEVELS) -> dict[str, Any]:
+    """Coverage and uniformity of probability integral transforms ``u`` (any shape; NaN left out).
+
+    ``coverage[p]`` is the fraction of ``u`` with ``|u - 1/2| <= p/2`` (:func:`inside_from_pit`:
+    the observation inside its predictive's central ``p`` interval), ``p`` when calibrated; below
+    ``p`` the predictive is overconfident, above it underconfident. ``ks_distance`` is
+    ``sup_u |F̂(u) - u|``, the Kolmogorov-Smirnov distance of the ``u``'s empirical CDF from the
+    uniform's, and ``mean`` their mean (1/2 when calibrated; off it, biased predictions).
+
+    >>> pit_calibration(np.linspace(0.005, 0.995, 100))["coverage"]["0.5"]
+    0.5
+    """
+    u = np.asarray(pit, dtype=np.float64).ravel()
+    u = u[np.isfinite(u)]
+    if u.size == 0:
+        return {"coverage": {str(p): None for p in levels}, "ks_distance": None, "mean": None,
+                "num_values": 0}  # fmt: skip
+    ks = scipy.stats.kstest(u, "uniform").statistic
+    return {
+        "coverage": {str(p): float(np.mean(inside_from_pit(u, p))) for p in levels},
+        "ks_distance": float(ks),
+        "mean": float(np.mean(u)),
+        "num_values": int(u.size),
+    }
+
+
 __all__ = [
     "REL_TOL",
     "Z_REG",
     "MixtureScores",
+    "PIT_LEVELS",
     "bonferroni_z",
     "coverage_gate",
     "effective_sample_size",
     "group_mc_sd",
     "inside_from_pit",
     "mixture_scores",
+    "pit_calibration",
     "rank_counts",
     "rank_uniformity_pvalue",
     "regression_gate",

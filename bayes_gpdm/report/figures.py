@@ -933,6 +933,48 @@ def heldout(pc) -> Figure:
     return fig
 
 
+def heldout_pit(pc) -> Figure:
+    """Calibration of the held-out one-step predictive: the empirical CDF of the held-out next
+    points' PIT values less the uniform's (:func:`arviz.plot_ecdf` with ``difference=True``
+    and its 95 % simultaneous band for independent uniforms), one panel per model, with the
+    coverage of the 50 / 80 / 95 % central intervals in the title (the summary's).
+    """
+    import arviz as az
+    from scipy.stats import uniform
+
+    fig = new_figure(3.0)
+    axes = np.atleast_1d(fig.subplots(1, len(MODELS), sharey=True))
+    with arviz_style():
+        for ax, m in zip(axes, MODELS, strict=True):
+            pit = pc.models[m].heldout_pit
+            u = np.asarray([] if pit is None else pit, dtype=np.float64).ravel()
+            u = u[np.isfinite(u)]
+            if u.size < 2:
+                ax.text(0.5, 0.5, "no held-out clip was scored", transform=ax.transAxes,
+                        ha="center", va="center")  # fmt: skip
+                continue
+            az.plot_ecdf(
+                u,
+                cdf=uniform(0, 1).cdf,
+                difference=True,
+                confidence_bands=True,
+                ci_prob=0.95,
+                ax=ax,
+                plot_kwargs={"color": model_colours()[m]},
+                fill_kwargs={"color": reference_colour(), "alpha": 0.25},
+                random_state=0,
+            )
+            ax.axhline(0.0, color=reference_colour(), lw=0.8)
+            cov = ((pc.summary.get(m) or {}).get("heldout") or {}).get("calibration") or {}
+            c = cov.get("coverage") or {}
+            text = " / ".join(f"{c[k]:.2f}" for k in ("0.5", "0.8", "0.95") if c.get(k) is not None)
+            ax.set_xlabel("PIT value u (no unit)", fontsize=9)
+            ax.set_ylabel("ECDF(u) − u", fontsize=9)
+            ax.set_title(f"{m}: coverage {text} at 50/80/95 %", fontsize=9)
+    axes[-1].yaxis.label.set_visible(False)
+    return fig
+
+
 __all__ = [
     "DPI",
     "METRIC_UNITS",
@@ -949,6 +991,7 @@ __all__ = [
     "figure_png",
     "foot_bands",
     "heldout",
+    "heldout_pit",
     "khat_plot",
     "label_colours",
     "latent_trajectory",

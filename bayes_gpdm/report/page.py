@@ -502,6 +502,13 @@ def diagnostics_html(summary: Mapping, pc=None) -> str:
     return out
 
 
+def coverage_text(calibration: Mapping | None) -> str:
+    """``0.43 / 0.72 / 0.85``: a held-out calibration's coverage at 50, 80 and 95 %."""
+    c = (calibration or {}).get("coverage") or {}
+    values = [c.get(k) for k in ("0.5", "0.8", "0.95")]
+    return " / ".join("n/a" if v is None else f"{v:.2f}" for v in values)
+
+
 def comparison_html(summary: Mapping) -> str:
     """The model-comparison table: held-out elpd with MC error, PSIS-LOO with Pareto k."""
     rows = []
@@ -514,9 +521,10 @@ def comparison_html(summary: Mapping) -> str:
                 f"<td>{num(h['elpd'])} ± {num(h.get('mc_se'))}</td>"
                 f"<td>{num(h['elpd'] / n)} ± {num(h.get('mc_se', float('nan')) / n)}</td>"
                 f"<td>{num(h.get('se_points'))}</td><td>{int(n)}</td>"
+                f"<td>{coverage_text(h.get('calibration'))}</td>"
             )
         else:
-            held = '<td colspan="4">no held-out clip</td>'
+            held = '<td colspan="5">no held-out clip</td>'
         lo = r.get("loo")
         if lo is not None:
             ok = bool(lo.get("reliable", True))
@@ -535,6 +543,7 @@ def comparison_html(summary: Mapping) -> str:
         "per transition (nats)",
         "se over transitions (nats)",
         "held-out transitions",
+        "held-out coverage of the 50 / 80 / 95 % intervals",
         "PSIS-LOO elpd ± se (nats)",
         "p_loo",
         "max Pareto k",
@@ -544,7 +553,10 @@ def comparison_html(summary: Mapping) -> str:
     note = (
         '<p class="note">Held-out: log mean over posterior draws of the one-step predictive '
         "density of each held-out transition, summed; the ± is the Monte-Carlo error from the "
-        "finite number of draws. PSIS-LOO: Pareto-smoothed importance-sampling leave-one-out "
+        "finite number of draws. Coverage: the fraction of the held-out next points' "
+        "coordinates inside the central 50, 80 and 95 % intervals of their one-step posterior "
+        "predictive (calibrated: 0.50 / 0.80 / 0.95; lower: overconfident). PSIS-LOO: "
+        "Pareto-smoothed importance-sampling leave-one-out "
         "on the exact GP leave-one-out densities of the training transitions"
         + (
             f" (all {len(summary['clips'])} training clips' transitions)"
@@ -852,6 +864,17 @@ def figure_captions(pc) -> dict[str, str]:
                 "Histogram over posterior draws of the held-out one-step log density, averaged "
                 "over the held-out transitions (nats per transition); lines: each model's median."
             ),
+            "heldout_pit": (
+                "Calibration of the held-out one-step predictive: each held-out next point's "
+                "coordinate has the probability integral transform u = P(ỹ ≤ y) under the "
+                "posterior predictive (the mixture over the draws); calibrated, u is uniform. "
+                "Drawn: the ECDF of u less u (ArviZ plot_ecdf), with the 95 % simultaneous band "
+                "of independent uniforms (shaded). Above zero at small u and below at large u "
+                "(an S): too many points in the tails, an overconfident predictive; the mirror "
+                "S: underconfident. Consecutive transitions are dependent, so the band is a "
+                "guide, not a test. The title gives the fraction inside the central 50, 80 and "
+                "95 % intervals."
+            ),
             "khat": (
                 "Pareto shape k (ArviZ plot_khat) of the PSIS-LOO importance weights of each "
                 "training transition, per model (the switched model's transitions grouped by "
@@ -890,6 +913,7 @@ def default_figures(pc, *, seed: int, figure1_data: Mapping | None = None) -> di
         "rank": lambda: F.rank_plot(pc),
         "ess_evolution": lambda: F.ess_evolution_plot(pc),
         "heldout": lambda: F.heldout(pc),
+        "heldout_pit": lambda: F.heldout_pit(pc),
         "khat": lambda: F.khat_plot(pc),
     }
     captions = figure_captions(pc)

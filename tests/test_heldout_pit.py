@@ -1,0 +1,138 @@
+"""The held-out one-step predictive as moments and its probability integral transform (PIT).
+
+References: dense numpy Gaussian conditioning with the kernel written out (RBF + linear +
+noise), the normal CDF of scipy, and calibration on data drawn from the GP itself.
+"""
+
+import numpy as np
+import pytest
+import scipy.stats
+
+import bayes_gpdm  # noqa: F401  (float64)
+from bayes_gpdm.inference.comparison import (
+    heldout_moments_switched,
+    heldout_pit,
+    heldout_pointwise_switched,
+)
+from bayes_gpdm.metrics.calibration import pit_calibration
+
+JITTER = 1e-8
+THETA = {
+    "log_rbf_variance": np.log(0.8),
+    "log_lengthscale": np.log(0.7),
+    "log_linear_variance": np.log(0.3),
+    "log_noise_variance": np.log(0.05),
+}
+
+
+def _k(A, B, th):
+    sq = np.sum((A[:, None, :] - B[None]) ** 2, axis=-1)
+    rbf = np.exp(th["log_rbf_variance"]) * np.exp(-0.5 * sq / np.exp(th["log_lengthscale"]) ** 2)
+    return rbf + np.exp(th["log_linear_variance"]) * A @ B.T
+
+
+def _dense(th, X, Y, Xs):
+    """Predictive mean and variance (noise and jitter included) by numpy solves."""
+    noise = np.exp(th["log_noise_variance"]) + JITTER
+    K = _k(X, X, th) + noise * np.eye(len(X))
+    Ks = _k(Xs, X, th)
+    mean = Ks @ np.linalg.solve(K, Y)
+    var = np.diag(_k(Xs, Xs, th)) - np.sum(Ks * np.linalg.solve(K, Ks.T).T, axis=1) + noise
+    return mean, var
+
+
+def _two_states(rng):
+    sets = [(rng.normal(size=(9, 2)), rng.normal(size=(9, 2))) for _ in range(2)]
+    theta = {k: np.array([v, v + 0.3]) for k, v in THETA.items()}  # one θ per state
+    return sets, theta
+
+
+def test_moments_are_the_dense_conditional_of_each_points_state():
+    rng = np.random.default_rng(0)
+    sets, theta = _two_states(rng)
+    Xs = rng.normal(size=(5, 2))
+    states = np.array([0, 1, 1, 0, 1])
+    mean, var = heldout_moments_switched(theta, sets, Xs, states)
+    for s in (0, 1):
+        th = {k: v[s] for k, v in theta.items()}
+        m, v = _dense(th, *sets[s], Xs)
+        rows = states == s
+        np.testing.assert_allclose(np.asarray(mean)[rows], m[rows], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(var)[rows], v[rows], rtol=1e-9)
+    # the Gaussian of those moments has the held-out log density
+    Ys = rng.normal(size=(5, 2))
+    want = scipy.stats.norm.logpdf(Ys, np.asarray(mean), np.sqrt(np.asarray(var))[:, None])
+    got = heldout_pointwise_switched(theta, sets, Xs, Ys, states)
+    np.testing.assert_allclose(np.asarray(got), want.sum(axis=1), rtol=1e-10)
+
+
+def test_pit_is_the_mixture_cdf_over_draws_each_with_its_states():
+    rng = np.random.default_rng(1)
+    sets, theta = _two_states(rng)
+    M = 3
+    draws = {k: v[None] + 0.1 * rng.normal(size=(M, 2)) for k, v in theta.items()}
+    Xs, Ys = rng.normal(size=(4, 2)), rng.normal(size=(4, 2))
+    states = rng.integers(0, 2, size=(M, 4))
+    u = heldout_pit(draws, sets, Xs, Ys, states)
+    want = np.zeros((4, 2))
+    for m in range(M):
+        for j in range(4):
+            th = {k: v[m, states[m, j]] for k, v in draws.items()}
+            mu, var = _dense(th, *sets[states[m, j]], Xs[j : j + 1])
+            want[j] += scipy.stats.norm.cdf(Ys[j], mu[0], np.sqrt(var[0])) / M
+    np.testing.assert_allclose(u, want, rtol=1e-9)
+
+
+def test_a_draw_whose_factorisation_fails_is_left_out():
+    rng = np.random.default_rng(2)
+    sets, theta = _two_states(rng)
+    draws = {k: np.stack([v, v]) for k, v in theta.items()}
+    draws["log_noise_variance"] = draws["log_noise_variance"].copy()
+    draws["log_noise_variance"][1] = np.nan  # outside the support: K not finite
+    Xs, Ys = rng.normal(size=(3, 2)), rng.normal(size=(3, 2))
+    states = np.zeros((2, 3), dtype=int)
+    both = heldout_pit(draws, sets, Xs, Ys, states)
+    first = heldout_pit({k: v[:1] for k, v in draws.items()}, sets, Xs, Ys, states[:1])
+    np.testing.assert_allclose(both, first)
+    failed = heldout_pit({k: v[1:] for k, v in draws.items()}, sets, Xs, Ys, states[1:])
+    assert np.isnan(failed).all()
+
+
+def _gp_replications(noise_scale: float, reps: int = 60, n: int = 25, n_test: int = 8):
+    """PIT values of test points drawn jointly with the training data from the GP (true θ),
+    scored with the noise variance scaled by ``noise_scale``."""
+    rng = np.random.default_rng(3)
+    th = {k: np.asarray([v]) for k, v in THETA.items()}
+    scored = dict(th, log_noise_variance=th["log_noise_variance"] + np.log(noise_scale))
+    out = []
+    for _ in range(reps):
+        X = rng.uniform(-2, 2, size=(n + n_test, 1))
+        K = _k(X, X, THETA) + (np.exp(THETA["log_noise_variance"]) + JITTER) * np.eye(len(X))
+        Y = np.linalg.cholesky(K) @ rng.normal(size=(len(X), 2))  # two independent columns
+        u = heldout_pit(
+            scored, [(X[:n], Y[:n])], X[n:], Y[n:], np.zeros((1, n_test), dtype=int)
+        )
+        out.append(u)
+    return np.concatenate(out)
+
+
+def test_pit_is_uniform_on_data_drawn_from_the_gp_and_not_when_overconfident():
+    u = _gp_replications(1.0)
+    assert scipy.stats.kstest(u.ravel(), "uniform").pvalue > 1e-3
+    cal = pit_calibration(u)
+    for level in ("0.5", "0.8", "0.95"):  # 960 values; 4 binomial sd at most ~0.065
+        assert abs(cal["coverage"][level] - float(level)) < 0.07, cal
+    # a predictive whose noise is a tenth of the truth's is overconfident: low coverage
+    over = pit_calibration(_gp_replications(0.1))
+    assert over["coverage"]["0.5"] < 0.35 and over["ks_distance"] > 3 * cal["ks_distance"]
+
+
+def test_pit_calibration_counts_and_its_empty_case():
+    u = np.array([0.5, 0.3, 0.74, 0.76, 0.02, 0.99, np.nan])
+    c = pit_calibration(u)
+    assert c["num_values"] == 6
+    assert c["coverage"]["0.5"] == pytest.approx(3 / 6)  # |u - 1/2| <= 0.25
+    assert c["coverage"]["0.95"] == pytest.approx(4 / 6)  # 0.02 and 0.99 outside [.025, .975]
+    assert c["ks_distance"] == pytest.approx(scipy.stats.kstest(u[:6], "uniform").statistic)
+    empty = pit_calibration(np.array([np.nan]))
+    assert empty["num_values"] == 0 and empty["coverage"]["0.5"] is None
