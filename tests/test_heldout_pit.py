@@ -11,6 +11,7 @@ import scipy.stats
 import bayes_gpdm  # noqa: F401  (float64)
 from bayes_gpdm.inference.comparison import (
     heldout_moments_switched,
+    heldout_over_draws,
     heldout_pit,
     heldout_pointwise_switched,
 )
@@ -96,6 +97,25 @@ def test_a_draw_whose_factorisation_fails_is_left_out():
     np.testing.assert_allclose(both, first)
     failed = heldout_pit({k: v[1:] for k, v in draws.items()}, sets, Xs, Ys, states[1:])
     assert np.isnan(failed).all()
+
+
+def test_log_densities_over_draws_are_each_draws_pointwise_densities():
+    rng = np.random.default_rng(4)
+    sets, theta = _two_states(rng)
+    M = 4
+    draws = {k: v[None] + 0.2 * rng.normal(size=(M, 2)) for k, v in theta.items()}
+    draws["log_noise_variance"][2, 1] = np.nan  # draw 2 fails where it uses state 1
+    Xs, Ys = rng.normal(size=(6, 2)), rng.normal(size=(6, 2))
+    states = rng.integers(0, 2, size=(M, 6))
+    states[2, 0] = 1
+    log_density, _ = heldout_over_draws(draws, sets, Xs, Ys, states)
+    for m in range(M):
+        th = {k: v[m] for k, v in draws.items()}
+        want = np.asarray(heldout_pointwise_switched(th, sets, Xs, Ys, states[m]))
+        np.testing.assert_allclose(log_density[m], want, rtol=1e-10)
+    assert log_density[2, 0] == -np.inf
+    with pytest.raises(Exception, match="test_states must lie in"):
+        heldout_over_draws(draws, sets, Xs, Ys, states + 1)
 
 
 def _gp_replications(noise_scale: float, reps: int = 60, n: int = 25, n_test: int = 8):

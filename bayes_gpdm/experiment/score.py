@@ -11,7 +11,8 @@
 * **Held out**, at the ``num_draws`` predictive draws: the one-step density of each transition
   of one or more held-out clips (each clip's own transitions, none across clips) under the GP
   of its source point's state, the state chosen by that draw's classifier
-  (:func:`~bayes_gpdm.inference.comparison.heldout_pointwise_switched`).
+  (:func:`~bayes_gpdm.inference.comparison.heldout_over_draws`), and the probability integral
+  transform of each held-out next point under the mixture over the draws (its calibration).
 """
 
 from __future__ import annotations
@@ -26,8 +27,7 @@ import numpy as np
 from ..dynamics.inducing import inducing_sets
 from ..dynamics.model import stack_transitions
 from ..inference.comparison import (
-    heldout_pit,
-    heldout_pointwise_switched,
+    heldout_over_draws,
     loo_pointwise_switched,
     pointwise_over_draws,
     psis_loo,
@@ -64,7 +64,7 @@ class ModelScores:
             ``heldout_pointwise``).
         heldout_pit: ``(num_heldout_transitions, latent_dim)`` probability integral transform
             of each held-out next point's coordinate under the posterior predictive
-            (:func:`heldout_pit_draws`), or ``None``.
+            (:func:`heldout_draws`), or ``None``.
     """
 
     loo_pointwise: np.ndarray
@@ -86,33 +86,14 @@ def heldout_states(draws: ModelDraws, Xh: np.ndarray) -> np.ndarray:
     return np.broadcast_to(states, (M, len(Xh)))
 
 
-def heldout_pointwise_draws(draws: ModelDraws, Xh, Yh, difference: bool) -> np.ndarray:
-    """Held-out one-step log densities ``(num_draws, n)``, each draw with its own states."""
-    states = heldout_states(draws, Xh)
-    data = [(jnp.asarray(X), jnp.asarray(Y)) for X, Y in draws.spec.per_state]
-    Xh, Yh = jnp.asarray(Xh), jnp.asarray(Yh)
-    rows = []
-    for m in range(states.shape[0]):
-        th = {k: jnp.asarray(v[m]) for k, v in draws.theta_draws.items()}
-        s = jnp.asarray(states[m])
-        rows.append(
-            np.asarray(heldout_pointwise_switched(th, data, Xh, Yh, s, difference=difference))
-        )
-    return np.stack(rows)
-
-
-def heldout_pit_draws(draws: ModelDraws, Xh, Yh, difference: bool) -> np.ndarray:
-    """The probability integral transform of every held-out next point, ``(n, d)``, under
-    the draws' one-step predictive (:func:`~bayes_gpdm.inference.comparison.heldout_pit`),
-    each draw with its classifier's states (as :func:`heldout_pointwise_draws`).
+def heldout_draws(draws: ModelDraws, Xh, Yh, difference: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Held-out one-step log densities ``(num_draws, n)``, each draw with its own states, and
+    the held-out next points' PIT ``(n, d)``
+    (:func:`~bayes_gpdm.inference.comparison.heldout_over_draws`).
     """
-    return heldout_pit(
-        draws.theta_draws,
-        draws.spec.per_state,
-        Xh,
-        Yh,
-        heldout_states(draws, Xh),
-        difference=difference,
+    states = heldout_states(draws, Xh)
+    return heldout_over_draws(
+        draws.theta_draws, draws.spec.per_state, Xh, Yh, states, difference=difference
     )
 
 
@@ -287,8 +268,7 @@ def score_model(
         # test targets are next points z_{t+1} whatever the training targets: a difference
         # model predicts z_t + μ(z_t) (scoring differences here was a bug with --difference)
         Xh, Yh = stack_transitions(segs)  # each clip's own transitions
-        held = heldout_pointwise_draws(draws, Xh, Yh, difference)
-        pit = heldout_pit_draws(draws, Xh, Yh, difference)
+        held, pit = heldout_draws(draws, Xh, Yh, difference)
         sizes = tuple(max(len(z) - 1, 0) for z in segs)
     return ModelScores(loo_pw, held, loo, sizes, pit)
 
@@ -317,8 +297,7 @@ __all__ = [
     "MAX_REFITS",
     "REFIT_K",
     "ModelScores",
-    "heldout_pit_draws",
-    "heldout_pointwise_draws",
+    "heldout_draws",
     "heldout_states",
     "refit_loo",
     "without_transition",

@@ -360,19 +360,23 @@ def heldout_moments_switched(
     return mean, jnp.take_along_axis(jnp.stack(variances), pick, axis=0)[0]
 
 
-def heldout_pit(
+def heldout_over_draws(
     theta_draws, per_state, Xtest, Ytest, test_states, *, difference=False, jitter=DEFAULT_JITTER
-) -> np.ndarray:
-    """The probability integral transform of every test next point under the posterior
-    predictive, ``(N_test, d)``.
+) -> tuple[np.ndarray, np.ndarray]:
+    """The held-out one-step predictive at every θ draw: its log densities and the PIT.
 
-    The one-step posterior predictive of transition ``j`` is the mixture over the ``M`` θ draws
-    of ``N(μ_m(x*_j), σ²_m(x*_j) I)`` (:func:`heldout_moments_switched`, each draw with its own
-    states), so coordinate ``c`` of ``y*_j`` has ``u_jc = (1/M) Σ_m Φ((y*_jc - μ_mjc) /
-    σ_mj)``: uniform on ``(0, 1)`` when the predictive is calibrated (Dawid 1984; the held-out
-    counterpart of LOO-PIT). Draws whose factorisation failed are left out of the mixture; a
-    transition without any draw left is NaN. Consecutive transitions of a clip are dependent,
-    so the ``u`` are not independent uniforms even then.
+    One vectorised pass over the ``M`` draws computes the moments of each test transition's
+    predictive (:func:`heldout_moments_switched`, each draw with its own states), then
+
+    * ``log_density[m, j] = Σ_c log N(y*_jc; μ_mjc, σ²_mj)``, the value of
+      :func:`heldout_pointwise_switched` at draw ``m`` (``-inf`` where the draw's
+      factorisation failed);
+    * ``pit[j, c] = (1/M) Σ_m Φ((y*_jc - μ_mjc) / σ_mj)``, the probability integral transform
+      of coordinate ``c`` under the mixture over the draws: uniform on ``(0, 1)`` when the
+      predictive is calibrated (Dawid 1984; the held-out counterpart of LOO-PIT). Failed
+      draws are left out of the mixture; a transition without any draw left is NaN.
+      Consecutive transitions of a clip are dependent, so the ``u`` are not independent
+      uniforms even then.
 
     Args:
         theta_draws: θ with a leading ``M`` axis on every leaf (``(M,)`` or ``(M, num_states)``).
@@ -382,24 +386,40 @@ def heldout_pit(
         test_states: ``(M, N_test)`` integer states (zeros for one state).
         difference: training targets are differences.
         jitter: absolute diagonal jitter.
+
+    Returns:
+        ``(log_density (M, N_test), pit (N_test, d))``.
     """
     from scipy.special import ndtr
 
     data = [tuple(jnp.asarray(a, jnp.float64) for a in pair) for pair in per_state]
     theta = {k: jnp.asarray(v, jnp.float64) for k, v in theta_draws.items()}
     Xtest, Ytest = _pairs(Xtest, Ytest, "Xtest, Ytest")
-    states = jnp.asarray(np.asarray(test_states, dtype=np.int32))
+    states = np.asarray(test_states)
+    if states.size and (states.min() < 0 or states.max() >= len(data)):
+        raise BayesGPDMError(f"test_states must lie in [0, {len(data)}), got {states.min()}..")
     moments = jax.vmap(
         lambda th, s: heldout_moments_switched(
             th, data, Xtest, s, difference=difference, jitter=jitter
         )
     )
-    mean, var = (np.asarray(a) for a in moments(theta, states))  # (M, n, d), (M, n)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        u = ndtr((np.asarray(Ytest)[None] - mean) / np.sqrt(var)[..., None])  # (M, n, d)
+    mean, var = (np.asarray(a) for a in moments(theta, jnp.asarray(states.astype(np.int32))))
+    y = np.asarray(Ytest)[None]  # (1, n, d) against (M, n, d)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        log_density = -0.5 * (
+            y.shape[-1] * (LOG_2PI + np.log(var)) + np.sum((y - mean) ** 2, axis=-1) / var
+        )
+        u = ndtr((y - mean) / np.sqrt(var)[..., None])
+    log_density = np.where(np.isfinite(log_density), log_density, -np.inf)
     ok = np.isfinite(u)
     count = ok.sum(axis=0)
-    return np.where(count > 0, np.where(ok, u, 0.0).sum(axis=0) / np.maximum(count, 1), np.nan)
+    pit = np.where(count > 0, np.where(ok, u, 0.0).sum(axis=0) / np.maximum(count, 1), np.nan)
+    return log_density, pit
+
+
+def heldout_pit(theta_draws, per_state, Xtest, Ytest, test_states, **kwargs) -> np.ndarray:
+    """The PIT ``(N_test, d)`` of :func:`heldout_over_draws` (same arguments)."""
+    return heldout_over_draws(theta_draws, per_state, Xtest, Ytest, test_states, **kwargs)[1]
 
 
 # --------------------------------------------------------------------------- over draws
