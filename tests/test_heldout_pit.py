@@ -156,3 +156,73 @@ def test_pit_calibration_counts_and_its_empty_case():
     assert c["ks_distance"] == pytest.approx(scipy.stats.kstest(u[:6], "uniform").statistic)
     empty = pit_calibration(np.array([np.nan]))
     assert empty["num_values"] == 0 and empty["coverage"]["0.5"] is None
+
+
+# ------------------------------------------------------------------------------- LOO-PIT
+
+
+def _dense_loo(th, X, Y):
+    """Leave-one-out predictive mean and sd of every target, by conditioning on the others."""
+    n = len(X)
+    mu, sd = np.zeros_like(Y), np.zeros(n)
+    for i in range(n):
+        keep = np.arange(n) != i
+        m, v = _dense(th, X[keep], Y[keep], X[i : i + 1])
+        mu[i], sd[i] = m[0], np.sqrt(v[0])
+    return mu, sd
+
+
+def test_loo_terms_are_the_loo_densities_and_the_standardised_loo_residuals():
+    from bayes_gpdm.inference.comparison import loo_pointwise_switched, loo_terms_switched
+
+    rng = np.random.default_rng(5)
+    sets, theta = _two_states(rng)
+    terms = np.asarray(loo_terms_switched(theta, sets))
+    np.testing.assert_allclose(terms[:, 0], np.asarray(loo_pointwise_switched(theta, sets)))
+    for s, (X, Y) in enumerate(sets):
+        th = {k: v[s] for k, v in theta.items()}
+        mu, sd = _dense_loo(th, X, Y)
+        rows = slice(9 * s, 9 * (s + 1))  # state-major
+        np.testing.assert_allclose(terms[rows, 1:], (Y - mu) / sd[:, None], rtol=1e-7, atol=1e-9)
+
+
+def test_loo_pit_matches_arviz_loo_pit_on_predictive_draws():
+    """The closed-form Gaussian CDF against ArviZ's weighted ECDF of predictive draws (one per
+    posterior draw, the same PSIS weights): equal within the draws' Monte-Carlo error."""
+    import arviz as az
+
+    from bayes_gpdm.inference.comparison import loo_pit, loo_terms_switched, pointwise_over_draws
+
+    rng = np.random.default_rng(6)
+    X = rng.uniform(-2, 2, size=(14, 1))
+    Y = np.sin(2 * X) + 0.2 * rng.normal(size=X.shape)
+    M = 4000
+    draws = {k: v + 0.15 * rng.normal(size=M) for k, v in THETA.items()}
+    terms = pointwise_over_draws(loo_terms_switched, draws, [(X, Y)])  # (M, n, 2)
+    u, k = loo_pit(terms[..., 0], terms[..., 1:])
+    assert u.shape == (14, 1) and np.all(k < 0.7)
+    # a predictive draw per posterior draw: y_rep = y - r σ + σ ε, since r = (y - μ) / σ
+    sd = np.stack([_dense_loo({kk: v[m] for kk, v in draws.items()}, X, Y)[1] for m in range(300)])
+    mu = Y[None, :, 0] - terms[:300, :, 1] * sd
+    y_rep = mu + sd * rng.normal(size=mu.shape)
+    lw, _ = az.psislw(-terms[:300, :, 0].T)
+    ref = az.loo_pit(y=Y[:, 0], y_hat=y_rep.T, log_weights=lw)
+    u300, _ = loo_pit(terms[:300, :, 0], terms[:300, :, 1:])
+    np.testing.assert_allclose(u300[:, 0], ref, atol=0.12)  # one draw each: ~1/sqrt(ESS)
+    assert np.mean(np.abs(u300[:, 0] - ref)) < 0.05
+
+
+def test_loo_pit_is_uniform_on_data_drawn_from_the_gp():
+    from bayes_gpdm.inference.comparison import loo_pit, loo_terms_switched
+
+    rng = np.random.default_rng(7)
+    th = {k: np.asarray(v) for k, v in THETA.items()}
+    us = []
+    for _ in range(40):
+        X = rng.uniform(-2, 2, size=(20, 1))
+        K = _k(X, X, THETA) + (np.exp(THETA["log_noise_variance"]) + JITTER) * np.eye(20)
+        Y = np.linalg.cholesky(K) @ rng.normal(size=(20, 2))
+        terms = np.asarray(loo_terms_switched(th, [(X, Y)]))[None]  # one draw: the truth
+        us.append(loo_pit(np.repeat(terms[..., 0], 2, 0), np.repeat(terms[..., 1:], 2, 0))[0])
+    u = np.concatenate(us)
+    assert scipy.stats.kstest(u.ravel(), "uniform").pvalue > 1e-3

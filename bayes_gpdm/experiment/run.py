@@ -81,6 +81,7 @@ class ModelPosterior:
     loo_pointwise = property(lambda self: self.scores.loo_pointwise)
     heldout_pointwise = property(lambda self: self.scores.heldout_pointwise)
     heldout_pit = property(lambda self: self.scores.heldout_pit)
+    loo_pit = property(lambda self: self.scores.loo_pit)
 
 
 @dataclass(frozen=True)

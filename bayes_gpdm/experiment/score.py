@@ -28,7 +28,9 @@ from ..dynamics.inducing import inducing_sets
 from ..dynamics.model import stack_transitions
 from ..inference.comparison import (
     heldout_over_draws,
+    loo_pit,
     loo_pointwise_switched,
+    loo_terms_switched,
     pointwise_over_draws,
     psis_loo,
 )
@@ -65,6 +67,9 @@ class ModelScores:
         heldout_pit: ``(num_heldout_transitions, latent_dim)`` probability integral transform
             of each held-out next point's coordinate under the posterior predictive
             (:func:`heldout_draws`), or ``None``.
+        loo_pit: ``(num_transitions, latent_dim)`` LOO-PIT of each training target's
+            coordinate (:func:`~bayes_gpdm.inference.comparison.loo_pit`, PSIS weights), in
+            state-major order.
     """
 
     loo_pointwise: np.ndarray
@@ -72,6 +77,7 @@ class ModelScores:
     loo: dict | None = None
     heldout_sizes: tuple[int, ...] | None = None
     heldout_pit: np.ndarray | None = None
+    loo_pit: np.ndarray | None = None
 
 
 def heldout_states(draws: ModelDraws, Xh: np.ndarray) -> np.ndarray:
@@ -251,26 +257,23 @@ def score_model(
     """
     data = [(np.asarray(X), np.asarray(Y)) for X, Y in draws.spec.per_state]
     theta = draws.ensemble.theta_draws()
-    loo_pw = np.asarray(pointwise_over_draws(loo_pointwise_switched, theta, data, draw_axes=2))
+    # column 0: log p(y_i | y_-i, θ); the rest: standardised LOO residuals (for LOO-PIT)
+    terms = np.asarray(pointwise_over_draws(loo_terms_switched, theta, data, draw_axes=2))
+    loo_pw = np.ascontiguousarray(terms[..., 0])
     loo = None  # without refits the summary computes PSIS-LOO from loo_pointwise
+    psis = psis_loo(loo_pw, num_walkers=draws.ensemble.num_walkers)
+    pit, _ = loo_pit(loo_pw, terms[..., 1:], reff=psis["reff"])
     if refit is not None:
-        walkers = draws.ensemble.num_walkers
-        loo = refit_loo(
-            draws,
-            psis_loo(loo_pw, num_walkers=walkers),
-            difference,
-            *refit,
-            max_refits=max_refits,
-        )
-    held = sizes = pit = None
+        loo = refit_loo(draws, psis, difference, *refit, max_refits=max_refits)
+    held = sizes = held_pit = None
     segs = _segments(heldout_latents)
     if segs is not None:
         # test targets are next points z_{t+1} whatever the training targets: a difference
         # model predicts z_t + μ(z_t) (scoring differences here was a bug with --difference)
         Xh, Yh = stack_transitions(segs)  # each clip's own transitions
-        held, pit = heldout_draws(draws, Xh, Yh, difference)
+        held, held_pit = heldout_draws(draws, Xh, Yh, difference)
         sizes = tuple(max(len(z) - 1, 0) for z in segs)
-    return ModelScores(loo_pw, held, loo, sizes, pit)
+    return ModelScores(loo_pw, held, loo, sizes, held_pit, pit)
 
 
 def score(

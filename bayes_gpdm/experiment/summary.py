@@ -26,7 +26,10 @@ adds ``report`` (preset, seed, package ``version``, the command's ``inputs``, fi
         loo                    psis_loo(...) of the LOO pointwise densities; the points of
                                Pareto k > 0.7 computed from p(θ | y_-i) (``refitted``: their
                                indices; ``importance``: those by importance sampling, with
-                               ``importance_k`` their k; the rest by MCMC refits)
+                               ``importance_k`` their k; the rest by MCMC refits);
+                               ``calibration``: pit_calibration(...) of the LOO-PIT of the
+                               training targets whose k <= 0.7 (``num_points_left_out`` the
+                               others; since schema 6)
         heldout                elpd_heldout(...) + per_draw_mean_per_transition over every
                                held-out transition (with held-out clips), and ``per_clip``
                                {name: the same of that clip's transitions} (since schema 4);
@@ -61,7 +64,8 @@ from .score import ModelScores
 #: keeps its ``thresholds``; a report adds ``report.version`` and ``report.inputs``. 4: training
 #: sets of several clips (``clips``, ``heldout_clips``, ``heldout.per_clip``). 5: each clip's seam
 #: (``clips[].seam_step``, ``max_step``, ``closure``; a cyclic clip whose seam is a jump is open).
-#: 6: ``heldout.calibration`` (the held-out predictive's PIT coverage).
+#: 6: ``heldout.calibration`` and ``loo.calibration`` (PIT coverage of the held-out predictive
+#: and LOO-PIT of the training targets).
 SCHEMA_VERSION = 6
 
 
@@ -126,6 +130,11 @@ def model_summary(
             else scores.loo
         ),
     }
+    if scores.loo_pit is not None:  # LOO-PIT of the points PSIS handles (k <= 0.7)
+        k = np.asarray(res["loo"]["pareto_k"], dtype=np.float64)
+        cal = pit_calibration(np.asarray(scores.loo_pit)[k <= 0.7])
+        cal["num_points_left_out"] = int(np.sum(k > 0.7))
+        res["loo"] = {**res["loo"], "calibration": cal}
     if draws.classifier is not None:
         res["classifier_diagnostics"] = summarize(draws.classifier).to_dict()
     if scores.heldout_pointwise is not None:

@@ -184,6 +184,74 @@ def loo_pointwise_switched(theta, per_state, *, jitter: float = DEFAULT_JITTER) 
     )
 
 
+def loo_terms_switched(theta, per_state, *, jitter: float = DEFAULT_JITTER) -> jax.Array:
+    """:func:`loo_pointwise_switched` and the standardised leave-one-out residuals, in one pass.
+
+    Column 0 is ``log p(y_i | y_-i, θ)`` (the same operations as :func:`loo_pointwise`), and
+    columns ``1..d`` are ``r_ic = (y_ic - μ_-i,c) / σ_-i = α_ic / √c_i`` (R&W eqs. 5.10-5.12:
+    ``μ_-i = y_i - α_i / c_i``, ``σ²_-i = 1 / c_i``), so ``Φ(r_ic)`` is the leave-one-out
+    predictive CDF at the observed value given ``θ`` (:func:`loo_pit`). One array, so that
+    :func:`pointwise_over_draws` maps it as any pointwise function; NaN residuals where a
+    factorisation failed.
+
+    Returns:
+        ``(Σ_s N_s, 1 + d)`` in state-major order.
+    """
+    per_state = list(per_state)
+    if not per_state:
+        raise BayesGPDMError("per_state holds no transition set")
+    parts = []
+    for t, (X, Y) in zip(_per_state_theta(theta, len(per_state)), per_state, strict=True):
+        X, Y = _loo_pairs(X, Y)
+        solver = factorize(training_covariance(gpdm_kernel(t), X, jitter))
+        Linv = solver.inverse_factor()
+        c = jnp.sum(Linv * Linv, axis=0)
+        alpha = solver.solve(Y)
+        r = jnp.where(solver.ok, alpha / jnp.sqrt(c)[:, None], jnp.nan)
+        parts.append(jnp.concatenate([_loo_closed_form(alpha, c, solver.ok)[:, None], r], axis=1))
+    return jnp.concatenate(parts)
+
+
+def loo_pit(log_lik, residuals, *, reff: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """LOO-PIT: the leave-one-out predictive CDF of each training target at its value.
+
+    ``u_ic = Σ_m w_im Φ(r_icm)`` over the posterior draws ``m``, with ``r`` the standardised
+    leave-one-out residuals of :func:`loo_terms_switched` and ``w_im`` the Pareto-smoothed
+    importance weights of PSIS-LOO, ``∝ 1 / p(y_i | y_-i, θ_m)`` (:func:`arviz.psislw`;
+    Gabry et al. 2019 for LOO-PIT, Vehtari et al. 2024 for the smoothing): the closed-form
+    Gaussian CDF replaces the predictive draws of :func:`arviz.loo_pit`. Uniform when the
+    model is calibrated; unreliable where the point's Pareto ``k`` exceeds 0.7.
+
+    Args:
+        log_lik: ``(..., n)`` ``log p(y_i | y_-i, θ_m)``, the draw axes first.
+        residuals: ``(..., n, d)`` at the same draws.
+        reff: relative efficiency of the draws (PSIS).
+
+    Returns:
+        ``(u (n, d), pareto_k (n,))``.
+    """
+    import arviz as az
+    from scipy.special import ndtr
+
+    ll = np.asarray(log_lik, dtype=np.float64)
+    r = np.asarray(residuals, dtype=np.float64)
+    n, d = r.shape[-2:]
+    ll = ll.reshape(-1, n)
+    r = r.reshape(-1, n, d)
+    bad = ~np.isfinite(ll)
+    if bad.all():
+        return np.full((n, d), np.nan), np.full(n, np.inf)
+    # a failed draw (its full likelihood -inf too: it is not a posterior draw) gets no weight
+    neg = np.where(bad, np.min(-ll[~bad]) - 1e3, -ll)
+    lw, k = az.psislw(neg.T, reff=reff)  # (n, M) normalised log weights
+    w = np.exp(np.asarray(lw)).T  # (M, n)
+    w = np.where(bad, 0.0, w)
+    w = w / np.maximum(w.sum(axis=0, keepdims=True), np.finfo(float).tiny)
+    with np.errstate(invalid="ignore"):
+        cdf = np.where(np.isfinite(r), ndtr(r), 0.0)
+    return np.einsum("mn,mnd->nd", w, cdf), np.asarray(k, dtype=np.float64)
+
+
 def state_major_order(states) -> np.ndarray:
     """Transition indices in state-major order: ``order[k]`` is the transition behind entry ``k``.
 

@@ -933,44 +933,69 @@ def heldout(pc) -> Figure:
     return fig
 
 
+def _pit_panel(ax, u, colour: str, title: str) -> None:
+    """The ECDF of PIT values ``u`` less the uniform's, with ArviZ's 95 % simultaneous band."""
+    import arviz as az
+    from scipy.stats import uniform
+
+    u = np.asarray([] if u is None else u, dtype=np.float64).ravel()
+    u = u[np.isfinite(u)]
+    if u.size < 2:
+        ax.text(0.5, 0.5, "no values", transform=ax.transAxes, ha="center", va="center")
+    else:
+        az.plot_ecdf(
+            u,
+            cdf=uniform(0, 1).cdf,
+            difference=True,
+            confidence_bands=True,
+            ci_prob=0.95,
+            ax=ax,
+            plot_kwargs={"color": colour},
+            fill_kwargs={"color": reference_colour(), "alpha": 0.25},
+            random_state=0,
+        )
+        ax.axhline(0.0, color=reference_colour(), lw=0.8)
+    ax.set_xlabel("PIT value u (no unit)", fontsize=9)
+    ax.set_ylabel("ECDF(u) − u", fontsize=9)
+    ax.set_title(title, fontsize=9)
+
+
+def _coverage_title(model: str, calibration) -> str:
+    c = (calibration or {}).get("coverage") or {}
+    text = " / ".join(f"{c[k]:.2f}" for k in ("0.5", "0.8", "0.95") if c.get(k) is not None)
+    return f"{model}: coverage {text or 'n/a'} at 50/80/95 %"
+
+
 def heldout_pit(pc) -> Figure:
     """Calibration of the held-out one-step predictive: the empirical CDF of the held-out next
     points' PIT values less the uniform's (:func:`arviz.plot_ecdf` with ``difference=True``
     and its 95 % simultaneous band for independent uniforms), one panel per model, with the
     coverage of the 50 / 80 / 95 % central intervals in the title (the summary's).
     """
-    import arviz as az
-    from scipy.stats import uniform
-
     fig = new_figure(3.0)
     axes = np.atleast_1d(fig.subplots(1, len(MODELS), sharey=True))
     with arviz_style():
         for ax, m in zip(axes, MODELS, strict=True):
-            pit = pc.models[m].heldout_pit
-            u = np.asarray([] if pit is None else pit, dtype=np.float64).ravel()
-            u = u[np.isfinite(u)]
-            if u.size < 2:
-                ax.text(0.5, 0.5, "no held-out clip was scored", transform=ax.transAxes,
-                        ha="center", va="center")  # fmt: skip
-                continue
-            az.plot_ecdf(
-                u,
-                cdf=uniform(0, 1).cdf,
-                difference=True,
-                confidence_bands=True,
-                ci_prob=0.95,
-                ax=ax,
-                plot_kwargs={"color": model_colours()[m]},
-                fill_kwargs={"color": reference_colour(), "alpha": 0.25},
-                random_state=0,
-            )
-            ax.axhline(0.0, color=reference_colour(), lw=0.8)
-            cov = ((pc.summary.get(m) or {}).get("heldout") or {}).get("calibration") or {}
-            c = cov.get("coverage") or {}
-            text = " / ".join(f"{c[k]:.2f}" for k in ("0.5", "0.8", "0.95") if c.get(k) is not None)
-            ax.set_xlabel("PIT value u (no unit)", fontsize=9)
-            ax.set_ylabel("ECDF(u) − u", fontsize=9)
-            ax.set_title(f"{m}: coverage {text} at 50/80/95 %", fontsize=9)
+            cal = ((pc.summary.get(m) or {}).get("heldout") or {}).get("calibration")
+            _pit_panel(ax, pc.models[m].heldout_pit, model_colours()[m], _coverage_title(m, cal))
+    axes[-1].yaxis.label.set_visible(False)
+    return fig
+
+
+def loo_pit(pc) -> Figure:
+    """LOO-PIT of the training targets (the points whose Pareto ``k`` is at most 0.7), drawn as
+    :func:`heldout_pit`, one panel per model.
+    """
+    fig = new_figure(3.0)
+    axes = np.atleast_1d(fig.subplots(1, len(MODELS), sharey=True))
+    with arviz_style():
+        for ax, m in zip(axes, MODELS, strict=True):
+            loo = (pc.summary.get(m) or {}).get("loo") or {}
+            u = pc.models[m].loo_pit
+            if u is not None:
+                k = np.asarray(loo.get("pareto_k", np.zeros(len(u))), dtype=np.float64)
+                u = np.asarray(u)[k <= 0.7]
+            _pit_panel(ax, u, model_colours()[m], _coverage_title(m, loo.get("calibration")))
     axes[-1].yaxis.label.set_visible(False)
     return fig
 
@@ -992,6 +1017,7 @@ __all__ = [
     "foot_bands",
     "heldout",
     "heldout_pit",
+    "loo_pit",
     "khat_plot",
     "label_colours",
     "latent_trajectory",

@@ -64,7 +64,7 @@ SECTIONS = (
     ("metrics", "Metric posteriors", ("metric_posteriors",)),
     ("hyperparameters", "Hyperparameter posterior", ("pair",)),
     ("diagnostics", "Sampler diagnostics", ("rank", "ess_evolution")),
-    ("comparison", "Model comparison", ("heldout", "khat")),
+    ("comparison", "Model comparison", ("heldout", "loo_pit", "khat")),
     ("animation", "Animation", ()),
     ("downloads", "Downloads", ()),
     ("accessibility", "Colour accessibility", ()),
@@ -875,6 +875,12 @@ def figure_captions(pc) -> dict[str, str]:
                 "guide, not a test. The title gives the fraction inside the central 50, 80 and "
                 "95 % intervals."
             ),
+            "loo_pit": (
+                "LOO-PIT of the training targets, read as the held-out figure above: u is each "
+                "training next point's coordinate under the leave-one-out predictive (the exact "
+                "GP conditional given θ, averaged over the posterior by PSIS weights); only the "
+                "points whose Pareto k is at most 0.7, where those weights can be trusted."
+            ),
             "khat": (
                 "Pareto shape k (ArviZ plot_khat) of the PSIS-LOO importance weights of each "
                 "training transition, per model (the switched model's transitions grouped by "
@@ -914,6 +920,7 @@ def default_figures(pc, *, seed: int, figure1_data: Mapping | None = None) -> di
         "ess_evolution": lambda: F.ess_evolution_plot(pc),
         "heldout": lambda: F.heldout(pc),
         "heldout_pit": lambda: F.heldout_pit(pc),
+        "loo_pit": lambda: F.loo_pit(pc),
         "khat": lambda: F.khat_plot(pc),
     }
     captions = figure_captions(pc)
