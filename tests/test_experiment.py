@@ -106,7 +106,9 @@ def test_heldout_scores_next_points_with_difference_targets():
     theta = {"log_rbf_variance": -1.0, "log_lengthscale": 0.0, "log_linear_variance": -2.0,
              "log_noise_variance": -3.0}  # fmt: skip
     draws1 = {k: np.full(1, v) for k, v in theta.items()}
-    ens = SimpleNamespace(theta_draws=lambda: {k: v[None] for k, v in draws1.items()})
+    ens = SimpleNamespace(
+        theta_draws=lambda: {k: v[None] for k, v in draws1.items()}, num_walkers=1
+    )
     spec = ModelSpec("unswitched", ((X, Yd),), ("all",), True, (X, Yd))
     got = score_model(ModelDraws(spec, ens, draws1, theta), Zh, difference=True)
     k = gpdm_kernel(theta)

@@ -260,11 +260,12 @@ def score_model(
     # column 0: log p(y_i | y_-i, θ); the rest: standardised LOO residuals (for LOO-PIT)
     terms = np.asarray(pointwise_over_draws(loo_terms_switched, theta, data, draw_axes=2))
     loo_pw = np.ascontiguousarray(terms[..., 0])
-    loo = None  # without refits the summary computes PSIS-LOO from loo_pointwise
-    psis = psis_loo(loo_pw, num_walkers=draws.ensemble.num_walkers)
-    pit, _ = loo_pit(loo_pw, terms[..., 1:], reff=psis["reff"])
-    if refit is not None:
-        loo = refit_loo(draws, psis, difference, *refit, max_refits=max_refits)
+    loo = pit = None  # without refits the summary computes PSIS-LOO from loo_pointwise
+    if loo_pw[..., 0].size > 1:  # PSIS needs draws
+        psis = psis_loo(loo_pw, num_walkers=draws.ensemble.num_walkers)
+        pit, _ = loo_pit(loo_pw, terms[..., 1:], reff=psis["reff"])
+        if refit is not None:
+            loo = refit_loo(draws, psis, difference, *refit, max_refits=max_refits)
     held = sizes = held_pit = None
     segs = _segments(heldout_latents)
     if segs is not None:
