@@ -781,12 +781,18 @@ def cmd_report(args) -> int:
     return 0
 
 
-def cmd_states(args) -> int:
+def states_summary(args) -> dict:
+    """What ``states`` prints: the learned states (:func:`~bayes_gpdm.experiment.states.
+    infer_states`), the AR-HMM baseline on the same latents (``--arhmm-restarts 0``: none) and,
+    with held-out clips, the held-out one-step density of the GP models and the baseline.
+    """
     from .contacts import write_labels_csv
-    from .experiment.fit import fit_models
-    from .experiment.states import infer_states, mode_labels
+    from .experiment import MODELS
+    from .experiment.fit import fit_models, heldout_metrics
+    from .experiment.states import arhmm_baseline, infer_states, mode_labels
 
     motions = [m for m, _ in load_sources(args)]
+    heldout = load_heldout(args)
     fm = fit_models(motions, [m.contacts for m in motions], model_settings(args))
     inf = infer_states(
         fm,
@@ -803,12 +809,82 @@ def cmd_states(args) -> int:
         for clip, lab in zip(fm.clips, labels, strict=True):
             path = out if len(labels) == 1 else out.with_name(f"{out.stem}_{clip.name}{out.suffix}")
             written.append(str(write_labels_csv(lab, path)))
-    s = inf.summary() | {
+    baseline = None
+    if args.arhmm_restarts:
+        baseline = arhmm_baseline(
+            fm,
+            args.num_states,
+            heldout or None,
+            kappa=args.kappa,
+            num_restarts=args.arhmm_restarts,
+            seed=args.seed,
+        ).summary()
+    return inf.summary() | {
         "clips": [c.name for c in fm.clips],
         "latent_dim": fm.latent_map.latent_dim,
         "transitions": int(sum(inf.lengths)),
         "labels_written": written,
+        "heldout_clips": [h.name for h in heldout],
+        "heldout": {m: heldout_metrics(fm, heldout, m) for m in MODELS} if heldout else {},
+        "arhmm": baseline,
     }
+
+
+def _print_states_table(s: dict) -> None:
+    """The comparison table of ``states``: agreement with the contact labels and held-out nats."""
+    a, b = s["agreement"], s["arhmm"]
+    held = s["heldout"]
+    if b and b["heldout"]:
+        held = held | {"arhmm": b["heldout"]}
+    K = s["num_states"]
+    rows = [
+        ("unswitched GP", None, None),
+        ("switched GP (contact labels)", None, None),
+        (
+            f"learned states (K = {K}, MCMC)",
+            f"{a['accuracy']['mean']:.2f} [{a['accuracy']['q05']:.2f}, {a['accuracy']['q95']:.2f}]",
+            f"{a['ari']['mean']:.2f} [{a['ari']['q05']:.2f}, {a['ari']['q95']:.2f}]",
+        ),
+    ]
+    keys = ["unswitched", "switched", None]
+    if b:
+        rows.append(
+            (
+                f"AR-HMM (K = {K}, EM)",
+                f"{b['agreement']['accuracy']:.2f}",
+                f"{b['agreement']['ari']:.2f}",
+            )
+        )
+        keys.append("arhmm")
+    if held:
+        h = next(iter(held.values()))
+        print(
+            f"\nheld-out one-step log density on {h['clip']} ({h['num_transitions']} transitions):"
+        )
+    else:
+        print()
+    print(f"  {'model':<30} {'matched acc.':>18} {'ARI':>18} {'nats/transition':>16}")
+    for (name, acc, ari), key in zip(rows, keys, strict=True):
+        if key is not None and key not in held and acc is None:
+            continue  # a GP model without held-out clips says nothing here
+        nats = held.get(key, {}).get("one_step_log_density_per_transition") if key else None
+        print(
+            f"  {name:<30} {acc or '-':>18} {ari or '-':>18} "
+            f"{'-' if nats is None else f'{nats:.3f}':>16}"
+        )
+    if b:
+        names = ", ".join(
+            f"{st['state']} ~ {st['matches'] or '-'} {st['fraction']:.0%}" for st in b["states"]
+        )
+        print(
+            f"  AR-HMM states (Viterbi): {names}; training log likelihood "
+            f"{b['log_likelihood_per_transition']:.3f} nats/transition, best of "
+            f"{b['restarts']} EM restarts"
+        )
+
+
+def cmd_states(args) -> int:
+    s = states_summary(args)
     if args.json:
         print(json.dumps(s, indent=2))
         return 0
@@ -845,7 +921,8 @@ def cmd_states(args) -> int:
             f"not converged: the chains disagree (R-hat up to {worst:.2f} > 1.01); the numbers "
             "above are not a posterior yet: run more --sweeps or --chains"
         )
-    for w in written:
+    _print_states_table(s)
+    for w in s["labels_written"]:
         print(f"labels written to {w} (use with report --labels)")
     return 0
 
@@ -934,6 +1011,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="extra prior weight on staying in a state (sticky Dirichlet; default 10)",
     )
     p.add_argument("--seed", type=_seed, default=0, help="seed (default 0)")
+    p.add_argument(
+        "--arhmm-restarts",
+        type=_non_negative_int,
+        default=8,
+        metavar="N",
+        help="EM restarts of the autoregressive-HMM baseline on the same latents (default 8; "
+        "0: no baseline)",
+    )
     _add_model_args(p)
     p.add_argument(
         "--write-labels",

@@ -24,6 +24,8 @@ def test_learned_states_on_the_walk_are_scored_and_written_as_labels(tmp_path, c
         "1",
         "--latent-dim",
         "3",
+        "--arhmm-restarts",
+        "2",
     ]
     assert main([*argv, "--json", "--write-labels", str(csv)]) == 0
     s = json.loads(capsys.readouterr().out)
@@ -43,7 +45,29 @@ def test_learned_states_on_the_walk_are_scored_and_written_as_labels(tmp_path, c
     accuracy = C[rows, cols].sum() / walk.num_frames
     band = s["agreement"]["accuracy"]
     assert band["q05"] - 1 / 39 <= accuracy <= band["q95"] + 1 / 39, (accuracy, band)
+    # the AR-HMM baseline on the same 39 transitions: its agreement by the same independent
+    # matching, and held-out one-step densities of the same held-out transitions as the GP models'
+    b = s["arhmm"]
+    assert b["num_states"] == 2 and b["restarts"] == 2 and b["stickiness"] == 10.0
+    viterbi = np.array(b["viterbi_states"])
+    assert viterbi.shape == (39,)
+    truth = contact.states[:39]  # the walk is cyclic: transition t starts at frame t
+    C = np.zeros((2, len(contact.alphabet)))
+    np.add.at(C, (viterbi, truth), 1)
+    rows, cols = linear_sum_assignment(-C)
+    assert b["agreement"]["accuracy"] == C[rows, cols].sum() / 39
+    assert -1 <= b["agreement"]["ari"] <= 1
+    assert s["heldout_clips"] == ["walker/0walk_forward"]
+    held = {m: s["heldout"][m] for m in ("unswitched", "switched")} | {"arhmm": b["heldout"]}
+    assert {h["num_transitions"] for h in held.values()} == {37}
+    for h in held.values():
+        assert (
+            abs(h["one_step_log_density_total"] / 37 - h["one_step_log_density_per_transition"])
+            < 1e-9
+        )
     # the readable form says the same
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "K = 2, 2 chains x 40 sweeps" in out and "matched accuracy" in out
+    assert "AR-HMM (K = 2, EM)" in out and "nats/transition" in out
+    assert f"{b['heldout']['one_step_log_density_per_transition']:.3f}" in out

@@ -10,6 +10,12 @@ the chains and the integrated autocorrelation time (in sweeps) of the state frac
 :func:`mode_labels` turns the posterior mode of each transition into per-frame labels that
 ``report --labels`` takes, so the switched model can be fitted on learned states.
 
+The known baseline beside it, :func:`arhmm_baseline`: a ``K``-state Gaussian autoregressive HMM
+(:mod:`bayes_gpdm.inference.arhmm`, dynamax's) fitted by EM to the same latent segments, its
+Viterbi states named and scored by the same functions, and its one-step predictive density of
+held-out clips' latent transitions in the units of the GP models' (:func:`~bayes_gpdm.experiment.
+fit.heldout_metrics`).
+
 Only the hyperparameter posterior of the dynamics given the learned labels is this module's; the
 switched-by-inference model in the report (its predictive, held-out density, LOO) is not built
 here yet.
@@ -17,6 +23,7 @@ here yet.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import arviz as az
@@ -24,6 +31,7 @@ import emcee
 import numpy as np
 
 from ..dynamics.model import close_cycles
+from ..inference.arhmm import ARHMMFit, fit_arhmm
 from ..inference.state_labels import (
     StateNames,
     align_result,
@@ -33,8 +41,8 @@ from ..inference.state_labels import (
 )
 from ..inference.state_sampler import StatesResult, sample_states
 from ..inference.states import DEFAULT_ALPHA, DEFAULT_KAPPA, states_problem
-from ..motion.motion import ContactLabels
-from .fit import FittedModels
+from ..motion.motion import ContactLabels, Motion
+from .fit import FittedModels, heldout_latents
 
 
 @dataclass(frozen=True)
@@ -187,7 +195,107 @@ def mode_labels(inferred: InferredStates, fm: FittedModels) -> list[ContactLabel
     return out
 
 
+@dataclass(frozen=True)
+class ARHMMBaseline:
+    """The AR-HMM baseline on a training set (:func:`arhmm_baseline`).
+
+    Attributes:
+        fit: the fitted AR-HMM (its Viterbi states, parameters and log likelihood).
+        names: each AR-HMM state's best-matching contact state and the agreement of the Viterbi
+            states (one "draw").
+        heldout: the held-out one-step log density, the keys of
+            :func:`~bayes_gpdm.experiment.fit.heldout_metrics` (``None``: no held-out clip).
+    """
+
+    fit: ARHMMFit
+    names: StateNames
+    heldout: dict | None
+
+    def summary(self) -> dict:
+        """JSON-ready: the fit, per state its name and fraction, the agreement, held-out."""
+        f = self.fit
+        n = f.states.size
+        return {
+            "model": "arhmm",
+            "num_states": f.num_states,
+            "stickiness": f.stickiness,
+            "prior_weight": f.prior_weight,
+            "restarts": int(f.restart_log_posteriors.size),
+            "log_likelihood": f.log_likelihood,
+            "log_likelihood_per_transition": f.log_likelihood / n,
+            "log_posterior": f.log_posterior,
+            "em_iterations": f.iterations,
+            "converged": f.converged,
+            "states": [
+                {
+                    "state": k,
+                    "matches": self.names.names[k],
+                    "fraction": float(np.mean(f.states == k)),
+                    "stay_probability": float(f.transition_matrix[k, k]),
+                }
+                for k in range(f.num_states)
+            ],
+            "agreement": {
+                "names": list(self.names.names),
+                "accuracy": float(self.names.accuracy[0]),
+                "ari": float(self.names.ari[0]),
+            },
+            "heldout": self.heldout,
+            "viterbi_states": [int(k) for k in f.states],
+        }
+
+
+def arhmm_baseline(
+    fm: FittedModels,
+    num_states: int,
+    heldout: Motion | Sequence[Motion] | None = None,
+    *,
+    kappa: float = DEFAULT_KAPPA,
+    num_restarts: int = 8,
+    seed: int = 0,
+) -> ARHMMBaseline:
+    """Fit the ``K``-state AR-HMM to ``fm``'s latent segments (each clip its own, a cyclic clip
+    closed) and score it as the learned states are scored.
+
+    Args:
+        fm: the fitted training set (its latent segments and labels).
+        num_states: ``K``.
+        heldout: clips of the same skeleton, mapped by ``fm``'s latent map, each its own segment
+            (none closed), for the one-step predictive density.
+        kappa: the sticky Dirichlet's extra weight on staying (as the learned states').
+        num_restarts: EM restarts (the best log posterior kept).
+        seed: seeds the restarts.
+    """
+    fit = fit_arhmm(fm.segments, num_states, stickiness=kappa, num_restarts=num_restarts, seed=seed)
+    names = name_states(
+        fit.states[None],
+        transition_contact_states(fm),
+        tuple(fm.labels.alphabet),
+        num_states=num_states,
+    )
+    clips = [] if heldout is None else ([heldout] if isinstance(heldout, Motion) else list(heldout))
+    held = None
+    if clips:
+        Zs = [heldout_latents(fm, h) for h in clips]
+
+        def row(name, zs):
+            res = fit.one_step_log_density(zs)
+            return {
+                "clip": name,
+                "one_step_log_density_per_transition": float(res["mean_per_transition"]),
+                "one_step_log_density_total": float(res["total"]),
+                "num_transitions": int(res["num_transitions"]),
+            }
+
+        held = row(", ".join(h.name for h in clips), Zs)
+        if len(clips) > 1:
+            held["per_clip"] = {h.name: row(h.name, [z]) for h, z in zip(clips, Zs, strict=True)}
+    return ARHMMBaseline(fit, names, held)
+
+
 __all__ = [
+    "ARHMMBaseline",
+    "arhmm_baseline",
     "InferredStates",
     "infer_states",
     "mode_labels",
