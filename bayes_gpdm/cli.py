@@ -818,6 +818,7 @@ def states_summary(args) -> dict:
             kappa=args.kappa,
             num_restarts=args.arhmm_restarts,
             seed=args.seed,
+            covariance=args.arhmm_covariance,
         ).summary()
     return inf.summary() | {
         "clips": [c.name for c in fm.clips],
@@ -850,7 +851,7 @@ def _print_states_table(s: dict) -> None:
     if b:
         rows.append(
             (
-                f"AR-HMM (K = {K}, EM)",
+                f"AR-HMM (K = {K}, EM, {b['covariance']} Σ)",
                 f"{b['agreement']['accuracy']:.2f}",
                 f"{b['agreement']['ari']:.2f}",
             )
@@ -1018,6 +1019,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="EM restarts of the autoregressive-HMM baseline on the same latents (default 8; "
         "0: no baseline)",
+    )
+    p.add_argument(
+        "--arhmm-covariance",
+        choices=("full", "diagonal"),
+        default="full",
+        help="the baseline's noise covariance per state (default full; diagonal: one variance "
+        "per latent coordinate)",
     )
     _add_model_args(p)
     p.add_argument(

@@ -6,10 +6,15 @@ import itertools
 
 import numpy as np
 import pytest
-from scipy.stats import multivariate_normal
+from scipy.stats import invgamma, invwishart, matrix_normal, multivariate_normal
 
 from bayes_gpdm.errors import BayesGPDMError
-from bayes_gpdm.inference.arhmm import fit_arhmm, stationary_distribution
+from bayes_gpdm.inference.arhmm import (
+    COVARIANCES,
+    EmissionPrior,
+    fit_arhmm,
+    stationary_distribution,
+)
 from bayes_gpdm.inference.state_labels import co_occurrence, matching
 
 
@@ -48,12 +53,12 @@ def simulate(rng, A, b, S, P, T, z0):
     return z, s
 
 
-@pytest.fixture(scope="module")
-def tiny():
+@pytest.fixture(scope="module", params=COVARIANCES)
+def tiny(request):
     """Two short segments (5 and 4 frames) in d = 2, and a 2-state fit to them."""
     rng = np.random.default_rng(3)
     segs = [rng.normal(size=(5, 2)).cumsum(0), rng.normal(size=(4, 2)).cumsum(0)]
-    return segs, fit_arhmm(segs, 2, num_restarts=2, prior_weight=3.0)
+    return segs, fit_arhmm(segs, 2, num_restarts=2, prior_weight=3.0, covariance=request.param)
 
 
 def test_training_log_likelihood_is_the_sum_over_every_state_sequence(tiny):
@@ -63,6 +68,31 @@ def test_training_log_likelihood_is_the_sum_over_every_state_sequence(tiny):
     assert fit.states.shape == (7,) and set(fit.states) <= {0, 1}
     assert np.isfinite(fit.restart_log_posteriors).all()
     assert fit.log_posterior == pytest.approx(fit.restart_log_posteriors.max())
+    if fit.covariance == "diagonal":
+        off = fit.covariances * (1 - np.eye(2))
+        assert np.all(off == 0)
+
+
+@pytest.mark.parametrize("diagonal", [False, True])
+def test_emission_prior_density_is_scipys_matrix_normal_times_inverse_wishart(diagonal):
+    rng = np.random.default_rng(5)
+    X, Y = rng.normal(size=(30, 3)), rng.normal(size=(30, 3))
+    prior = EmissionPrior.pooled(X, Y, 6.0, diagonal=diagonal)
+    A, b = rng.normal(size=(2, 3, 3)), rng.normal(size=(2, 3))
+    S = np.stack([np.diag(rng.uniform(0.5, 2, 3)) for _ in range(2)])
+    if not diagonal:
+        S = S + 0.3 * np.ones((3, 3))
+    expected = 0.0
+    for k in range(2):
+        Ab = np.hstack([A[k], b[k][:, None]])
+        mn = matrix_normal(prior.M0, S[k], np.linalg.inv(prior.Lambda0)).logpdf(Ab)
+        if diagonal:
+            v = np.diag(S[k])
+            cov = invgamma(prior.nu0 / 2, scale=np.diag(prior.Psi0) / 2).logpdf(v).sum()
+        else:
+            cov = invwishart(prior.nu0, prior.Psi0).logpdf(S[k])
+        expected += mn + cov
+    assert float(prior.log_density(A, b, S)) == pytest.approx(expected, rel=1e-10)
 
 
 def test_heldout_one_step_density_is_the_brute_force_prequential_score(tiny):
@@ -114,3 +144,5 @@ def test_bad_inputs_are_named():
         fit_arhmm([np.zeros((1, 2))], 2)
     with pytest.raises(BayesGPDMError, match="num_states"):
         fit_arhmm([np.zeros((5, 2))], 0)
+    with pytest.raises(BayesGPDMError, match="covariance must be one of full, diagonal"):
+        fit_arhmm([np.zeros((5, 2))], 2, covariance="spherical")

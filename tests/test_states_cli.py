@@ -69,5 +69,5 @@ def test_learned_states_on_the_walk_are_scored_and_written_as_labels(tmp_path, c
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "K = 2, 2 chains x 40 sweeps" in out and "matched accuracy" in out
-    assert "AR-HMM (K = 2, EM)" in out and "nats/transition" in out
+    assert "AR-HMM (K = 2, EM, full Σ)" in out and "nats/transition" in out
     assert f"{b['heldout']['one_step_log_density_per_transition']:.3f}" in out

@@ -220,6 +220,7 @@ class ARHMMBaseline:
             "num_states": f.num_states,
             "stickiness": f.stickiness,
             "prior_weight": f.prior_weight,
+            "covariance": f.covariance,
             "restarts": int(f.restart_log_posteriors.size),
             "log_likelihood": f.log_likelihood,
             "log_likelihood_per_transition": f.log_likelihood / n,
@@ -253,6 +254,7 @@ def arhmm_baseline(
     kappa: float = DEFAULT_KAPPA,
     num_restarts: int = 8,
     seed: int = 0,
+    covariance: str = "full",
 ) -> ARHMMBaseline:
     """Fit the ``K``-state AR-HMM to ``fm``'s latent segments (each clip its own, a cyclic clip
     closed) and score it as the learned states are scored.
@@ -265,8 +267,17 @@ def arhmm_baseline(
         kappa: the sticky Dirichlet's extra weight on staying (as the learned states').
         num_restarts: EM restarts (the best log posterior kept).
         seed: seeds the restarts.
+        covariance: each state's noise covariance, ``"full"`` or ``"diagonal"``
+            (:func:`~bayes_gpdm.inference.arhmm.fit_arhmm`).
     """
-    fit = fit_arhmm(fm.segments, num_states, stickiness=kappa, num_restarts=num_restarts, seed=seed)
+    fit = fit_arhmm(
+        fm.segments,
+        num_states,
+        stickiness=kappa,
+        num_restarts=num_restarts,
+        seed=seed,
+        covariance=covariance,
+    )
     names = name_states(
         fit.states[None],
         transition_contact_states(fm),

@@ -12,7 +12,9 @@
 * :mod:`.states`: the switched GPDM with unknown labels (sticky Markov prior, collapsed);
 * :mod:`.state_sampler`: its exact MCMC over the labels and θ (Gibbs, block moves, tempering);
 * :mod:`.state_labels`: label switching (alignment of draws and chains) and naming inferred
-  states by contact states (matched accuracy, adjusted Rand index).
+  states by contact states (matched accuracy, adjusted Rand index);
+* :mod:`.arhmm`: the known baseline of the learned states, a Gaussian autoregressive HMM
+  (dynamax's) by MAP EM, its Viterbi states and held-out one-step density.
 """
 
 from .classifier_posterior import (

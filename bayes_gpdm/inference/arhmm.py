@@ -29,6 +29,12 @@ Priors (the fit is MAP, which EM maximises):
   ``d + 1`` regressors has no maximum (``Σ_k`` collapses): the bundled walk has 39 transitions
   in ``d = 8``. The M-step is the joint posterior mode: ``Λ = S_xx + Λ₀``,
   ``M = (S_yx + M̂ Λ₀) Λ⁻¹``, ``Σ = (Ψ₀ + S_yy + M̂ Λ₀ M̂ᵀ - M Λ Mᵀ) / (ν₀ + N + d + 1 + d + 1)``.
+* ``covariance="diagonal"``: ``Σ_k`` diagonal, each ``σ²_kj ~ IG(ν₀/2, Ψ₀_jj/2)``,
+  ``Ψ₀ = (ν₀ + 2) diag(Σ̂)`` (the same mode), ``[A_k b_k]`` as above; its M-step keeps the
+  diagonal of the scatter, over ``ν₀ + N + 2 + d + 1``. A full ``Σ_k`` fitted to a few dozen
+  transitions learns residual correlations that a held-out clip does not share (the walk's
+  held-out density falls from about +10 to -60 nats per transition with one state); the GP
+  models' noise is one variance shared by the coordinates.
 
 Restarts: each starts from k-means (:func:`scipy.cluster.vq.kmeans2`, its own seed) on the
 standardised ``[z_t, z_{t+1} - z_t]``, each cluster's MAP regression and a sticky ``P``
@@ -57,6 +63,8 @@ from scipy.special import gammaln, logsumexp
 
 from ..errors import BayesGPDMError
 
+#: The noise covariances :func:`fit_arhmm` fits.
+COVARIANCES = ("full", "diagonal")
 #: Dirichlet concentration of every entry of ``π`` and ``P`` (dynamax's default).
 CONCENTRATION = 1.1
 
@@ -76,18 +84,23 @@ def _segments(segments: Sequence[np.ndarray]) -> list[np.ndarray]:
 
 @dataclass(frozen=True)
 class EmissionPrior:
-    """The matrix-normal inverse-Wishart prior of every state's ``[A b]`` and ``Σ`` (module
-    docstring): ``M0 (d, d+1)``, ``Lambda0 (d+1, d+1)``, ``Psi0 (d, d)``, ``nu0``.
+    """The conjugate prior of every state's ``[A b]`` and ``Σ`` (module docstring): ``M0 (d,
+    d+1)``, ``Lambda0 (d+1, d+1)``, ``Psi0 (d, d)``, ``nu0``; ``diagonal``: ``Σ`` diagonal, each
+    ``σ²_j ~ IG(ν₀/2, Ψ₀_jj/2)`` in place of the inverse Wishart.
     """
 
     M0: np.ndarray
     Lambda0: np.ndarray
     Psi0: np.ndarray
     nu0: float
+    diagonal: bool = False
 
     @classmethod
-    def pooled(cls, X: np.ndarray, Y: np.ndarray, weight: float) -> EmissionPrior:
-        """Centred on the one-state least-squares fit of ``Y`` on ``[X 1]``, worth ``weight``
+    def pooled(
+        cls, X: np.ndarray, Y: np.ndarray, weight: float, diagonal: bool = False
+    ) -> EmissionPrior:
+        """Centred on the one-state least-squares fit of ``Y`` on ``[X 1]`` (the prior mode of
+        ``Σ`` its residual covariance, or that covariance's diagonal), worth ``weight``
         pseudo-transitions.
         """
         n, d = X.shape
@@ -96,29 +109,47 @@ class EmissionPrior:
         R = Y - X1 @ M
         Sigma = R.T @ R / n + 1e-9 * np.eye(d) * np.trace(R.T @ R / n) / d
         nu0 = float(weight)
-        return cls(M.T, weight * X1.T @ X1 / n, (nu0 + d + 1) * Sigma, nu0)
+        if diagonal:  # the inverse gamma's mode β / (α + 1) = Ψ₀_jj / (ν₀ + 2)
+            Psi0 = (nu0 + 2) * np.diag(np.diag(Sigma))
+        else:  # the inverse Wishart's mode Ψ₀ / (ν₀ + d + 1)
+            Psi0 = (nu0 + d + 1) * Sigma
+        return cls(M.T, weight * X1.T @ X1 / n, Psi0, nu0, diagonal)
 
     def log_density(self, weights, biases, covs):
-        """``Σ_k log MNIW([A_k b_k], Σ_k)`` (jnp; normalised)."""
+        """``Σ_k log p([A_k b_k], Σ_k)`` (jnp; normalised)."""
         d = self.Psi0.shape[0]
         p = self.Lambda0.shape[0]
         nu = self.nu0
-        _, logdet_psi = np.linalg.slogdet(self.Psi0)
         _, logdet_lam = np.linalg.slogdet(self.Lambda0)
-        log_mvgamma = d * (d - 1) / 4 * np.log(np.pi) + float(
-            np.sum(gammaln((nu - np.arange(d)) / 2))
-        )
-        iw_const = nu / 2 * logdet_psi - nu * d / 2 * np.log(2.0) - log_mvgamma
         mn_const = -d * p / 2 * np.log(2 * np.pi) + d / 2 * logdet_lam
         M0, L0, Psi0 = jnp.asarray(self.M0), jnp.asarray(self.Lambda0), jnp.asarray(self.Psi0)
+        if self.diagonal:
+            alpha, beta = nu / 2, np.diag(self.Psi0) / 2
+            ig_const = float(np.sum(alpha * np.log(beta) - gammaln(alpha)))
+
+            def cov_prior(S, logdet_s):
+                v = jnp.diag(S)
+                return ig_const - (alpha + 1) * logdet_s - jnp.sum(jnp.asarray(beta) / v)
+        else:
+            _, logdet_psi = np.linalg.slogdet(self.Psi0)
+            log_mvgamma = d * (d - 1) / 4 * np.log(np.pi) + float(
+                np.sum(gammaln((nu - np.arange(d)) / 2))
+            )
+            iw_const = nu / 2 * logdet_psi - nu * d / 2 * np.log(2.0) - log_mvgamma
+
+            def cov_prior(S, logdet_s):
+                return (
+                    iw_const
+                    - (nu + d + 1) / 2 * logdet_s
+                    - 0.5 * jnp.trace(Psi0 @ jnp.linalg.inv(S))
+                )
 
         def one(A, b, S):
             _, logdet_s = jnp.linalg.slogdet(S)
             Si = jnp.linalg.inv(S)
             D = jnp.concatenate([A, b[:, None]], axis=1) - M0
-            iw = iw_const - (nu + d + 1) / 2 * logdet_s - 0.5 * jnp.trace(Psi0 @ Si)
             mn = mn_const - p / 2 * logdet_s - 0.5 * jnp.trace(Si @ D @ L0 @ D.T)
-            return iw + mn
+            return cov_prior(S, logdet_s) + mn
 
         return jnp.sum(jax.vmap(one)(weights, biases, covs))
 
@@ -139,8 +170,11 @@ class EmissionPrior:
         Lam = Sxx + L0
         M = jnp.linalg.solve(Lam, (Syx + M0 @ L0).T).T
         scatter = jnp.asarray(self.Psi0) + stats["sum_yyT"] + M0 @ L0 @ M0.T - M @ Lam @ M.T
-        Sigma = scatter / (self.nu0 + stats["sum_w"] + d + 1 + p)
-        Sigma = 0.5 * (Sigma + Sigma.T)
+        if self.diagonal:
+            Sigma = jnp.diag(jnp.diag(scatter) / (self.nu0 + stats["sum_w"] + 2 + p))
+        else:
+            Sigma = scatter / (self.nu0 + stats["sum_w"] + d + 1 + p)
+            Sigma = 0.5 * (Sigma + Sigma.T)
         return M[:, :-1], M[:, -1], Sigma
 
 
@@ -195,7 +229,7 @@ class ARHMMFit:
         restart_log_posteriors: the final log posterior of every restart.
         iterations: EM iterations of the kept restart; converged: whether it stopped on the
             tolerance.
-        stickiness, prior_weight: the priors' settings.
+        stickiness, prior_weight, covariance: the settings.
     """
 
     initial_probs: np.ndarray
@@ -211,6 +245,7 @@ class ARHMMFit:
     converged: bool
     stickiness: float
     prior_weight: float
+    covariance: str = "full"
 
     @property
     def num_states(self) -> int:
@@ -304,6 +339,7 @@ def fit_arhmm(
     max_iter: int = 300,
     tol: float = 1e-6,
     seed: int = 0,
+    covariance: str = "full",
 ) -> ARHMMFit:
     """Fit a ``K``-state Gaussian AR(1)-HMM by MAP EM with restarts (module docstring).
 
@@ -317,7 +353,14 @@ def fit_arhmm(
         max_iter: most EM iterations per restart.
         tol: stop when the log posterior rises by less than ``tol`` per transition.
         seed: seeds the restarts.
+        covariance: ``"full"`` (``Σ_k`` any covariance, an inverse-Wishart prior) or
+            ``"diagonal"`` (independent noise per latent coordinate, an inverse-gamma prior on
+            each variance), the GP models' noise being one variance shared by the coordinates.
     """
+    if covariance not in COVARIANCES:
+        raise BayesGPDMError(
+            f"covariance must be one of {', '.join(COVARIANCES)}, got {covariance!r}"
+        )
     if num_states < 1:
         raise BayesGPDMError(f"num_states must be >= 1, got {num_states}")
     segs = _segments(segments)
@@ -328,7 +371,7 @@ def fit_arhmm(
     weight = float(d + 2 if prior_weight is None else prior_weight)
     if weight <= d - 1:
         raise BayesGPDMError(f"prior_weight must be > d - 1 = {d - 1}, got {weight}")
-    prior = EmissionPrior.pooled(X, Y, weight)
+    prior = EmissionPrior.pooled(X, Y, weight, diagonal=covariance == "diagonal")
     model = _model(num_states, d, stickiness, prior)
     data = [(jnp.asarray(s[1:]), jnp.asarray(s[:-1])) for s in segs]
 
@@ -390,7 +433,8 @@ def fit_arhmm(
         converged=bool(converged),
         stickiness=float(stickiness),
         prior_weight=weight,
+        covariance=covariance,
     )
 
 
-__all__ = ["ARHMMFit", "EmissionPrior", "fit_arhmm", "stationary_distribution"]
+__all__ = ["COVARIANCES", "ARHMMFit", "EmissionPrior", "fit_arhmm", "stationary_distribution"]
