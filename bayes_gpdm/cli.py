@@ -878,9 +878,14 @@ def _print_states_table(s: dict) -> None:
             f"{st['state']} ~ {st['matches'] or '-'} {st['fraction']:.0%}" for st in b["states"]
         )
         print(
-            f"  AR-HMM states (Viterbi): {names}; training log likelihood "
+            f"  AR-HMM states (Viterbi): {names};\n  its training log likelihood "
             f"{b['log_likelihood_per_transition']:.3f} nats/transition, best of "
             f"{b['restarts']} EM restarts"
+        )
+    if held:
+        print(
+            "  (GP: log p(z_t+1 | z_t); AR-HMM: log p(z_t+1 | z_1..z_t), filtered over its "
+            "states;\n  the learned states have no held-out density yet)"
         )
 
 

@@ -222,6 +222,7 @@ class ARHMMBaseline:
             "prior_weight": f.prior_weight,
             "covariance": f.covariance,
             "restarts": int(f.restart_log_posteriors.size),
+            "restart_log_posteriors": [float(v) for v in f.restart_log_posteriors],
             "log_likelihood": f.log_likelihood,
             "log_likelihood_per_transition": f.log_likelihood / n,
             "log_posterior": f.log_posterior,
