@@ -220,16 +220,21 @@ class ARHMMFit:
     """A fitted AR-HMM (:func:`fit_arhmm`).
 
     Attributes:
-        initial_probs: ``π (K,)``; transition_matrix: ``P (K, K)``; weights ``A (K, d, d)``,
-        biases ``b (K, d)``, covariances ``Σ (K, d, d)``.
+        initial_probs: ``π (K,)``.
+        transition_matrix: ``P (K, K)``.
+        weights: ``A (K, d, d)``.
+        biases: ``b (K, d)``.
+        covariances: ``Σ (K, d, d)``.
         states: the most probable state sequence (Viterbi) of the training transitions,
             concatenated over segments ``(num_transitions,)``.
         log_likelihood: training ``Σ_segments log p(z_2 .. z_T | z_1)`` (nats).
         log_posterior: ``log_likelihood`` plus the log prior (what EM maximised).
         restart_log_posteriors: the final log posterior of every restart.
-        iterations: EM iterations of the kept restart; converged: whether it stopped on the
-            tolerance.
-        stickiness, prior_weight, covariance: the settings.
+        iterations: EM iterations of the kept restart.
+        converged: whether it stopped on the tolerance.
+        stickiness: extra Dirichlet mass on staying (κ).
+        prior_weight: the emission prior's weight in pseudo-transitions.
+        covariance: ``"full"`` or ``"diagonal"``.
     """
 
     initial_probs: np.ndarray
