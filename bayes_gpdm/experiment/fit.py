@@ -764,12 +764,20 @@ def heldout_metrics(fm: FittedModels, heldout: Motion | Sequence[Motion], model:
     """One-step predictive log density (nats) of held-out clips' latent transitions (each clip's
     own, none across clips): pooled, and ``per_clip`` when there are several.
     """
-    clips = _as_list(heldout, Motion)
     fn = _predict_fn(fm, model)
+    return heldout_table(fm, heldout, lambda zs: one_step_log_density(fn, zs))
+
+
+def heldout_table(fm: FittedModels, heldout: Motion | Sequence[Motion], score) -> dict:
+    """The held-out clips' one-step log density under ``score`` (latent segments -> the dict of
+    :func:`~bayes_gpdm.metrics.one_step_log_density`), pooled over every clip and, when there
+    are several, ``per_clip``; each clip's latents by :func:`heldout_latents`.
+    """
+    clips = _as_list(heldout, Motion)
     Zs = [heldout_latents(fm, h) for h in clips]
 
     def row(name, zs):
-        res = one_step_log_density(fn, zs)
+        res = score(zs)
         return {
             "clip": name,
             "one_step_log_density_per_transition": float(res["mean_per_transition"]),

@@ -42,7 +42,7 @@ from ..inference.state_labels import (
 from ..inference.state_sampler import StatesResult, sample_states
 from ..inference.states import DEFAULT_ALPHA, DEFAULT_KAPPA, states_problem
 from ..motion.motion import ContactLabels, Motion
-from .fit import FittedModels, heldout_latents
+from .fit import FittedModels, heldout_table
 
 
 @dataclass(frozen=True)
@@ -285,23 +285,8 @@ def arhmm_baseline(
         tuple(fm.labels.alphabet),
         num_states=num_states,
     )
-    clips = [] if heldout is None else ([heldout] if isinstance(heldout, Motion) else list(heldout))
-    held = None
-    if clips:
-        Zs = [heldout_latents(fm, h) for h in clips]
-
-        def row(name, zs):
-            res = fit.one_step_log_density(zs)
-            return {
-                "clip": name,
-                "one_step_log_density_per_transition": float(res["mean_per_transition"]),
-                "one_step_log_density_total": float(res["total"]),
-                "num_transitions": int(res["num_transitions"]),
-            }
-
-        held = row(", ".join(h.name for h in clips), Zs)
-        if len(clips) > 1:
-            held["per_clip"] = {h.name: row(h.name, [z]) for h, z in zip(clips, Zs, strict=True)}
+    none = heldout is None or (not isinstance(heldout, Motion) and not list(heldout))
+    held = None if none else heldout_table(fm, heldout, fit.one_step_log_density)
     return ARHMMBaseline(fit, names, held)
 
 
