@@ -1221,6 +1221,10 @@ def with_config(parser: argparse.ArgumentParser, argv: list[str], args) -> argpa
 CACHE_ENV = "BAYES_GPDM_JAX_CACHE"
 #: Most bytes the compiled-program cache keeps (JAX evicts the least recently used past it).
 CACHE_MAX_BYTES = 2 << 30
+#: Programs that compile faster than this (seconds) are not kept: writing every one of a
+#: report's ~900 programs, most of them single operations, made a cold five-walk report 19 %
+#: slower (333 s against 279 s without the cache, measured back to back).
+CACHE_MIN_COMPILE_S = 0.2
 
 
 def compilation_cache_dir() -> Path | None:
@@ -1246,8 +1250,9 @@ def use_compilation_cache() -> Path | None:
 
     Compiling is a large part of a run's time (about 80 of the 110 s of the smallest report,
     measured on 2 cores), and a researcher reruns the same commands with other seeds, clips or
-    options: a second run of a command loads the programs it compiled before. Every program is
-    kept (no minimum compile time); the cache holds at most :data:`CACHE_MAX_BYTES`. A folder
+    options: a second run of a command loads the programs it compiled before. Programs that
+    compile in :data:`CACHE_MIN_COMPILE_S` or more are kept; the cache holds at most
+    :data:`CACHE_MAX_BYTES`. A folder
     that cannot be made leaves the cache off; so does a call after this process compiled
     something (JAX reads the setting at its first compilation). Returns the folder in use, or
     None.
@@ -1266,12 +1271,12 @@ def use_compilation_cache() -> Path | None:
         return None
     settings = {
         "JAX_COMPILATION_CACHE_DIR": str(folder),
-        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": str(CACHE_MIN_COMPILE_S),
         "JAX_COMPILATION_CACHE_MAX_SIZE": str(CACHE_MAX_BYTES),
     }
     os.environ.update(settings)  # read by JAX in the processes this one starts
     jax.config.update("jax_compilation_cache_dir", str(folder))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", CACHE_MIN_COMPILE_S)
     jax.config.update("jax_compilation_cache_max_size", CACHE_MAX_BYTES)
     return folder
 

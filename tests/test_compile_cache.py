@@ -30,8 +30,12 @@ import sys
 import jax, jax.numpy as jnp
 from bayes_gpdm.cli import use_compilation_cache
 print(use_compilation_cache())
-f = jax.jit(lambda x: jnp.sin(x) @ x.T)
-f(jnp.ones((7, 3))).block_until_ready()
+def slow_to_compile(x):  # 200 unrolled steps: compiles in well over CACHE_MIN_COMPILE_S
+    for _ in range(200):
+        x = jnp.sin(x @ x.T) @ x
+    return x
+jax.jit(slow_to_compile)(jnp.ones((7, 3))).block_until_ready()
+jax.jit(lambda x: x + 1)(jnp.ones(3)).block_until_ready()  # quick: not kept
 """
 
 
@@ -48,7 +52,8 @@ def test_a_process_keeps_its_programs_in_the_cache_folder(tmp_path):
     env = {**os.environ, CACHE_ENV: str(tmp_path / "cache")}
     assert _run(env) == str(tmp_path / "cache")
     entries = sorted(p.name for p in (tmp_path / "cache").iterdir())
-    assert any("jit__lambda" in e for e in entries), entries
+    assert any("slow_to_compile" in e for e in entries), entries
+    assert not any("jit__lambda" in e for e in entries), entries
     # off: nothing written, the function says so
     env = {**os.environ, CACHE_ENV: "off", "XDG_CACHE_HOME": str(tmp_path / "xdg")}
     assert _run(env) == "None"
