@@ -12,7 +12,6 @@ import bayes_gpdm  # noqa: F401  (float64)
 from bayes_gpdm.inference.comparison import (
     heldout_moments_switched,
     heldout_over_draws,
-    heldout_pit,
     heldout_pointwise_switched,
 )
 from bayes_gpdm.metrics.calibration import pit_calibration
@@ -24,6 +23,11 @@ THETA = {
     "log_linear_variance": np.log(0.3),
     "log_noise_variance": np.log(0.05),
 }
+
+
+def heldout_pit(*args):
+    """The PIT of :func:`heldout_over_draws`."""
+    return heldout_over_draws(*args)[1]
 
 
 def _k(A, B, th):

@@ -485,11 +485,6 @@ def heldout_over_draws(
     return log_density, pit
 
 
-def heldout_pit(theta_draws, per_state, Xtest, Ytest, test_states, **kwargs) -> np.ndarray:
-    """The PIT ``(N_test, d)`` of :func:`heldout_over_draws` (same arguments)."""
-    return heldout_over_draws(theta_draws, per_state, Xtest, Ytest, test_states, **kwargs)[1]
-
-
 # --------------------------------------------------------------------------- over draws
 
 
