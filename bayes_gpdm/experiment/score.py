@@ -60,8 +60,8 @@ class ModelScores:
         loo_pointwise: ``(num_chains, num_chain_draws, num_transitions)``, in state-major order.
         heldout_pointwise: ``(num_draws, num_heldout_transitions)``, the held-out clips'
             transitions one clip after another, or ``None``.
-        loo: PSIS-LOO (:func:`~bayes_gpdm.inference.comparison.psis_loo`) with the exact refits
-            of :func:`refit_loo`.
+        loo: PSIS-LOO (:func:`~bayes_gpdm.inference.comparison.psis_loo`), with the exact refits
+            of :func:`refit_loo` when they were asked for; ``None`` with a single draw.
         heldout_sizes: transitions of each held-out clip, in order (they split the columns of
             ``heldout_pointwise``).
         heldout_pit: ``(num_heldout_transitions, latent_dim)`` probability integral transform
@@ -260,12 +260,12 @@ def score_model(
     # column 0: log p(y_i | y_-i, θ); the rest: standardised LOO residuals (for LOO-PIT)
     terms = np.asarray(pointwise_over_draws(loo_terms_switched, theta, data, draw_axes=2))
     loo_pw = np.ascontiguousarray(terms[..., 0])
-    loo = pit = None  # without refits the summary computes PSIS-LOO from loo_pointwise
-    if loo_pw[..., 0].size > 1:  # PSIS needs draws
-        psis = psis_loo(loo_pw, num_walkers=draws.ensemble.num_walkers)
-        pit, _ = loo_pit(loo_pw, terms[..., 1:], reff=psis["reff"])
+    loo = pit = None  # with one draw there is no PSIS (and the summary says so)
+    if loo_pw[..., 0].size > 1:
+        loo = psis_loo(loo_pw, num_walkers=draws.ensemble.num_walkers)
+        pit, _ = loo_pit(loo_pw, terms[..., 1:], reff=loo["reff"])
         if refit is not None:
-            loo = refit_loo(draws, psis, difference, *refit, max_refits=max_refits)
+            loo = refit_loo(draws, loo, difference, *refit, max_refits=max_refits)
     held = sizes = held_pit = None
     segs = _segments(heldout_latents)
     if segs is not None:

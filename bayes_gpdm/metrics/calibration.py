@@ -282,12 +282,25 @@ def pit_calibration(pit, levels: Sequence[float] = PIT_LEVELS) -> dict[str, Any]
     }
 
 
+def coverage_text(calibration: Mapping | None) -> str:
+    """``"0.43 / 0.72 / 0.85"``: the coverage of a :func:`pit_calibration` result at each of
+    :data:`PIT_LEVELS` (``n/a`` where missing).
+
+    >>> coverage_text(pit_calibration(np.linspace(0.005, 0.995, 100)))
+    '0.50 / 0.80 / 0.96'
+    """
+    c = (calibration or {}).get("coverage") or {}
+    values = [c.get(str(p)) for p in PIT_LEVELS]
+    return " / ".join("n/a" if v is None else f"{v:.2f}" for v in values)
+
+
 __all__ = [
     "REL_TOL",
     "Z_REG",
     "MixtureScores",
     "PIT_LEVELS",
     "bonferroni_z",
+    "coverage_text",
     "coverage_gate",
     "effective_sample_size",
     "group_mc_sd",

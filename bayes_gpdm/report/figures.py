@@ -961,9 +961,9 @@ def _pit_panel(ax, u, colour: str, title: str) -> None:
 
 
 def _coverage_title(model: str, calibration) -> str:
-    c = (calibration or {}).get("coverage") or {}
-    text = " / ".join(f"{c[k]:.2f}" for k in ("0.5", "0.8", "0.95") if c.get(k) is not None)
-    return f"{model}: coverage {text or 'n/a'} at 50/80/95 %"
+    from ..metrics.calibration import coverage_text
+
+    return f"{model}: coverage {coverage_text(calibration)} at 50/80/95 %"
 
 
 def heldout_pit(pc) -> Figure:

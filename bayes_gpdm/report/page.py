@@ -34,6 +34,7 @@ from ..errors import BayesGPDMError
 from ..experiment import MODELS
 from ..experiment.predict import KIND_LABELS, KINDS
 from ..inference.diagnostics import ACCEPTANCE_BAND, ESS_MIN, RHAT_MAX, TAU_FACTOR
+from ..metrics.calibration import coverage_text
 from .palette import (
     VISIONS,
     cvd_report,
@@ -500,13 +501,6 @@ def diagnostics_html(summary: Mapping, pc=None) -> str:
     else:
         out += '<p class="ok">Every convergence check passed.</p>'
     return out
-
-
-def coverage_text(calibration: Mapping | None) -> str:
-    """``0.43 / 0.72 / 0.85``: a held-out calibration's coverage at 50, 80 and 95 %."""
-    c = (calibration or {}).get("coverage") or {}
-    values = [c.get(k) for k in ("0.5", "0.8", "0.95")]
-    return " / ".join("n/a" if v is None else f"{v:.2f}" for v in values)
 
 
 def comparison_html(summary: Mapping) -> str:
