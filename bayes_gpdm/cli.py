@@ -802,6 +802,7 @@ def states_summary(args) -> dict:
         num_chains=args.chains,
         seed=args.seed,
         kappa=args.kappa,
+        heldout=heldout or None,
     )
     written = []
     if args.write_labels:
@@ -821,13 +822,14 @@ def states_summary(args) -> dict:
             seed=args.seed,
             covariance=args.arhmm_covariance,
         ).summary()
+    held = {m: heldout_metrics(fm, heldout, m) for m in MODELS} | {"learned": inf.heldout}
     return inf.summary() | {
         "clips": [c.name for c in fm.clips],
         "latent_dim": fm.latent_map.latent_dim,
         "transitions": int(sum(inf.lengths)),
         "labels_written": written,
         "heldout_clips": [h.name for h in heldout],
-        "heldout": {m: heldout_metrics(fm, heldout, m) for m in MODELS} if heldout else {},
+        "heldout": held if heldout else {},
         "arhmm": baseline,
     }
 
@@ -848,7 +850,7 @@ def _print_states_table(s: dict) -> None:
             f"{a['ari']['mean']:.2f} [{a['ari']['q05']:.2f}, {a['ari']['q95']:.2f}]",
         ),
     ]
-    keys = ["unswitched", "switched", None]
+    keys = ["unswitched", "switched", "learned"]
     if b:
         rows.append(
             (
@@ -885,8 +887,9 @@ def _print_states_table(s: dict) -> None:
         )
     if held:
         print(
-            "  (GP: log p(z_t+1 | z_t); AR-HMM: log p(z_t+1 | z_1..z_t), filtered over its "
-            "states;\n  the learned states have no held-out density yet)"
+            "  (GP models: log p(z_t+1 | z_t) at the fit; learned states: log p(z_t+1 | z_1..z_t),"
+            f"\n  filtered over the states, averaged over {held['learned']['num_draws']} posterior "
+            "draws; AR-HMM: the same filter at its MAP fit)"
         )
 
 

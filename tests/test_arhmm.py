@@ -9,12 +9,8 @@ import pytest
 from scipy.stats import invgamma, invwishart, matrix_normal, multivariate_normal
 
 from bayes_gpdm.errors import BayesGPDMError
-from bayes_gpdm.inference.arhmm import (
-    COVARIANCES,
-    EmissionPrior,
-    fit_arhmm,
-    stationary_distribution,
-)
+from bayes_gpdm.inference.arhmm import COVARIANCES, EmissionPrior, fit_arhmm
+from bayes_gpdm.inference.hmm import stationary_distribution
 from bayes_gpdm.inference.state_labels import co_occurrence, matching
 
 

@@ -58,8 +58,11 @@ def test_learned_states_on_the_walk_are_scored_and_written_as_labels(tmp_path, c
     assert b["agreement"]["accuracy"] == C[rows, cols].sum() / 39
     assert -1 <= b["agreement"]["ari"] <= 1
     assert s["heldout_clips"] == ["walker/0walk_forward"]
-    held = {m: s["heldout"][m] for m in ("unswitched", "switched")} | {"arhmm": b["heldout"]}
+    models = ("unswitched", "switched", "learned")
+    held = {m: s["heldout"][m] for m in models} | {"arhmm": b["heldout"]}
     assert {h["num_transitions"] for h in held.values()} == {37}
+    # the learned states' density: a posterior mixture over every kept draw (2 x 40 < 200)
+    assert s["heldout"]["learned"]["num_draws"] == 80
     for h in held.values():
         assert (
             abs(h["one_step_log_density_total"] / 37 - h["one_step_log_density_per_transition"])
@@ -71,3 +74,5 @@ def test_learned_states_on_the_walk_are_scored_and_written_as_labels(tmp_path, c
     assert "K = 2, 2 chains x 40 sweeps" in out and "matched accuracy" in out
     assert "AR-HMM (K = 2, EM, full Σ)" in out and "nats/transition" in out
     assert f"{b['heldout']['one_step_log_density_per_transition']:.3f}" in out
+    learned = s["heldout"]["learned"]["one_step_log_density_per_transition"]
+    assert np.isfinite(learned) and f"{learned:.3f}" in out

@@ -770,8 +770,9 @@ def heldout_metrics(fm: FittedModels, heldout: Motion | Sequence[Motion], model:
 
 def heldout_table(fm: FittedModels, heldout: Motion | Sequence[Motion], score) -> dict:
     """The held-out clips' one-step log density under ``score`` (latent segments -> the dict of
-    :func:`~bayes_gpdm.metrics.one_step_log_density`), pooled over every clip and, when there
-    are several, ``per_clip``; each clip's latents by :func:`heldout_latents`.
+    :func:`~bayes_gpdm.metrics.one_step_log_density`, and ``num_draws`` when the score averages
+    over posterior draws), pooled over every clip and, when there are several, ``per_clip``; each
+    clip's latents by :func:`heldout_latents`.
     """
     clips = _as_list(heldout, Motion)
     Zs = [heldout_latents(fm, h) for h in clips]
@@ -783,7 +784,7 @@ def heldout_table(fm: FittedModels, heldout: Motion | Sequence[Motion], score) -
             "one_step_log_density_per_transition": float(res["mean_per_transition"]),
             "one_step_log_density_total": float(res["total"]),
             "num_transitions": int(res["num_transitions"]),
-        }
+        } | ({"num_draws": int(res["num_draws"])} if "num_draws" in res else {})
 
     out = row(", ".join(h.name for h in clips), Zs)
     if len(clips) > 1:

@@ -16,9 +16,10 @@ Viterbi states named and scored by the same functions, and its one-step predicti
 held-out clips' latent transitions in the units of the GP models' (:func:`~bayes_gpdm.experiment.
 fit.heldout_metrics`).
 
-Only the hyperparameter posterior of the dynamics given the learned labels is this module's; the
-switched-by-inference model in the report (its predictive, held-out density, LOO) is not built
-here yet.
+The learned states' held-out one-step density (:func:`learned_one_step_log_density`) is the
+posterior predictive of each held-out transition given the clip's past, averaged over the
+sampler's draws of labels, θ and ``P``, in the units of the GP models' and the AR-HMM's. The
+switched-by-inference model in the report (its rollouts, foot bands, LOO) is not built here yet.
 """
 
 from __future__ import annotations
@@ -29,9 +30,12 @@ from dataclasses import dataclass
 import arviz as az
 import emcee
 import numpy as np
+from scipy.special import logsumexp
 
 from ..dynamics.model import close_cycles
+from ..errors import BayesGPDMError
 from ..inference.arhmm import ARHMMFit, fit_arhmm
+from ..inference.hmm import one_step_log_densities
 from ..inference.state_labels import (
     StateNames,
     align_result,
@@ -40,7 +44,8 @@ from ..inference.state_labels import (
     transition_labels,
 )
 from ..inference.state_sampler import StatesResult, sample_states
-from ..inference.states import DEFAULT_ALPHA, DEFAULT_KAPPA, states_problem
+from ..inference.states import DEFAULT_ALPHA, DEFAULT_KAPPA, state_predictive, states_problem
+from ..metrics.predictive import gaussian_log_density
 from ..motion.motion import ContactLabels, Motion
 from .fit import FittedModels, heldout_table
 
@@ -57,6 +62,9 @@ class InferredStates:
         tau: integrated autocorrelation time of each state's fraction, in sweeps ``(K,)``.
         alphabet: the contact labels' state names.
         lengths: transitions per clip (the model's order).
+        heldout: the held-out one-step log density (:func:`learned_one_step_log_density`), the
+            keys of :func:`~bayes_gpdm.experiment.fit.heldout_table` (``None``: no held-out
+            clip).
     """
 
     result: StatesResult
@@ -66,6 +74,7 @@ class InferredStates:
     tau: np.ndarray
     alphabet: tuple[str, ...]
     lengths: tuple[int, ...]
+    heldout: dict | None = None
 
     @property
     def num_states(self) -> int:
@@ -100,6 +109,7 @@ class InferredStates:
                 "max": float(np.max(sweeps) * 1e3),
             },
             "acceptance": {k: float(v) for k, v in self.result.acceptance.items()},
+            "heldout": self.heldout,
         }
 
 
@@ -120,6 +130,7 @@ def infer_states(
     seed: int = 0,
     kappa: float = DEFAULT_KAPPA,
     alpha: float = DEFAULT_ALPHA,
+    heldout: Motion | Sequence[Motion] | None = None,
 ) -> InferredStates:
     """Sample learned states on ``fm``'s training set and compare them with its contact labels.
 
@@ -132,6 +143,8 @@ def infer_states(
         seed: the sampler's seed.
         kappa: the sticky Dirichlet prior's extra weight on staying in a state.
         alpha: the Dirichlet prior's weight on every state.
+        heldout: clips of the same skeleton, mapped by ``fm``'s latent map, for the held-out
+            one-step density (:func:`learned_one_step_log_density`).
     """
     problem = states_problem(
         fm.segments,
@@ -166,7 +179,90 @@ def infer_states(
             series = np.swapaxes(fractions[..., moves], 0, 1)
             tau[moves] = emcee.autocorr.integrated_time(series, quiet=True)
     lengths = tuple(int(s.shape[0] - 1) for s in fm.segments if s.shape[0] >= 2)
-    return InferredStates(result, names, fractions, r_hat, tau, alphabet, lengths)
+    none = heldout is None or (not isinstance(heldout, Motion) and not list(heldout))
+    held = None
+    if not none:
+        difference = fm.settings.difference
+        held = heldout_table(
+            fm, heldout, lambda zs: learned_one_step_log_density(result, zs, difference=difference)
+        )
+    return InferredStates(result, names, fractions, r_hat, tau, alphabet, lengths, held)
+
+
+#: Posterior draws of the learned states (evenly spaced over every chain's) that score held-out
+#: clips: each costs one factorisation per state.
+HELDOUT_DRAWS = 200
+
+
+def state_log_densities(mean: np.ndarray, var: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """``e_tk = log N(y_t; μ_k(x_t), σ²_k(x_t) I)`` from every state's moments ``(K, n, d)``,
+    ``(K, n)``, as ``(n, K)``; ``-inf`` for a state whose predictive failed (NaN moments).
+    """
+    out = np.full((Y.shape[0], mean.shape[0]), -np.inf)
+    for k in range(mean.shape[0]):
+        if np.isfinite(var[k]).all() and np.isfinite(mean[k]).all():
+            out[:, k] = gaussian_log_density(Y, mean[k], var[k])
+    return out
+
+
+def learned_one_step_log_density(
+    result: StatesResult,
+    segments: Sequence[np.ndarray],
+    *,
+    difference: bool = False,
+    max_draws: int = HELDOUT_DRAWS,
+) -> dict:
+    """The learned states' one-step predictive density of held-out latent segments.
+
+    For each of ``M`` posterior draws ``(s, θ, P)`` (at most ``max_draws``, evenly spaced over
+    the chains), each state's GP conditioned on that draw's labels
+    (:func:`~bayes_gpdm.inference.states.state_predictive`) gives every held-out transition's
+    density ``e_tk`` under state ``k``, and the forward filter over ``P``
+    (:func:`~bayes_gpdm.inference.hmm.one_step_log_densities`; the first state from ``P``'s
+    stationary distribution) gives ``ℓ_mt = log p_m(z_{t+1} | z_1 .. z_t)``. A transition
+    scores the posterior predictive ``ℓ_t = log (1/M) Σ_m exp ℓ_mt``. Each segment is its own
+    (no transition joins two). The GP models' ``log p(z_{t+1} | z_t)`` is this quantity for a
+    model that is Markov in ``z_t``; the AR-HMM's is the same filter at its MAP fit.
+
+    Returns:
+        ``{"total", "mean_per_transition", "per_transition" (n,), "num_transitions",
+        "num_draws"}`` (the keys of :func:`~bayes_gpdm.metrics.one_step_log_density`, and
+        ``M``).
+    """
+    segs = [np.asarray(z, dtype=np.float64) for z in segments]
+    segs = [z for z in segs if z.ndim == 2 and z.shape[0] >= 2]
+    if not segs:
+        raise BayesGPDMError("no held-out transition: every segment needs two frames or more")
+    problem = result.problem
+    if segs[0].shape[1] != problem.X.shape[1]:
+        raise BayesGPDMError(
+            f"held-out latents have d = {segs[0].shape[1]}, the model {problem.X.shape[1]}"
+        )
+    K, T = problem.num_states, problem.num_transitions
+    states = result.states.reshape(-1, T)
+    total = states.shape[0]
+    pick = np.unique(np.linspace(0, total - 1, min(total, int(max_draws))).round().astype(int))
+    theta = {n: np.asarray(v).reshape(total, *np.shape(v)[2:]) for n, v in result.theta.items()}
+    P = np.asarray(result.transition_matrix).reshape(total, K, K)
+    X = np.concatenate([z[:-1] for z in segs])
+    Y = np.concatenate([z[1:] for z in segs])
+    bounds = np.cumsum([0] + [z.shape[0] - 1 for z in segs])
+    ell = np.empty((pick.size, X.shape[0]))
+    for i, m in enumerate(pick):
+        mean, var = state_predictive(
+            problem, states[m], {n: v[m] for n, v in theta.items()}, X, difference=difference
+        )
+        e = state_log_densities(mean, var, Y)
+        spans = zip(bounds[:-1], bounds[1:], strict=True)
+        ell[i] = np.concatenate([one_step_log_densities(e[a:b], P[m]) for a, b in spans])
+    per = logsumexp(ell, axis=0) - np.log(pick.size)
+    return {
+        "total": float(per.sum()),
+        "mean_per_transition": float(per.mean()),
+        "per_transition": per,
+        "num_transitions": int(per.size),
+        "num_draws": int(pick.size),
+    }
 
 
 def mode_labels(inferred: InferredStates, fm: FittedModels) -> list[ContactLabels]:
@@ -292,9 +388,12 @@ def arhmm_baseline(
 
 __all__ = [
     "ARHMMBaseline",
+    "HELDOUT_DRAWS",
     "arhmm_baseline",
     "InferredStates",
     "infer_states",
+    "learned_one_step_log_density",
     "mode_labels",
+    "state_log_densities",
     "transition_contact_states",
 ]

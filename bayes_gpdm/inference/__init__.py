@@ -14,7 +14,9 @@
 * :mod:`.state_labels`: label switching (alignment of draws and chains) and naming inferred
   states by contact states (matched accuracy, adjusted Rand index);
 * :mod:`.arhmm`: the known baseline of the learned states, a Gaussian autoregressive HMM
-  (dynamax's) by MAP EM, its Viterbi states and held-out one-step density.
+  (dynamax's) by MAP EM, its Viterbi states and held-out one-step density;
+* :mod:`.hmm`: the one-step predictive density of a sequence under hidden Markov states (the
+  forward filter), shared by the learned states and the AR-HMM.
 """
 
 from .classifier_posterior import (

@@ -44,8 +44,9 @@ Held-out one-step density (:meth:`ARHMMFit.one_step_log_density`): for a held-ou
 ``ℓ_t = log p(z_{t+1} | z_1 .. z_t) = log Σ_k p(s_t = k | z_1 .. z_t) N(z_{t+1}; A_k z_t + b_k,
 Σ_k)``, the forward filter's predicted state probabilities (the first from the stationary
 distribution of ``P``: a held-out clip starts anywhere in the motion) times each state's
-Gaussian. ``Σ_t ℓ_t = log p(z_2 .. z_T | z_1)``, the sequential (prequential) score of the clip;
-the GP models' one-step density is the same quantity for a model that is Markov in ``z_t``
+Gaussian (:func:`~bayes_gpdm.inference.hmm.one_step_log_densities`, as the learned states').
+``Σ_t ℓ_t = log p(z_2 .. z_T | z_1)``, the sequential (prequential) score of the clip; the GP
+models' one-step density is the same quantity for a model that is Markov in ``z_t``
 (``log p(z_{t+1} | z_t)``), on the same transitions, in the same nats over the same latent
 coordinates. The AR-HMM uses the clip's past only through its belief over states.
 """
@@ -59,9 +60,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from scipy.cluster.vq import kmeans2
-from scipy.special import gammaln, logsumexp
+from scipy.special import gammaln
 
 from ..errors import BayesGPDMError
+from .hmm import one_step_log_densities
 
 #: The noise covariances :func:`fit_arhmm` fits.
 COVARIANCES = ("full", "diagonal")
@@ -204,17 +206,6 @@ def _model(num_states: int, dim: int, stickiness: float, prior: EmissionPrior):
     return model
 
 
-def stationary_distribution(P: np.ndarray) -> np.ndarray:
-    """``π`` with ``π P = π``, ``Σ π = 1`` (the left eigenvector of eigenvalue 1)."""
-    P = np.asarray(P, dtype=np.float64)
-    K = P.shape[0]
-    A = np.vstack([P.T - np.eye(K), np.ones((1, K))])
-    rhs = np.append(np.zeros(K), 1.0)
-    pi, *_ = np.linalg.lstsq(A, rhs, rcond=None)
-    pi = np.clip(pi, 0, None)
-    return pi / pi.sum()
-
-
 @dataclass(frozen=True)
 class ARHMMFit:
     """A fitted AR-HMM (:func:`fit_arhmm`).
@@ -282,18 +273,14 @@ class ARHMMFit:
             raise BayesGPDMError(
                 f"held-out latents have d = {segs[0].shape[1]}, the model {self.weights.shape[1]}"
             )
-        logP = np.log(self.transition_matrix)
-        start = np.log(stationary_distribution(self.transition_matrix))
-        per = []
-        for s in segs:
-            ll = self.emission_log_densities(s[:-1], s[1:])
-            log_pred = start
-            for t in range(ll.shape[0]):
-                joint = log_pred + ll[t]
-                per.append(logsumexp(joint))
-                log_filt = joint - per[-1]
-                log_pred = logsumexp(log_filt[:, None] + logP, axis=0)
-        per = np.asarray(per)
+        per = np.concatenate(
+            [
+                one_step_log_densities(
+                    self.emission_log_densities(s[:-1], s[1:]), self.transition_matrix
+                )
+                for s in segs
+            ]
+        )
         total = float(per.sum())
         return {
             "total": total,
@@ -442,4 +429,4 @@ def fit_arhmm(
     )
 
 
-__all__ = ["COVARIANCES", "ARHMMFit", "EmissionPrior", "fit_arhmm", "stationary_distribution"]
+__all__ = ["COVARIANCES", "ARHMMFit", "EmissionPrior", "fit_arhmm"]

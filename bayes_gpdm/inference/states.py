@@ -213,6 +213,73 @@ def set_log_likelihood(K: np.ndarray, Y: np.ndarray) -> float:
     return value if math.isfinite(value) else -math.inf
 
 
+def cross_gram(Xtest: np.ndarray, X: np.ndarray, theta_k: Mapping[str, float]) -> np.ndarray:
+    """``k(x*_i, x_j)`` of the GPDM kernel without its white noise, ``(num_test, T)``."""
+    G = Xtest @ X.T
+    D = np.maximum(np.sum(Xtest**2, 1)[:, None] + np.sum(X**2, 1)[None, :] - 2.0 * G, 0.0)
+    K = math.exp(theta_k["log_rbf_variance"]) * np.exp(
+        -0.5 * D * math.exp(-2.0 * theta_k["log_lengthscale"])
+    )
+    return K + math.exp(theta_k["log_linear_variance"]) * G
+
+
+def state_predictive(
+    problem: StatesProblem,
+    s: np.ndarray,
+    theta: Mapping[str, Any],
+    Xtest: np.ndarray,
+    *,
+    difference: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Every state's one-step predictive at test inputs, given the labels ``s`` and ``θ``.
+
+    State ``k``'s GP conditioned on its transitions (``s_t = k``), as
+    :func:`~bayes_gpdm.dynamics.gp.predict` with ``include_noise=True``:
+    ``μ_k(x*) = k(x*, X_k) K_k⁻¹ Y_k`` (plus ``x*`` for difference targets, so the mean is a
+    next point) and ``σ²_k(x*) = k(x*, x*) - k(x*, X_k) K_k⁻¹ k(X_k, x*) + noise + jitter``. A
+    state without transitions gives its prior predictive (mean ``0``, or ``x*``); a failed
+    factorisation, or θ outside its support, gives NaN.
+
+    Args:
+        problem: the model (its transitions and jitter).
+        s: labels of the transitions ``(T,)``.
+        theta: one draw's θ (leaves ``()`` shared or ``(num_states,)``).
+        Xtest: test inputs ``(num_test, latent_dim)``.
+        difference: the problem's targets are differences ``z_{t+1} - z_t``.
+
+    Returns:
+        ``(mean (K, num_test, d), variance (K, num_test))``.
+    """
+    s = np.asarray(s)
+    Xtest = np.atleast_2d(np.asarray(Xtest, dtype=np.float64))
+    K_states, n, d = problem.num_states, Xtest.shape[0], problem.Y.shape[1]
+    mean = np.full((K_states, n, d), np.nan)
+    var = np.full((K_states, n), np.nan)
+    D, G = pairwise(problem.X)
+    for k in range(K_states):
+        th = state_theta(theta, k)
+        gram = gram_matrix(D, G, th, problem.jitter)
+        if gram is None:
+            continue
+        idx = np.flatnonzero(s == k)
+        Ks = cross_gram(Xtest, problem.X[idx], th)
+        prior = math.exp(th["log_rbf_variance"]) + math.exp(th["log_linear_variance"]) * np.sum(
+            Xtest**2, axis=1
+        )  # k(x*, x*)
+        m, v = np.zeros((n, d)), prior
+        if idx.size:
+            L, info = dpotrf(gram[np.ix_(idx, idx)], lower=1, clean=1)
+            if info != 0:
+                continue
+            A, _ = dtrtrs(L, problem.Y[idx], lower=1)  # L⁻¹ Y_k
+            V, _ = dtrtrs(L, Ks.T, lower=1)  # L⁻¹ k(X_k, x*)
+            m, v = V.T @ A, prior - np.sum(V * V, axis=0)
+        noise = math.exp(th["log_noise_variance"]) + problem.jitter
+        mean[k] = m + (Xtest if difference else 0.0)
+        var[k] = np.maximum(v, 0.0) + noise
+    return mean, var
+
+
 def transition_counts(problem: StatesProblem, s: np.ndarray) -> np.ndarray:
     """``n_kj``: transitions ``k -> j`` of ``s`` within segments, ``(K, K)`` integers."""
     s = np.asarray(s)
@@ -296,6 +363,7 @@ __all__ = [
     "DEFAULT_KAPPA",
     "LOG_2PI",
     "StatesProblem",
+    "cross_gram",
     "gram_matrix",
     "in_support",
     "initial_theta",
@@ -306,6 +374,7 @@ __all__ = [
     "log_theta_prior",
     "pairwise",
     "set_log_likelihood",
+    "state_predictive",
     "state_theta",
     "states_problem",
     "transition_counts",
