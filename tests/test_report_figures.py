@@ -829,6 +829,33 @@ def test_verdict_never_trusts_a_posterior_while_a_check_fails():
     assert "function draws (no process noise): 70 % (unswitched)" in v[-2]
 
 
+def test_verdict_says_when_a_models_rollouts_stop_walking():
+    ok = dict(skate=(0.5, 0.4), persist=(1.0, 0.3), held=(0.1, 0.2), loo=(20.0, 30.0))
+    s = _summary(**ok)
+    before = verdict.verdict(s)
+    assert not any("stop walking" in x for x in before)  # older summaries: no share, no sentence
+    for m, share in zip(figures.MODELS, (0.05, 0.45), strict=True):
+        s[m]["metrics"]["simulations"]["cycle_persistence"]["fraction_stopped"] = share
+    v = verdict.verdict(s)
+    assert len(v) == len(before) + 1
+    assert v[2].startswith("Rollouts that stop walking") and "45 % (switched)" in v[2]
+    assert "5 % (unswitched)" in v[2] and "below 0.9" in v[2]
+    assert [t for _, t in verdict.verdict_items(s)][2] == "metrics"
+    s["switched"]["metrics"]["simulations"]["cycle_persistence"]["fraction_stopped"] = 0.1
+    assert not any("stop walking" in x for x in verdict.verdict(s))  # at most 10 %: walks
+
+
+def test_fraction_stopped_counts_the_finite_draws_below_the_walking_persistence():
+    from bayes_gpdm.experiment.summary import fraction_stopped, metric_summaries
+
+    p = np.array([1.0, 0.95, 0.2, np.nan, 0.89999, 0.9])
+    assert fraction_stopped(p) == 2 / 5
+    assert fraction_stopped([np.nan]) is None
+    out = metric_summaries({"cycle_persistence": p, "diverged": np.isnan(p) * 1.0}, np.isnan(p))
+    assert out["cycle_persistence"]["fraction_stopped"] == 2 / 5
+    assert "fraction_stopped" not in out["diverged"]
+
+
 # --------------------------------------------------------------------------- animation
 
 

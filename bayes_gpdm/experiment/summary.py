@@ -22,7 +22,9 @@ adds ``report`` (preset, seed, package ``version``, the command's ``inputs``, fi
         theta_posterior        {name: posterior_summary} (a list, one per state, when per state)
         metrics                {kind: {metric: posterior_summary}}, kind in KINDS; ``diverged``
                                is the fraction of draws that left the training region, and
-                               every other metric is over the rest (``num_diverged`` excluded)
+                               every other metric is over the rest (``num_diverged`` excluded);
+                               ``cycle_persistence`` adds ``fraction_stopped``, the share of
+                               those draws below WALKING_PERSISTENCE (since schema 7)
         loo                    psis_loo(...) of the LOO pointwise densities; the points of
                                Pareto k > 0.7 computed from p(θ | y_-i) (``refitted``: their
                                indices; ``importance``: those by importance sampling, with
@@ -52,6 +54,7 @@ import numpy as np
 from ..errors import BayesGPDMError
 from ..inference import summarize
 from ..inference.comparison import elpd_heldout, psis_loo
+from ..metrics import WALKING_PERSISTENCE
 from ..metrics.calibration import pit_calibration
 from ..predictive.feet import posterior_summary
 from ..serialize import to_jsonable
@@ -65,8 +68,8 @@ from .score import ModelScores
 #: sets of several clips (``clips``, ``heldout_clips``, ``heldout.per_clip``). 5: each clip's seam
 #: (``clips[].seam_step``, ``max_step``, ``closure``; a cyclic clip whose seam is a jump is open).
 #: 6: ``heldout.calibration`` and ``loo.calibration`` (PIT coverage of the held-out predictive
-#: and LOO-PIT of the training targets).
-SCHEMA_VERSION = 6
+#: and LOO-PIT of the training targets). 7: ``metrics.<kind>.cycle_persistence.fraction_stopped``.
+SCHEMA_VERSION = 7
 
 
 def theta_summary(draws: dict) -> dict:
@@ -82,15 +85,30 @@ def theta_summary(draws: dict) -> dict:
     return out
 
 
+def fraction_stopped(persistence) -> float | None:
+    """The share of the finite cycle persistences below :data:`~bayes_gpdm.metrics.
+    WALKING_PERSISTENCE` (rollouts that stop walking); ``None`` without any finite one.
+    """
+    v = np.asarray(persistence, dtype=np.float64).ravel()
+    v = v[np.isfinite(v)]
+    return float(np.mean(v < WALKING_PERSISTENCE)) if v.size else None
+
+
 def metric_summaries(metric_draws: dict, diverged: np.ndarray) -> dict:
     """``{metric: posterior_summary}``; every metric but ``diverged`` is over the draws that did
-    not diverge, and says how many were excluded (``num_diverged``, within ``num_missing``).
+    not diverge, and says how many were excluded (``num_diverged``, within ``num_missing``);
+    ``cycle_persistence`` also its :func:`fraction_stopped`.
     """
     n = int(np.sum(diverged))
-    return {
+    out = {
         k: posterior_summary(v) | ({} if k == "diverged" else {"num_diverged": n})
         for k, v in metric_draws.items()
     }
+    if "cycle_persistence" in out:
+        out["cycle_persistence"]["fraction_stopped"] = fraction_stopped(
+            metric_draws["cycle_persistence"]
+        )
+    return out
 
 
 def settings_dict(settings) -> dict:
@@ -289,6 +307,7 @@ def inference_data(post: Posteriors, name: str, pred: ModelPredictive, scores: M
 
 __all__ = [
     "SCHEMA_VERSION",
+    "fraction_stopped",
     "inference_data",
     "metric_summaries",
     "model_section",

@@ -19,6 +19,7 @@ from .contact import (
     state_runs,
 )
 from .latent import (
+    WALKING_PERSISTENCE,
     cycle_persistence,
     distance_to_training_curve,
     latent_amplitude,
@@ -40,6 +41,7 @@ from .scoring import (
 
 __all__ = [
     "DEFAULT_LEVELS",
+    "WALKING_PERSISTENCE",
     "central_interval",
     "coverage",
     "coverage_tolerance",

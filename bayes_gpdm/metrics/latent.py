@@ -58,6 +58,11 @@ def latent_amplitude(points: np.ndarray) -> np.ndarray:
     return amp.item() if amp.ndim == 0 else amp
 
 
+#: A rollout keeps walking when its :func:`cycle_persistence` is at least this; below it, the
+#: motion has died down to a fraction of the training amplitude (a body coming to rest).
+WALKING_PERSISTENCE = 0.9
+
+
 def cycle_persistence(rollout: np.ndarray, training, *, window: int = 200):
     """Latent amplitude at the end of a rollout relative to the training curve's amplitude.
 

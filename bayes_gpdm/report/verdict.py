@@ -17,6 +17,10 @@ Every sentence takes its direction from the numbers it quotes, never from an exp
 * **PSIS-LOO**: ``elpd_loo`` of each model with its standard error; the models are ranked only
   when ``|Δ| > 2 √(se_u² + se_s²)`` (unpaired: the two models' transitions are not in the same
   order), and the sentence says whether every Pareto ``k`` is below ArviZ's threshold;
+* **rollouts that stop**: when more than :data:`MAX_STOPPED` of a model's draws at that level
+  stop walking (``fraction_stopped``: cycle persistence below
+  :data:`~bayes_gpdm.metrics.WALKING_PERSISTENCE`), a sentence says so: the skating and contact
+  metrics of a body coming to rest are not those of a walk;
 * **checks**: every failed check is named -- each sampler's convergence checks, PSIS-LOO's Pareto
   ``k`` and more than :data:`MAX_DIVERGED` diverged draws; the summaries are called trustworthy
   only when none failed.
@@ -34,6 +38,7 @@ from ..errors import BayesGPDMError
 from ..experiment import MODELS
 from ..experiment.predict import KIND_LABELS
 from ..experiment.summary import model_section
+from ..metrics import WALKING_PERSISTENCE
 
 #: Multiple of the standard error beyond which a difference is called decisive.
 DECISIVE_SE = 2.0
@@ -43,6 +48,9 @@ MAX_DIVERGED = 0.02
 #: ratios) that the verdict calls a difference: two points of a ratio. Below it, intervals that do
 #: not overlap only say the posterior is precise (e.g. persistence 0.998 against 0.997).
 PRACTICAL_DIFFERENCE = 0.02
+#: Largest share of a model's draws whose rollouts may stop walking before the verdict says so:
+#: the issue's criterion, a model walks when at least 90 % of its posterior draws keep cycling.
+MAX_STOPPED = 0.10
 
 
 def fmt(x, digits: int = 2, *, signed: bool = False) -> str:
@@ -126,6 +134,26 @@ def _metric_sentence(summary: Mapping, name: str, label: str, better: str) -> st
         aim = "lower is better" if better == "lower" else "1 means the training amplitude"
         tail = f"; the intervals do not overlap, in favour of the {good} model ({aim})."
     return head + tail
+
+
+def _stopped_sentence(summary: Mapping) -> str | None:
+    """Which models' rollouts stop walking at the verdict's level, when one's share of stopping
+    draws is above :data:`MAX_STOPPED` (``fraction_stopped``, schema 7; older summaries lack it).
+    """
+    level = verdict_level(summary)
+    share = {}
+    for m in MODELS:
+        p = model_section(summary, m, "metrics", level, "cycle_persistence")
+        if p is not None and p.get("fraction_stopped") is not None:
+            share[m] = float(p["fraction_stopped"])
+    if not share or max(share.values()) <= MAX_STOPPED:
+        return None
+    each = ", ".join(f"{100 * v:.0f} % ({m})" for m, v in share.items())
+    return (
+        f"Rollouts that stop walking: of the {KIND_LABELS.get(level, level)}, {each} come to "
+        f"rest (cycle persistence below {WALKING_PERSISTENCE}); a body at rest does not walk, so "
+        "for such a model the foot-skating and contact numbers above say little about its walk."
+    )
 
 
 def _per_transition(res: Mapping):
@@ -296,7 +324,7 @@ def _checks_sentence(summary: Mapping) -> str:
 
 
 def verdict(summary: Mapping) -> list[str]:
-    """3-7 plain sentences quoting the summary's numbers and their uncertainty.
+    """3-8 plain sentences quoting the summary's numbers and their uncertainty.
 
     Args:
         summary: :attr:`~bayes_gpdm.experiment.run.PosteriorComparison.summary` (or the same
@@ -309,7 +337,7 @@ def verdict(summary: Mapping) -> list[str]:
 
 
 #: What each verdict sentence is about (:func:`verdict_items`), in the order of the sentences.
-TOPICS = ("metrics", "metrics", "heldout", "loo", "levels", "checks")
+TOPICS = ("metrics", "metrics", "metrics", "heldout", "loo", "levels", "checks")
 
 
 def verdict_items(summary: Mapping) -> list[tuple[str, str]]:
@@ -327,6 +355,7 @@ def verdict_items(summary: Mapping) -> list[tuple[str, str]]:
     out = [
         _metric_sentence(summary, "foot_skating_ratio", "foot-skating ratio", "lower"),
         _metric_sentence(summary, "cycle_persistence", "cycle persistence", "one"),
+        _stopped_sentence(summary),
         _heldout_sentence(summary),
         _loo_sentence(summary),
         _other_levels_sentence(summary),
@@ -338,6 +367,7 @@ def verdict_items(summary: Mapping) -> list[tuple[str, str]]:
 __all__ = [
     "DECISIVE_SE",
     "MAX_DIVERGED",
+    "MAX_STOPPED",
     "TOPICS",
     "diagnostic_failures",
     "failed_checks",
