@@ -47,6 +47,35 @@ def _rename_map(pairs) -> dict[str, str]:
     return _pairs(pairs, "--rename", "OLD=NEW")
 
 
+def _states_option(text: str) -> int:
+    """``--states infer`` (``0``: as many states as the switched model keeps) or ``infer:K``."""
+    head, sep, k = text.partition(":")
+    if head == "infer" and (not sep or k.isdigit() and int(k) >= 1):
+        return int(k) if sep else 0
+    raise argparse.ArgumentTypeError(f"expected infer or infer:K with K >= 1, got {text!r}")
+
+
+def _add_state_sampler_args(p: argparse.ArgumentParser) -> None:
+    """The learned-state sampler's options (``states``, ``compare --states``)."""
+    p.add_argument(
+        "--sweeps",
+        type=_positive_int,
+        default=400,
+        help="learned states: kept sweeps per chain (default 400)",
+    )
+    p.add_argument(
+        "--chains", type=_positive_int, default=4, help="learned states: chains (default 4)"
+    )
+    p.add_argument(
+        "--kappa",
+        type=_non_negative_float,
+        default=10.0,
+        help="learned states: extra prior weight on staying in a state (sticky Dirichlet; "
+        "default 10)",
+    )
+    p.add_argument("--seed", type=_seed, default=0, help="learned states: seed (default 0)")
+
+
 def _add_source_args(p: argparse.ArgumentParser, several: bool = False) -> None:
     if several:
         p.add_argument(
@@ -598,7 +627,28 @@ def _print_compare(r: dict) -> None:
         "training": " (the clip itself)",
         "reconstruction": " (the clip through f and f⁻¹, no dynamics)",
     }
-    for key in ("training", "reconstruction", "unswitched", "switched"):
+    keys = ["training", "reconstruction", "unswitched", "switched"]
+    if "learned" in r:
+        ls = r["learned"]["learned_states"]
+        a = ls["agreement"]
+        notes["learned"] = (
+            f" (the switched model on learned states: K = {ls['num_states']}, the posterior "
+            f"mode's labels of {ls['chains']} chains x {ls['draws_per_chain']} sweeps; "
+            f"agreement with the contact labels: matched accuracy {a['accuracy']['mean']:.2f} "
+            f"[{a['accuracy']['q05']:.2f}, {a['accuracy']['q95']:.2f}], ARI "
+            f"{a['ari']['mean']:.2f} [{a['ari']['q05']:.2f}, {a['ari']['q95']:.2f}])"
+        )
+        keys.append("learned")
+        rows = [
+            *rows,
+            (
+                "held-out, learned states' posterior (labels, θ, P)",
+                lambda d: (d.get("learned_states", {}).get("heldout") or {}).get(
+                    "one_step_log_density_per_transition"
+                ),
+            ),
+        ]
+    for key in keys:
         print(f"\n[{key}]{notes.get(key, '')}")
         for label, get in rows:
             try:
@@ -609,6 +659,30 @@ def _print_compare(r: dict) -> None:
                 print(f"  {label:<50} {_fmt(v)}")
     if r["switched"].get("dropped_states"):
         print(f"\nstates too rare for their own GP: {', '.join(r['switched']['dropped_states'])}")
+
+
+def learned_states_row(args, fm, heldout) -> dict:
+    """``compare --states``: the learned states (:func:`~bayes_gpdm.experiment.states.
+    infer_states`) and the switched model fitted on their posterior mode
+    (:func:`~bayes_gpdm.experiment.states.learned_fitted`), measured as ``compare`` measures
+    the others; ``learned_states`` holds the states' posterior (agreement with the contact
+    labels, mixing, and the held-out density averaged over labels, θ and ``P``).
+    """
+    from .experiment.fit import compare_fitted
+    from .experiment.states import infer_states, learned_fitted
+
+    K = args.states or fm.switched.num_states
+    inf = infer_states(
+        fm,
+        K,
+        num_sweeps=args.sweeps,
+        num_chains=args.chains,
+        seed=args.seed,
+        kappa=args.kappa,
+        heldout=heldout or None,
+    )
+    row = compare_fitted(learned_fitted(fm, inf), heldout or None)["switched"]
+    return row | {"learned_states": inf.summary()}
 
 
 def cmd_compare(args) -> int:
@@ -624,6 +698,8 @@ def cmd_compare(args) -> int:
     heldout_labels = [renamed(label_contacts(h), settings.rename) for h in heldout]
     fm = fit_models(motions, labels, settings)
     r = compare_fitted(fm, heldout or None, heldout_labels or None)
+    if args.states is not None:
+        r["learned"] = learned_states_row(args, fm, heldout)
     if args.plot:
         from .report.latent_plot import plot_latent_states
 
@@ -999,6 +1075,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="rename or merge states, e.g. none=flight (repeatable)",
     )
     p.add_argument("--plot", metavar="PNG", help="save the latent trajectory coloured by state")
+    p.add_argument(
+        "--states",
+        type=_states_option,
+        metavar="infer[:K]",
+        help="also learn K states without labels (MCMC, as the states command) and compare the "
+        "switched model fitted on their posterior mode (K default: the contact states kept)",
+    )
+    _add_state_sampler_args(p)
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_compare)
     p = sub.add_parser(
@@ -1010,17 +1094,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "-K", "--num-states", type=_positive_int, default=3, help="states to learn (default 3)"
     )
-    p.add_argument(
-        "--sweeps", type=_positive_int, default=400, help="kept sweeps per chain (default 400)"
-    )
-    p.add_argument("--chains", type=_positive_int, default=4, help="chains (default 4)")
-    p.add_argument(
-        "--kappa",
-        type=_non_negative_float,
-        default=10.0,
-        help="extra prior weight on staying in a state (sticky Dirichlet; default 10)",
-    )
-    p.add_argument("--seed", type=_seed, default=0, help="seed (default 0)")
+    _add_state_sampler_args(p)
     p.add_argument(
         "--arhmm-restarts",
         type=_non_negative_int,

@@ -1,8 +1,10 @@
-"""`bayes-gpdm states`: learned states on a bundled clip, named, scored and written as labels."""
+"""`bayes-gpdm states`: learned states on a bundled clip, named, scored and written as labels;
+`compare --states`: the switched model on them."""
 
 import json
 
 import numpy as np
+import pytest
 from scipy.optimize import linear_sum_assignment
 
 from bayes_gpdm.cli import main
@@ -76,3 +78,29 @@ def test_learned_states_on_the_walk_are_scored_and_written_as_labels(tmp_path, c
     assert f"{b['heldout']['one_step_log_density_per_transition']:.3f}" in out
     learned = s["heldout"]["learned"]["one_step_log_density_per_transition"]
     assert np.isfinite(learned) and f"{learned:.3f}" in out
+
+    # compare --states infer:2 adds the switched model fitted on the learned states' posterior
+    # mode: with the same sampler settings, the numbers of compare --labels on the labels that
+    # states wrote (the CSV round trip and the --labels path)
+    sampler = ["--sweeps", "40", "--chains", "2", "--seed", "1"]
+    common = ["walk", "--latent-dim", "3", "--steps", "200", "--heldout", "walker/0walk_forward"]
+    assert main(["compare", *common, "--states", "infer:2", *sampler, "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)["learned"]
+    assert r["learned_states"]["num_states"] == 2
+    assert all(name.startswith("state") for name in r["states"])
+    assert r["learned_states"]["heldout"] == s["heldout"]["learned"]  # the same posterior
+    assert main(["compare", *common, "--labels", str(csv), "--json"]) == 0
+    by_labels = json.loads(capsys.readouterr().out)["switched"]
+    for key in ("log_likelihood", "foot_skating_ratio", "cycle_persistence"):
+        assert r[key] == pytest.approx(by_labels[key], rel=1e-8), key
+    h, g = r["heldout"], by_labels["heldout"]
+    assert h["one_step_log_density_total"] == pytest.approx(g["one_step_log_density_total"])
+    # the readable form has the section (K by default: the walk's 3 contact states); a bad
+    # --states is a clean error
+    quick = ["walk", "--latent-dim", "3", "--steps", "10", "--heldout", "none"]
+    assert main(["compare", *quick, "--states", "infer", "--sweeps", "2", "--chains", "1"]) == 0
+    assert "[learned] (the switched model on learned states: K = 3" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["compare", "walk", "--states", "infer:0"])
+    assert "expected infer or infer:K" in capsys.readouterr().err
+

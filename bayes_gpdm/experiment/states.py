@@ -47,7 +47,7 @@ from ..inference.state_sampler import StatesResult, sample_states
 from ..inference.states import DEFAULT_ALPHA, DEFAULT_KAPPA, state_predictive, states_problem
 from ..metrics.predictive import gaussian_log_density
 from ..motion.motion import ContactLabels, Motion
-from .fit import FittedModels, heldout_table
+from .fit import FittedModels, fit_models, heldout_table
 
 
 @dataclass(frozen=True)
@@ -291,6 +291,16 @@ def mode_labels(inferred: InferredStates, fm: FittedModels) -> list[ContactLabel
     return out
 
 
+def learned_fitted(fm: FittedModels, inferred: InferredStates) -> FittedModels:
+    """``fm``'s training set fitted again with the learned states' posterior-mode labels
+    (:func:`mode_labels`) in place of the contact states: its ``switched`` model is the switched
+    GPDM *by inference* (one GP per learned state, a classifier of them), everything else
+    (latent map, unswitched model, contacts) as ``fm``'s. The labels are a plug-in: their
+    posterior spread is in ``inferred``, not in this model.
+    """
+    return fit_models([c.motion for c in fm.clips], mode_labels(inferred, fm), fm.settings)
+
+
 @dataclass(frozen=True)
 class ARHMMBaseline:
     """The AR-HMM baseline on a training set (:func:`arhmm_baseline`).
@@ -392,6 +402,7 @@ __all__ = [
     "arhmm_baseline",
     "InferredStates",
     "infer_states",
+    "learned_fitted",
     "learned_one_step_log_density",
     "mode_labels",
     "state_log_densities",
