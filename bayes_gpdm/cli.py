@@ -55,8 +55,10 @@ def _states_option(text: str) -> int:
     raise argparse.ArgumentTypeError(f"expected infer or infer:K with K >= 1, got {text!r}")
 
 
-def _add_state_sampler_args(p: argparse.ArgumentParser) -> None:
-    """The learned-state sampler's options (``states``, ``compare --states``)."""
+def _add_state_sampler_args(p: argparse.ArgumentParser, *, seed: bool = True) -> None:
+    """The learned-state sampler's options (``states``, ``compare`` and ``report --states``;
+    ``report`` has its own ``--seed``).
+    """
     p.add_argument(
         "--sweeps",
         type=_positive_int,
@@ -73,7 +75,18 @@ def _add_state_sampler_args(p: argparse.ArgumentParser) -> None:
         help="learned states: extra prior weight on staying in a state (sticky Dirichlet; "
         "default 10)",
     )
-    p.add_argument("--seed", type=_seed, default=0, help="learned states: seed (default 0)")
+    if seed:
+        p.add_argument("--seed", type=_seed, default=0, help="learned states: seed (default 0)")
+
+
+def _add_states_option(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument(
+        "--states",
+        type=_states_option,
+        metavar="infer[:K]",
+        help=f"also learn K states without labels (MCMC, as the states command) and {what} "
+        "(K default: the contact states the switched model keeps)",
+    )
 
 
 def _add_source_args(p: argparse.ArgumentParser, several: bool = False) -> None:
@@ -803,6 +816,7 @@ def cmd_clips(args) -> int:
 def cmd_report(args) -> int:
     from .experiment import MODELS
     from .experiment.sample import QUICK, PosteriorSettings
+    from .experiment.states import StatesSettings
     from .experiment.summary import model_section
     from .report.build import build_report
 
@@ -818,6 +832,9 @@ def cmd_report(args) -> int:
         max_refits=base.max_refits if args.max_refits is None else args.max_refits,
         simulation=args.simulation,
         inducing=base.inducing if args.inducing is None else args.inducing,
+        states=None
+        if args.states is None
+        else StatesSettings(args.states, args.sweeps, args.chains, args.kappa),
     )
     heldout = load_heldout(args)
     names = [m.name for m in motions]
@@ -1075,13 +1092,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="rename or merge states, e.g. none=flight (repeatable)",
     )
     p.add_argument("--plot", metavar="PNG", help="save the latent trajectory coloured by state")
-    p.add_argument(
-        "--states",
-        type=_states_option,
-        metavar="infer[:K]",
-        help="also learn K states without labels (MCMC, as the states command) and compare the "
-        "switched model fitted on their posterior mode (K default: the contact states kept)",
-    )
+    _add_states_option(p, "compare the switched model fitted on their posterior mode")
     _add_state_sampler_args(p)
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_compare)
@@ -1172,6 +1183,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="replace --out even when it holds files that are not a report (never the home "
         "folder or one holding the working directory)",
     )
+    _add_states_option(p, "report them in a section of their own")
+    _add_state_sampler_args(p, seed=False)
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_report)
     p = sub.add_parser(

@@ -11,13 +11,14 @@ import bayes_gpdm  # noqa: F401, I001
 
 import copy
 import dataclasses
+import json
 import re
 import time
 from html.parser import HTMLParser
 
 import numpy as np
 import pytest
-from matplotlib.colors import to_rgba
+from matplotlib.colors import to_hex, to_rgba
 from matplotlib.figure import Figure
 from PIL import Image
 
@@ -195,6 +196,55 @@ def all_figures(pc, fig1_data, reference):
         "heldout": figures.heldout(pc),
         "khat": figures.khat_plot(pc),
     }
+
+
+@pytest.fixture(scope="module")
+def learned_pc(pc):
+    """The stand-in comparison with ``report --states``'s stage run for real (a few sweeps)."""
+    from bayes_gpdm.experiment.states import StatesSettings, learn_states
+
+    ls = learn_states(pc.fitted, StatesSettings(2, num_sweeps=6, num_chains=2), seed=[0, 20])
+    summary = pc.summary | {"learned_states": ls.summary()}
+    return dataclasses.replace(pc, learned=ls, summary=summary)
+
+
+def test_the_learned_states_figure_is_labelled_and_coloured_by_its_matches(learned_pc):
+    from bayes_gpdm.experiment.states import state_probabilities
+
+    fig = figures.learned_state_timeline(learned_pc)
+    assert text_layout_problems(*figure_text_boxes(fig)) == ()
+    for _ax, xl, yl in _labels_of(fig):
+        assert UNIT.search(xl) and UNIT.search(yl), (xl, yl)
+    top = fig.axes[0]
+    inf = learned_pc.learned.inferred
+    colours = figures.label_colours(learned_pc)
+    # one filled band per learned state, each in its matched contact state's colour, summing to 1
+    bands = top.collections[: inf.num_states]
+    for k, (band, match) in enumerate(zip(bands, inf.names.names, strict=True)):
+        if match:
+            assert to_hex(band.get_facecolor()[0]) == colours[match].lower(), k
+    np.testing.assert_allclose(state_probabilities(inf).sum(1), 1.0)
+
+
+def test_the_learned_states_section_is_on_the_page_only_with_them(pc, learned_pc):
+    without = page.render_page(pc, {})
+    assert 'id="learned-states"' not in without and 'href="#learned-states"' not in without
+    doc = page.render_page(learned_pc, {})
+    sec = _section(doc, "learned-states")
+    ls = learned_pc.summary["learned_states"]
+    assert 'href="#learned-states"' in doc
+    assert f"K = {ls['num_states']} states learned without labels" in sec
+    for st in ls["states"]:
+        assert f"<td>state{st['state']}</td>" in sec
+    acc = ls["agreement"]["accuracy"]
+    assert f"matched accuracy {page.num(acc['mean'], 3)}" in sec
+    sw = ls["switched_on_learned"]
+    assert page.num(sw["foot_skating_ratio"], 3) in sec
+    assert "Not converged" not in sec or any((st["r_hat"] or 0) > 1.01 for st in ls["states"])
+    bad = json.loads(json.dumps(learned_pc.summary, default=float))
+    bad["learned_states"]["states"][0]["r_hat"] = 1.3
+    flagged = _section(page.render_page(dataclasses.replace(pc, summary=bad), {}), "learned-states")
+    assert "Not converged: the chains disagree (R-hat up to 1.3" in flagged
 
 
 def _relabelled(pc, names):

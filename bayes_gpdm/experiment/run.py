@@ -46,6 +46,8 @@ from .fit import (
 from .predict import ModelPredictive, metric_row, predict
 from .sample import ModelDraws, PosteriorSettings, sample
 from .score import ModelScores, score
+from .states import LearnedStates, learn_states
+from .streams import Streams
 from .summary import heldout_list, inference_data, summarise
 
 
@@ -117,6 +119,7 @@ class PosteriorComparison:
     references: References
     heldout: tuple[Motion, ...] = ()
     stage_seconds: dict | None = None  # wall seconds of each stage, in order (not a result)
+    learned: LearnedStates | None = None  # the learned-states stage (settings.states)
 
 
 def references(fm: FittedModels) -> References:
@@ -195,7 +198,9 @@ def posterior_compare(
     backend_path: str | os.PathLike | None = None,
     progress: bool = False,
 ) -> PosteriorComparison:
-    """Fit, sample, predict, score and summarise both models on a training set.
+    """Fit, sample, predict, score and summarise both models on a training set; with
+    ``settings.states``, learn states without labels beside them
+    (:func:`~bayes_gpdm.experiment.states.learn_states`; ``summary["learned_states"]``).
 
     Args:
         motion: the training clip, or a list of clips of one skeleton (one latent map, one
@@ -222,6 +227,14 @@ def posterior_compare(
         scores = score(post, Zh, backend_path=backend_path, progress=progress)
     with clock("summarise"):
         pc = assemble(post, pred, scores, held)
+    if settings.states is not None:
+        with clock("states"):
+            learned = learn_states(
+                fm, settings.states, seed=Streams(seed).entropy("states"), heldout=held or None
+            )
+        pc = dataclasses.replace(
+            pc, learned=learned, summary=pc.summary | {"learned_states": learned.summary()}
+        )
     return dataclasses.replace(pc, stage_seconds=dict(clock.seconds))
 
 

@@ -27,6 +27,7 @@ from ..predictive.pathwise import NUM_FREQUENCIES
 from ..predictive.simulate import METHODS
 from . import KINDS, MODELS
 from .fit import CompareSettings, FittedModels
+from .states import StatesSettings
 from .streams import Streams
 
 #: Default of :attr:`PosteriorSettings.max_refits`: most points per model refitted by MCMC (the
@@ -84,6 +85,8 @@ class PosteriorSettings:
             integer ``M ≥ 1`` (FITC with ``M`` farthest-point inducing inputs where a state has
             more than ``M`` transitions) or ``0`` / ``None`` (exact). The predictive, LOO's
             pointwise densities and the ML fit stay exact.
+        states: the learned-states stage (``report --states``,
+            :class:`~bayes_gpdm.experiment.states.StatesSettings`); ``None`` (default): none.
     """
 
     fit: CompareSettings = field(default_factory=CompareSettings)
@@ -101,6 +104,7 @@ class PosteriorSettings:
     simulation: str = "pathwise"
     num_frequencies: int = NUM_FREQUENCIES
     inducing: int | str | None = "auto"
+    states: StatesSettings | None = None
 
     def __post_init__(self):
         if not (

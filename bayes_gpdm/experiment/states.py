@@ -24,6 +24,7 @@ switched-by-inference model in the report (its rollouts, foot bands, LOO) is not
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -47,7 +48,7 @@ from ..inference.state_sampler import StatesResult, sample_states
 from ..inference.states import DEFAULT_ALPHA, DEFAULT_KAPPA, state_predictive, states_problem
 from ..metrics.predictive import gaussian_log_density
 from ..motion.motion import ContactLabels, Motion
-from .fit import FittedModels, fit_models, heldout_table
+from .fit import FittedModels, compare_fitted, fit_models, heldout_table
 
 
 @dataclass(frozen=True)
@@ -127,7 +128,7 @@ def infer_states(
     *,
     num_sweeps: int = 400,
     num_chains: int = 4,
-    seed: int = 0,
+    seed: int | Sequence[int] = 0,
     kappa: float = DEFAULT_KAPPA,
     alpha: float = DEFAULT_ALPHA,
     heldout: Motion | Sequence[Motion] | None = None,
@@ -140,7 +141,7 @@ def infer_states(
         num_states: ``K``.
         num_sweeps: kept sweeps per chain (as many again are warm-up).
         num_chains: independent chains (for R-hat).
-        seed: the sampler's seed.
+        seed: the sampler's seed (or a seed sequence's entropy).
         kappa: the sticky Dirichlet prior's extra weight on staying in a state.
         alpha: the Dirichlet prior's weight on every state.
         heldout: clips of the same skeleton, mapped by ``fm``'s latent map, for the held-out
@@ -302,6 +303,81 @@ def learned_fitted(fm: FittedModels, inferred: InferredStates) -> FittedModels:
 
 
 @dataclass(frozen=True)
+class StatesSettings:
+    """The learned-states stage of a report (``report --states infer[:K]``; :func:`learn_states`).
+
+    Attributes:
+        num_states: ``K``; ``0`` (default) as many as the switched model keeps.
+        num_sweeps: kept sweeps per chain (as many again are warm-up).
+        num_chains: independent chains (for R-hat).
+        kappa: the sticky Dirichlet prior's extra weight on staying.
+    """
+
+    num_states: int = 0
+    num_sweeps: int = 400
+    num_chains: int = 4
+    kappa: float = DEFAULT_KAPPA
+
+
+@dataclass(frozen=True)
+class LearnedStates:
+    """The learned states of a training set and the switched model fitted on them
+    (:func:`learn_states`).
+
+    Attributes:
+        inferred: the states' posterior (:func:`infer_states`).
+        fitted: the training set fitted on the posterior mode's labels (:func:`learned_fitted`).
+        metrics: the mean rollout's metrics of that switched model and its held-out density,
+            as ``compare`` gives them (:func:`~bayes_gpdm.experiment.fit.compare_fitted`).
+        seconds: wall time of the sampler and the fit.
+    """
+
+    inferred: InferredStates
+    fitted: FittedModels
+    metrics: dict
+    seconds: float
+
+    def summary(self) -> dict:
+        """JSON-ready: :meth:`InferredStates.summary` and ``switched_on_learned`` (the metrics)."""
+        return self.inferred.summary() | {
+            "switched_on_learned": self.metrics,
+            "seconds": self.seconds,
+        }
+
+
+def learn_states(
+    fm: FittedModels,
+    settings: StatesSettings,
+    *,
+    seed: int | Sequence[int],
+    heldout: Motion | Sequence[Motion] | None = None,
+) -> LearnedStates:
+    """Learn states on ``fm``'s training set (:func:`infer_states`) and fit and measure the
+    switched model on their posterior mode (:func:`learned_fitted`), as ``compare --states``
+    does.
+    """
+    t0 = time.perf_counter()
+    inf = infer_states(
+        fm,
+        settings.num_states or fm.switched.num_states,
+        num_sweeps=settings.num_sweeps,
+        num_chains=settings.num_chains,
+        seed=seed,
+        kappa=settings.kappa,
+        heldout=heldout,
+    )
+    learned = learned_fitted(fm, inf)
+    metrics = compare_fitted(learned, heldout)["switched"]
+    return LearnedStates(inf, learned, metrics, time.perf_counter() - t0)
+
+
+def state_probabilities(inferred: InferredStates) -> np.ndarray:
+    """``p(s_t = k | data)`` of every training transition over every draw, ``(T, K)``."""
+    flat = inferred.result.flat_states()
+    return np.stack([(flat == k).mean(axis=0) for k in range(inferred.num_states)], axis=1)
+
+
+@dataclass(frozen=True)
 class ARHMMBaseline:
     """The AR-HMM baseline on a training set (:func:`arhmm_baseline`).
 
@@ -401,10 +477,14 @@ __all__ = [
     "HELDOUT_DRAWS",
     "arhmm_baseline",
     "InferredStates",
+    "LearnedStates",
+    "StatesSettings",
     "infer_states",
+    "learn_states",
     "learned_fitted",
     "learned_one_step_log_density",
     "mode_labels",
     "state_log_densities",
+    "state_probabilities",
     "transition_contact_states",
 ]

@@ -54,6 +54,7 @@ STREAMS: dict[str, int] = {
     "bench/simulation": 17,  # JAX key of the simulation speed benchmark
     "loo-importance/unswitched": 18,  # proposal draws of the importance-sampled LOO refits
     "loo-importance/switched": 19,  # ... of the switched model
+    "states": 20,  # the learned-states sampler of report --states (its chains spawn from it)
 }
 
 

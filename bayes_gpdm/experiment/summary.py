@@ -40,6 +40,12 @@ adds ``report`` (preset, seed, package ``version``, the command's ``inputs``, fi
                                coordinates (coverage of the 50/80/95 % central predictive
                                intervals, KS distance; since schema 6)
 
+With ``settings.states`` (``report --states``), ``learned_states`` holds the learned states'
+summary (:meth:`~bayes_gpdm.experiment.states.LearnedStates.summary`: per state its match and
+fraction, R-hat and τ, the agreement with the contact labels, the sweep time, the held-out
+density of their posterior, and ``switched_on_learned``, the switched model fitted on their
+posterior mode; since schema 7).
+
 A ``posterior_summary`` is ``{mean, sd, median, q05, q95, ...}`` of the finite draws
 (:func:`~bayes_gpdm.predictive.feet.posterior_summary`). Readers use :func:`model_section`, which
 fails loudly on a missing key instead of reading around it.
@@ -68,7 +74,8 @@ from .score import ModelScores
 #: sets of several clips (``clips``, ``heldout_clips``, ``heldout.per_clip``). 5: each clip's seam
 #: (``clips[].seam_step``, ``max_step``, ``closure``; a cyclic clip whose seam is a jump is open).
 #: 6: ``heldout.calibration`` and ``loo.calibration`` (PIT coverage of the held-out predictive
-#: and LOO-PIT of the training targets). 7: ``metrics.<kind>.cycle_persistence.fraction_stopped``.
+#: and LOO-PIT of the training targets). 7: ``metrics.<kind>.cycle_persistence.fraction_stopped``
+#: and, with ``report --states``, ``learned_states``.
 SCHEMA_VERSION = 7
 
 

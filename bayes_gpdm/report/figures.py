@@ -287,6 +287,62 @@ def contact_timeline(pc) -> Figure:
     return fig
 
 
+def learned_state_timeline(pc) -> Figure:
+    """The learned states over the training transitions (``report --states``).
+
+    Top: the posterior probability of each learned state at every transition, stacked (the
+    share of the sampler's draws in that state), in the colour of the contact state it matches;
+    bottom: the contact state of each transition (its source frame's). The clips follow one
+    another in training order, a dashed line between two.
+    """
+    from ..experiment.states import state_probabilities, transition_contact_states
+
+    inf = pc.learned.inferred
+    probs = state_probabilities(inf)
+    K, T = probs.shape[1], probs.shape[0]
+    # a learned state takes the colour of the contact state it matches (the matching is one to
+    # one); one matching none takes a colour of its own
+    contact_colours = label_colours(pc)
+    extra = state_colours(tuple(f"state{k}" for k in range(K)))
+    colour = [
+        contact_colours.get(m, extra[f"state{k}"]) if m else extra[f"state{k}"]
+        for k, m in enumerate(inf.names.names)
+    ]
+    labels = [
+        f"state{k} ≈ {m}" if m else f"state{k} (no match)" for k, m in enumerate(inf.names.names)
+    ]
+    x = np.arange(T + 1)
+    fig = new_figure(3.6)
+    top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=[2.4, 0.8])
+    top.stackplot(
+        x, np.vstack([probs, probs[-1:]]).T, colors=colour, labels=labels, step="post",
+    )  # fmt: skip
+    for edge in np.cumsum(inf.lengths)[:-1]:
+        for ax in (top, bottom):
+            ax.axvline(edge, color=neutral_colour(), lw=0.8, ls="--")
+    top.set_ylim(0, 1)
+    top.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    _set_labels(top, "training transition (index)", "p(state) (probability)", "learned states")
+    top.xaxis.label.set_visible(False)
+    alphabet = tuple(inf.alphabet)
+    draw_state_strip(
+        bottom,
+        transition_contact_states(pc.fitted),
+        [contact_colours.get(a, neutral_colour()) for a in alphabet],
+        1.0,
+        y=(0.0, 1.0),
+        names=alphabet,
+    )
+    bottom.set_yticks([])
+    bottom.set_ylim(0, 1)
+    bottom.set_xlim(0, T)
+    bottom.legend(
+        fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.3), frameon=False, title="contact"
+    )
+    _set_labels(bottom, "training transition (index; clips in order)", "contact (state)")
+    return fig
+
+
 def figure1(pc, data: Mapping | None = None) -> Figure:
     """The paper's Figure 1: energy captured and foot error against latent dimension.
 
@@ -1021,6 +1077,7 @@ __all__ = [
     "khat_plot",
     "label_colours",
     "latent_trajectory",
+    "learned_state_timeline",
     "mean_rollouts",
     "metric_names",
     "metric_posteriors",

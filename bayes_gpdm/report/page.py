@@ -66,6 +66,7 @@ SECTIONS = (
     ("hyperparameters", "Hyperparameter posterior", ("pair",)),
     ("diagnostics", "Sampler diagnostics", ("rank", "ess_evolution")),
     ("comparison", "Model comparison", ("heldout", "loo_pit", "khat")),
+    ("learned-states", "Learned states", ("learned_states",)),
     ("animation", "Animation", ()),
     ("downloads", "Downloads", ()),
     ("accessibility", "Colour accessibility", ()),
@@ -565,6 +566,88 @@ def comparison_html(summary: Mapping) -> str:
     return html_table(header, rows, "comparison") + note
 
 
+def learned_states_html(summary: Mapping) -> str:
+    """The learned states of ``report --states`` (``summary["learned_states"]``; empty without):
+    their posterior (fraction of transitions, R-hat and autocorrelation time of the fractions,
+    the sweep time), the agreement with the contact labels, and the switched model fitted on
+    their posterior mode beside the two models.
+    """
+    ls = summary.get("learned_states")
+    if ls is None:
+        return ""
+    rows = []
+    for st in ls["states"]:
+        f = st["fraction"]
+        rows.append(
+            "<tr>"
+            + _cell(f"state{st['state']}")
+            + _cell(st["matches"] or "–")
+            + _cell(f"{num(f['mean'], 3)} [{num(f['q05'], 3)}, {num(f['q95'], 3)}]")
+            + _cell(
+                "–" if st["r_hat"] is None else num(st["r_hat"], 3),
+                fail=st["r_hat"] is not None and st["r_hat"] > 1.01,
+            )
+            + _cell("–" if st["tau_sweeps"] is None else num(st["tau_sweeps"], 2))
+            + "</tr>"
+        )
+    table = html_table(
+        ["learned state", "best-matching contact state", "fraction of transitions [90 %]",
+         "R-hat", "τ (sweeps)"],
+        rows,
+    )  # fmt: skip
+    a = ls["agreement"]
+    acc, ari = a["accuracy"], a["ari"]
+    sweep = ls["sweep_ms"]
+    worst = max((st["r_hat"] for st in ls["states"] if st["r_hat"] is not None), default=None)
+    mixing = (
+        f"<p class=\"status fail\">{FLAG} Not converged: the chains disagree (R-hat up to "
+        f"{num(worst, 3)} &gt; 1.01); the numbers of this section are not a posterior yet.</p>"
+        if worst is not None and worst > 1.01
+        else ""
+    )
+    text = (
+        f"<p>K = {ls['num_states']} states learned without labels (the sticky Markov prior of "
+        f"<code>inference.states</code>): {ls['chains']} chains × {ls['draws_per_chain']} "
+        f"sweeps after as many warm-up, {num(sweep['median'], 3)} ms per sweep (median). "
+        f"Agreement with the contact labels: matched accuracy {num(acc['mean'], 3)} "
+        f"[{num(acc['q05'], 3)}, {num(acc['q95'], 3)}], adjusted Rand index "
+        f"{num(ari['mean'], 3)} [{num(ari['q05'], 3)}, {num(ari['q95'], 3)}] (90 % "
+        "intervals over the draws).</p>"
+    )
+    model_rows = []
+    sw = ls.get("switched_on_learned") or {}
+    held_l = (ls.get("heldout") or {}).get("one_step_log_density_per_transition")
+    held_p = (sw.get("heldout") or {}).get("one_step_log_density_per_transition")
+    for label, key, fmt in (
+        ("foot-skating ratio (mean rollout)", "foot_skating_ratio", 3),
+        ("cycle persistence (mean rollout)", "cycle_persistence", 3),
+        ("training log likelihood", "log_likelihood", 1),
+    ):
+        if sw.get(key) is not None:
+            model_rows.append(f"<tr>{_cell(label)}{_cell(num(sw[key], fmt))}</tr>")
+    if held_p is not None:
+        model_rows.append(
+            f"<tr>{_cell('held-out nats per transition, at the fit')}{_cell(num(held_p, 3))}</tr>"
+        )
+    if held_l is not None:
+        model_rows.append(
+            "<tr>"
+            + _cell("held-out nats per transition, the learned states' posterior (labels, θ, P)")
+            + _cell(num(held_l, 3))
+            + "</tr>"
+        )
+    model = (
+        "<p>The switched model fitted on the posterior mode's labels (a plug-in: the labels' "
+        "spread is above, not in this model), its mean rollout at the fitted θ measured as the "
+        "report measures the others; the held-out density of the learned states' own "
+        "posterior filters over the states (<code>log p(z<sub>t+1</sub> | z<sub>1..t</sub>)"
+        "</code>).</p>" + html_table(["switched on learned states", "value"], model_rows)
+        if model_rows
+        else ""
+    )
+    return mixing + text + table + model
+
+
 def refits_sentence(summary: Mapping) -> str:
     """How each model's points of Pareto ``k > 0.7`` were replaced (empty when none were)."""
     parts = []
@@ -749,12 +832,17 @@ def render_page(
     body["metrics"] = metrics_html(summary, reference_metrics) + body["metrics"]
     body["diagnostics"] = diagnostics_html(summary, pc) + body["diagnostics"]
     body["comparison"] = comparison_html(summary) + body["comparison"]
+    body["learned-states"] = learned_states_html(summary) + body["learned-states"]
     body["summary"] = summary_html(pc)
     body["animation"] = _animation_html(animation_path, embed_limit)
     body["downloads"] = _downloads_html(extra_files)
     body["accessibility"] = accessibility_html(pc.fitted.labels.alphabet)
     rest = {k: v for k, v in figures.items() if k not in used}
-    sections = [(sid, heading) for sid, heading, _ in SECTIONS]
+    sections = [
+        (sid, heading)
+        for sid, heading, _ in SECTIONS
+        if sid != "learned-states" or "learned_states" in summary  # only with report --states
+    ]
     if rest:
         body["more-figures"] = _figures_html(rest, tuple(rest), used)
         sections.insert(len(sections) - 3, ("more-figures", "More figures"))
@@ -883,6 +971,13 @@ def figure_captions(pc) -> dict[str, str]:
             ),
         }
     )
+    if getattr(pc, "learned", None) is not None:
+        out["learned_states"] = (
+            "Learned states (report --states): the share of the label sampler's posterior draws "
+            "in each learned state at every training transition, stacked, named by the contact "
+            "state each matches best; below, the contact state of each transition (its source "
+            "frame's). Dashed lines separate the training clips."
+        )
     return out
 
 
@@ -917,6 +1012,8 @@ def default_figures(pc, *, seed: int, figure1_data: Mapping | None = None) -> di
         "loo_pit": lambda: F.loo_pit(pc),
         "khat": lambda: F.khat_plot(pc),
     }
+    if getattr(pc, "learned", None) is not None:
+        todo["learned_states"] = lambda: F.learned_state_timeline(pc)
     captions = figure_captions(pc)
     return {key: (F.figure_png(make()), captions[key]) for key, make in todo.items()}
 
@@ -927,6 +1024,7 @@ __all__ = [
     "SECTIONS",
     "accessibility_html",
     "comparison_html",
+    "learned_states_html",
     "data_uri",
     "default_figures",
     "diagnostics_html",
