@@ -625,7 +625,9 @@ def test_page_parses_has_every_section_and_only_local_images(rendered):
     p = _parse(doc)
     assert not p.problems, p.problems
     assert not p.stack, p.stack
-    assert {sid for sid, _, _ in page.SECTIONS} <= p.ids
+    # every section (the learned states' only with report --states, tested on its own)
+    shown = [sid for sid, _, _ in page.SECTIONS if sid != "learned-states"]
+    assert set(shown) <= p.ids and "learned-states" not in p.ids
     assert len(p.imgs) >= 11  # ten figures and the animation
     for src in p.imgs:
         assert src.startswith("data:image/") or (out / src).exists(), src[:60]
@@ -633,7 +635,7 @@ def test_page_parses_has_every_section_and_only_local_images(rendered):
         assert not ref.lower().startswith(("http://", "https://", "//")), ref
     assert "http://" not in doc and "https://" not in doc
     assert "<script" not in doc.lower() and "<link" not in doc.lower()
-    order = [doc.index(f'<section id="{sid}"') for sid, _, _ in page.SECTIONS]
+    order = [doc.index(f'<section id="{sid}"') for sid in shown]
     assert order == sorted(order)
 
 
