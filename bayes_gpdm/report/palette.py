@@ -443,10 +443,18 @@ def sequential_ramp(
         )
     if chroma < 0:
         raise BayesGPDMError(f"chroma must be >= 0, got {chroma}")
+    return list(designed_ramp(int(n), float(hue) % 360, light, dark, float(chroma)))
+
+
+@functools.lru_cache(maxsize=64)
+def designed_ramp(n: int, hue: float, light: float, dark: float, chroma: float) -> tuple[str, ...]:
+    """The colours of :func:`sequential_ramp` (checked arguments), kept per argument set: the
+    gamut bisection takes ~0.08 s and a report's figures ask for the same few ramps ~100 times.
+    """
     js = np.array([light]) if n == 1 else np.linspace(light, dark, n)
-    hues = np.full(n, float(hue) % 360)
+    hues = np.full(n, hue)
     ms = np.minimum(chroma, 0.95 * max_chroma(js, hues))
-    return list(linear_rgb_to_hex(jab_to_linear_rgb(_polar(js, ms, hues))))
+    return linear_rgb_to_hex(jab_to_linear_rgb(_polar(js, ms, hues)))
 
 
 def quantile_band_colours(*, hue: float = DEFAULT_RAMP_HUE) -> dict[str, str]:
