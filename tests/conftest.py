@@ -59,14 +59,16 @@ SPLIT = {
 }
 
 #: Approximate seconds of the long groups (a full run on the 2-core machine at load ~5, before
-#: the shared compilation cache; only their order matters).
+#: the shared compilation cache; only their order matters). The report-building groups are
+#: scaled by their measured drop when the report's colour ramps became cached (test_report
+#: -18 %, the study -18 %, the two-clip report -10 %, each run alone).
 WEIGHT = {
     "tests/test_bench_uncertainty.py": 500,
-    "tests/test_study.py": 230,
-    "tests/test_report.py": 490,
+    "tests/test_study.py": 190,
+    "tests/test_report.py": 400,
     "tests/test_multiclip.py": 440,
     "notebook-04_your_own_data": 305,
-    "multiclip-report": 290,
+    "multiclip-report": 260,
     "tests/test_compare.py": 270,
     "tests/test_latent_posterior.py": 210,
     "tests/test_predictive_pathwise.py": 190,
