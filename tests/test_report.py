@@ -13,6 +13,7 @@ from bayes_gpdm.cli import main
 from bayes_gpdm.contacts import label_contacts, write_labels_csv
 from bayes_gpdm.experiment.fit import CompareSettings
 from bayes_gpdm.experiment.sample import PosteriorSettings
+from bayes_gpdm.experiment.states import StatesSettings
 from bayes_gpdm.motion.bvh import read_bvh, write_bvh
 from bayes_gpdm.motion.deepmimic import load_clip
 from bayes_gpdm.report.build import build_report
@@ -27,6 +28,7 @@ TINY = PosteriorSettings(
     check_every=100,
     classifier_max_steps=200,
     max_refits=2,  # the refit path runs; tests/test_loo_refit.py checks it against NUTS
+    states=StatesSettings(2, num_sweeps=6, num_chains=2),  # report --states: a few sweeps
 )
 
 
@@ -136,6 +138,22 @@ def test_page_renders_in_chromium_with_every_image_and_no_network(report, tmp_pa
     assert check.text_length > 2000
 
 
+def test_the_learned_states_of_report_states_are_in_the_summary_and_on_the_page(report):
+    s = json.loads((report.parent / "summary.json").read_text())
+    ls = s["learned_states"]
+    assert ls["num_states"] == 2 and ls["chains"] == 2 and ls["draws_per_chain"] == 6
+    assert ls["heldout"]["clip"] == "walker/0walk_forward"
+    assert ls["heldout"]["num_transitions"] == 37 and ls["heldout"]["num_draws"] == 12
+    # the switched model on the learned labels (one state when a state is too rare after six
+    # sweeps), measured as compare measures it
+    learned = ls["switched_on_learned"]
+    assert learned["heldout"]["num_transitions"] == 37 and 0 <= learned["foot_skating_ratio"]
+    assert all(name.startswith("state") for name in learned.get("states", ["state"]))
+    html = report.read_text()
+    assert '<section id="learned-states">' in html and 'href="#learned-states"' in html
+    assert "Learned states (report --states)" in html  # the timeline's caption
+
+
 def _page_numbers(html: str) -> list[float]:
     """Every number in the page's visible text (true minus signs, scientific notation)."""
     import re
@@ -171,8 +189,10 @@ def test_same_seed_gives_the_same_numbers(report, tmp_path):
     for s in (a, b):  # times, not results
         s["report"].pop("wall_time_s")
         assert set(s["report"].pop("stage_seconds")) == {
-            "fit", "sample", "predict", "score", "summarise"
+            "fit", "sample", "predict", "score", "summarise", "states"
         }  # fmt: skip
+        s["learned_states"].pop("seconds")
+        s["learned_states"].pop("sweep_ms")
     assert a == b
 
 
