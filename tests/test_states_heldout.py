@@ -150,3 +150,33 @@ def test_heldout_density_is_the_posterior_mixture_of_brute_force_filters():
     assert learned_one_step_log_density(
         result_of(prob, states, theta, P), held, max_draws=2
     )["num_draws"] == 2
+
+
+def test_dynamax_is_imported_without_changing_jax_for_the_process():
+    """dynamax's import sets jax_default_matmul_precision (part of every trace's cache key:
+    every program compiled before would compile again); through dynamax_hmm it stays as it was.
+    A fresh process each, so that dynamax is imported for the first time."""
+    import subprocess
+    import sys
+
+    probe = (
+        "import jax, jax.numpy as jnp, bayes_gpdm\n"
+        "f = jax.jit(lambda x: 2 * x); f(jnp.ones(3))\n"
+        "before = jax.config.jax_default_matmul_precision\n"
+        "{imp}\n"
+        "print(before, jax.config.jax_default_matmul_precision, f._cache_size())\n"
+    )
+    ours = "from bayes_gpdm.inference.hmm import dynamax_hmm; dynamax_hmm().hmm_filter"
+    raw = "import dynamax.hidden_markov_model"  # the negative control: the side effect itself
+
+    def run(imp):
+        code = probe.format(imp=imp) + "f(jnp.ones(3)); print(f._cache_size())\n"
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr[-2000:]
+        first, second = out.stdout.strip().splitlines()[-2:]
+        return first.split(), int(second)
+
+    (before, after, n0), n1 = run(ours)
+    assert after == before and n1 == int(n0) == 1  # the same compiled program is used again
+    (before, after, n0), n1 = run(raw)
+    assert after == "float32" != before and n1 == int(n0) + 1  # recompiled under the new key

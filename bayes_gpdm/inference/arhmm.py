@@ -63,7 +63,7 @@ from scipy.cluster.vq import kmeans2
 from scipy.special import gammaln
 
 from ..errors import BayesGPDMError
-from .hmm import one_step_log_densities
+from .hmm import dynamax_hmm, one_step_log_densities
 
 #: The noise covariances :func:`fit_arhmm` fits.
 COVARIANCES = ("full", "diagonal")
@@ -182,7 +182,7 @@ class EmissionPrior:
 
 def _model(num_states: int, dim: int, stickiness: float, prior: EmissionPrior):
     """The AR-HMM of dynamax with the emission prior's MAP M-step in place of its ML one."""
-    from dynamax.hidden_markov_model import LinearAutoregressiveHMM
+    LinearAutoregressiveHMM = dynamax_hmm().LinearAutoregressiveHMM  # noqa: N806
     from dynamax.hidden_markov_model.models.arhmm import LinearAutoregressiveHMMEmissions
 
     class Emissions(LinearAutoregressiveHMMEmissions):

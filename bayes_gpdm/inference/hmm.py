@@ -42,6 +42,25 @@ def stationary_distribution(P: np.ndarray) -> np.ndarray:
     return pi / pi.sum()
 
 
+def dynamax_hmm():
+    """``dynamax.hidden_markov_model``, imported without dynamax's side effect on JAX.
+
+    dynamax's ``__init__`` sets ``jax_default_matmul_precision`` to ``"float32"`` for the whole
+    process (meant for TPUs and GPUs). That value is part of every JAX trace's cache key, so
+    every program compiled before the import compiles again after it (a second report in one
+    process recompiled all of its ~950 programs), and on a GPU it would lower the precision of
+    every later matrix product. The value from before the import is put back.
+    """
+    import jax
+
+    before = jax.config.jax_default_matmul_precision
+    try:
+        import dynamax.hidden_markov_model as hmm
+    finally:
+        jax.config.update("jax_default_matmul_precision", before)
+    return hmm
+
+
 def one_step_log_densities(
     log_emissions: np.ndarray, transition_matrix: np.ndarray, initial: np.ndarray | None = None
 ) -> np.ndarray:
@@ -54,8 +73,8 @@ def one_step_log_densities(
         initial: ``π (K,)``; default :func:`stationary_distribution` of ``P``.
     """
     import jax.numpy as jnp
-    from dynamax.hidden_markov_model import hmm_filter
 
+    hmm_filter = dynamax_hmm().hmm_filter
     e = np.asarray(log_emissions, dtype=np.float64)
     P = np.asarray(transition_matrix, dtype=np.float64)
     if e.ndim != 2 or P.shape != (e.shape[1], e.shape[1]):
@@ -78,4 +97,4 @@ def one_step_log_densities(
     return np.where(bad, -np.inf, ell)
 
 
-__all__ = ["one_step_log_densities", "stationary_distribution"]
+__all__ = ["dynamax_hmm", "one_step_log_densities", "stationary_distribution"]
