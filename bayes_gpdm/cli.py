@@ -675,27 +675,17 @@ def _print_compare(r: dict) -> None:
 
 
 def learned_states_row(args, fm, heldout) -> dict:
-    """``compare --states``: the learned states (:func:`~bayes_gpdm.experiment.states.
-    infer_states`) and the switched model fitted on their posterior mode
-    (:func:`~bayes_gpdm.experiment.states.learned_fitted`), measured as ``compare`` measures
-    the others; ``learned_states`` holds the states' posterior (agreement with the contact
-    labels, mixing, and the held-out density averaged over labels, θ and ``P``).
+    """``compare --states``: the learned states and the switched model fitted on their
+    posterior mode (:func:`~bayes_gpdm.experiment.states.learn_states`, the report's stage),
+    measured as ``compare`` measures the others; ``learned_states`` holds the states' posterior
+    (agreement with the contact labels, mixing, and the held-out density averaged over labels,
+    θ and ``P``).
     """
-    from .experiment.fit import compare_fitted
-    from .experiment.states import infer_states, learned_fitted
+    from .experiment.states import StatesSettings, learn_states
 
-    K = args.states or fm.switched.num_states
-    inf = infer_states(
-        fm,
-        K,
-        num_sweeps=args.sweeps,
-        num_chains=args.chains,
-        seed=args.seed,
-        kappa=args.kappa,
-        heldout=heldout or None,
-    )
-    row = compare_fitted(learned_fitted(fm, inf), heldout or None)["switched"]
-    return row | {"learned_states": inf.summary()}
+    settings = StatesSettings(args.states, args.sweeps, args.chains, args.kappa)
+    ls = learn_states(fm, settings, seed=args.seed, heldout=heldout or None)
+    return ls.metrics | {"learned_states": ls.inferred.summary()}
 
 
 def cmd_compare(args) -> int:
