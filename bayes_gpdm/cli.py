@@ -905,14 +905,16 @@ def states_summary(args) -> dict:
             seed=args.seed,
             covariance=args.arhmm_covariance,
         ).summary()
-    held = {m: heldout_metrics(fm, heldout, m) for m in MODELS} | {"learned": inf.heldout}
+    held = {}
+    if heldout:
+        held = {m: heldout_metrics(fm, heldout, m) for m in MODELS} | {"learned": inf.heldout}
     return inf.summary() | {
         "clips": [c.name for c in fm.clips],
         "latent_dim": fm.latent_map.latent_dim,
         "transitions": int(sum(inf.lengths)),
         "labels_written": written,
         "heldout_clips": [h.name for h in heldout],
-        "heldout": held if heldout else {},
+        "heldout": held,
         "arhmm": baseline,
     }
 

@@ -100,6 +100,10 @@ def test_learned_states_on_the_walk_are_scored_and_written_as_labels(tmp_path, c
     quick = ["walk", "--latent-dim", "3", "--steps", "10", "--heldout", "none"]
     assert main(["compare", *quick, "--states", "infer", "--sweeps", "2", "--chains", "1"]) == 0
     assert "[learned] (the switched model on learned states: K = 3" in capsys.readouterr().out
+    # without held-out clips: no held-out row for any model, and no error
+    few = ["--sweeps", "2", "--chains", "1", "--arhmm-restarts", "0", "--heldout", "none"]
+    assert main(["states", "walk", "-K", "2", "--latent-dim", "3", *few, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["heldout"] == {}
     with pytest.raises(SystemExit):
         main(["compare", "walk", "--states", "infer:0"])
     assert "expected infer or infer:K" in capsys.readouterr().err
