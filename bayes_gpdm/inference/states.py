@@ -182,12 +182,19 @@ def gram_matrix(D, G, theta_k, jitter) -> np.ndarray | None:
     """
     if not in_support(theta_k):
         return None
+    K = kernel_values(D, G, theta_k)
+    K.flat[:: K.shape[0] + 1] += math.exp(theta_k["log_noise_variance"]) + jitter
+    return K
+
+
+def kernel_values(D, G, theta_k) -> np.ndarray:
+    """``a_rbf exp(-D / (2 l²)) + a_lin G``: the GPDM kernel without its white noise, from
+    squared distances ``D`` and inner products ``G`` of any two point sets.
+    """
     K = math.exp(theta_k["log_rbf_variance"]) * np.exp(
         -0.5 * D * math.exp(-2.0 * theta_k["log_lengthscale"])
     )
-    K += math.exp(theta_k["log_linear_variance"]) * G
-    K.flat[:: K.shape[0] + 1] += math.exp(theta_k["log_noise_variance"]) + jitter
-    return K
+    return K + math.exp(theta_k["log_linear_variance"]) * G
 
 
 def state_theta(theta: Mapping[str, Any], k: int) -> dict[str, float]:
@@ -217,10 +224,7 @@ def cross_gram(Xtest: np.ndarray, X: np.ndarray, theta_k: Mapping[str, float]) -
     """``k(x*_i, x_j)`` of the GPDM kernel without its white noise, ``(num_test, T)``."""
     G = Xtest @ X.T
     D = np.maximum(np.sum(Xtest**2, 1)[:, None] + np.sum(X**2, 1)[None, :] - 2.0 * G, 0.0)
-    K = math.exp(theta_k["log_rbf_variance"]) * np.exp(
-        -0.5 * D * math.exp(-2.0 * theta_k["log_lengthscale"])
-    )
-    return K + math.exp(theta_k["log_linear_variance"]) * G
+    return kernel_values(D, G, theta_k)
 
 
 def state_predictive(
@@ -255,11 +259,9 @@ def state_predictive(
     K_states, n, d = problem.num_states, Xtest.shape[0], problem.Y.shape[1]
     mean = np.full((K_states, n, d), np.nan)
     var = np.full((K_states, n), np.nan)
-    D, G = pairwise(problem.X)
     for k in range(K_states):
         th = state_theta(theta, k)
-        gram = gram_matrix(D, G, th, problem.jitter)
-        if gram is None:
+        if not in_support(th):
             continue
         idx = np.flatnonzero(s == k)
         Ks = cross_gram(Xtest, problem.X[idx], th)
@@ -268,7 +270,8 @@ def state_predictive(
         )  # k(x*, x*)
         m, v = np.zeros((n, d)), prior
         if idx.size:
-            L, info = dpotrf(gram[np.ix_(idx, idx)], lower=1, clean=1)
+            gram = gram_matrix(*pairwise(problem.X[idx]), th, problem.jitter)
+            L, info = dpotrf(gram, lower=1, clean=1)
             if info != 0:
                 continue
             A, _ = dtrtrs(L, problem.Y[idx], lower=1)  # L⁻¹ Y_k
@@ -367,6 +370,7 @@ __all__ = [
     "gram_matrix",
     "in_support",
     "initial_theta",
+    "kernel_values",
     "log_dirichlet_multinomial",
     "log_joint",
     "log_likelihood",
