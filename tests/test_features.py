@@ -106,6 +106,22 @@ def test_feature_kinematics_matches_decoded_motion_and_batches(walk):
     np.testing.assert_allclose(out[0], ref, atol=1e-12)
 
 
+def test_clips_of_one_skeleton_and_rate_share_one_compiled_decoder():
+    """Two takes of one skeleton at one frame rate have equal layouts, so a training set's clips
+    share one compiled kinematics function (a layout keyed by identity compiled it per clip);
+    another frame rate is another layout."""
+    from bayes_gpdm.features.pose import decoder
+    from bayes_gpdm.motion.deepmimic import load_clip
+
+    clips = ("walker/turn_left0", "walker/turn_right0", "walk")
+    a, b, other = (encode(load_clip(c)) for c in clips)
+    assert a.layout is not b.layout and a.layout == b.layout and hash(a.layout) == hash(b.layout)
+    assert feature_kinematics(a.layout) is feature_kinematics(b.layout)
+    assert decoder(a.layout) is decoder(b.layout)
+    assert a.layout.frame_time != other.layout.frame_time and a.layout != other.layout
+    assert feature_kinematics(a.layout) is not feature_kinematics(other.layout)
+
+
 def test_tilt_has_no_heading_component(walk):
     f = encode(walk)
     q = walk.rotations[:, 0]

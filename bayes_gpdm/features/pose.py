@@ -63,9 +63,13 @@ ROOT_COLUMNS = (
 )
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True)
 class FeatureLayout:
     """Which columns of ``q_t`` are which, for one skeleton and frame time.
+
+    Equal (and of equal hash) when the skeleton is the same object and the frame time and the
+    translated joints are equal, so the clips of one training set share one layout's compiled
+    decoder and kinematics (:func:`decoder`, :func:`feature_kinematics` are cached on it).
 
     Attributes:
         skeleton: the skeleton the features decode to.
