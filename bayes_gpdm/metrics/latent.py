@@ -15,10 +15,13 @@ import numpy as np
 
 from ..errors import BayesGPDMError
 
-#: Most elements of one ``(block, num_segments)`` block of points against segments in
-#: :func:`point_to_segments_distance`: 4 MiB of float64 per array, so that a block's arrays stay
-#: in the cache (larger blocks are 2-3x slower per pair on CPU).
-_MAX_BLOCK = 1 << 19
+#: Most elements of the ``latent_dim`` arrays ``(block, num_segments)`` of one block of points
+#: against segments in :func:`point_to_segments_distance` together: 8 MiB of float64, so that a
+#: block's arrays stay in the cache. Larger blocks are several times slower per pair on CPU: at
+#: the five walks' d = 10 and 185 segments, 100,000 points took 0.55-0.65 s in blocks of 128 to
+#: 1,024 points and 2.5 s in blocks of 2,048 (a cap of 2^19 elements per coordinate array, the
+#: rule before, gave those 2,048); at d = 3, 0.14 s at 1,024 (measured on 2 loaded cores).
+_MAX_BLOCK = 1 << 20
 
 
 def _as_points(x, name: str, *, batch: bool) -> np.ndarray:
@@ -155,7 +158,7 @@ def point_to_segments_distance(
     n = points.shape[0]
     if n == 0:
         return np.empty(0)
-    most = max(1, _MAX_BLOCK // max(1, a.shape[0]))
+    most = max(1, _MAX_BLOCK // max(1, a.shape[0] * points.shape[1]))
     block = 1 << (min(most, n) - 1).bit_length()  # the power of two >= min(most, n)
     block = block if block <= most else block >> 1
     a, u, inv = jnp.asarray(a), jnp.asarray(u), jnp.asarray(inv)
