@@ -804,7 +804,7 @@ def cmd_clips(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from .experiment import MODELS
+    from .experiment import models_of
     from .experiment.sample import QUICK, PosteriorSettings
     from .experiment.states import StatesSettings
     from .experiment.summary import model_section
@@ -845,7 +845,7 @@ def cmd_report(args) -> int:
     level = settings.verdict_level
     sk = {
         m: model_section(summary, m, "metrics", level, "foot_skating_ratio")["median"]
-        for m in MODELS
+        for m in models_of(summary)
     }
     held = summary.get("heldout_clips") or []
     print(
@@ -855,8 +855,7 @@ def cmd_report(args) -> int:
     print(
         f"report written to {index} ({summary['overview']['frames']} frames, "
         f"{settings.num_draws} draws x {settings.num_steps} steps; foot skating median "
-        f"({level}) "
-        f"unswitched {sk['unswitched']:.2f}, switched {sk['switched']:.2f}; "
+        f"({level}) " + ", ".join(f"{m} {v:.2f}" for m, v in sk.items()) + "; "
         f"{summary['report']['wall_time_s']:.0f} s)"
     )
     stages = summary["report"].get("stage_seconds") or {}

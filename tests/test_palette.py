@@ -149,14 +149,17 @@ def test_negative_controls_fail_the_stated_minimum():
 
 def test_model_pair_and_neutral_stay_apart_from_states_and_each_other():
     models = palette.model_colours()
-    assert list(models) == ["unswitched", "switched"]
+    assert list(models) == ["unswitched", "switched", "learned"]
     feet = list(palette.foot_colours().values())
     neutral = palette.neutral_colour()
-    for group in (list(models.values()), feet + [neutral], feet + list(models.values())):
+    every = feet + [neutral] + list(models.values())  # the third model's is chosen beside these
+    for group in (list(models.values()), feet + [neutral], feet + list(models.values()), every):
         for vision, de in ref_min_delta_e(group).items():
             assert de >= palette.MIN_DELTA_E, (vision, de, group)
     jab = ref_jab(list(models.values()))
-    np.testing.assert_allclose(jab[:, 0], palette.MODEL_LIGHTNESS, atol=J_TOL)
+    np.testing.assert_allclose(jab[:2, 0], palette.MODEL_LIGHTNESS, atol=J_TOL)
+    step = abs(jab[2, 0] - palette.MODEL_LIGHTNESS)  # the third: one lightness step away
+    assert step == pytest.approx(palette.STATE_LIGHTNESS_SPREAD, abs=J_TOL)
     r, g, b = colour.notation.HEX_to_RGB(neutral)
     assert r == g == b  # an sRGB grey
     assert ref_jab([neutral])[0, 0] == pytest.approx(palette.NEUTRAL_LIGHTNESS, abs=J_TOL)

@@ -11,6 +11,7 @@ from page_check import check_page
 import bayes_gpdm  # noqa: F401
 from bayes_gpdm.cli import main
 from bayes_gpdm.contacts import label_contacts, write_labels_csv
+from bayes_gpdm.experiment import KINDS
 from bayes_gpdm.experiment.fit import CompareSettings
 from bayes_gpdm.experiment.sample import PosteriorSettings
 from bayes_gpdm.experiment.states import StatesSettings
@@ -65,6 +66,8 @@ def test_report_writes_every_file_and_nothing_else(report):
         "switched_classifier.nc",
         "walk_unswitched.bvh",
         "walk_switched.bvh",
+        "learned.nc",  # report --states: the third model
+        "walk_learned.bvh",
         "animation.gif",
         "labels.csv",
     ):
@@ -73,9 +76,9 @@ def test_report_writes_every_file_and_nothing_else(report):
     assert [p.name for p in out.parent.iterdir()] == ["walk"]
 
 
-def test_summary_holds_both_models_and_matches_the_netcdf(report):
+def test_summary_holds_every_model_and_matches_the_netcdf(report):
     s = json.loads((report.parent / "summary.json").read_text())
-    for model in ("unswitched", "switched"):
+    for model in ("unswitched", "switched", "learned"):
         r = s[model]
         for key in ("diagnostics", "metrics", "loo", "heldout", "theta_posterior"):
             assert key in r, (model, key)
@@ -152,6 +155,30 @@ def test_the_learned_states_of_report_states_are_in_the_summary_and_on_the_page(
     html = report.read_text()
     assert '<section id="learned-states">' in html and 'href="#learned-states"' in html
     assert "Learned states (report --states)" in html  # the timeline's caption
+
+
+def test_the_switched_model_on_learned_states_is_the_third_model_everywhere(report):
+    """report --states: the learned model has the other two's posterior, predictive, LOO and
+    held-out density, its own rows in the page's tables and its own verdict sentences."""
+    s = json.loads((report.parent / "summary.json").read_text())
+    learned = s["learned"]
+    names = s["learned_states"]["switched_on_learned"].get("states")
+    own = s["learned"]["theta_posterior"]
+    assert own and learned["heldout"]["num_transitions"] == 37
+    assert learned["loo"]["per_transition"] and len(learned["loo"]["per_transition"]) == len(
+        s["switched"]["loo"]["per_transition"]
+    )  # the same training transitions
+    assert all(n.startswith("state") for n in names or ["state"])
+    idata = az.from_netcdf(report.parent / "learned.nc")
+    if names and len(names) > 1 and "state" in idata.posterior.dims:
+        assert list(idata.posterior.coords["state"].values) == names
+    html = report.read_text()
+    # its rows in the metrics table (one per metric at each level) and the comparison table
+    assert html.count("</span>learned</td>") >= len(KINDS)
+    assert html.count("</span>learned</th>") == 1
+    verdict = " ".join(s["verdict"])
+    assert "Learning the states instead of taking the contact states" in verdict
+    assert "(switched) vs" in verdict and "(learned)" in verdict  # PSIS-LOO of the pair
 
 
 def _page_numbers(html: str) -> list[float]:

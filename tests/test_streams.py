@@ -7,20 +7,26 @@ import pytest
 import bayes_gpdm  # noqa: F401
 from bayes_gpdm import BayesGPDMError
 from bayes_gpdm.experiment.sample import QUICK, PosteriorSettings
-from bayes_gpdm.experiment.streams import STREAMS, Streams, canonical_entropy
+from bayes_gpdm.experiment.streams import STREAMS, Streams, canonical_entropy, classifier_stream
 
 
 def _report_entropies(seed: int, settings: PosteriorSettings) -> dict:
     """Every numpy entropy a report uses: samplers append their ensemble index (see
     ``inference.ensemble``); the draw pickers and the corner plot use the stream itself."""
     st = Streams(seed)
+    # with report --states, the third model's (learned) streams too
+    samplers = ("emcee/unswitched", "emcee/switched", "emcee/learned")
+    samplers += tuple(classifier_stream(m, "emcee") for m in ("switched", "learned"))
     ents = {
         (name, k): st.entropy(name) + [k]
-        for name in ("emcee/unswitched", "emcee/switched", "emcee/classifier")
+        for name in samplers
         for k in range(settings.num_ensembles)
     }
-    for name in ("draws/unswitched", "draws/switched", "draws/classifier", "report/corner"):
+    pickers = ("draws/unswitched", "draws/switched", "draws/learned", "report/corner")
+    pickers += tuple(classifier_stream(m, "draws") for m in ("switched", "learned"))
+    for name in pickers:
         ents[(name,)] = st.entropy(name)
+    ents[("states",)] = st.entropy("states")
     return ents
 
 

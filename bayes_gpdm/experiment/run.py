@@ -33,7 +33,6 @@ import numpy as np
 
 from ..latent import foot_error_by_dimension
 from ..motion.motion import ContactLabels, Motion
-from . import MODELS
 from .fit import (
     FittedModels,
     clip_metrics,
@@ -108,8 +107,10 @@ class References:
 
 @dataclass(frozen=True)
 class PosteriorComparison:
-    """Both models' posteriors on a training set, with their summary (see
-    :func:`posterior_compare`); ``heldout``: the held-out clips (a tuple, empty for none).
+    """Every model's posterior on a training set, with their summary (see
+    :func:`posterior_compare`); ``models`` in display order (the two of
+    :data:`~bayes_gpdm.experiment.MODELS`, and :data:`~bayes_gpdm.experiment.LEARNED` with
+    learned states); ``heldout``: the held-out clips (a tuple, empty for none).
     """
 
     fitted: FittedModels
@@ -181,7 +182,7 @@ def assemble(post, predictive, scores, heldout=None) -> PosteriorComparison:
             summary[m],
             inference_data(post, m, predictive[m], scores[m]),
         )
-        for m in MODELS
+        for m in post.models
     }
     return PosteriorComparison(
         post.fitted, post.settings, models, summary, references(post.fitted), tuple(held)
@@ -199,8 +200,10 @@ def posterior_compare(
     progress: bool = False,
 ) -> PosteriorComparison:
     """Fit, sample, predict, score and summarise both models on a training set; with
-    ``settings.states``, learn states without labels beside them
-    (:func:`~bayes_gpdm.experiment.states.learn_states`; ``summary["learned_states"]``).
+    ``settings.states``, learn states without labels
+    (:func:`~bayes_gpdm.experiment.states.learn_states`; ``summary["learned_states"]``) and
+    run the switched model on their labels as the third model,
+    :data:`~bayes_gpdm.experiment.LEARNED`, through every stage.
 
     Args:
         motion: the training clip, or a list of clips of one skeleton (one latent map, one
@@ -219,19 +222,28 @@ def posterior_compare(
         fm = fit_models(motion, labels, settings.fit)
         held = heldout_list(heldout)
         Zh = [heldout_latents(fm, h) for h in held] or None  # before sampling: fails early
+    learned = None
+    if settings.states is not None:  # before sampling: its fit is the third model's
+        with clock("states"):
+            learned = learn_states(
+                fm, settings.states, seed=Streams(seed).entropy("states"), heldout=held or None
+            )
     with clock("sample"):
-        post = sample(fm, settings, seed=seed, backend_path=backend_path, progress=progress)
+        post = sample(
+            fm,
+            settings,
+            seed=seed,
+            backend_path=backend_path,
+            progress=progress,
+            learned=None if learned is None else learned.fitted,
+        )
     with clock("predict"):
         pred = predict(post, progress=progress)
     with clock("score"):
         scores = score(post, Zh, backend_path=backend_path, progress=progress)
     with clock("summarise"):
         pc = assemble(post, pred, scores, held)
-    if settings.states is not None:
-        with clock("states"):
-            learned = learn_states(
-                fm, settings.states, seed=Streams(seed).entropy("states"), heldout=held or None
-            )
+    if learned is not None:
         pc = dataclasses.replace(
             pc, learned=learned, summary=pc.summary | {"learned_states": learned.summary()}
         )

@@ -25,10 +25,10 @@ from ..inference.diagnostics import ESS_MIN
 from ..inference.ensemble import CHECK_EVERY, EnsembleResult
 from ..predictive.pathwise import NUM_FREQUENCIES
 from ..predictive.simulate import METHODS
-from . import KINDS, MODELS
+from . import KINDS, LEARNED, MODELS
 from .fit import CompareSettings, FittedModels
 from .states import StatesSettings
-from .streams import Streams
+from .streams import Streams, classifier_stream
 
 #: Default of :attr:`PosteriorSettings.max_refits`: most points per model refitted by MCMC (the
 #: largest-``k`` of those that importance sampling could not do, see
@@ -154,7 +154,7 @@ class ModelSpec:
     """One model of the experiment as the switched GPDM sees it.
 
     Attributes:
-        name: a name of :data:`~bayes_gpdm.experiment.MODELS`.
+        name: a name of :data:`~bayes_gpdm.experiment.ALL_MODELS`.
         per_state: the training transitions ``(X_s, Y_s)`` of each state.
         state_names: one name per state.
         shared: one θ for every state (else ``(num_states,)`` leaves).
@@ -175,15 +175,26 @@ class ModelSpec:
         return len(self.per_state)
 
 
-def model_specs(fm: FittedModels) -> dict[str, ModelSpec]:
-    """Both models of a fit, in :data:`~bayes_gpdm.experiment.MODELS` order."""
+def model_spec(fm: FittedModels, name: str, sw) -> ModelSpec:
+    """The model ``sw`` (a :class:`~bayes_gpdm.switching.model.SwitchedDynamics` on ``fm``'s
+    latents) as the experiment's model ``name``.
+    """
     X, Y = fm.unswitched.transitions[0]  # every transition, in clip order
-    specs = {}
-    for m in MODELS:
-        sw = fm.model(m)
-        shared = sw.num_states == 1 or fm.settings.share_hyperparameters
-        per_state = tuple(sw.transitions)
-        specs[m] = ModelSpec(m, per_state, tuple(sw.alphabet), shared, (X, Y), sw.classifier)
+    shared = sw.num_states == 1 or fm.settings.share_hyperparameters
+    return ModelSpec(name, tuple(sw.transitions), tuple(sw.alphabet), shared, (X, Y), sw.classifier)
+
+
+def model_specs(fm: FittedModels, learned: FittedModels | None = None) -> dict[str, ModelSpec]:
+    """Both models of a fit, in :data:`~bayes_gpdm.experiment.MODELS` order, and with
+    ``learned`` (``fm``'s training set fitted on learned states' labels,
+    :func:`~bayes_gpdm.experiment.states.learned_fitted`) its switched model as
+    :data:`~bayes_gpdm.experiment.LEARNED`.
+    """
+    specs = {m: model_spec(fm, m, fm.model(m)) for m in MODELS}
+    if learned is not None:
+        if not np.array_equal(learned.latents, fm.latents):
+            raise BayesGPDMError("the learned states' fit has other latents than the fit's")
+        specs[LEARNED] = model_spec(fm, LEARNED, learned.switched)
     return specs
 
 
@@ -214,7 +225,7 @@ class ModelDraws:
 
 @dataclass(frozen=True)
 class Posteriors:
-    """The result of :func:`sample`: every model's posterior, in ``MODELS`` order."""
+    """The result of :func:`sample`: every model's posterior, in display order (``ALL_MODELS``)."""
 
     fitted: FittedModels
     settings: PosteriorSettings
@@ -265,12 +276,13 @@ def _sample_classifier(spec: ModelSpec, settings, streams: Streams, emcee_kw: di
     )
 
     Zc, Sc = np.asarray(spec.classifier.Z), np.asarray(spec.classifier.states)
-    kw = {**emcee_kw, "max_steps": settings.classifier_max_steps, "backend_prefix": "classifier/"}
+    prefix = "classifier/" if spec.name == "switched" else f"{spec.name}-classifier/"
+    kw = {**emcee_kw, "max_steps": settings.classifier_max_steps, "backend_prefix": prefix}
     kw.pop("inducing", None)  # the classifier's GP is not the dynamics likelihood
-    res = sample_classifier_hyperparameters(
-        Zc, Sc, spec.num_states, seed=streams.entropy("emcee/classifier"), **kw
-    )
-    picked = pick_draws(flat_draws(res), settings.num_draws, streams.rng("draws/classifier"))
+    seed = streams.entropy(classifier_stream(spec.name, "emcee"))
+    res = sample_classifier_hyperparameters(Zc, Sc, spec.num_states, seed=seed, **kw)
+    rng = streams.rng(classifier_stream(spec.name, "draws"))
+    picked = pick_draws(flat_draws(res), settings.num_draws, rng)
     return res, classifier_params_for_draws(Zc, Sc, spec.num_states, picked)
 
 
@@ -304,12 +316,16 @@ def sample(
     seed: int,
     backend_path: str | os.PathLike | None = None,
     progress: bool = False,
+    learned: FittedModels | None = None,
 ) -> Posteriors:
-    """Stage 2: sample every model's posterior (``backend_path``: HDF5 chains, resumable)."""
+    """Stage 2: sample every model's posterior (``backend_path``: HDF5 chains, resumable);
+    ``learned``: the fit on learned states' labels, whose switched model is sampled too
+    (:func:`model_specs`).
+    """
     emcee_kw = emcee_options(settings, backend_path, progress)
     streams = Streams(seed)
-    specs = model_specs(fm)
-    models = {m: sample_model(specs[m], settings, streams, emcee_kw) for m in MODELS}
+    specs = model_specs(fm, learned)
+    models = {m: sample_model(spec, settings, streams, emcee_kw) for m, spec in specs.items()}
     return Posteriors(fm, settings, seed, models)
 
 
@@ -324,6 +340,7 @@ __all__ = [
     "emcee_options",
     "flat_draws",
     "model_priors",
+    "model_spec",
     "model_specs",
     "pick_draws",
     "sample",

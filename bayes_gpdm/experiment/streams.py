@@ -55,7 +55,26 @@ STREAMS: dict[str, int] = {
     "loo-importance/unswitched": 18,  # proposal draws of the importance-sampled LOO refits
     "loo-importance/switched": 19,  # ... of the switched model
     "states": 20,  # the learned-states sampler of report --states (its chains spawn from it)
+    # the third model of report --states, the switched model on the learned states' labels:
+    # its streams as the switched model's
+    "emcee/learned": 21,
+    "draws/learned": 22,
+    "emcee/learned/classifier": 23,
+    "draws/learned/classifier": 24,
+    "loo/learned": 25,
+    "loo-importance/learned": 26,
 }
+
+
+def classifier_stream(model: str, kind: str) -> str:
+    """The stream of a model's classifier: ``kind`` (``emcee``, ``draws``) + ``/classifier``
+    for the switched model (the names of earlier versions), ``kind/model/classifier`` for the
+    others.
+
+    >>> classifier_stream("switched", "emcee"), classifier_stream("learned", "draws")
+    ('emcee/classifier', 'draws/learned/classifier')
+    """
+    return f"{kind}/classifier" if model == "switched" else f"{kind}/{model}/classifier"
 
 
 def canonical_entropy(entropy: Sequence[int]) -> tuple[int, ...]:
@@ -91,4 +110,4 @@ class Streams:
         return k
 
 
-__all__ = ["STREAMS", "Streams", "canonical_entropy"]
+__all__ = ["STREAMS", "Streams", "canonical_entropy", "classifier_stream"]

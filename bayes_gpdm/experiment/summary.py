@@ -16,7 +16,8 @@ adds ``report`` (preset, seed, package ``version``, the command's ``inputs``, fi
     heldout_clips    [name] of each held-out clip, in order (since schema 4)
     settings         every field of the PosteriorSettings used, ``fit`` with its contact
                      ``thresholds`` (since schema 3)
-    <model>          for each name of MODELS:
+    <model>          for each model of the run (MODELS, and with ``settings.states`` LEARNED,
+                     the switched model on the learned states' labels, since schema 8):
         diagnostics            summarize(ensemble).to_dict() (R-hat, ESS, τ, acceptance...)
         classifier_diagnostics (switched, when its θ_c is sampled)
         theta_posterior        {name: posterior_summary} (a list, one per state, when per state)
@@ -75,8 +76,9 @@ from .score import ModelScores
 #: (``clips[].seam_step``, ``max_step``, ``closure``; a cyclic clip whose seam is a jump is open).
 #: 6: ``heldout.calibration`` and ``loo.calibration`` (PIT coverage of the held-out predictive
 #: and LOO-PIT of the training targets). 7: ``metrics.<kind>.cycle_persistence.fraction_stopped``
-#: and, with ``report --states``, ``learned_states``.
-SCHEMA_VERSION = 7
+#: and, with ``report --states``, ``learned_states``. 8: with ``report --states``, the third
+#: model ``learned`` (the switched model on the learned states' labels) beside the other two.
+SCHEMA_VERSION = 8
 
 
 def theta_summary(draws: dict) -> dict:

@@ -6,13 +6,16 @@ and write the answer to a folder.
 
     index.html            self-contained page (figures embedded; no network needed)
     summary.json          every number the page shows; per model under "unswitched"/"switched"
+                          (and "learned" with --states)
     unswitched.nc         arviz InferenceData (posterior, sample_stats, observed_data,
     switched.nc             log_likelihood, posterior_predictive), NetCDF4 with zlib; the
-                            posterior_predictive trajectories as float32 (FLOAT32_GROUPS)
-    switched_classifier.nc  the classifier's hyperparameter posterior (when sampled)
+    (learned.nc)            posterior_predictive trajectories as float32 (FLOAT32_GROUPS)
+    switched_classifier.nc  the classifier's hyperparameter posterior (when sampled; with
+                            --states also learned_classifier.nc)
     <clip>_unswitched.bvh  mean rollouts at the posterior median of θ, for any mocap viewer
-    <clip>_switched.bvh      (<clip>: :func:`training_slug` of the training clips)
-    animation.gif         both rollouts side by side
+    <clip>_switched.bvh      (<clip>: :func:`training_slug` of the training clips; with
+                             --states also <clip>_learned.bvh)
+    animation.gif         every model's rollout side by side
     labels.csv            the state labels used (editable, reusable with --labels); with several
                           training clips one file per clip, labels_<clip>.csv
 
@@ -49,7 +52,7 @@ import numpy as np
 
 from ..contacts import write_labels_csv
 from ..errors import BayesGPDMError
-from ..experiment import MODELS
+from ..experiment import ALL_MODELS, LEARNED, models_of
 from ..experiment.run import PosteriorComparison, posterior_compare
 from ..experiment.sample import PosteriorSettings
 from ..features.pose import PoseFeatures, decode
@@ -281,14 +284,16 @@ def _write_data_files(pc, slug: str, folder: Path) -> dict:
         for c in clips:
             write_labels_csv(c.labels, folder / names[c.name])
         files = {"labels": names}
-    for m in MODELS:  # trajectories as float32 (FLOAT32_GROUPS); θ draws stay float64
+    models = models_of(pc.models)
+    for m in models:  # trajectories as float32 (FLOAT32_GROUPS); θ draws stay float64
         save_netcdf(pc.models[m].idata, folder / f"{m}.nc", float32_groups=FLOAT32_GROUPS)
         files[f"{m}_netcdf"] = f"{m}.nc"
-    clf = pc.models["switched"].classifier
-    if clf is not None:
-        save_netcdf(clf.to_inference_data(), folder / "switched_classifier.nc")
-        files["classifier_netcdf"] = "switched_classifier.nc"
-    for m in MODELS:
+    for m, key in (("switched", "classifier_netcdf"), (LEARNED, "learned_classifier_netcdf")):
+        clf = pc.models[m].classifier if m in pc.models else None
+        if clf is not None:
+            save_netcdf(clf.to_inference_data(), folder / f"{m}_classifier.nc")
+            files[key] = f"{m}_classifier.nc"
+    for m in models:
         name = f"{slug}_{m}.bvh"
         write_bvh(rollout_motion(pc, m), folder / name, scale=100.0)
         files[f"{m}_bvh"] = name
@@ -296,7 +301,7 @@ def _write_data_files(pc, slug: str, folder: Path) -> dict:
 
 
 def _write_animation(pc: PosteriorComparison, fps: float, path: Path) -> Path:
-    """Both models' median rollouts side by side (:func:`~.animation.skeleton_gif`), feet marked.
+    """Every model's median rollout side by side (:func:`~.animation.skeleton_gif`), feet marked.
 
     A foot counts as in contact below its rest height plus its calibrated ``height_on``.
     """
@@ -313,7 +318,7 @@ def _write_animation(pc: PosteriorComparison, fps: float, path: Path) -> Path:
     )
     top = dict(zip(fm.effectors, (fm.rest_heights + on).tolist(), strict=True))
     return animation.skeleton_gif(
-        {m: pc.models[m].median_positions for m in MODELS},
+        {m: pc.models[m].median_positions for m in models_of(pc.models)},
         animation.point_parents(sk),
         path,
         fps=fps,
@@ -362,16 +367,20 @@ def _summary(
 
 def _downloads(files: dict) -> list[tuple[str, str]]:
     """The page's download list: ``(file name, description)`` of every data file."""
+    models = [m for m in ALL_MODELS if f"{m}_netcdf" in files]
     classifier = [  # only when the classifier's θ was sampled (its file written)
-        (files[k], "the classifier's hyperparameter posterior")
-        for k in ("classifier_netcdf",)
+        (files[k], f"the {what} hyperparameter posterior")
+        for k, what in (
+            ("classifier_netcdf", "classifier's"),
+            ("learned_classifier_netcdf", f"{LEARNED} model's classifier's"),
+        )
         if k in files
     ]
     return [
         ("summary.json", "every number on this page"),
-        *[(files[f"{m}_netcdf"], f"InferenceData of the {m} model (NetCDF)") for m in MODELS],
+        *[(files[f"{m}_netcdf"], f"InferenceData of the {m} model (NetCDF)") for m in models],
         *classifier,
-        *[(files[f"{m}_bvh"], f"the {m} mean rollout at the median θ (BVH, cm)") for m in MODELS],
+        *[(files[f"{m}_bvh"], f"the {m} mean rollout at the median θ (BVH, cm)") for m in models],
         *(
             [("labels.csv", "the state labels used (frame,state)")]
             if isinstance(files["labels"], str)

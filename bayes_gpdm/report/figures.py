@@ -36,7 +36,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..errors import BayesGPDMError
-from ..experiment import MODELS
+from ..experiment import LEARNED, MODELS, models_of
 from ..experiment.predict import KIND_LABELS, KINDS
 from ..experiment.streams import Streams
 from .latent_plot import draw_latent_states, latent_pairs
@@ -102,6 +102,28 @@ def switched_state_colours(pc) -> list[str]:
     """One colour per switched-model state index, looked up by name in the label alphabet."""
     by_name = label_colours(pc)
     return [by_name.get(name, neutral_colour()) for name in pc.fitted.switched.alphabet]
+
+
+def learned_state_colours(pc) -> list[str]:
+    """One colour per learned state ``k`` (``report --states``): the colour of the contact
+    state it matches (the matching is one to one), or one of its own when it matches none.
+    """
+    contact = label_colours(pc)
+    names = pc.learned.inferred.names.names
+    extra = state_colours(tuple(f"state{k}" for k in range(len(names))))
+    return [contact.get(m, extra[f"state{k}"]) if m else extra[f"state{k}"] for k, m in
+            enumerate(names)]  # fmt: skip
+
+
+def model_state_colours(pc, model: str) -> list[str]:
+    """One colour per state index of ``model``: the switched model's by contact state
+    (:func:`switched_state_colours`), the learned model's by learned state
+    (:func:`learned_state_colours`, looked up by the name its labels give the state).
+    """
+    if model != LEARNED:
+        return switched_state_colours(pc)
+    by_name = dict(zip(pc.learned.fitted.labels.alphabet, learned_state_colours(pc), strict=True))
+    return [by_name.get(n, neutral_colour()) for n in pc.models[LEARNED].draws.spec.state_names]
 
 
 def frame_time(pc) -> float:
@@ -299,15 +321,8 @@ def learned_state_timeline(pc) -> Figure:
 
     inf = pc.learned.inferred
     probs = state_probabilities(inf)
-    K, T = probs.shape[1], probs.shape[0]
-    # a learned state takes the colour of the contact state it matches (the matching is one to
-    # one); one matching none takes a colour of its own
-    contact_colours = label_colours(pc)
-    extra = state_colours(tuple(f"state{k}" for k in range(K)))
-    colour = [
-        contact_colours.get(m, extra[f"state{k}"]) if m else extra[f"state{k}"]
-        for k, m in enumerate(inf.names.names)
-    ]
+    T = probs.shape[0]
+    colour = learned_state_colours(pc)
     labels = [
         f"state{k} ≈ {m}" if m else f"state{k} (no match)" for k, m in enumerate(inf.names.names)
     ]
@@ -328,7 +343,7 @@ def learned_state_timeline(pc) -> Figure:
     draw_state_strip(
         bottom,
         transition_contact_states(pc.fitted),
-        [contact_colours.get(a, neutral_colour()) for a in alphabet],
+        [label_colours(pc).get(a, neutral_colour()) for a in alphabet],
         1.0,
         y=(0.0, 1.0),
         names=alphabet,
@@ -384,13 +399,13 @@ def figure1(pc, data: Mapping | None = None) -> Figure:
 
 
 def latent_trajectory(pc) -> Figure:
-    """Latent projections of the clip coloured by state, with both models' median-θ rollouts."""
+    """Latent projections of the clip coloured by state, with every model's median-θ rollout."""
     fm = pc.fitted
     d = fm.latents.shape[1]
     n = len(latent_pairs(d))
     fig = new_figure(3.8)
     axes = np.atleast_1d(fig.subplots(1, n))
-    rollouts = {m: pc.models[m].median_latents for m in MODELS if m in pc.models}
+    rollouts = {m: pc.models[m].median_latents for m in models_of(pc.models)}
     draw_latent_states(
         axes, fm.latents, fm.labels.states, fm.labels.alphabet, rollouts=rollouts, legend=False
     )
@@ -403,19 +418,20 @@ def latent_trajectory(pc) -> Figure:
 def mean_rollouts(pc, *, max_dims: int = 3) -> Figure:
     """Mean rollouts over time: median-θ rollout and the spread of per-draw mean rollouts.
 
-    One row per latent coordinate (up to ``max_dims``), unswitched left and switched right with
-    shared y-limits; bands are the 5-95 % and 25-75 % of the per-draw mean rollouts that did not
-    diverge, the line is
-    the mean rollout at the posterior median θ, the dark grey line the clip itself; a strip at
-    the foot of the switched panels shows the median rollout's model state in state colours.
+    One row per latent coordinate (up to ``max_dims``), one column per model (unswitched,
+    switched, and learned with learned states) with shared y-limits; bands are the 5-95 % and
+    25-75 % of the per-draw mean rollouts that did not diverge, the line is the mean rollout at
+    the posterior median θ, the dark grey line the clip itself; a strip at the foot of a
+    switched model's panels shows the median rollout's model state in state colours.
     """
     fm = pc.fitted
     dt = frame_time(pc)
     d = min(fm.latents.shape[1], max_dims)
+    models = models_of(pc.models)
     fig = new_figure(1.9 * d + 0.8)
-    axes = np.asarray(fig.subplots(d, 2, sharex=True, sharey="row", squeeze=False))
-    sw_colours = switched_state_colours(pc)
-    for c, m in enumerate(MODELS):
+    axes = np.asarray(fig.subplots(d, len(models), sharex=True, sharey="row", squeeze=False))
+    state_handles = []
+    for c, m in enumerate(models):
         mp = pc.models[m]
         lat = np.asarray(mp.mean_latents)[~mp.predictive.diverged["mean_rollouts"]]
         if not lat.size:  # every draw diverged: no band to draw
@@ -443,27 +459,32 @@ def mean_rollouts(pc, *, max_dims: int = 3) -> Figure:
             _set_labels(ax, "time (s)" if i == d - 1 else "", f"z{i + 1} (PCA units)")
             if i == 0:
                 ax.set_title(f"{m}: per-draw mean rollouts", fontsize=10)
-        if m == "switched":
+        names = tuple(mp.draws.spec.state_names)
+        if len(names) > 1:
             for i in range(d):
                 ax = axes[i, c]
                 draw_state_strip(
                     ax,
                     mp.median_states,
-                    sw_colours,
+                    model_state_colours(pc, m),
                     dt,
                     y=(0.0, 0.05),
-                    names=tuple(fm.switched.alphabet),
+                    names=names,
                     transform=ax.get_xaxis_transform(),
                 )
+            seen = {h.get_label() for h in state_handles}
+            state_handles += [
+                h for h in axes[0, c].collections if h.get_label() in names and h.get_label()
+                not in seen
+            ]  # fmt: skip
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
     for ax in axes[:-1].ravel():
         ax.set_xlabel("time (s)")
         ax.xaxis.label.set_visible(False)
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    states = [h for h in axes[0, 1].collections if h.get_label() in fm.switched.alphabet]
-    handles += states
-    labels += [f"model state: {h.get_label()}" for h in states]
+    handles += state_handles
+    labels += [f"model state: {h.get_label()}" for h in state_handles]
     fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 4), fontsize=8)
     return fig
 
@@ -478,11 +499,12 @@ def foot_bands(
 ) -> Figure:
     """Posterior predictive bands of foot height and horizontal position over time.
 
-    For each foot, one row per quantity (height, then each of ``horizontal``), unswitched left
-    and switched right with the same y-limits; bands 5-95 % and 25-75 %, the median line, and
-    the training clip's own values over its duration (dark grey). A row's y-limits come from
-    :func:`robust_limits`: when a few draws explode, the 5-95 % band is clipped (and the panel
-    says so) rather than flattening the 25-75 % band and the training curve.
+    For each foot, one row per quantity (height, then each of ``horizontal``), one column per
+    model (unswitched, switched, learned with learned states) with the same y-limits; bands
+    5-95 % and 25-75 %, the median line, and the training clip's own values over its duration
+    (dark grey). A row's y-limits come from :func:`robust_limits`: when a few draws explode,
+    the 5-95 % band is clipped (and the panel says so) rather than flattening the 25-75 % band
+    and the training curve.
 
     Args:
         pc: the comparison.
@@ -503,10 +525,13 @@ def foot_bands(
     dt = frame_time(pc)
     pos = training_positions(pc)
     rows = [(f, q, lab) for f in names for q, lab in quantities]
+    models = models_of(pc.models)
     fig = new_figure(1.6 * len(rows) + 0.8)
-    axes = np.asarray(fig.subplots(len(rows), 2, sharex=True, sharey="row", squeeze=False))
+    axes = np.asarray(
+        fig.subplots(len(rows), len(models), sharex=True, sharey="row", squeeze=False)
+    )
     axis_of = {"height": 1, "x": 0, "z": 2}
-    for c, m in enumerate(MODELS):
+    for c, m in enumerate(models):
         bands = pc.models[m].bands[kind]
         bc = band_colours(m)
         for r, (f, q, lab) in enumerate(rows):
@@ -528,9 +553,9 @@ def foot_bands(
                 ax.set_xlim(0, max_seconds)
     for r, (f, q, _) in enumerate(rows):
         tr = pos[:, _point(pc, f), axis_of[q]]
-        b = [np.asarray(pc.models[m].bands[kind][f][q]) for m in MODELS]
+        b = [np.asarray(pc.models[m].bands[kind][f][q]) for m in models]
         (lo, hi), clipped = robust_limits([x[1:4] for x in b] + [tr], [x[[0, 4]] for x in b])
-        for c in range(2):
+        for c in range(len(models)):
             axes[r, c].set_ylim(lo, hi)
             if clipped:
                 axes[r, c].text(
@@ -564,7 +589,7 @@ def metric_names(pc, kind: str | None = None) -> list[str]:
     """
     kind = kind or pc.settings.verdict_level
     keys = set()
-    for m in MODELS:
+    for m in models_of(pc.models):
         keys |= set(pc.models[m].metric_draws[kind])
     out = ["foot_skating_ratio"] if "foot_skating_ratio" in keys else []
     out += [
@@ -579,7 +604,7 @@ def metric_names(pc, kind: str | None = None) -> list[str]:
 def metric_posteriors(
     pc, *, kind: str | None = None, reference: Mapping[str, float] | None = None
 ) -> Figure:
-    """Posterior distributions of per-draw metrics, both models overlaid, 90 % CIs marked.
+    """Posterior distributions of per-draw metrics, the models overlaid, 90 % CIs marked.
 
     Histograms of the finite draws of each metric of :func:`metric_names` in the model colours;
     the 90 % central interval of each model is a bar under the histogram; the training clip's
@@ -597,8 +622,9 @@ def metric_posteriors(
     fig = new_figure(2.6 * nrow + 0.3)
     axes = np.asarray(fig.subplots(nrow, ncol, squeeze=False)).ravel()
     colours = model_colours()
+    models = models_of(pc.models)
     for ax, name in zip(axes, names, strict=False):
-        vals = {m: np.asarray(pc.models[m].metric_draws[kind].get(name, []), float) for m in MODELS}
+        vals = {m: np.asarray(pc.models[m].metric_draws[kind].get(name, []), float) for m in models}
         finite = {m: v[np.isfinite(v)] for m, v in vals.items()}
         pooled = np.concatenate([v for v in finite.values()] + [np.zeros(0)])
         r = ref.get(name)
@@ -617,7 +643,7 @@ def metric_posteriors(
                 lo, hi = lo - 0.5 * max(abs(lo), 1e-3), hi + 0.5 * max(abs(hi), 1e-3)
             bins = np.linspace(lo, hi, 21)
         ymax = 1.0
-        for m in MODELS:
+        for m in models:
             v = finite[m]
             if outside:
                 v = v[(v >= bins[0]) & (v <= bins[-1])]
@@ -628,7 +654,7 @@ def metric_posteriors(
             )
             ax.hist(v, bins=bins, color=colours[m], histtype="step", lw=1.2)
             ymax = max(ymax, float(counts.max()))
-        for k, m in enumerate(MODELS):
+        for k, m in enumerate(models):
             v = finite[m]
             if v.size:
                 lo90, hi90 = np.quantile(v, [0.05, 0.95])
@@ -638,7 +664,7 @@ def metric_posteriors(
         if r is not None and np.isfinite(r):
             ax.axvline(r, color=reference_colour(), ls="--", lw=1.2, label="training clip")
         lines = []
-        for m in MODELS:  # as the metrics table counts them: diverged, then without a value
+        for m in models:  # as the metrics table counts them: diverged, then without a value
             div = np.asarray(pc.models[m].predictive.diverged[kind], bool)
             nan = ~np.isfinite(vals[m])
             n_div = int(np.sum(nan & div)) if div.shape == nan.shape else 0
@@ -652,7 +678,7 @@ def metric_posteriors(
             ax.set_title("\n".join(lines), fontsize=7, loc="right")
         if not pooled.size:
             ax.text(0.5, 0.5, "no finite draws", transform=ax.transAxes, ha="center")
-        ax.set_ylim(-0.08 * ymax * 2.8, ymax * 1.15)
+        ax.set_ylim(-0.08 * ymax * (len(models) + 0.8), ymax * 1.15)
         if pooled.size:  # interval bars of exploding draws must not stretch the axis
             pad = 0.03 * (bins[-1] - bins[0])
             ax.set_xlim(bins[0] - pad, bins[-1] + pad)
@@ -723,7 +749,7 @@ def _theta_grid(pc, height_per_row: float):
     column; cells without a variable are hidden.
     """
     cols = []
-    for m in MODELS:
+    for m in models_of(pc.models):
         post = model_idata(pc, m).posterior
         states = list(post.coords["state"].values) if "state" in post.dims else [None]
         cols += [(m, post, s, k == 0) for k, s in enumerate(states)]
@@ -766,7 +792,7 @@ def _label_cells(fig, cells, xlabel: str, ylabel: str) -> None:
 
 
 def rank_plot(pc) -> Figure:
-    """Rank plots (Vehtari et al. 2021, :func:`arviz.plot_rank`) of both models' θ.
+    """Rank plots (Vehtari et al. 2021, :func:`arviz.plot_rank`) of every model's θ.
 
     One row per log hyperparameter, one column per model (a per-state θ one per state); in
     each panel one bar histogram per chain, a chain being one emcee ensemble (its walkers
@@ -807,7 +833,7 @@ def ess_evolution_plot(pc) -> Figure:
     from ..inference.diagnostics import ESS_MIN, ess_evolution
 
     fig, cells = _theta_grid(pc, 1.7)
-    evolution = {m: ess_evolution(model_idata(pc, m)) for m in MODELS}
+    evolution = {m: ess_evolution(model_idata(pc, m)) for m in models_of(pc.models)}
     for ax, m, _, name, s in cells:
         num_draws, bulk, tail = evolution[m]
         colour = model_colours()[m]
@@ -833,8 +859,7 @@ def theta_groups(pc) -> list[tuple[str, str, str, Any]]:
     group per state (its own θ with the shared ones) in that state's colour.
     """
     out = []
-    sw_colours = switched_state_colours(pc)
-    for m in MODELS:
+    for m in models_of(pc.models):
         idata = pc.models[m].idata
         if idata is None or "posterior" not in idata.groups():
             continue
@@ -842,14 +867,15 @@ def theta_groups(pc) -> list[tuple[str, str, str, Any]]:
         if "state" not in post.dims:
             out.append((m, m, model_colours()[m], post))
             continue
+        state_colours_m = model_state_colours(pc, m)
         for s, name in enumerate(post.coords["state"].values):
-            colour = sw_colours[s] if s < len(sw_colours) else neutral_colour()
+            colour = state_colours_m[s] if s < len(state_colours_m) else neutral_colour()
             out.append((m, f"{m}: {name}", colour, post.isel(state=s, drop=True)))
     return out
 
 
 def pair_plot(pc, *, seed: int, max_points: int = MAX_CORNER_POINTS) -> Figure:
-    """Pair plot of the log hyperparameter posteriors (:func:`arviz.plot_pair`), both models
+    """Pair plot of the log hyperparameter posteriors (:func:`arviz.plot_pair`), every model
     overlaid, a per-state θ one group per state (:func:`theta_groups`).
 
     Diagonal: each group's marginal density (kde); below: scatter of a random subset of each
@@ -922,9 +948,9 @@ def khat_plot(pc) -> Figure:
     import xarray as xr
 
     fig = new_figure(3.0)
-    axes = np.atleast_1d(fig.subplots(1, len(MODELS), sharey=True))
+    axes = np.atleast_1d(fig.subplots(1, len(models_of(pc.models)), sharey=True))
     with arviz_style():
-        for ax, m in zip(axes, MODELS, strict=True):
+        for ax, m in zip(axes, models_of(pc.models), strict=True):
             loo = (pc.summary.get(m) or {}).get("loo") or {}
             k = np.asarray(loo.get("pareto_k", []), dtype=np.float64)
             if not k.size:
@@ -952,13 +978,13 @@ def khat_plot(pc) -> Figure:
 
 
 def heldout(pc) -> Figure:
-    """Per-draw held-out mean log density per transition (nats), both models overlaid."""
+    """Per-draw held-out mean log density per transition (nats), the models overlaid."""
     fig = new_figure(3.0)
     ax = fig.subplots()
     colours = model_colours()
     draws = {
         m: np.asarray(pc.models[m].heldout_pointwise).mean(axis=1)
-        for m in MODELS
+        for m in models_of(pc.models)
         if pc.models[m].heldout_pointwise is not None
     }
     draws = {m: v[np.isfinite(v)] for m, v in draws.items()}
@@ -1029,9 +1055,9 @@ def heldout_pit(pc) -> Figure:
     coverage of the 50 / 80 / 95 % central intervals in the title (the summary's).
     """
     fig = new_figure(3.0)
-    axes = np.atleast_1d(fig.subplots(1, len(MODELS), sharey=True))
+    axes = np.atleast_1d(fig.subplots(1, len(models_of(pc.models)), sharey=True))
     with arviz_style():
-        for ax, m in zip(axes, MODELS, strict=True):
+        for ax, m in zip(axes, models_of(pc.models), strict=True):
             cal = ((pc.summary.get(m) or {}).get("heldout") or {}).get("calibration")
             _pit_panel(ax, pc.models[m].heldout_pit, model_colours()[m], _coverage_title(m, cal))
     axes[-1].yaxis.label.set_visible(False)
@@ -1043,9 +1069,9 @@ def loo_pit(pc) -> Figure:
     :func:`heldout_pit`, one panel per model.
     """
     fig = new_figure(3.0)
-    axes = np.atleast_1d(fig.subplots(1, len(MODELS), sharey=True))
+    axes = np.atleast_1d(fig.subplots(1, len(models_of(pc.models)), sharey=True))
     with arviz_style():
-        for ax, m in zip(axes, MODELS, strict=True):
+        for ax, m in zip(axes, models_of(pc.models), strict=True):
             loo = (pc.summary.get(m) or {}).get("loo") or {}
             u = pc.models[m].loo_pit
             if u is not None:

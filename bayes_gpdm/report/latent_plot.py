@@ -39,8 +39,8 @@ def plot_latent_states(
         alphabet: state names.
         path: output image in an existing folder; the format follows its suffix.
         rollouts: optional ``{name: (num_steps, latent_dim)}`` mean rollouts drawn as lines, in
-            :func:`~bayes_gpdm.report.palette.model_colours` for ``"unswitched"`` and
-            ``"switched"`` (``OTHER_ROLLOUT_COLOUR`` otherwise) and a line style per rollout.
+            :func:`~bayes_gpdm.report.palette.model_colours` for a model's name
+            (``OTHER_ROLLOUT_COLOUR`` otherwise) and a line style per rollout.
         colors: one colour per state (default: :func:`~bayes_gpdm.report.palette.state_colours`,
             the same colour for a state in every figure).
         title: figure title.

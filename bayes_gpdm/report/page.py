@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import BayesGPDMError
-from ..experiment import MODELS
+from ..experiment import LEARNED, models_of
 from ..experiment.predict import KIND_LABELS, KINDS
 from ..inference.diagnostics import ACCEPTANCE_BAND, ESS_MIN, RHAT_MAX, TAU_FACTOR
 from ..metrics.calibration import coverage_text
@@ -307,6 +307,14 @@ def summary_html(pc) -> str:
         + (" and a classifier of the state from the latent point" if sw.classifier else "")
         + "</li>"
     )
+    if LEARNED in pc.models:
+        names = pc.models[LEARNED].draws.spec.state_names
+        models += (
+            f"<li>{_swatch(model_colours()[LEARNED])}<b>{LEARNED}</b>: the switched model on "
+            f"states learned without labels ({esc(', '.join(names))}; "
+            f"{_section_link('learned-states')}), one GP dynamics per learned state and a "
+            "classifier of the state</li>"
+        )
     frames, rate = s.get("frames"), s.get("frame_rate")
     held = s.get("heldout_clip")
     n_held = ((s.get("unswitched") or {}).get("heldout") or {}).get("num_transitions")
@@ -350,7 +358,7 @@ def summary_html(pc) -> str:
 def _diverged_note(summary: Mapping, kind: str) -> str:
     """How many draws of each model diverged and were left out of the other metrics."""
     parts = []
-    for m in MODELS:
+    for m in models_of(summary):
         d = (summary.get(m, {}).get("metrics", {}).get(kind) or {}).get("diverged")
         if d is None or d.get("mean") is None:
             continue
@@ -369,19 +377,21 @@ def _diverged_note(summary: Mapping, kind: str) -> str:
 
 def _metrics_table(summary: Mapping, kind: str, reference: Mapping | None) -> str:
     names: list[str] = []
-    for m in MODELS:
+    for m in models_of(summary):
         for k in summary.get(m, {}).get("metrics", {}).get(kind) or {}:
             if k not in names:
                 names.append(k)
     rows = []
+    models = models_of(summary)
+    span = len(models)
     for name in names:
-        for i, m in enumerate(MODELS):
+        for i, m in enumerate(models):
             r = (summary.get(m, {}).get("metrics", {}).get(kind) or {}).get(name)
             if r is None:
                 continue
-            first = f'<th rowspan="2">{esc(name)}</th>' if i == 0 else ""
+            first = f'<th rowspan="{span}">{esc(name)}</th>' if i == 0 else ""
             ref = reference.get(name) if reference else None
-            ref_cell = f'<td rowspan="2">{num(ref)}</td>' if i == 0 and reference else ""
+            ref_cell = f'<td rowspan="{span}">{num(ref)}</td>' if i == 0 and reference else ""
             div = int(r.get("num_diverged", 0))
             miss = int(r.get("num_missing", 0)) - div
             used = int(r.get("num_draws", 0)) - div - miss
@@ -409,7 +419,7 @@ def metrics_html(summary: Mapping, reference: Mapping | None = None) -> str:
     kinds = [level] + [k for k in KINDS if k != level]
     out = []
     for k in kinds:
-        if not any((summary.get(m, {}).get("metrics") or {}).get(k) for m in MODELS):
+        if not any((summary.get(m, {}).get("metrics") or {}).get(k) for m in models_of(summary)):
             continue
         note = (
             f'<p class="note">Per-draw metrics of the {esc(KIND_LABELS[k])}, one trajectory per '
@@ -425,18 +435,19 @@ def metrics_html(summary: Mapping, reference: Mapping | None = None) -> str:
 
 def _diag_entries(summary: Mapping, pc=None) -> list[tuple[str, Mapping]]:
     out = []
-    for m in MODELS:
+    for m in models_of(summary):
         d = summary.get(m, {}).get("diagnostics")
         if isinstance(d, Mapping):
             out.append((m, d))
         elif isinstance(d, Sequence):
-            names = list(pc.fitted.switched.alphabet) if pc is not None else []
+            names = [] if pc is None else list(pc.models[m].draws.spec.state_names)
             for s, ds in enumerate(d):
                 label = names[s] if s < len(names) else f"state {s}"
                 out.append((f"{m}: {label}", ds))
-    c = summary.get("switched", {}).get("classifier_diagnostics")
-    if isinstance(c, Mapping):
-        out.append(("classifier", c))
+    for m, label in (("switched", "classifier"), (LEARNED, "learned: classifier")):
+        c = summary.get(m, {}).get("classifier_diagnostics")
+        if isinstance(c, Mapping):
+            out.append((label, c))
     return out
 
 
@@ -507,7 +518,7 @@ def diagnostics_html(summary: Mapping, pc=None) -> str:
 def comparison_html(summary: Mapping) -> str:
     """The model-comparison table: held-out elpd with MC error, PSIS-LOO with Pareto k."""
     rows = []
-    for m in MODELS:
+    for m in models_of(summary):
         r = summary.get(m, {})
         h = r.get("heldout")
         if h is not None:
@@ -600,7 +611,7 @@ def learned_states_html(summary: Mapping) -> str:
     sweep = ls["sweep_ms"]
     worst = max((st["r_hat"] for st in ls["states"] if st["r_hat"] is not None), default=None)
     mixing = (
-        f"<p class=\"status fail\">{FLAG} Not converged: the chains disagree (R-hat up to "
+        f'<p class="status fail">{FLAG} Not converged: the chains disagree (R-hat up to '
         f"{num(worst, 3)} &gt; 1.01); the numbers of this section are not a posterior yet.</p>"
         if worst is not None and worst > 1.01
         else ""
@@ -651,7 +662,7 @@ def learned_states_html(summary: Mapping) -> str:
 def refits_sentence(summary: Mapping) -> str:
     """How each model's points of Pareto ``k > 0.7`` were replaced (empty when none were)."""
     parts = []
-    for m in MODELS:
+    for m in models_of(summary):
         lo = (summary.get(m) or {}).get("loo") or {}
         done = len(lo.get("refitted") or [])
         if done:
@@ -699,7 +710,7 @@ def _animation_html(animation_path, embed_limit: int) -> str:
     p = Path(animation_path)
     if not p.is_file():
         raise BayesGPDMError(f"animation {p} does not exist")
-    alt = "stick figures of both models' mean rollouts at the posterior median θ, side by side"
+    alt = "stick figures of every model's mean rollout at the posterior median θ, side by side"
     if p.stat().st_size <= embed_limit:
         data = p.read_bytes()
         src = data_uri(data, _mime(data))
@@ -777,7 +788,7 @@ def heldout_per_clip_html(summary: Mapping) -> str:
     for name in names:
         cells = []
         n = None
-        for m in MODELS:
+        for m in models_of(summary):
             h = (((summary.get(m) or {}).get("heldout") or {}).get("per_clip") or {}).get(name)
             if h is None:
                 cells.append("<td>n/a</td>")
@@ -787,7 +798,7 @@ def heldout_per_clip_html(summary: Mapping) -> str:
         rows.append(f"<tr><th>{esc(name)}</th>{''.join(cells)}<td>{esc(n)}</td></tr>")
     header = [
         "held-out clip",
-        *[f"{m} elpd per transition ± MC error (nats)" for m in MODELS],
+        *[f"{m} elpd per transition ± MC error (nats)" for m in models_of(summary)],
         "transitions",
     ]
     return html_table(header, rows, "heldout-per-clip")
@@ -873,7 +884,7 @@ def figure_captions(pc) -> dict[str, str]:
 
     name = pc.fitted.motion.name
     several = len(pc.fitted.clips) > 1
-    idata = {m: pc.models[m].idata for m in MODELS}
+    idata = {m: pc.models[m].idata for m in models_of(pc.models)}
     chains = {d.posterior.sizes["chain"] for d in idata.values() if d is not None}
     ensembles = chains.pop() if len(chains) == 1 else "independent"
     per_state = idata["switched"] is not None and "state" in idata["switched"].posterior.dims
@@ -897,12 +908,12 @@ def figure_captions(pc) -> dict[str, str]:
         "latent_trajectory": (
             ("Latents of the first training clip (" + name + ")" if several else "Training latents")
             + ", each pair of latent coordinates, coloured by labelled contact "
-            "state, with both models' mean rollouts at the posterior median θ."
+            "state, with every model's mean rollout at the posterior median θ."
         ),
         "mean_rollouts": (
             f"Latent coordinates of the mean rollouts of {T} steps: 5-95 % and 25-75 % bands "
             "over the per-draw mean rollouts that did not diverge, and the mean rollout at the "
-            f"median θ (line); dashed: {ref}'s latents; strip under the switched "
+            f"median θ (line); dashed: {ref}'s latents; strip under a switched model's "
             "panels: the median rollout's model state."
         ),
     }
@@ -917,12 +928,12 @@ def figure_captions(pc) -> dict[str, str]:
         {
             "metric_posteriors": (
                 f"Histograms over posterior draws of the per-draw metrics ({KIND_LABELS[level]}, "
-                "the verdict's level), both models overlaid; bars under each histogram: 90 % "
+                "the verdict's level), the models overlaid; bars under each histogram: 90 % "
                 "credible interval, dot: median; dashed: the training "
                 + ("clips' value, pooled over the clips." if several else "clip's value.")
             ),
             "pair": (
-                "Pair plot (ArviZ plot_pair) of the log hyperparameter posterior of both models, "
+                "Pair plot (ArviZ plot_pair) of the log hyperparameter posterior of each model, "
                 "all chains pooled: marginal densities on the diagonal, scatter of up to "
                 f"{F.MAX_CORNER_POINTS} draws per model below it"
                 + (" (per-state θ of the switched model in state colours)." if per_state else ".")

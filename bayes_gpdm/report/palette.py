@@ -62,7 +62,7 @@ import numpy as np
 
 from ..contacts.labels import FOOT_STATES
 from ..errors import BayesGPDMError
-from ..experiment import MODELS
+from ..experiment import LEARNED, MODELS
 
 #: The visions a palette is checked under; the last three are severity-1.0 dichromacies.
 VISIONS = ("normal", "protanopia", "deuteranopia", "tritanopia")
@@ -396,10 +396,28 @@ def state_colours(alphabet: Sequence[str]) -> dict[str, str]:
     return {s: fixed[s] for s in names}
 
 
+#: Candidate hues of the third model's colour (:func:`model_colours`).
+LEARNED_CANDIDATES = 6
+
+
 @functools.lru_cache(maxsize=1)
 def model_colours() -> dict[str, str]:
-    """``{"unswitched": hex, "switched": hex}``: a two-colour design at J' = ``MODEL_LIGHTNESS``."""
-    return state_palette(MODELS, lightness=MODEL_LIGHTNESS)
+    """``{"unswitched": hex, "switched": hex, "learned": hex}``.
+
+    The two models of every run are a two-colour design at J' = ``MODEL_LIGHTNESS`` (hues
+    opposite). The third, shown only with learned states, is the colour of a
+    :data:`LEARNED_CANDIDATES`-hue design around that lightness (alternately
+    ``STATE_LIGHTNESS_SPREAD`` lighter and darker) that stays farthest (worst pairwise ΔE over
+    every vision of ``VISIONS``) from the colours it is drawn beside: the two models', the foot
+    states' and the neutral grey. No hue at the models' own lightness stays ``MIN_DELTA_E``
+    from all of them (at most 8.9 for 3 to 8 hues), so the third differs in lightness too.
+    """
+    two = state_palette(MODELS, lightness=MODEL_LIGHTNESS)
+    beside = [*two.values(), *foot_colours().values(), neutral_colour()]
+    names = tuple(f"hue{k}" for k in range(LEARNED_CANDIDATES))
+    candidates = state_palette(names, lightness=MODEL_LIGHTNESS).values()
+    third = max(candidates, key=lambda c: min(cvd_report([*beside, c]).values()))
+    return two | {LEARNED: third}
 
 
 @functools.lru_cache(maxsize=1)

@@ -1,6 +1,9 @@
 """A short verdict in words, generated from the numbers of a posterior comparison's summary.
 
-Every sentence takes its direction from the numbers it quotes, never from an expectation:
+Every sentence takes its direction from the numbers it quotes, never from an expectation. The
+comparisons are made for each pair of models of :data:`PAIRS` the summary has: unswitched
+against switched, and, with learned states (``report --states``), the switched model on the
+contact states against the same model on the learned states:
 
 * **metrics** (foot-skating ratio, cycle persistence) at the predictive level
   ``settings.verdict_level`` (:func:`verdict_level`): the posterior medians with their 90 %
@@ -35,7 +38,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from ..errors import BayesGPDMError
-from ..experiment import MODELS
+from ..experiment import LEARNED, MODELS, models_of
 from ..experiment.predict import KIND_LABELS
 from ..experiment.summary import model_section
 from ..metrics import WALKING_PERSISTENCE
@@ -93,16 +96,29 @@ def _overlap(a: Sequence[float], b: Sequence[float]) -> bool:
     return max(a[0], b[0]) <= min(a[1], b[1])
 
 
-def _metric_sentence(summary: Mapping, name: str, label: str, better: str) -> str | None:
-    """One sentence comparing a metric's posterior between the models.
+#: The pairs of models the verdict compares, with the change that leads from the first to the
+#: second in prose: switching on the contact states, and (with learned states) learning the
+#: states instead of taking the contact states.
+PAIRS = {
+    MODELS: "Switching",
+    ("switched", LEARNED): "Learning the states instead of taking the contact states",
+}
+
+
+def _metric_sentence(
+    summary: Mapping, name: str, label: str, better: str, pair: tuple[str, str] = MODELS
+) -> str | None:
+    """One sentence comparing a metric's posterior between the two models of ``pair``.
 
     Args:
         summary: the comparison summary.
         name: metric key in ``summary[model]["metrics"][level]`` (:func:`verdict_level`).
         label: the metric's name in prose.
         better: ``"lower"`` (smaller is better) or ``"one"`` (closer to 1 is better).
+        pair: the models compared, a key of :data:`PAIRS` (the change from first to second).
     """
-    u, s = (_metric(summary, m, name) for m in MODELS)
+    a, b = pair
+    u, s = (_metric(summary, m, name) for m in pair)
     if u is None or s is None:
         return None
     mu, ms = u["median"], s["median"]
@@ -110,15 +126,16 @@ def _metric_sentence(summary: Mapping, name: str, label: str, better: str) -> st
     while d < 4 and ms != mu and fmt(mu, d) == fmt(ms, d):
         d += 1
     quote = (
-        f"from {fmt(mu, d)} [90 % CI {_interval(u['ci90'], d)}] (unswitched) "
-        f"to {fmt(ms, d)} [{_interval(s['ci90'], d)}] (switched) over the "
+        f"from {fmt(mu, d)} [90 % CI {_interval(u['ci90'], d)}] ({a}) "
+        f"to {fmt(ms, d)} [{_interval(s['ci90'], d)}] ({b}) over the "
         f"{KIND_LABELS.get(verdict_level(summary), verdict_level(summary))}"
     )
+    change = PAIRS[pair]
     if ms == mu:
-        head = f"Switching leaves the {label} unchanged, {quote}"
+        head = f"{change} leaves the {label} unchanged, {quote}"
     else:
         verb = "lowers" if ms < mu else "raises"
-        head = f"Switching {verb} the {label} {quote}"
+        head = f"{change} {verb} the {label} {quote}"
     if _overlap(u["ci90"], s["ci90"]):
         tail = "; the 90 % intervals overlap, so the data do not distinguish the models on it."
     elif abs(ms - mu) < PRACTICAL_DIFFERENCE:
@@ -128,9 +145,9 @@ def _metric_sentence(summary: Mapping, name: str, label: str, better: str) -> st
         )
     else:
         if better == "lower":
-            good = "switched" if ms < mu else "unswitched"
+            good = b if ms < mu else a
         else:
-            good = "switched" if abs(ms - 1) < abs(mu - 1) else "unswitched"
+            good = b if abs(ms - 1) < abs(mu - 1) else a
         aim = "lower is better" if better == "lower" else "1 means the training amplitude"
         tail = f"; the intervals do not overlap, in favour of the {good} model ({aim})."
     return head + tail
@@ -142,7 +159,7 @@ def _stopped_sentence(summary: Mapping) -> str | None:
     """
     level = verdict_level(summary)
     share = {}
-    for m in MODELS:
+    for m in models_of(summary):
         p = model_section(summary, m, "metrics", level, "cycle_persistence")
         if p is not None and p.get("fraction_stopped") is not None:
             share[m] = float(p["fraction_stopped"])
@@ -174,51 +191,58 @@ def _paired_se(res_u: Mapping, res_s: Mapping) -> float | None:
     return float(np.sqrt(d.size * np.var(d)))
 
 
-def _heldout_sentence(summary: Mapping) -> str:
-    res = {m: (summary.get(m) or {}).get("heldout") for m in MODELS}
+def _heldout_sentence(summary: Mapping, pair: tuple[str, str] = MODELS) -> str | None:
+    """The held-out log densities of ``pair``'s models and their difference (second − first);
+    without a held-out clip, a sentence that says so for the first pair and none for the others.
+    """
+    a, b = pair
+    res = {m: (summary.get(m) or {}).get("heldout") for m in pair}
     if any(r is None for r in res.values()):
+        if pair != MODELS:
+            return None
         return "No held-out clip was scored, so the held-out log density is not available."
-    (pu, mcu, n), (ps, mcs, ns) = (_per_transition(res[m]) for m in MODELS)
+    (pu, mcu, n), (ps, mcs, ns) = (_per_transition(res[m]) for m in pair)
     clip = summary.get("heldout_clip")
     where = f" on {clip}" if clip else ""
-    dse = _paired_se(res["unswitched"], res["switched"])
+    dse = _paired_se(res[a], res[b])
     how = "paired"
     if dse is None or n != ns:
         dse = math.hypot(
-            float(res["unswitched"].get("se_points", 0.0)),
-            float(res["switched"].get("se_points", 0.0)),
+            float(res[a].get("se_points", 0.0)),
+            float(res[b].get("se_points", 0.0)),
         )
         how = "unpaired"
     diff = ps - pu
     sigma = math.sqrt((dse / n) ** 2 + mcu**2 + mcs**2)
     quote = (
-        f"Held-out log density{where}: unswitched {fmt(pu, signed=True)} ± {fmt(mcu, 3)} vs "
-        f"switched {fmt(ps, signed=True)} ± {fmt(mcs, 3)} nats per transition (± Monte-Carlo "
-        f"error); the difference switched − unswitched is {fmt(diff, signed=True)} ± "
+        f"Held-out log density{where}: {a} {fmt(pu, signed=True)} ± {fmt(mcu, 3)} vs "
+        f"{b} {fmt(ps, signed=True)} ± {fmt(mcs, 3)} nats per transition (± Monte-Carlo "
+        f"error); the difference {b} − {a} is {fmt(diff, signed=True)} ± "
         f"{fmt(sigma, 3)} ({how} between-transition and Monte-Carlo error)"
     )
     if abs(diff) > DECISIVE_SE * sigma:
-        best = "switched" if diff > 0 else "unswitched"
+        best = b if diff > 0 else a
         return quote + f", so the held-out transitions favour the {best} model."
     return quote + ", within its error: the held-out data do not distinguish the models."
 
 
-def _loo_sentence(summary: Mapping) -> str | None:
-    res = {m: model_section(summary, m, "loo") for m in MODELS}
-    u, s = res["unswitched"], res["switched"]
+def _loo_sentence(summary: Mapping, pair: tuple[str, str] = MODELS) -> str | None:
+    a, b = pair
+    res = {m: model_section(summary, m, "loo") for m in pair}
+    u, s = res[a], res[b]
     diff = float(s["elpd"]) - float(u["elpd"])
     se = math.hypot(float(u["se"]), float(s["se"]))
     quote = (
-        f"elpd_loo {fmt(u['elpd'], 1)} ± {fmt(u['se'], 1)} (unswitched) vs "
-        f"{fmt(s['elpd'], 1)} ± {fmt(s['se'], 1)} (switched), difference "
+        f"elpd_loo {fmt(u['elpd'], 1)} ± {fmt(u['se'], 1)} ({a}) vs "
+        f"{fmt(s['elpd'], 1)} ± {fmt(s['se'], 1)} ({b}), difference "
         f"{fmt(diff, 1, signed=True)} ± {fmt(se, 1)}"
     )
     if abs(diff) > DECISIVE_SE * se:
-        head = f"PSIS-LOO favours the {'switched' if diff > 0 else 'unswitched'} model ({quote})"
+        head = f"PSIS-LOO favours the {b if diff > 0 else a} model ({quote})"
     else:
         head = f"PSIS-LOO does not distinguish the models ({quote})"
     maxk = max(float(u["max_k"]), float(s["max_k"]))
-    bad = [m for m in MODELS if not res[m].get("reliable", True)]
+    bad = [m for m in pair if not res[m].get("reliable", True)]
     if bad:
         tail = (
             f"; the estimate is unreliable for the {' and '.join(bad)} model"
@@ -239,13 +263,18 @@ def _warnings(entry) -> list[str]:
 
 
 def diagnostic_failures(summary: Mapping) -> dict[str, list[str]]:
-    """``{"unswitched" | "switched" | "classifier": [warning, ...]}`` of every failed check."""
+    """``{model | "classifier" | "learned classifier": [warning, ...]}`` of every failed check
+    (every model of the summary, :func:`~bayes_gpdm.experiment.models_of`).
+    """
     out = {}
-    for m in MODELS:
+    for m in models_of(summary):
         out[m] = _warnings(model_section(summary, m, "diagnostics"))
-    clf = model_section(summary, "switched").get("classifier_diagnostics")  # only when sampled
-    if clf is not None:
-        out["classifier"] = _warnings(clf)
+    for m, name in (("switched", "classifier"), (LEARNED, f"{LEARNED} classifier")):
+        if m not in summary:
+            continue
+        clf = model_section(summary, m).get("classifier_diagnostics")  # only when sampled
+        if clf is not None:
+            out[name] = _warnings(clf)
     return out
 
 
@@ -264,14 +293,14 @@ def failed_checks(summary: Mapping) -> list[str]:
             first = re.split(r" \(|: ", v[0], maxsplit=1)[0]
             n = f"{len(v)} convergence check{'s' if len(v) > 1 else ''}"
             out.append(f"{n} of the {k} posterior (e.g. “{first}”)")
-    for m in MODELS:
+    for m in models_of(summary):
         loo = model_section(summary, m, "loo")
         if not loo.get("reliable", True):
             out.append(
                 f"PSIS-LOO of the {m} model (max Pareto k {fmt(loo.get('max_k'))} above "
                 f"{fmt(loo.get('good_k'))})"
             )
-    for m in MODELS:
+    for m in models_of(summary):
         d = model_section(summary, m, "metrics", kind, "diverged")
         if d is not None and d.get("mean") is not None and float(d["mean"]) > MAX_DIVERGED:
             out.append(
@@ -290,7 +319,7 @@ def _other_levels_sentence(summary: Mapping) -> str | None:
         if kind == level:
             continue
         fr = {}
-        for m in MODELS:
+        for m in models_of(summary):
             d = ((summary.get(m) or {}).get("metrics") or {}).get(kind, {}).get("diverged")
             if d is not None and d.get("mean") is not None:
                 fr[m] = float(d["mean"])
@@ -336,13 +365,17 @@ def verdict(summary: Mapping) -> list[str]:
     return [s for s, _ in verdict_items(summary)]
 
 
-#: What each verdict sentence is about (:func:`verdict_items`), in the order of the sentences.
-TOPICS = ("metrics", "metrics", "metrics", "heldout", "loo", "levels", "checks")
+#: What the verdict's sentences are about (:func:`verdict_items`): the evidence a reader checks
+#: each against.
+TOPICS = ("metrics", "heldout", "loo", "levels", "checks")
 
 
 def verdict_items(summary: Mapping) -> list[tuple[str, str]]:
-    """The sentences of :func:`verdict`, each with its topic of :data:`TOPICS` (the evidence a
-    reader checks it against: ``metrics``, ``heldout``, ``loo``, ``levels``, ``checks``).
+    """The sentences of :func:`verdict`, each with its topic of :data:`TOPICS`.
+
+    In order: the metrics of each pair of :data:`PAIRS` the summary has (the learned states'
+    only with the third model), the rollouts that stop, the held-out density and PSIS-LOO of
+    each pair, the other levels' diverged draws, the checks.
 
     Raises:
         BayesGPDMError: the summary lacks a model.
@@ -352,22 +385,31 @@ def verdict_items(summary: Mapping) -> list[tuple[str, str]]:
             f"verdict needs a summary with {MODELS} entries; got "
             f"{sorted(summary) if isinstance(summary, Mapping) else type(summary).__name__}"
         )
-    out = [
-        _metric_sentence(summary, "foot_skating_ratio", "foot-skating ratio", "lower"),
-        _metric_sentence(summary, "cycle_persistence", "cycle persistence", "one"),
-        _stopped_sentence(summary),
-        _heldout_sentence(summary),
-        _loo_sentence(summary),
-        _other_levels_sentence(summary),
-        _checks_sentence(summary),
+    pairs = [p for p in PAIRS if all(m in summary for m in p)]
+    metrics = [
+        _metric_sentence(summary, name, label, better, pair)
+        for pair in pairs
+        for name, label, better in (
+            ("foot_skating_ratio", "foot-skating ratio", "lower"),
+            ("cycle_persistence", "cycle persistence", "one"),
+        )
     ]
-    return [(s, topic) for s, topic in zip(out, TOPICS, strict=True) if s]
+    out = [
+        *[(s, "metrics") for s in metrics],
+        (_stopped_sentence(summary), "metrics"),
+        *[(_heldout_sentence(summary, pair), "heldout") for pair in pairs],
+        *[(_loo_sentence(summary, pair), "loo") for pair in pairs],
+        (_other_levels_sentence(summary), "levels"),
+        (_checks_sentence(summary), "checks"),
+    ]
+    return [(s, topic) for s, topic in out if s]
 
 
 __all__ = [
     "DECISIVE_SE",
     "MAX_DIVERGED",
     "MAX_STOPPED",
+    "PAIRS",
     "TOPICS",
     "diagnostic_failures",
     "failed_checks",
