@@ -897,6 +897,35 @@ def test_verdict_says_when_a_models_rollouts_stop_walking():
     assert not any("stop walking" in x for x in verdict.verdict(s))  # at most 10 %: walks
 
 
+def test_verdict_compares_the_learned_states_model_with_the_switched_one():
+    """With a third model (report --states), each question is asked again of the switched
+    model on learned states against the same model on the contact states, in the direction of
+    the numbers; the first pair's sentences are unchanged, and its checks count."""
+    ok = dict(skate=(0.95, 0.9), persist=(0.9, 0.95), held=(0.1, 0.2), loo=(20.0, 30.0))
+    base = verdict.verdict(_summary(**ok))
+    three = _summary(**ok)
+    better = _summary(skate=(0.9, 0.6), persist=(0.95, 0.97), held=(0.2, 0.5), loo=(30.0, 60.0))
+    three["learned"] = better["switched"]  # skating 0.6, held-out 0.5, LOO 60 against 0.9/0.2/30
+    v = verdict.verdict(three)
+    assert len(v) == len(base) + 4 and all(x in v for x in base)
+    change = "Learning the states instead of taking the contact states"
+    skating = next(x for x in v if x.startswith(f"{change} lowers the foot-skating ratio"))
+    assert "from 0.90" in skating and "(switched) to 0.60" in skating
+    assert "in favour of the learned model" in skating
+    held = next(x for x in v if "switched +0.20" in x and "learned +0.50" in x)
+    assert "favour the learned model" in held and "learned − switched is +0.30" in held
+    assert any(x.startswith("PSIS-LOO favours the learned model") for x in v)
+    worse = _summary(**ok)
+    worse["learned"] = _summary(
+        skate=(0.9, 0.99), **{k: ok[k] for k in ("persist", "held", "loo")}
+    )["switched"]
+    assert "in favour of the switched model" in next(
+        x for x in verdict.verdict(worse) if x.startswith(f"{change} raises the foot-skating")
+    )
+    three["learned"]["loo"].update(reliable=False, max_k=1.2)
+    assert "PSIS-LOO of the learned model" in verdict.verdict(three)[-1]
+
+
 def test_fraction_stopped_counts_the_finite_draws_below_the_walking_persistence():
     from bayes_gpdm.experiment.summary import fraction_stopped, metric_summaries
 
