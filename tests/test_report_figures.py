@@ -926,6 +926,36 @@ def test_verdict_compares_the_learned_states_model_with_the_switched_one():
     assert "PSIS-LOO of the learned model" in verdict.verdict(three)[-1]
 
 
+def test_the_learned_states_sampler_is_checked_like_the_others():
+    """report --states: the labels' Gibbs sampler has rows in the diagnostics table (R-hat and
+    τ of each state's fraction, flagged past the thresholds, the sweep time) and its failed
+    checks count in the verdict's."""
+    ok = dict(skate=(0.95, 0.9), persist=(0.9, 0.95), held=(0.1, 0.2), loo=(20.0, 30.0))
+    s = _summary(**ok)
+    s["learned_states"] = {
+        "chains": 4,
+        "draws_per_chain": 100,
+        "states": [
+            {"state": 0, "r_hat": 3.1, "tau_sweeps": 12.0},
+            {"state": 1, "r_hat": None, "tau_sweeps": None},  # the same in every draw
+        ],
+        "sweep_ms": {"median": 4.25, "max": 9.0},
+        "acceptance": {"flip": 0.02, "swap": 0.3},
+        "warnings": ["R-hat > 1.01 for the fraction of state0 (3.10): the chains disagree"],
+    }
+    html = page.diagnostics_html(s)
+    assert "learned states (Gibbs; 4.2 ms per sweep)" in html
+    assert "fraction of state0" in html and "fraction of state1" in html
+    row0 = html[html.index("fraction of state0") : html.index("fraction of state1")]
+    assert "fail" in row0 and "3.1" in row0  # R-hat 3.1 flagged
+    assert "33.3" in row0  # ESS from τ: 4 chains x 100 sweeps / 12
+    assert "learned states" in verdict.diagnostic_failures(s)
+    last = verdict.verdict(s)[-1]
+    assert last.startswith("Failed checks:") and "learned states" in last
+    s["learned_states"]["warnings"] = []
+    assert "can be trusted" in verdict.verdict(s)[-1]
+
+
 def test_fraction_stopped_counts_the_finite_draws_below_the_walking_persistence():
     from bayes_gpdm.experiment.summary import fraction_stopped, metric_summaries
 

@@ -456,3 +456,25 @@ def test_three_states_equal_enumeration():
     z = z_scores(exact, res)
     print(f"K = 3: largest z {z.max():.2f} of {z.size} statistics")
     assert z.max() < 4.5
+
+
+def test_learned_states_warn_as_the_other_samplers_do():
+    """R-hat of a state fraction above RHAT_MAX, or chains no longer than TAU_FACTOR τ, is a
+    failed check; a fraction that is the same in every draw (R-hat and τ undefined) is not."""
+    from types import SimpleNamespace
+
+    from bayes_gpdm.experiment.states import InferredStates
+    from bayes_gpdm.inference.diagnostics import RHAT_MAX, TAU_FACTOR
+
+    def warnings(r_hat, tau, length=100):
+        result = SimpleNamespace(states=np.zeros((4, length, 5), dtype=int))
+        fractions = np.zeros((4, length, len(r_hat)))
+        inf = InferredStates(result, None, fractions, np.asarray(r_hat), np.asarray(tau), (), ())
+        return inf.warnings()
+
+    assert warnings([1.0, np.nan], [2.0, np.nan]) == []
+    (w,) = warnings([RHAT_MAX + 0.5, 1.0], [2.0, 2.0])
+    assert "R-hat" in w and "state0" in w
+    (w,) = warnings([1.0, 1.0], [2.0, 100 / TAU_FACTOR])  # 100 sweeps = 10 τ: too short
+    assert "state1" in w and "τ" in w
+    assert warnings([1.0], [100 / TAU_FACTOR - 0.1]) == []

@@ -36,6 +36,7 @@ from scipy.special import logsumexp
 from ..dynamics.model import close_cycles
 from ..errors import BayesGPDMError
 from ..inference.arhmm import ARHMMFit, fit_arhmm
+from ..inference.diagnostics import RHAT_MAX, TAU_FACTOR
 from ..inference.hmm import one_step_log_densities
 from ..inference.state_labels import (
     StateNames,
@@ -111,7 +112,30 @@ class InferredStates:
             },
             "acceptance": {k: float(v) for k, v in self.result.acceptance.items()},
             "heldout": self.heldout,
+            "warnings": self.warnings(),
         }
+
+    def warnings(self) -> list[str]:
+        """The sampler's failed convergence checks, as the emcee samplers' read: a state
+        fraction's R-hat over the chains above ``RHAT_MAX`` or chains no longer than
+        ``TAU_FACTOR`` τ (thresholds of :mod:`bayes_gpdm.inference.diagnostics`). A fraction
+        that is the same in every draw has neither (nothing to disagree on).
+        """
+        length = int(self.result.states.shape[1])
+        out = []
+        for k in range(self.num_states):
+            r, tau = self.r_hat[k], self.tau[k]
+            if np.isfinite(r) and not r <= RHAT_MAX:
+                out.append(
+                    f"R-hat > {RHAT_MAX} for the fraction of state{k} ({r:.2f}): the chains "
+                    "disagree"
+                )
+            if np.isfinite(tau) and not length > TAU_FACTOR * tau:
+                out.append(
+                    f"chains of {length} sweeps are not longer than {TAU_FACTOR:g} τ for the "
+                    f"fraction of state{k} (τ {tau:.1f} sweeps)"
+                )
+        return out
 
 
 def transition_contact_states(fm: FittedModels) -> np.ndarray:

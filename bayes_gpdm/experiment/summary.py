@@ -43,7 +43,8 @@ adds ``report`` (preset, seed, package ``version``, the command's ``inputs``, fi
 
 With ``settings.states`` (``report --states``), ``learned_states`` holds the learned states'
 summary (:meth:`~bayes_gpdm.experiment.states.LearnedStates.summary`: per state its match and
-fraction, R-hat and τ, the agreement with the contact labels, the sweep time, the held-out
+fraction, R-hat and τ, the failed convergence checks (``warnings``, since schema 8), the
+agreement with the contact labels, the sweep time, the held-out
 density of their posterior, and ``switched_on_learned``, the switched model fitted on their
 posterior mode; since schema 7).
 

@@ -451,6 +451,40 @@ def _diag_entries(summary: Mapping, pc=None) -> list[tuple[str, Mapping]]:
     return out
 
 
+def _learned_states_rows(summary: Mapping) -> list[str]:
+    """The learned states' Gibbs sampler in the diagnostics table (``report --states``): per
+    state, the R-hat over chains and τ (sweeps) of its fraction, the ESS from τ, the range of
+    the moves' acceptance, and the time of one sweep.
+    """
+    ls = summary.get("learned_states")
+    if not isinstance(ls, Mapping):
+        return []
+    states = ls.get("states") or []
+    n, length = len(states), int(ls.get("draws_per_chain", 0))
+    chains = int(ls.get("chains", 0))
+    acc = list((ls.get("acceptance") or {}).values())
+    acc_txt = f"{num(min(acc), 2)}–{num(max(acc), 2)} (moves)" if acc else "n/a"
+    sweep = (ls.get("sweep_ms") or {}).get("median")
+    label = "learned states (Gibbs" + (f"; {sweep:.1f} ms per sweep)" if sweep else ")")
+    rows = []
+    for i, st in enumerate(states):
+        rh, tau = st.get("r_hat"), st.get("tau_sweeps")
+        etau = None if not tau else chains * length / tau
+        head = f'<th rowspan="{n}">{esc(label)}</th>' if i == 0 else ""
+        tail = _cell(acc_txt, rowspan=n) + _cell("n/a", rowspan=n) if i == 0 else ""
+        rows.append(
+            f"<tr>{head}<td>fraction of state{st.get('state', i)}</td>"
+            + _cell(num(rh, 4), rh is not None and not rh <= RHAT_MAX, title=f"≤ {RHAT_MAX}")
+            + "<td>n/a</td><td>n/a</td>"
+            + _cell(num(tau), tau is not None and not length > TAU_FACTOR * tau,
+                    title=f"chain > {TAU_FACTOR:g} τ (sweeps)")
+            + _cell(num(etau))
+            + tail
+            + "</tr>"
+        )  # fmt: skip
+    return rows
+
+
 def diagnostics_html(summary: Mapping, pc=None) -> str:
     """The diagnostics table (one row per sampler and parameter) and the list of warnings."""
     rows = []
@@ -490,6 +524,9 @@ def diagnostics_html(summary: Mapping, pc=None) -> str:
                 + "</tr>"
             )
         warnings += [(label, w) for w in d.get("warnings", [])]
+    rows += _learned_states_rows(summary)
+    ls = summary.get("learned_states") or {}
+    warnings += [("learned states", w) for w in ls.get("warnings", [])]
     header = [
         "sampler",
         "parameter",

@@ -263,8 +263,9 @@ def _warnings(entry) -> list[str]:
 
 
 def diagnostic_failures(summary: Mapping) -> dict[str, list[str]]:
-    """``{model | "classifier" | "learned classifier": [warning, ...]}`` of every failed check
-    (every model of the summary, :func:`~bayes_gpdm.experiment.models_of`).
+    """``{model | "classifier" | "learned classifier" | "learned states": [warning, ...]}`` of
+    every failed check (every model of the summary, :func:`~bayes_gpdm.experiment.models_of`,
+    and with ``report --states`` the learned states' sampler).
     """
     out = {}
     for m in models_of(summary):
@@ -275,6 +276,9 @@ def diagnostic_failures(summary: Mapping) -> dict[str, list[str]]:
         clf = model_section(summary, m).get("classifier_diagnostics")  # only when sampled
         if clf is not None:
             out[name] = _warnings(clf)
+    states = summary.get("learned_states")
+    if isinstance(states, Mapping) and "warnings" in states:  # the labels' Gibbs sampler
+        out["learned states"] = list(states["warnings"])
     return out
 
 
