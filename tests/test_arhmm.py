@@ -133,6 +133,9 @@ def test_states_of_a_simulated_two_state_arhmm_are_recovered():
     for k in range(2):
         np.testing.assert_allclose(fit.weights[k], A[sigma[k]], atol=0.1)
     assert fit.converged
+    # any seed a user may give (k-means' legacy seeding takes only values below 2**32)
+    big = fit_arhmm(segs, 2, num_restarts=2, seed=2**31 - 1)
+    assert np.isfinite(big.log_posterior)
 
 
 def test_bad_inputs_are_named():

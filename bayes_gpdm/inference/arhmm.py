@@ -392,7 +392,9 @@ def fit_arhmm(
     lps = []
     keys = jax.random.split(jax.random.PRNGKey(seed), num_restarts)
     for r in range(num_restarts):
-        params, props = _initial_params(model, keys[r], segs, prior, num_states, seed * 1000 + r)
+        # k-means' legacy seed must be below 2**32: the modulus keeps every smaller value
+        kseed = (seed * 1000 + r) % 2**32
+        params, props = _initial_params(model, keys[r], segs, prior, num_states, kseed)
         m_state = model.initialize_m_step_state(params, props)
         last, converged, it = -np.inf, False, 0
         while it < max_iter and not converged:
