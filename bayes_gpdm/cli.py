@@ -79,6 +79,25 @@ def _add_state_sampler_args(p: argparse.ArgumentParser, *, seed: bool = True) ->
         p.add_argument("--seed", type=_seed, default=0, help="learned states: seed (default 0)")
 
 
+def _add_arhmm_args(p: argparse.ArgumentParser) -> None:
+    """The AR-HMM baseline's options (``states`` and ``report --states``)."""
+    p.add_argument(
+        "--arhmm-restarts",
+        type=_non_negative_int,
+        default=8,
+        metavar="N",
+        help="EM restarts of the autoregressive-HMM baseline on the same latents (default 8; "
+        "0: no baseline)",
+    )
+    p.add_argument(
+        "--arhmm-covariance",
+        choices=("full", "diagonal"),
+        default="full",
+        help="the baseline's noise covariance per state (default full; diagonal: one variance "
+        "per latent coordinate)",
+    )
+
+
 def _add_states_option(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument(
         "--states",
@@ -683,7 +702,8 @@ def learned_states_row(args, fm, heldout) -> dict:
     """
     from .experiment.states import StatesSettings, learn_states
 
-    settings = StatesSettings(args.states, args.sweeps, args.chains, args.kappa)
+    # no AR-HMM here: compare's table has no row for it (the states command fits it)
+    settings = StatesSettings(args.states, args.sweeps, args.chains, args.kappa, arhmm_restarts=0)
     ls = learn_states(fm, settings, seed=args.seed, heldout=heldout or None)
     return ls.metrics | {"learned_states": ls.inferred.summary()}
 
@@ -824,7 +844,14 @@ def cmd_report(args) -> int:
         inducing=base.inducing if args.inducing is None else args.inducing,
         states=None
         if args.states is None
-        else StatesSettings(args.states, args.sweeps, args.chains, args.kappa),
+        else StatesSettings(
+            args.states,
+            args.sweeps,
+            args.chains,
+            args.kappa,
+            arhmm_restarts=args.arhmm_restarts,
+            arhmm_covariance=args.arhmm_covariance,
+        ),
     )
     heldout = load_heldout(args)
     names = [m.name for m in motions]
@@ -1097,21 +1124,7 @@ def build_parser() -> argparse.ArgumentParser:
         "-K", "--num-states", type=_positive_int, default=3, help="states to learn (default 3)"
     )
     _add_state_sampler_args(p)
-    p.add_argument(
-        "--arhmm-restarts",
-        type=_non_negative_int,
-        default=8,
-        metavar="N",
-        help="EM restarts of the autoregressive-HMM baseline on the same latents (default 8; "
-        "0: no baseline)",
-    )
-    p.add_argument(
-        "--arhmm-covariance",
-        choices=("full", "diagonal"),
-        default="full",
-        help="the baseline's noise covariance per state (default full; diagonal: one variance "
-        "per latent coordinate)",
-    )
+    _add_arhmm_args(p)
     _add_model_args(p)
     p.add_argument(
         "--write-labels",
@@ -1176,6 +1189,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_states_option(p, "report them in a section of their own")
     _add_state_sampler_args(p, seed=False)
+    _add_arhmm_args(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_report)
     p = sub.add_parser(

@@ -29,7 +29,8 @@ TINY = PosteriorSettings(
     check_every=100,
     classifier_max_steps=200,
     max_refits=2,  # the refit path runs; tests/test_loo_refit.py checks it against NUTS
-    states=StatesSettings(2, num_sweeps=6, num_chains=2),  # report --states: a few sweeps
+    # report --states: a few sweeps, and the AR-HMM baseline with one EM restart
+    states=StatesSettings(2, num_sweeps=6, num_chains=2, arhmm_restarts=1),
 )
 
 
@@ -176,6 +177,11 @@ def test_the_switched_model_on_learned_states_is_the_third_model_everywhere(repo
     # its rows in the metrics table (one per metric at each level) and the comparison table
     assert html.count("</span>learned</td>") >= len(KINDS)
     assert html.count("</span>learned</th>") == 1
+    # the AR-HMM baseline on the same latents, scored by the same held-out density
+    base = s["learned_states"]["arhmm"]
+    assert base["num_states"] == 2 and base["restarts"] == 1
+    assert base["heldout"]["num_transitions"] == 37
+    assert "AR-HMM, K = 2 (baseline)</th>" in html
     verdict = " ".join(s["verdict"])
     assert "Learning the states instead of taking the contact states" in verdict
     assert "(switched) vs" in verdict and "(learned)" in verdict  # PSIS-LOO of the pair

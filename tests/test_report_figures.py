@@ -203,7 +203,8 @@ def learned_pc(pc):
     """The stand-in comparison with ``report --states``'s stage run for real (a few sweeps)."""
     from bayes_gpdm.experiment.states import StatesSettings, learn_states
 
-    ls = learn_states(pc.fitted, StatesSettings(2, num_sweeps=6, num_chains=2), seed=[0, 20])
+    states = StatesSettings(2, num_sweeps=6, num_chains=2, arhmm_restarts=0)  # no baseline
+    ls = learn_states(pc.fitted, states, seed=[0, 20])
     summary = pc.summary | {"learned_states": ls.summary()}
     return dataclasses.replace(pc, learned=ls, summary=summary)
 

@@ -27,6 +27,7 @@ def _report_entropies(seed: int, settings: PosteriorSettings) -> dict:
     for name in pickers:
         ents[(name,)] = st.entropy(name)
     ents[("states",)] = st.entropy("states")
+    ents[("arhmm",)] = st.entropy("arhmm")
     return ents
 
 

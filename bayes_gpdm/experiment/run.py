@@ -225,8 +225,13 @@ def posterior_compare(
     learned = None
     if settings.states is not None:  # before sampling: its fit is the third model's
         with clock("states"):
+            streams = Streams(seed)
             learned = learn_states(
-                fm, settings.states, seed=Streams(seed).entropy("states"), heldout=held or None
+                fm,
+                settings.states,
+                seed=streams.entropy("states"),
+                heldout=held or None,
+                arhmm_seed=int(streams.rng("arhmm").integers(2**31 - 1)),
             )
     with clock("sample"):
         post = sample(

@@ -335,12 +335,18 @@ class StatesSettings:
         num_sweeps: kept sweeps per chain (as many again are warm-up).
         num_chains: independent chains (for R-hat).
         kappa: the sticky Dirichlet prior's extra weight on staying.
+        arhmm_restarts: EM restarts of the AR-HMM baseline beside them (:func:`arhmm_baseline`,
+            with the same ``K`` and ``kappa``); ``0``: no baseline.
+        arhmm_covariance: the baseline's noise covariance per state, ``"full"`` or
+            ``"diagonal"``.
     """
 
     num_states: int = 0
     num_sweeps: int = 400
     num_chains: int = 4
     kappa: float = DEFAULT_KAPPA
+    arhmm_restarts: int = 8
+    arhmm_covariance: str = "full"
 
 
 @dataclass(frozen=True)
@@ -354,18 +360,24 @@ class LearnedStates:
         metrics: the mean rollout's metrics of that switched model and its held-out density,
             as ``compare`` gives them (:func:`~bayes_gpdm.experiment.fit.compare_fitted`).
         seconds: wall time of the sampler and the fit.
+        baseline: the AR-HMM with as many states on the same latents
+            (:func:`arhmm_baseline`; ``None``: not fitted).
     """
 
     inferred: InferredStates
     fitted: FittedModels
     metrics: dict
     seconds: float
+    baseline: ARHMMBaseline | None = None
 
     def summary(self) -> dict:
-        """JSON-ready: :meth:`InferredStates.summary` and ``switched_on_learned`` (the metrics)."""
+        """JSON-ready: :meth:`InferredStates.summary`, ``switched_on_learned`` (the metrics) and
+        ``arhmm`` (:meth:`ARHMMBaseline.summary`, or ``None``).
+        """
         return self.inferred.summary() | {
             "switched_on_learned": self.metrics,
             "seconds": self.seconds,
+            "arhmm": None if self.baseline is None else self.baseline.summary(),
         }
 
 
@@ -375,10 +387,12 @@ def learn_states(
     *,
     seed: int | Sequence[int],
     heldout: Motion | Sequence[Motion] | None = None,
+    arhmm_seed: int = 0,
 ) -> LearnedStates:
     """Learn states on ``fm``'s training set (:func:`infer_states`) and fit and measure the
     switched model on their posterior mode (:func:`learned_fitted`), as ``compare --states``
-    does.
+    does; with ``settings.arhmm_restarts``, fit the AR-HMM baseline with as many states beside
+    them (:func:`arhmm_baseline`, its restarts seeded by ``arhmm_seed``).
     """
     t0 = time.perf_counter()
     inf = infer_states(
@@ -392,7 +406,19 @@ def learn_states(
     )
     learned = learned_fitted(fm, inf)
     metrics = compare_fitted(learned, heldout)["switched"]
-    return LearnedStates(inf, learned, metrics, time.perf_counter() - t0)
+    seconds = time.perf_counter() - t0
+    baseline = None
+    if settings.arhmm_restarts:
+        baseline = arhmm_baseline(
+            fm,
+            inf.num_states,
+            heldout,
+            kappa=settings.kappa,
+            num_restarts=settings.arhmm_restarts,
+            seed=arhmm_seed,
+            covariance=settings.arhmm_covariance,
+        )
+    return LearnedStates(inf, learned, metrics, seconds, baseline)
 
 
 def state_probabilities(inferred: InferredStates) -> np.ndarray:

@@ -63,6 +63,7 @@ STREAMS: dict[str, int] = {
     "draws/learned/classifier": 24,
     "loo/learned": 25,
     "loo-importance/learned": 26,
+    "arhmm": 27,  # the EM restarts of the AR-HMM baseline beside the learned states
 }
 
 

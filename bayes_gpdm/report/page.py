@@ -580,6 +580,7 @@ def comparison_html(summary: Mapping) -> str:
         else:
             loo = '<td colspan="5">n/a</td>'
         rows.append(f'<tr><th class="model">{_swatch(model_colours()[m])}{m}</th>{held}{loo}</tr>')
+    rows += _arhmm_row(summary)
     header = [
         "model",
         "held-out elpd ± MC error (nats)",
@@ -610,8 +611,34 @@ def comparison_html(summary: Mapping) -> str:
         + refits_sentence(summary)
         + "</p>"
     )
+    if _arhmm_row(summary):
+        note += (
+            '<p class="note">The AR-HMM (report --states): linear-Gaussian dynamics per state, '
+            "as many states as learned, fitted by EM (dynamax; the best of its restarts), scored "
+            "by the same one-step held-out density, filtered over its states: a point fit, "
+            "with no posterior draws and so no Monte-Carlo error, coverage or LOO.</p>"
+        )
     note += heldout_per_clip_html(summary)
     return html_table(header, rows, "comparison") + note
+
+
+def _arhmm_row(summary: Mapping) -> list[str]:
+    """The AR-HMM baseline's row of the comparison table (``report --states``; none without)."""
+    base = (summary.get("learned_states") or {}).get("arhmm")
+    if not isinstance(base, Mapping):
+        return []
+    label = f"AR-HMM, K = {base['num_states']} (baseline)"
+    h = base.get("heldout")
+    if h is None:
+        held = '<td colspan="5">no held-out clip</td>'
+    else:
+        n = h.get("num_transitions") or 1
+        total = h["one_step_log_density_total"]
+        held = (
+            f"<td>{num(total)} (point fit)</td><td>{num(total / n)}</td><td>n/a</td>"
+            f"<td>{int(n)}</td><td>n/a</td>"
+        )
+    return [f'<tr><th class="model">{esc(label)}</th>{held}<td colspan="5">n/a</td></tr>']
 
 
 def learned_states_html(summary: Mapping) -> str:
@@ -653,6 +680,15 @@ def learned_states_html(summary: Mapping) -> str:
         if worst is not None and worst > 1.01
         else ""
     )
+    base = ls.get("arhmm")
+    arhmm = (
+        ""
+        if not isinstance(base, Mapping)
+        else f" The AR-HMM baseline's Viterbi states (K = {base['num_states']}, "
+        f"{base['restarts']} EM restarts): matched accuracy "
+        f"{num(base['agreement']['accuracy'], 3)}, adjusted Rand index "
+        f"{num(base['agreement']['ari'], 3)}."
+    )
     text = (
         f"<p>K = {ls['num_states']} states learned without labels (the sticky Markov prior of "
         f"<code>inference.states</code>): {ls['chains']} chains × {ls['draws_per_chain']} "
@@ -660,7 +696,7 @@ def learned_states_html(summary: Mapping) -> str:
         f"Agreement with the contact labels: matched accuracy {num(acc['mean'], 3)} "
         f"[{num(acc['q05'], 3)}, {num(acc['q95'], 3)}], adjusted Rand index "
         f"{num(ari['mean'], 3)} [{num(ari['q05'], 3)}, {num(ari['q95'], 3)}] (90 % "
-        "intervals over the draws).</p>"
+        f"intervals over the draws).{arhmm}</p>"
     )
     model_rows = []
     sw = ls.get("switched_on_learned") or {}
