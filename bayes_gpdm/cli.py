@@ -48,11 +48,15 @@ def _rename_map(pairs) -> dict[str, str]:
 
 
 def _states_option(text: str) -> int:
-    """``--states infer`` (``0``: as many states as the switched model keeps) or ``infer:K``."""
-    head, sep, k = text.partition(":")
-    if head == "infer" and (not sep or k.isdigit() and int(k) >= 1):
-        return int(k) if sep else 0
-    raise argparse.ArgumentTypeError(f"expected infer or infer:K with K >= 1, got {text!r}")
+    """``--states infer`` (``0``: as many states as the switched model keeps) or ``infer:K``
+    (:func:`~bayes_gpdm.experiment.states.parse_states_option`).
+    """
+    from .experiment.states import parse_states_option
+
+    try:
+        return parse_states_option(text)
+    except BayesGPDMError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _add_state_sampler_args(p: argparse.ArgumentParser, *, seed: bool = True) -> None:

@@ -85,6 +85,12 @@ GOOD = 'out = "out"\n[[source]]\nclips = ["walk"]\n[grid]\nseed = [0]\n'
         (GOOD + "[settings]\nsimulation = 'euler'\n", r"settings: simulation must be one of"),
         (GOOD + "[settings]\ndraws = 0\n", r"settings\.draws: expected an integer >= 1"),
         (GOOD + "[settings]\ndraws = 'many'\n", r"settings\.draws: expected int"),
+        (GOOD + "[settings]\nstates = 'infer:0'\n", r"settings\.states: expected infer or"),
+        (GOOD + "[settings]\nsweeps = 50\n", r"settings\.sweeps: sets the learned states"),
+        (
+            GOOD + "[settings]\nstates = 'infer'\nchains = 0\n",
+            r"settings\.chains: expected a number >= 1",
+        ),
         ("out = [\n", r"not a valid TOML file"),
     ],
 )
@@ -98,6 +104,23 @@ def test_a_bad_config_is_an_error_naming_the_key_or_file_with_nothing_written(
     assert re.search(message, err), err
     assert str(cfg) in err or "study.toml" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["l.csv", "study.toml"]
+
+
+def test_a_study_can_run_the_learned_states_model_in_every_cell(tmp_path):
+    """[settings] states = "infer:K" (with sweeps, chains, kappa, arhmm_restarts) is report
+    --states in every cell: the cells' settings carry the learned-states stage."""
+    from bayes_gpdm.experiment.states import StatesSettings
+    from bayes_gpdm.study.cells import grid_points
+
+    cfg = _write(
+        tmp_path,
+        GOOD + "[settings]\nstates = 'infer:3'\nsweeps = 50\nchains = 2\narhmm_restarts = 0\n",
+    )
+    config = load_config(cfg)
+    (point,) = grid_points(config.grid)  # one seed, every other key its default
+    states = settings_for(config.settings, point).states
+    assert states == StatesSettings(3, 50, 2, StatesSettings().kappa, arhmm_restarts=0)
+    assert settings_for({}, point).states is None  # without it, no third model
 
 
 def test_a_missing_config_and_an_unreachable_scheduler_are_clean_errors(tmp_path, capsys):

@@ -326,6 +326,19 @@ def learned_fitted(fm: FittedModels, inferred: InferredStates) -> FittedModels:
     return fit_models([c.motion for c in fm.clips], mode_labels(inferred, fm), fm.settings)
 
 
+def parse_states_option(text: str) -> int:
+    """``K`` of a ``--states`` value: ``infer`` (``0``: as many states as the switched model
+    keeps) or ``infer:K`` with ``K >= 1``.
+
+    >>> parse_states_option("infer"), parse_states_option("infer:3")
+    (0, 3)
+    """
+    head, sep, k = str(text).partition(":")
+    if head == "infer" and (not sep or k.isdigit() and int(k) >= 1):
+        return int(k) if sep else 0
+    raise BayesGPDMError(f"expected infer or infer:K with K >= 1, got {text!r}")
+
+
 @dataclass(frozen=True)
 class StatesSettings:
     """The learned-states stage of a report (``report --states infer[:K]``; :func:`learn_states`).
@@ -524,6 +537,7 @@ def arhmm_baseline(
 
 __all__ = [
     "ARHMMBaseline",
+    "parse_states_option",
     "HELDOUT_DRAWS",
     "arhmm_baseline",
     "InferredStates",

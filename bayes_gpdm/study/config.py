@@ -35,7 +35,10 @@ files), ``units`` / ``scale`` (BVH), ``fps``, ``amc_rate``, ``amc_missing``,
 ``preset`` (``"quick"`` or ``"default"``, :data:`PRESETS`), ``models`` (the models each cell
 compares; every cell fits unswitched and switched together on one latent map, so that their
 difference is paired), ``difference``, ``feature_scaling``, ``independent_states`` and
-``point_estimate``. ``[settings]`` keys (scalars, applied to every cell): :data:`SETTING_KEYS`.
+``point_estimate``. ``[settings]`` keys (scalars, applied to every cell): :data:`SETTING_KEYS`;
+``states = "infer"`` or ``"infer:K"`` runs ``report --states`` in every cell (the third model, on
+learned states, beside the two; ``sweeps``, ``chains``, ``kappa`` and ``arhmm_restarts`` set its
+stage, :data:`STATES_KEYS`). The pooled effects compare the two models every cell has.
 
 :func:`load_config` reads and checks everything before anything runs: an unknown key, a value
 of the wrong type, a file or glob that does not exist, an empty grid or no source is a
@@ -98,7 +101,15 @@ SETTING_KEYS: dict[str, tuple[type, ...]] = {
     "sample_classifier": (bool, str),
     "simulation": (str,),
     "inducing": (int, str),
+    # report --states in every cell: the third model on learned states (and its options)
+    "states": (str,),
+    "sweeps": (int,),
+    "chains": (int,),
+    "kappa": (float, int),
+    "arhmm_restarts": (int,),
 }
+#: ``[settings]`` keys that set the learned states' stage, given only with ``states``.
+STATES_KEYS = ("sweeps", "chains", "kappa", "arhmm_restarts")
 TOP_KEYS = ("out", "source", "grid", "settings")
 UNITS = ("m", "cm", "mm", "inch", "cmu")
 FEATURE_SCALINGS = ("none", "std", "feet")
@@ -351,6 +362,19 @@ def _settings(path: Path, table) -> dict:
             raise _fail(path, f"settings.{k}", f"expected an integer >= 1, got {table[k]!r}")
     if table.get("steps", 2) < 2:
         raise _fail(path, "settings.steps", "a rollout needs at least 2 steps")
+    for k in STATES_KEYS:
+        if k in table and "states" not in table:
+            raise _fail(path, f"settings.{k}", "sets the learned states: give settings.states too")
+    for k, low in (("sweeps", 1), ("chains", 1), ("kappa", 0), ("arhmm_restarts", 0)):
+        if k in table and table[k] < low:
+            raise _fail(path, f"settings.{k}", f"expected a number >= {low}, got {table[k]!r}")
+    if "states" in table:
+        from ..experiment.states import parse_states_option
+
+        try:
+            parse_states_option(table["states"])
+        except BayesGPDMError as e:
+            raise _fail(path, "settings.states", str(e)) from None
     return dict(table)
 
 
@@ -403,8 +427,19 @@ def settings_for(
 
     from ..experiment.fit import CompareSettings
     from ..experiment.sample import QUICK, PosteriorSettings
+    from ..experiment.states import StatesSettings, parse_states_option
 
     s = config_settings
+    states = None
+    if "states" in s:
+        default = StatesSettings()
+        states = StatesSettings(
+            parse_states_option(s["states"]),
+            s.get("sweeps", default.num_sweeps),
+            s.get("chains", default.num_chains),
+            float(s.get("kappa", default.kappa)),
+            arhmm_restarts=s.get("arhmm_restarts", default.arhmm_restarts),
+        )
     base = QUICK if grid_point["preset"] == "quick" else PosteriorSettings()
     steps = s.get("steps", base.num_steps)
     fit = CompareSettings(
@@ -430,6 +465,7 @@ def settings_for(
         sample_classifier=s.get("sample_classifier", base.sample_classifier),
         simulation=s.get("simulation", base.simulation),
         inducing=s.get("inducing", base.inducing),
+        states=states,
     )
 
 
@@ -438,6 +474,7 @@ __all__ = [
     "PRESETS",
     "SETTING_KEYS",
     "SOURCE_KEYS",
+    "STATES_KEYS",
     "Source",
     "StudyConfig",
     "load_config",
