@@ -58,41 +58,48 @@ SPLIT = {
     ),
 }
 
-#: Approximate seconds of the long groups (a full run on the 2-core machine at load ~5, before
-#: the shared compilation cache; only their order matters). The report-building groups are
-#: scaled by their measured drop when the report's colour ramps became cached (test_report
-#: -18 %, the study -18 %, the two-clip report -10 %, each run alone).
+#: Seconds of the long groups in a full run on the 2-core machine (2 workers, shared compilation
+#: cache): the durations pytest reported for the 1077 s and 1064 s runs of 2026-12-18 (setup and
+#: call of the group's slow tests, plus a few seconds for its quick ones); groups without a
+#: reported test keep their earlier weight scaled by 0.35, the median ratio of new to old for
+#: the groups that have both; only their order matters.
 WEIGHT = {
-    "tests/test_bench_uncertainty.py": 500,
-    "tests/test_study.py": 190,
-    "tests/test_report.py": 400,
-    "tests/test_multiclip.py": 440,
-    "notebook-04_your_own_data": 305,
-    "multiclip-report": 260,
-    "tests/test_compare.py": 270,
-    "tests/test_latent_posterior.py": 210,
-    "tests/test_predictive_pathwise.py": 190,
-    "tests/test_features.py": 185,
-    "tests/test_experiment.py": 165,
-    "tests/test_predictive_simulate.py": 160,
-    "notebook-03_latent_trajectory_posterior": 156,
-    "tests/test_classifier_posterior.py": 155,
-    "tests/test_switched.py": 133,
-    "tests/test_fitc.py": 125,
-    "notebook-01_walk_switching": 120,
-    "tests/test_bench_speed.py": 112,
-    "tests/test_states.py": 110,
-    "tests/test_loo_refit.py": 100,
-    "tests/test_sbc.py": 84,
-    "tests/test_emcee_nuts_agree.py": 80,
-    "compare-walk-walker/0walk_forward": 78,
-    "notebook-02_hyperparameter_posterior": 78,
-    "compare-walk-walker/turn_left0": 66,
-    "tests/test_docs.py": 85,  # the site's build (11 s) and its Chromium check (32 pages)
-    "tests/test_classifier.py": 66,
-    "tests/test_kinematics.py": 60,
-    "compare-walk-walker/turn_left1": 59,
-    "tests/test_ensemble.py": 55,
+    "tests/test_study.py": 200,
+    "tests/test_report.py": 170,  # the report fixture (96-103 s) and the same-seed rebuild
+    "tests/test_bench_uncertainty.py": 120,
+    "notebook-04_your_own_data": 120,
+    "tests/test_multiclip.py": 110,
+    "multiclip-report": 85,
+    "tests/test_states_cli.py": 62,
+    "tests/test_experiment.py": 60,
+    "tests/test_docs.py": 60,  # the site's build (11 s) and its Chromium check (32 pages)
+    "notebook-03_latent_trajectory_posterior": 55,
+    "tests/test_latent_posterior.py": 50,
+    "tests/test_seam.py": 45,
+    "tests/test_fitc.py": 44,
+    "tests/test_classifier_posterior.py": 45,
+    "tests/test_predictive_pathwise.py": 66,
+    "tests/test_features.py": 65,
+    "tests/test_predictive_simulate.py": 56,
+    "tests/test_switched.py": 47,
+    "notebook-01_walk_switching": 42,
+    "tests/test_cli.py": 40,
+    "tests/test_bench_speed.py": 39,
+    "tests/test_states.py": 38,
+    "tests/test_loo_refit.py": 35,
+    "tests/test_walks_keep_walking.py": 35,
+    "tests/test_emcee_nuts_agree.py": 32,
+    "tests/test_sbc.py": 30,
+    "tests/test_compare.py": 30,
+    "notebook-02_hyperparameter_posterior": 27,
+    "compare-walk-walker/0walk_forward": 23,
+    "compare-walk-walker/turn_left0": 23,
+    "compare-walk-walker/turn_left1": 23,
+    "compare-walk-walker/turn_right0": 23,
+    "compare-walk-walker/turn_right1": 23,
+    "tests/test_classifier.py": 23,
+    "tests/test_kinematics.py": 21,
+    "tests/test_ensemble.py": 19,
 }
 
 
