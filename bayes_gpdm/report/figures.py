@@ -111,8 +111,7 @@ def learned_state_colours(pc) -> list[str]:
     contact = label_colours(pc)
     names = pc.learned.inferred.names.names
     extra = state_colours(tuple(f"state{k}" for k in range(len(names))))
-    return [contact.get(m, extra[f"state{k}"]) if m else extra[f"state{k}"] for k, m in
-            enumerate(names)]  # fmt: skip
+    return [contact.get(m) or extra[f"state{k}"] for k, m in enumerate(names)]
 
 
 def model_state_colours(pc, model: str) -> list[str]:
@@ -430,7 +429,7 @@ def mean_rollouts(pc, *, max_dims: int = 3) -> Figure:
     models = models_of(pc.models)
     fig = new_figure(1.9 * d + 0.8)
     axes = np.asarray(fig.subplots(d, len(models), sharex=True, sharey="row", squeeze=False))
-    state_handles = []
+    state_handles = {}  # legend entry of each model state, by name (the first drawn)
     for c, m in enumerate(models):
         mp = pc.models[m]
         lat = np.asarray(mp.mean_latents)[~mp.predictive.diverged["mean_rollouts"]]
@@ -472,19 +471,17 @@ def mean_rollouts(pc, *, max_dims: int = 3) -> Figure:
                     names=names,
                     transform=ax.get_xaxis_transform(),
                 )
-            seen = {h.get_label() for h in state_handles}
-            state_handles += [
-                h for h in axes[0, c].collections if h.get_label() in names and h.get_label()
-                not in seen
-            ]  # fmt: skip
+            for h in axes[0, c].collections:
+                if h.get_label() in names:
+                    state_handles.setdefault(h.get_label(), h)
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
     for ax in axes[:-1].ravel():
         ax.set_xlabel("time (s)")
         ax.xaxis.label.set_visible(False)
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    handles += state_handles
-    labels += [f"model state: {h.get_label()}" for h in state_handles]
+    handles += list(state_handles.values())
+    labels += [f"model state: {n}" for n in state_handles]
     fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 4), fontsize=8)
     return fig
 

@@ -43,7 +43,13 @@ from .palette import (
     sequential_ramp,
     state_colours,
 )
-from .verdict import diagnostic_failures, failed_checks, verdict_items, verdict_level
+from .verdict import (
+    CLASSIFIERS,
+    diagnostic_failures,
+    failed_checks,
+    verdict_items,
+    verdict_level,
+)
 
 #: The sections holding the evidence of each verdict topic (:data:`.verdict.TOPICS`).
 EVIDENCE = {
@@ -444,7 +450,7 @@ def _diag_entries(summary: Mapping, pc=None) -> list[tuple[str, Mapping]]:
             for s, ds in enumerate(d):
                 label = names[s] if s < len(names) else f"state {s}"
                 out.append((f"{m}: {label}", ds))
-    for m, label in (("switched", "classifier"), (LEARNED, "learned: classifier")):
+    for m, label in CLASSIFIERS:
         c = summary.get(m, {}).get("classifier_diagnostics")
         if isinstance(c, Mapping):
             out.append((label, c))
@@ -580,7 +586,7 @@ def comparison_html(summary: Mapping) -> str:
         else:
             loo = '<td colspan="5">n/a</td>'
         rows.append(f'<tr><th class="model">{_swatch(model_colours()[m])}{m}</th>{held}{loo}</tr>')
-    rows += _arhmm_row(summary)
+    arhmm = _arhmm_row(summary)
     header = [
         "model",
         "held-out elpd ± MC error (nats)",
@@ -611,7 +617,7 @@ def comparison_html(summary: Mapping) -> str:
         + refits_sentence(summary)
         + "</p>"
     )
-    if _arhmm_row(summary):
+    if arhmm:
         note += (
             '<p class="note">The AR-HMM (report --states): linear-Gaussian dynamics per state, '
             "as many states as learned, fitted by EM (dynamax; the best of its restarts), scored "
@@ -619,7 +625,7 @@ def comparison_html(summary: Mapping) -> str:
             "with no posterior draws and so no Monte-Carlo error, coverage or LOO.</p>"
         )
     note += heldout_per_clip_html(summary)
-    return html_table(header, rows, "comparison") + note
+    return html_table(header, rows + arhmm, "comparison") + note
 
 
 def _arhmm_row(summary: Mapping) -> list[str]:

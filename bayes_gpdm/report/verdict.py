@@ -96,6 +96,9 @@ def _overlap(a: Sequence[float], b: Sequence[float]) -> bool:
     return max(a[0], b[0]) <= min(a[1], b[1])
 
 
+#: The models with a classifier and the name of its sampler in the checks (and the page's
+#: diagnostics table).
+CLASSIFIERS = (("switched", "classifier"), (LEARNED, f"{LEARNED} classifier"))
 #: The pairs of models the verdict compares, with the change that leads from the first to the
 #: second in prose: switching on the contact states, and (with learned states) learning the
 #: states instead of taking the contact states.
@@ -270,7 +273,7 @@ def diagnostic_failures(summary: Mapping) -> dict[str, list[str]]:
     out = {}
     for m in models_of(summary):
         out[m] = _warnings(model_section(summary, m, "diagnostics"))
-    for m, name in (("switched", "classifier"), (LEARNED, f"{LEARNED} classifier")):
+    for m, name in CLASSIFIERS:
         if m not in summary:
             continue
         clf = model_section(summary, m).get("classifier_diagnostics")  # only when sampled
@@ -410,6 +413,7 @@ def verdict_items(summary: Mapping) -> list[tuple[str, str]]:
 
 
 __all__ = [
+    "CLASSIFIERS",
     "DECISIVE_SE",
     "MAX_DIVERGED",
     "MAX_STOPPED",
