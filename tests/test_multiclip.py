@@ -23,6 +23,7 @@ from bayes_gpdm.experiment.fit import (
     fit_models,
     heldout_metrics,
     merge_alphabets,
+    refit_switched,
 )
 from bayes_gpdm.experiment.sample import PosteriorSettings
 from bayes_gpdm.features.pose import encode
@@ -113,6 +114,36 @@ def test_cyclic_option_overrides_every_clip(two_clips):
     )
     assert [c.cyclic for c in off.clips] == [False, False]
     assert len(off.unswitched.transitions[0][0]) == 38 + 19
+
+
+def _halves(motion) -> ContactLabels:
+    """Labels "early" for a clip's first half of frames and "late" for the rest."""
+    lab = label_contacts(motion)
+    states = (np.arange(motion.num_frames) >= motion.num_frames // 2).astype(int)
+    return ContactLabels(lab.end_effectors, lab.in_contact, states, ("early", "late"))
+
+
+def test_refit_switched_equals_fitting_again_with_the_new_labels(two_clips, fitted):
+    """The learned-states stage's refit: only the switched model is fitted again, and the
+    result is the whole fit run again from the clips with those labels."""
+    labels = [_halves(m) for m in two_clips]
+    again = fit_models(list(two_clips), labels, SMALL)
+    refit = refit_switched(fitted, labels)
+    assert refit.unswitched is fitted.unswitched and refit.latent_map is fitted.latent_map
+    assert refit.switched.alphabet == again.switched.alphabet == ("early", "late")
+    for a, b in zip(refit.switched.models, again.switched.models, strict=True):
+        for k in b.theta:
+            np.testing.assert_array_equal(np.asarray(a.theta[k]), np.asarray(b.theta[k]), k)
+    np.testing.assert_array_equal(refit.switched.classifier.alpha, again.switched.classifier.alpha)
+    for c, d, lab in zip(refit.clips, again.clips, labels, strict=True):
+        np.testing.assert_array_equal(c.labels.states, lab.states)
+        np.testing.assert_array_equal(c.latents, d.latents)
+    assert refit.labels is refit.clips[0].labels
+    with pytest.raises(BayesGPDMError, match="1 label sets for 2 training clips"):
+        refit_switched(fitted, labels[:1])
+    short = ContactLabels((), np.zeros((5, 0), bool), np.zeros(5, int), ("early",))
+    with pytest.raises(BayesGPDMError, match="walk: 5 labels for 39 frames"):
+        refit_switched(fitted, [short, labels[1]])
 
 
 def test_single_motion_is_a_training_set_of_one(two_clips, walk_alone):

@@ -200,11 +200,19 @@ def all_figures(pc, fig1_data, reference):
 
 @pytest.fixture(scope="module")
 def learned_pc(pc):
-    """The stand-in comparison with ``report --states``'s stage run for real (a few sweeps)."""
+    """The stand-in comparison with ``report --states``'s stage run for real (a few sweeps),
+    on the stand-in's latents with a real unswitched fit (the learned model starts from its θ).
+    """
+    from bayes_gpdm.dynamics.model import close_cycles, fit_dynamics, stack_transitions
     from bayes_gpdm.experiment.states import StatesSettings, learn_states
+    from bayes_gpdm.switching.model import single_state
 
+    fm, s = pc.fitted, pc.fitted.settings
+    X, Y = stack_transitions(close_cycles([fm.latents], [fm.cyclic]), difference=s.difference)
+    unswitched = single_state(fit_dynamics(X, Y, difference=s.difference, method=s.method), X, Y)
+    fm = dataclasses.replace(fm, unswitched=unswitched)
     states = StatesSettings(2, num_sweeps=6, num_chains=2, arhmm_restarts=0)  # no baseline
-    ls = learn_states(pc.fitted, states, seed=[0, 20])
+    ls = learn_states(fm, states, seed=[0, 20])
     summary = pc.summary | {"learned_states": ls.summary()}
     return dataclasses.replace(pc, learned=ls, summary=summary)
 

@@ -517,37 +517,22 @@ def fit_models(
         raise BayesGPDMError(
             f"point_estimate must be one of {POINT_ESTIMATES}, got {settings.point_estimate!r}"
         )
-    map_fit = settings.point_estimate == "map"
     lmap = fit_pca([f.values for f in feats], int(settings.latent_dim), scale=scale)
     Zs = [np.asarray(project(lmap, jnp.asarray(f.values))) for f in feats]
     segs = close_cycles(Zs, cyclic)  # one segment per clip: no transition across clips
     X, Y = stack_transitions(segs, difference=settings.difference)
-    pooled_priors = default_priors(X, Y) if map_fit else None
     unswitched = single_state(
         fit_dynamics(
-            X, Y, difference=settings.difference, method=settings.method, priors=pooled_priors
+            X,
+            Y,
+            difference=settings.difference,
+            method=settings.method,
+            priors=_pooled_priors(X, Y, settings),
         ),
         X,
         Y,
     )
-    if not map_fit:
-        switched_priors = None
-    elif settings.share_hyperparameters:
-        switched_priors = pooled_priors  # the shared θ's prior: all transitions, as sampled
-    else:
-        switched_priors = default_priors  # each state's own, as sampled
-    states = close_cycles([lab.states for lab in labs], cyclic)
-    switched = fit_switched(
-        segs,
-        [s.astype(int) for s in states],
-        labs[0].alphabet,
-        difference=settings.difference,
-        method=settings.method,
-        min_transitions=settings.min_transitions,
-        share_hyperparameters=settings.share_hyperparameters,
-        theta0=unswitched.models[0].theta,
-        priors=switched_priors,
-    )
+    switched = _fit_switched_model(segs, labs, cyclic, settings, unswitched)
     clips = tuple(
         TrainingClip(m, lab, f, Z, c, dsp, sm, why)
         for m, lab, f, Z, c, dsp, sm, why in zip(
@@ -572,6 +557,59 @@ def fit_models(
         choice,
         clips,
     )
+
+
+def _pooled_priors(X, Y, settings: CompareSettings):
+    """The hyperparameter prior of a MAP fit on all transitions (``None`` for ML)."""
+    return default_priors(X, Y) if settings.point_estimate == "map" else None
+
+
+def _fit_switched_model(segs, labs, cyclic, settings: CompareSettings, unswitched):
+    """The switched model of :func:`fit_models` on latent segments ``segs`` with per-clip
+    labels ``labs`` (one alphabet), started from ``unswitched``'s θ.
+    """
+    if settings.point_estimate != "map":
+        priors = None
+    elif settings.share_hyperparameters:  # the shared θ's prior: all transitions, as sampled
+        priors = _pooled_priors(*stack_transitions(segs, difference=settings.difference), settings)
+    else:
+        priors = default_priors  # each state's own, as sampled
+    states = close_cycles([lab.states for lab in labs], cyclic)
+    return fit_switched(
+        segs,
+        [s.astype(int) for s in states],
+        labs[0].alphabet,
+        difference=settings.difference,
+        method=settings.method,
+        min_transitions=settings.min_transitions,
+        share_hyperparameters=settings.share_hyperparameters,
+        theta0=unswitched.models[0].theta,
+        priors=priors,
+    )
+
+
+def refit_switched(
+    fm: FittedModels, labels: ContactLabels | Sequence[ContactLabels]
+) -> FittedModels:
+    """``fm`` with its switched model fitted again on other per-frame labels of the same
+    training clips (one per clip): the latent map, the unswitched model and the contacts are
+    ``fm``'s, so this equals :func:`fit_models` on the same clips with ``labels`` without
+    fitting them all again.
+    """
+    labs = _as_list(labels, ContactLabels)
+    if len(labs) != len(fm.clips):
+        raise BayesGPDMError(f"{len(labs)} label sets for {len(fm.clips)} training clips")
+    for c, lab in zip(fm.clips, labs, strict=True):
+        if lab.num_frames != c.motion.num_frames:
+            raise BayesGPDMError(
+                f"{c.name}: {lab.num_frames} labels for {c.motion.num_frames} frames"
+            )
+    labs = merge_alphabets(labs)
+    cyclic = [c.cyclic for c in fm.clips]
+    segs = close_cycles([c.latents for c in fm.clips], cyclic)
+    switched = _fit_switched_model(segs, labs, cyclic, fm.settings, fm.unswitched)
+    clips = tuple(replace(c, labels=lab) for c, lab in zip(fm.clips, labs, strict=True))
+    return replace(fm, labels=clips[0].labels, switched=switched, clips=clips)
 
 
 def training_positions(fm: FittedModels, clip: int = 0) -> np.ndarray:
@@ -861,6 +899,19 @@ def compare(
     return compare_fitted(fit_models(motion, labels, settings), heldout, heldout_labels)
 
 
+def model_record(
+    fm: FittedModels, model: str, heldout: Motion | Sequence[Motion] | None = None
+) -> dict:
+    """One model's entry of :func:`compare_fitted`: its fit (:func:`model_summary`), its mean
+    rollout's metrics (:func:`rollout_metrics`) and, with held-out clips, their one-step
+    density (:func:`heldout_metrics`).
+    """
+    res = {**model_summary(fm, model), **rollout_metrics(fm, generate(fm, model))}
+    if heldout is not None and len(_as_list(heldout, Motion)):
+        res["heldout"] = heldout_metrics(fm, heldout, model)
+    return res
+
+
 def compare_fitted(
     fm: FittedModels,
     heldout: Motion | Sequence[Motion] | None = None,
@@ -898,11 +949,7 @@ def compare_fitted(
         "reconstruction": pool_metrics(clip_metrics(fm, reconstruction=True), w),
     }
     for model in MODELS:
-        ro = generate(fm, model)
-        res = {**model_summary(fm, model), **rollout_metrics(fm, ro)}
-        if heldout is not None and len(_as_list(heldout, Motion)):
-            res["heldout"] = heldout_metrics(fm, heldout, model)
-        out[model] = res
+        out[model] = model_record(fm, model, heldout)
     if heldout is not None and heldout_labels is not None and len(_as_list(heldout, Motion)):
         out["switched"]["classifier_heldout_accuracy"] = classifier_heldout_accuracy(
             fm, heldout, heldout_labels

@@ -49,7 +49,7 @@ from ..inference.state_sampler import StatesResult, sample_states
 from ..inference.states import DEFAULT_ALPHA, DEFAULT_KAPPA, state_predictive, states_problem
 from ..metrics.predictive import gaussian_log_density
 from ..motion.motion import ContactLabels, Motion
-from .fit import FittedModels, compare_fitted, fit_models, heldout_table
+from .fit import FittedModels, heldout_table, model_record, refit_switched
 
 
 @dataclass(frozen=True)
@@ -323,7 +323,7 @@ def learned_fitted(fm: FittedModels, inferred: InferredStates) -> FittedModels:
     (latent map, unswitched model, contacts) as ``fm``'s. The labels are a plug-in: their
     posterior spread is in ``inferred``, not in this model.
     """
-    return fit_models([c.motion for c in fm.clips], mode_labels(inferred, fm), fm.settings)
+    return refit_switched(fm, mode_labels(inferred, fm))
 
 
 def parse_states_option(text: str) -> int:
@@ -371,7 +371,7 @@ class LearnedStates:
         inferred: the states' posterior (:func:`infer_states`).
         fitted: the training set fitted on the posterior mode's labels (:func:`learned_fitted`).
         metrics: the mean rollout's metrics of that switched model and its held-out density,
-            as ``compare`` gives them (:func:`~bayes_gpdm.experiment.fit.compare_fitted`).
+            as ``compare`` gives them (:func:`~bayes_gpdm.experiment.fit.model_record`).
         seconds: wall time of the sampler and the fit.
         baseline: the AR-HMM with as many states on the same latents
             (:func:`arhmm_baseline`; ``None``: not fitted).
@@ -418,7 +418,7 @@ def learn_states(
         heldout=heldout,
     )
     learned = learned_fitted(fm, inf)
-    metrics = compare_fitted(learned, heldout)["switched"]
+    metrics = model_record(learned, "switched", heldout)
     seconds = time.perf_counter() - t0
     baseline = None
     if settings.arhmm_restarts:
