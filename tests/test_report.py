@@ -126,6 +126,21 @@ def test_summary_echoes_every_setting_used(report):
     assert s["report"]["inputs"] == {"source": "walk", "labels": "contacts (automatic)"}
 
 
+def test_every_models_loo_says_the_clip_order_of_its_transitions(report):
+    """The verdict pairs two models' PSIS-LOO through ``loo.clip_order``: a permutation of the
+    training transitions, the identity for the one-state model, state by state for the others
+    (the walk's four contact states are not in clip order)."""
+    s = json.loads((report.parent / "summary.json").read_text())
+    n = s["unswitched"]["loo"]["num_transitions"]
+    for m in ("unswitched", "switched", "learned"):
+        order = s[m]["loo"]["clip_order"]
+        assert sorted(order) == list(range(n)) == sorted(range(len(s[m]["loo"]["per_transition"])))
+    assert s["unswitched"]["loo"]["clip_order"] == list(range(n))
+    assert s["switched"]["loo"]["clip_order"] != list(range(n))
+    loo = [v for v in s["verdict"] if v.startswith("PSIS-LOO")]
+    assert loo and all("paired over the training transitions" in v for v in loo), loo
+
+
 def test_rollout_bvh_files_read_back(report):
     for model in ("unswitched", "switched"):
         m = read_bvh(report.parent / f"walk_{model}.bvh")

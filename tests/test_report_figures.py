@@ -843,6 +843,57 @@ def test_verdict_follows_the_numbers_in_both_directions():
     assert "passed" in a[-1] and "passed" in b[-1]
 
 
+def test_psis_loo_difference_is_paired_over_the_transitions_through_their_clip_order():
+    """Two models whose pointwise elpd differ by about 1 nat on every one of 100 transitions
+    that vary by tens of nats: paired, the difference (+100) is many standard errors; unpaired,
+    the transitions' own spread hides it. The switched values are stored state by state, so
+    only the clip order pairs them right."""
+    rng = np.random.default_rng(4)
+    n = 100
+    base = 30.0 * rng.standard_normal(n)
+    u = base + 0.1 * rng.standard_normal(n)
+    sw = base + 1.0 + 0.1 * rng.standard_normal(n)
+    order = np.argsort(rng.integers(0, 3, n), kind="stable")  # state-major: clip index per entry
+    s = _summary(skate=(0.9, 0.9), persist=(0.9, 0.9), held=(0.1, 0.1), loo=(0.0, 0.0))
+    for m, v, o in (("unswitched", u, np.arange(n)), ("switched", sw[order], order)):
+        s[m]["loo"].update(
+            elpd=float(v.sum()), se=float(np.sqrt(n * v.var())), per_transition=v.tolist()
+        )
+        s[m]["loo"]["clip_order"] = o.tolist()
+    paired = float(np.sqrt(n * np.var(sw - u)))  # by hand, in clip order
+    v = verdict.verdict(s)[3]
+    assert v.startswith("PSIS-LOO favours the switched"), v
+    assert f"± {verdict.fmt(paired, 1)} (paired over the training transitions)" in v, v
+    # the same values without the order (an older summary): unpaired, and undecided
+    for m in figures.MODELS:
+        del s[m]["loo"]["clip_order"]
+    v = verdict.verdict(s)[3]
+    assert v.startswith("PSIS-LOO does not distinguish") and "(unpaired)" in v, v
+    # paired in the stored order instead of the clip order: the pairs are wrong and no longer
+    # show the difference
+    s["unswitched"]["loo"]["clip_order"] = s["switched"]["loo"]["clip_order"] = list(range(n))
+    assert verdict.verdict(s)[3].startswith("PSIS-LOO does not distinguish")
+
+
+def test_clip_order_puts_the_state_by_state_transitions_back_in_clip_order():
+    from bayes_gpdm.dynamics.model import stack_transitions
+    from bayes_gpdm.experiment.sample import transition_clip_order
+    from bayes_gpdm.switching.model import SwitchedDynamics, state_transitions
+
+    rng = np.random.default_rng(0)
+    segs = [rng.normal(size=(7, 2)), rng.normal(size=(5, 2))]
+    states = [np.array([0, 1, 1, 0, 2, 2, 0]), np.array([2, 0, 0, 1, 1])]
+    per = tuple(state_transitions(segs, states, 3))
+    pooled = stack_transitions(segs)
+    sw = SwitchedDynamics(("a", "b", "c"), (), None, (), 1.0, per, tuple(states))
+    source = [k for seg in states for k in seg[:-1]]  # each transition's state, in clip order
+    by_hand = [t for k in range(3) for t in range(len(source)) if source[t] == k]
+    assert transition_clip_order(sw, pooled).tolist() == by_hand
+    # transitions that are not the pooled ones in that order, or no frame states: no order
+    assert transition_clip_order(dataclasses.replace(sw, transitions=per[::-1]), pooled) is None
+    assert transition_clip_order(dataclasses.replace(sw, frame_states=()), pooled) is None
+
+
 def test_verdict_says_when_the_data_do_not_distinguish_the_models():
     s = _summary(skate=(0.95, 0.94), persist=(0.9, 0.91), held=(0.10, 0.1001), loo=(20.0, 21.0))
     v = verdict.verdict(s)

@@ -161,6 +161,9 @@ class ModelSpec:
         pooled: all training transitions ``(X, Y)`` in clip order (a shared θ's prior is centred
             on them).
         classifier: the ML classifier choosing the state (``None`` with one state).
+        clip_order: the index in ``pooled`` of each transition of ``per_state``, state after
+            state (:func:`transition_clip_order`; ``None``: not known). Two models' pointwise
+            densities over the same transitions are paired through it.
     """
 
     name: str
@@ -169,19 +172,49 @@ class ModelSpec:
     shared: bool
     pooled: tuple[np.ndarray, np.ndarray]
     classifier: Any = None
+    clip_order: np.ndarray | None = None
 
     @property
     def num_states(self) -> int:
         return len(self.per_state)
 
 
+def transition_clip_order(sw, pooled: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
+    """The index among ``pooled`` (every training transition in clip order) of each of
+    ``sw``'s per-state transitions, state after state: the state-major order of
+    :func:`~bayes_gpdm.switching.model.state_transitions`, a stable sort of the transitions by
+    the model state of their source frame (``sw.frame_states``). ``None`` when ``sw`` has no
+    frame states or its transitions are not ``pooled`` in that order.
+    """
+    X, Y = (np.asarray(a) for a in pooled)
+    if not sw.frame_states:
+        return None
+    states = np.concatenate([np.asarray(s)[:-1] for s in sw.frame_states])
+    order = np.argsort(states, kind="stable")
+    per = [np.asarray(a) for a, _ in sw.transitions], [np.asarray(b) for _, b in sw.transitions]
+    if states.size != len(X) or not (
+        np.array_equal(X[order], np.concatenate(per[0]))
+        and np.array_equal(Y[order], np.concatenate(per[1]))
+    ):
+        return None
+    return order
+
+
 def model_spec(fm: FittedModels, name: str, sw) -> ModelSpec:
     """The model ``sw`` (a :class:`~bayes_gpdm.switching.model.SwitchedDynamics` on ``fm``'s
     latents) as the experiment's model ``name``.
     """
-    X, Y = fm.unswitched.transitions[0]  # every transition, in clip order
+    pooled = fm.unswitched.transitions[0]  # every transition, in clip order
     shared = sw.num_states == 1 or fm.settings.share_hyperparameters
-    return ModelSpec(name, tuple(sw.transitions), tuple(sw.alphabet), shared, (X, Y), sw.classifier)
+    return ModelSpec(
+        name,
+        tuple(sw.transitions),
+        tuple(sw.alphabet),
+        shared,
+        pooled,
+        sw.classifier,
+        transition_clip_order(sw, pooled),
+    )
 
 
 def model_specs(fm: FittedModels, learned: FittedModels | None = None) -> dict[str, ModelSpec]:
@@ -346,4 +379,5 @@ __all__ = [
     "sample",
     "samples_classifier",
     "sample_model",
+    "transition_clip_order",
 ]

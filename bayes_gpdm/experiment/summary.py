@@ -32,7 +32,9 @@ adds ``report`` (preset, seed, package ``version``, the command's ``inputs``, fi
                                ``importance_k`` their k; the rest by MCMC refits);
                                ``calibration``: pit_calibration(...) of the LOO-PIT of the
                                training targets whose k <= 0.7 (``num_points_left_out`` the
-                               others; since schema 6)
+                               others; since schema 6); ``clip_order``: the index, among the
+                               training transitions in clip order, of each entry of
+                               ``per_transition`` (state after state; since schema 9)
         heldout                elpd_heldout(...) + per_draw_mean_per_transition over every
                                held-out transition (with held-out clips), and ``per_clip``
                                {name: the same of that clip's transitions} (since schema 4);
@@ -79,7 +81,8 @@ from .score import ModelScores
 #: and LOO-PIT of the training targets). 7: ``metrics.<kind>.cycle_persistence.fraction_stopped``
 #: and, with ``report --states``, ``learned_states``. 8: with ``report --states``, the third
 #: model ``learned`` (the switched model on the learned states' labels) beside the other two.
-SCHEMA_VERSION = 8
+#: 9: ``loo.clip_order`` (the verdict pairs two models' PSIS-LOO through it).
+SCHEMA_VERSION = 9
 
 
 def theta_summary(draws: dict) -> dict:
@@ -158,6 +161,8 @@ def model_summary(
             else scores.loo
         ),
     }
+    if draws.spec.clip_order is not None:  # pairs two models' pointwise densities
+        res["loo"] = {**res["loo"], "clip_order": [int(i) for i in draws.spec.clip_order]}
     if scores.loo_pit is not None:  # LOO-PIT of the points PSIS handles (k <= 0.7)
         k = np.asarray(res["loo"]["pareto_k"], dtype=np.float64)
         cal = pit_calibration(np.asarray(scores.loo_pit)[k <= 0.7])

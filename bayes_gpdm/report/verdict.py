@@ -18,8 +18,11 @@ contact states against the same model on the learned states:
   paired between-transition standard error ``√n · sd_j(ℓ_s,j - ℓ_u,j) / n`` when both pointwise
   vectors are present (else the unpaired ``√(se_u² + se_s²) / n``);
 * **PSIS-LOO**: ``elpd_loo`` of each model with its standard error; the models are ranked only
-  when ``|Δ| > 2 √(se_u² + se_s²)`` (unpaired: the two models' transitions are not in the same
-  order), and the sentence says whether every Pareto ``k`` is below ArviZ's threshold;
+  when ``|Δ| > 2 se_Δ``, ``se_Δ = √n sd_j(elpd_s,j - elpd_u,j)`` paired over the training
+  transitions ``j`` (both models score the same transitions; each model's ``loo.clip_order``
+  puts its state-by-state values in clip order; Vehtari, Gelman & Gabry 2017, sec. 5.2), else
+  the unpaired ``√(se_u² + se_s²)``; the sentence says whether every Pareto ``k`` is below
+  ArviZ's threshold;
 * **rollouts that stop**: when more than :data:`MAX_STOPPED` of a model's draws at that level
   stop walking (``fraction_stopped``: cycle persistence below
   :data:`~bayes_gpdm.metrics.WALKING_PERSISTENCE`), a sentence says so: the skating and contact
@@ -229,16 +232,41 @@ def _heldout_sentence(summary: Mapping, pair: tuple[str, str] = MODELS) -> str |
     return quote + ", within its error: the held-out data do not distinguish the models."
 
 
+def _paired_loo_se(res_u: Mapping, res_s: Mapping) -> float | None:
+    """``√n sd_j(elpd_s,j - elpd_u,j)`` over the training transitions ``j``, each model's
+    pointwise values put in clip order by its ``clip_order``; ``None`` without them.
+    """
+    vals, orders = [], []
+    for r in (res_u, res_s):
+        v, o = r.get("per_transition"), r.get("clip_order")
+        if v is None or o is None:
+            return None
+        vals.append(np.asarray(v, float))
+        orders.append(np.asarray(o, int))
+    n = vals[0].size
+    if any(v.shape != (n,) or o.shape != (n,) for v, o in zip(vals, orders, strict=True)):
+        return None
+    if n == 0 or any(not np.array_equal(np.sort(o), np.arange(n)) for o in orders):
+        return None
+    clip = [np.empty(n), np.empty(n)]
+    for c, v, o in zip(clip, vals, orders, strict=True):
+        c[o] = v
+    d = clip[1] - clip[0]
+    return float(np.sqrt(n * np.var(d)))
+
+
 def _loo_sentence(summary: Mapping, pair: tuple[str, str] = MODELS) -> str | None:
     a, b = pair
     res = {m: model_section(summary, m, "loo") for m in pair}
     u, s = res[a], res[b]
     diff = float(s["elpd"]) - float(u["elpd"])
-    se = math.hypot(float(u["se"]), float(s["se"]))
+    se, how = _paired_loo_se(u, s), "paired over the training transitions"
+    if se is None:
+        se, how = math.hypot(float(u["se"]), float(s["se"])), "unpaired"
     quote = (
         f"elpd_loo {fmt(u['elpd'], 1)} ± {fmt(u['se'], 1)} ({a}) vs "
         f"{fmt(s['elpd'], 1)} ± {fmt(s['se'], 1)} ({b}), difference "
-        f"{fmt(diff, 1, signed=True)} ± {fmt(se, 1)}"
+        f"{fmt(diff, 1, signed=True)} ± {fmt(se, 1)} ({how})"
     )
     if abs(diff) > DECISIVE_SE * se:
         head = f"PSIS-LOO favours the {b if diff > 0 else a} model ({quote})"
