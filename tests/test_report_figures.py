@@ -892,6 +892,9 @@ def test_clip_order_puts_the_state_by_state_transitions_back_in_clip_order():
     # transitions that are not the pooled ones in that order, or no frame states: no order
     assert transition_clip_order(dataclasses.replace(sw, transitions=per[::-1]), pooled) is None
     assert transition_clip_order(dataclasses.replace(sw, frame_states=()), pooled) is None
+    # the unswitched model (one state, no frame states): the clip order itself
+    one = SwitchedDynamics(("all",), (), None, (), 1.0, (pooled,))
+    assert transition_clip_order(one, pooled).tolist() == list(range(len(source)))
 
 
 def test_verdict_says_when_the_data_do_not_distinguish_the_models():

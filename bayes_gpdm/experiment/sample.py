@@ -183,13 +183,17 @@ def transition_clip_order(sw, pooled: tuple[np.ndarray, np.ndarray]) -> np.ndarr
     """The index among ``pooled`` (every training transition in clip order) of each of
     ``sw``'s per-state transitions, state after state: the state-major order of
     :func:`~bayes_gpdm.switching.model.state_transitions`, a stable sort of the transitions by
-    the model state of their source frame (``sw.frame_states``). ``None`` when ``sw`` has no
-    frame states or its transitions are not ``pooled`` in that order.
+    the model state of their source frame (``sw.frame_states``; a model of one state without
+    them keeps the clip order). ``None`` when its transitions are not ``pooled`` in that order
+    or it has several states and no frame states.
     """
     X, Y = (np.asarray(a) for a in pooled)
-    if not sw.frame_states:
+    if sw.frame_states:
+        states = np.concatenate([np.asarray(s)[:-1] for s in sw.frame_states])
+    elif sw.num_states == 1:
+        states = np.zeros(len(X), dtype=int)
+    else:
         return None
-    states = np.concatenate([np.asarray(s)[:-1] for s in sw.frame_states])
     order = np.argsort(states, kind="stable")
     per = [np.asarray(a) for a, _ in sw.transitions], [np.asarray(b) for _, b in sw.transitions]
     if states.size != len(X) or not (
