@@ -145,9 +145,12 @@ def _metric_sentence(
     if _overlap(u["ci90"], s["ci90"]):
         tail = "; the 90 % intervals overlap, so the data do not distinguish the models on it."
     elif abs(ms - mu) < PRACTICAL_DIFFERENCE:
+        dd = d  # enough decimals that the difference does not print as the threshold itself
+        while dd < 6 and float(fmt(abs(ms - mu), dd).replace("−", "-")) >= PRACTICAL_DIFFERENCE:
+            dd += 1
         tail = (
             f"; the intervals do not overlap, but the medians differ by "
-            f"{fmt(abs(ms - mu), d)}, less than {PRACTICAL_DIFFERENCE}: no practical difference."
+            f"{fmt(abs(ms - mu), dd)}, less than {PRACTICAL_DIFFERENCE}: no practical difference."
         )
     else:
         if better == "lower":
