@@ -235,27 +235,29 @@ def _heldout_sentence(summary: Mapping, pair: tuple[str, str] = MODELS) -> str |
     return quote + ", within its error: the held-out data do not distinguish the models."
 
 
-def _paired_loo_se(res_u: Mapping, res_s: Mapping) -> float | None:
-    """``√n sd_j(elpd_s,j - elpd_u,j)`` over the training transitions ``j``, each model's
-    pointwise values put in clip order by its ``clip_order``; ``None`` without them.
+def _in_clip_order(res: Mapping) -> np.ndarray | None:
+    """A model's LOO ``per_transition`` put in clip order by its ``clip_order`` (``None``
+    without them, or when the order is not a permutation of the values).
     """
-    vals, orders = [], []
-    for r in (res_u, res_s):
-        v, o = r.get("per_transition"), r.get("clip_order")
-        if v is None or o is None:
-            return None
-        vals.append(np.asarray(v, float))
-        orders.append(np.asarray(o, int))
-    n = vals[0].size
-    if any(v.shape != (n,) or o.shape != (n,) for v, o in zip(vals, orders, strict=True)):
+    v, o = res.get("per_transition"), res.get("clip_order")
+    if v is None or o is None:
         return None
-    if n == 0 or any(not np.array_equal(np.sort(o), np.arange(n)) for o in orders):
+    v, o = np.asarray(v, float), np.asarray(o, int)
+    if v.ndim != 1 or o.shape != v.shape or not np.array_equal(np.sort(o), np.arange(v.size)):
         return None
-    clip = [np.empty(n), np.empty(n)]
-    for c, v, o in zip(clip, vals, orders, strict=True):
-        c[o] = v
-    d = clip[1] - clip[0]
-    return float(np.sqrt(n * np.var(d)))
+    out = np.empty_like(v)
+    out[o] = v
+    return out
+
+
+def _paired_loo_se(res_u: Mapping, res_s: Mapping) -> float | None:
+    """:func:`_paired_se` of two models' LOO values over the training transitions, each put in
+    clip order (:func:`_in_clip_order`); ``None`` without the orders.
+    """
+    a, b = _in_clip_order(res_u), _in_clip_order(res_s)
+    if a is None or b is None:
+        return None
+    return _paired_se({"per_transition": a}, {"per_transition": b})
 
 
 def _loo_sentence(summary: Mapping, pair: tuple[str, str] = MODELS) -> str | None:
