@@ -924,8 +924,8 @@ def test_verdict_calls_a_tiny_difference_no_practical_difference():
     assert "no practical difference" in v[1] and "favour" not in v[1]
     assert "0.998" in v[1] and "0.997" in v[1]  # enough decimals to tell them apart
     assert "in favour of the switched model" in v[0]  # 0.12 apart: a difference
-    # medians 0.0196 apart (the five walks' skating, 0.4628 vs 0.4432): the difference is quoted
-    # with the decimals that show it below the threshold, not rounded up to it
+    # medians 0.0196 apart, which 2 or 3 decimals round to the threshold itself (the five walks'
+    # page read "differ by 0.02, less than 0.02"): quoted with the decimals that show it below
     for k, m in enumerate(figures.MODELS):
         p = (0.4628, 0.4432)[k]
         s[m]["metrics"]["simulations"]["foot_skating_ratio"] = _post(p, p - 0.005, p + 0.005)
