@@ -194,12 +194,11 @@ def transition_clip_order(sw, pooled: tuple[np.ndarray, np.ndarray]) -> np.ndarr
         states = np.zeros(len(X), dtype=int)
     else:
         return None
+    if states.size != len(X):
+        return None
     order = np.argsort(states, kind="stable")
-    per = [np.asarray(a) for a, _ in sw.transitions], [np.asarray(b) for _, b in sw.transitions]
-    if states.size != len(X) or not (
-        np.array_equal(X[order], np.concatenate(per[0]))
-        and np.array_equal(Y[order], np.concatenate(per[1]))
-    ):
+    Xs, Ys = (np.concatenate([np.asarray(t[j]) for t in sw.transitions]) for j in (0, 1))
+    if not (np.array_equal(X[order], Xs) and np.array_equal(Y[order], Ys)):
         return None
     return order
 

@@ -146,7 +146,7 @@ def _metric_sentence(
         tail = "; the 90 % intervals overlap, so the data do not distinguish the models on it."
     elif abs(ms - mu) < PRACTICAL_DIFFERENCE:
         dd = d  # enough decimals that the difference does not print as the threshold itself
-        while dd < 6 and float(fmt(abs(ms - mu), dd).replace("−", "-")) >= PRACTICAL_DIFFERENCE:
+        while dd < 6 and round(abs(ms - mu), dd) >= PRACTICAL_DIFFERENCE:
             dd += 1
         tail = (
             f"; the intervals do not overlap, but the medians differ by "
