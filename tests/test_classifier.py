@@ -30,6 +30,7 @@ from bayes_gpdm.switching import (
     predict_proba,
     predict_state,
     state_logits_mean,
+    state_probabilities,
 )
 from bayes_gpdm.switching import classifier as gc
 
@@ -172,6 +173,28 @@ def test_binary_quadrature_probabilities(binary_fit, binary_data):
     sup = np.max(np.abs(mix - scipy.special.expit(z)))
     assert sup < 1e-3
     np.testing.assert_allclose(p, sk.predict_proba(Xs), rtol=0, atol=sup + 1e-9)
+
+
+def test_state_probabilities_from_params_alone(binary_fit, binary_data, blobs_fit):
+    """The jittable probabilities of ClassifierParams: the logistic-Gaussian integral by
+    adaptive quadrature (binary), predict_proba's (four states, one absent), the constant."""
+    ours, _ = binary_fit
+    Xs = binary_data[2]
+    p = np.asarray(
+        jax.jit(state_probabilities, static_argnames="jitter")(ours.params, Xs, jitter=0.0)
+    )
+    mean, cov = predict_latent(ours, Xs)
+    ref = [_logistic_gaussian_integral(m, v) for m, v in zip(mean[:, 0], cov[:, 0, 0], strict=True)]
+    np.testing.assert_allclose(p[:, 1], ref, atol=1e-9)
+    np.testing.assert_allclose(p.sum(axis=1), 1.0, atol=1e-14)
+    Z, s, _ = blobs_fit
+    keep = s != 2
+    clf = fit_classifier(Z[keep], s[keep], 4, fit=False)
+    got = np.asarray(state_probabilities(clf.params, Z))
+    np.testing.assert_allclose(got, predict_proba(clf, Z), atol=1e-10)
+    assert np.all(got[:, 2] == 0) and got[~keep].sum(axis=1) == pytest.approx(1.0)
+    const = fit_classifier(Z[:5], np.full(5, 3), 4)
+    np.testing.assert_array_equal(state_probabilities(const.params, Z[:2]), [[0, 0, 0, 1]] * 2)
 
 
 def test_binary_probit_approximation(binary_fit, binary_data):

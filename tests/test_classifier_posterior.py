@@ -23,6 +23,7 @@ from bayes_gpdm.switching.classifier import (
     fit_classifier,
     log_marginal_likelihood,
     state_logits_mean,
+    state_probabilities,
 )
 
 NAMES = ("log_lengthscale", "log_variance")  # ravel_pytree order of the sampled coordinates
@@ -132,11 +133,15 @@ _logits = jax.jit(jax.vmap(state_logits_mean, in_axes=(None, 0)))
 
 
 def _check_params_against_fit_classifier(Z, states, num_states, draws, params, zs):
-    """Draw i's batched params reproduce fit_classifier(theta0=theta_i, fit=False).params."""
+    """Draw i's batched params reproduce fit_classifier(theta0=theta_i, fit=False).params, and
+    their averaged predictive probabilities that classifier's predict_proba."""
     logits = _logits_per_draw(params, zs)
+    probs = np.asarray(jax.lax.map(lambda p: state_probabilities(p, zs), params))
     for i in range(params.alpha.shape[0]):
         theta = {k: float(draws[k][i]) for k in draws}
-        ref = fit_classifier(Z, states, num_states, theta0=theta, fit=False).params
+        clf = fit_classifier(Z, states, num_states, theta0=theta, fit=False)
+        ref = clf.params
+        np.testing.assert_allclose(probs[i], clf.predict_proba(np.asarray(zs)), atol=1e-7)
         np.testing.assert_allclose(params.alpha[i], ref.alpha, rtol=0, atol=1e-8)
         np.testing.assert_array_equal(params.present[i], ref.present)
         np.testing.assert_array_equal(params.base_logits[i], ref.base_logits)

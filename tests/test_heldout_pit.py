@@ -122,6 +122,44 @@ def test_log_densities_over_draws_are_each_draws_pointwise_densities():
         heldout_over_draws(draws, sets, Xs, Ys, states + 1)
 
 
+def test_state_probabilities_weigh_the_states_gps_into_a_mixture():
+    """Weights ``w_mjs``: the log density is ``log Σ_s w Π_c N(y; μ_s, σ²_s)`` and the PIT
+    ``Σ_s w Φ``, each state's moments by dense numpy conditioning; one-hot weights are the
+    integer states exactly, and a state of zero weight may fail without harm."""
+    rng = np.random.default_rng(8)
+    sets, theta = _two_states(rng)
+    M, n = 3, 5
+    draws = {k: v[None] + 0.1 * rng.normal(size=(M, 2)) for k, v in theta.items()}
+    Xs, Ys = rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
+    w = rng.dirichlet([1.0, 1.0], size=(M, n))
+    log_density, u = heldout_over_draws(draws, sets, Xs, Ys, w)
+    want_ld, want_u = np.zeros((M, n)), np.zeros((n, 2))
+    for m in range(M):
+        dens = np.zeros(n)
+        for s in (0, 1):
+            th = {k: v[m, s] for k, v in draws.items()}
+            mu, var = _dense(th, *sets[s], Xs)
+            sd = np.sqrt(var)[:, None]
+            dens += w[m, :, s] * np.prod(scipy.stats.norm.pdf(Ys, mu, sd), axis=1)
+            want_u += w[m, :, s, None] * scipy.stats.norm.cdf(Ys, mu, sd) / M
+        want_ld[m] = np.log(dens)
+    np.testing.assert_allclose(log_density, want_ld, rtol=1e-10)
+    np.testing.assert_allclose(u, want_u, rtol=1e-9)
+    # one-hot weights are the plug-in states, to the last bit
+    states = rng.integers(0, 2, size=(M, n))
+    hard = heldout_over_draws(draws, sets, Xs, Ys, states)
+    soft = heldout_over_draws(draws, sets, Xs, Ys, np.eye(2)[states])
+    np.testing.assert_array_equal(hard[0], soft[0])
+    np.testing.assert_allclose(hard[1], soft[1], rtol=1e-15)
+    # a failed state: harmless where its weight is 0, -inf (and out of the PIT) where it is not
+    draws["log_noise_variance"][0, 1] = np.nan
+    w[0, 0] = [1.0, 0.0]
+    ld, _ = heldout_over_draws(draws, sets, Xs, Ys, w)
+    assert np.isfinite(ld[0, 0]) and np.all(ld[0, 1:] == -np.inf) and np.isfinite(ld[1:]).all()
+    with pytest.raises(Exception, match="sum to one"):
+        heldout_over_draws(draws, sets, Xs, Ys, w * 2)
+
+
 def _gp_replications(noise_scale: float, reps: int = 60, n: int = 25, n_test: int = 8):
     """PIT values of test points drawn jointly with the training data from the GP (true θ),
     scored with the noise variance scaled by ``noise_scale``."""
@@ -133,9 +171,7 @@ def _gp_replications(noise_scale: float, reps: int = 60, n: int = 25, n_test: in
         X = rng.uniform(-2, 2, size=(n + n_test, 1))
         K = _k(X, X, THETA) + (np.exp(THETA["log_noise_variance"]) + JITTER) * np.eye(len(X))
         Y = np.linalg.cholesky(K) @ rng.normal(size=(len(X), 2))  # two independent columns
-        u = heldout_pit(
-            scored, [(X[:n], Y[:n])], X[n:], Y[n:], np.zeros((1, n_test), dtype=int)
-        )
+        u = heldout_pit(scored, [(X[:n], Y[:n])], X[n:], Y[n:], np.zeros((1, n_test), dtype=int))
         out.append(u)
     return np.concatenate(out)
 

@@ -18,6 +18,7 @@ from bayes_gpdm.metrics import (
     gaussian_log_density,
     latent_amplitude,
     longest_run,
+    mixture_log_density,
     one_step_log_density,
     side_any,
     side_skating_ratio,
@@ -465,6 +466,33 @@ def test_one_step_log_density_with_jax_predictor_and_per_dim_variance():
     want = scipy.stats.norm.logpdf(Y, X @ B.T, np.sqrt([0.5, 2.0])).sum(axis=1)
     np.testing.assert_allclose(r["per_transition"], want, rtol=1e-12)
     assert r["total"] == pytest.approx(want.sum())
+
+
+def test_one_step_log_density_of_a_mixture_predictor():
+    """Two components weighed per point (a switched model's states by its classifier): the
+    density of the scipy mixture; a component of zero weight may have NaN moments."""
+    rng = np.random.default_rng(6)
+    A = np.array([[0.9, 0.1], [-0.2, 0.95]])
+    segs = _linear_segments(A, [9], rng)
+    X, Y = segs[0][:-1], segs[0][1:]
+    w = rng.dirichlet([1.0, 1.0], size=len(X))
+    w[0] = [1.0, 0.0]
+    means = np.stack([X @ A.T, 0.5 * X], axis=1)  # (n, 2, d)
+    var = np.stack([np.full(len(X), 0.3), np.full(len(X), 1.7)], axis=1)
+    want = np.log(
+        sum(
+            w[:, s] * scipy.stats.norm.pdf(Y, means[:, s], np.sqrt(var[:, s, None])).prod(1)
+            for s in (0, 1)
+        )
+    )
+    means[0, 1], var[0, 1] = np.nan, np.nan
+    r = one_step_log_density(lambda _: (means, var, w), segs)
+    np.testing.assert_allclose(r["per_transition"], want, rtol=1e-12)
+    np.testing.assert_allclose(mixture_log_density(Y, w, means, var), want, rtol=1e-12)
+    with pytest.raises(BayesGPDMError, match="sum to one"):
+        mixture_log_density(Y, 2 * w, means, var)
+    with pytest.raises(BayesGPDMError, match="finite and > 0"):
+        mixture_log_density(Y, w[::-1], means, var)  # the NaN component now weighed
 
 
 def test_one_step_log_density_needs_a_transition():

@@ -40,7 +40,6 @@ import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -650,24 +649,25 @@ def generate(fm: FittedModels, model: str, num_steps: int | None = None) -> Roll
 
 
 def _predict_fn(fm: FittedModels, model: str):
-    """One-step predictive ``X -> (mean, var)``, each point by its state's GP."""
+    """One-step predictive ``X -> (mean, var)`` unswitched; switched, every state's GP weighed
+    by the classifier's predictive probabilities, ``X -> (mean (n, S, d), var (n, S), weights
+    (n, S))`` (the state of a new point is not known: it is integrated over).
+    """
     sw, difference = fm.model(model), fm.settings.difference
 
     def predict_fn(X):
         X = jnp.asarray(X)
         if sw.num_states == 1:
-            s = np.zeros(X.shape[0], dtype=int)
-        else:
-            logits = jax.vmap(state_logits_mean, in_axes=(None, 0))(sw.classifier.params, X)
-            s = np.asarray(jnp.argmax(logits, axis=1))
-        mean = np.zeros(X.shape)
-        var = np.zeros(X.shape[0])
+            m, v = predict(sw.posteriors[0], X, include_noise=True, difference=difference)
+            return np.asarray(m), np.asarray(v)
+        weights = sw.classifier.predict_proba(np.asarray(X))
+        mean = np.full((X.shape[0], sw.num_states, X.shape[1]), np.nan)
+        var = np.full((X.shape[0], sw.num_states), np.nan)
         for k, post in enumerate(sw.posteriors):
-            idx = np.flatnonzero(s == k)
-            if idx.size:
-                m, v = predict(post, X[idx], include_noise=True, difference=difference)
-                mean[idx], var[idx] = np.asarray(m), np.asarray(v)
-        return mean, var
+            if np.any(weights[:, k] > 0):
+                m, v = predict(post, X, include_noise=True, difference=difference)
+                mean[:, k], var[:, k] = np.asarray(m), np.asarray(v)
+        return mean, var, weights
 
     return predict_fn
 

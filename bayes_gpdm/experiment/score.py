@@ -9,10 +9,12 @@
   wide proposal (:mod:`~bayes_gpdm.inference.loo_importance`) where its own ``k`` allows, else
   by sampling that posterior again, as :func:`arviz.reloo` does.
 * **Held out**, at the ``num_draws`` predictive draws: the one-step density of each transition
-  of one or more held-out clips (each clip's own transitions, none across clips) under the GP
-  of its source point's state, the state chosen by that draw's classifier
-  (:func:`~bayes_gpdm.inference.comparison.heldout_over_draws`), and the probability integral
-  transform of each held-out next point under the mixture over the draws (its calibration).
+  of one or more held-out clips (each clip's own transitions, none across clips): the mixture
+  of the states' GPs weighed by that draw's classifier's predictive probabilities of the source
+  point's state (:func:`~bayes_gpdm.inference.comparison.heldout_over_draws`; the state is not
+  known on a new take, so it is integrated over, as an HMM's filter does), and the probability
+  integral transform of each held-out next point under the mixture over the draws (its
+  calibration).
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from ..inference.comparison import (
 )
 from ..inference.ensemble import sample_loo_folds
 from ..inference.loo_importance import importance_loo
-from ..switching.classifier import state_logits_mean
+from ..switching.classifier import state_probabilities
 from .sample import (
     MAX_REFITS,
     ModelDraws,
@@ -80,26 +82,34 @@ class ModelScores:
     loo_pit: np.ndarray | None = None
 
 
-def heldout_states(draws: ModelDraws, Xh: np.ndarray) -> np.ndarray:
-    """The state of every held-out source point under each draw's classifier, ``(M, n)``."""
+def heldout_state_probabilities(draws: ModelDraws, Xh: np.ndarray) -> np.ndarray:
+    """Each draw's classifier's predictive state probabilities at every held-out source point
+    (:func:`~bayes_gpdm.switching.classifier.state_probabilities`), ``(M, n, num_states)``;
+    all mass on the one state unswitched.
+    """
     M = len(next(iter(draws.theta_draws.values())))
-    if draws.spec.num_states == 1:
-        return np.zeros((M, len(Xh)), dtype=np.int32)
-    logits = jax.vmap(state_logits_mean, in_axes=(None, 0))  # (params, (n, d)) -> (n, S)
-    if draws.batched_classifier:  # one classifier per draw
-        logits = jax.vmap(logits, in_axes=(0, None))
-    states = np.asarray(jnp.argmax(logits(draws.classifier_params, jnp.asarray(Xh)), axis=-1))
-    return np.broadcast_to(states, (M, len(Xh)))
+    S = draws.spec.num_states
+    if S == 1:
+        return np.ones((M, len(Xh), 1))
+    Xh = jnp.asarray(Xh, jnp.float64)
+    if not draws.batched_classifier:  # one classifier for every draw
+        one = np.asarray(_probabilities(draws.classifier_params, Xh))
+        return np.broadcast_to(one, (M, *one.shape))
+    mapped = jax.lax.map(lambda p: _probabilities(p, Xh), draws.classifier_params, batch_size=16)
+    return np.asarray(mapped)
+
+
+_probabilities = jax.jit(state_probabilities)
 
 
 def heldout_draws(draws: ModelDraws, Xh, Yh, difference: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Held-out one-step log densities ``(num_draws, n)``, each draw with its own states, and
-    the held-out next points' PIT ``(n, d)``
-    (:func:`~bayes_gpdm.inference.comparison.heldout_over_draws`).
+    """Held-out one-step log densities ``(num_draws, n)`` and the held-out next points' PIT
+    ``(n, d)`` (:func:`~bayes_gpdm.inference.comparison.heldout_over_draws`), each draw's states
+    weighed by its classifier's predictive probabilities (:func:`heldout_state_probabilities`).
     """
-    states = heldout_states(draws, Xh)
+    probs = heldout_state_probabilities(draws, Xh)
     return heldout_over_draws(
-        draws.theta_draws, draws.spec.per_state, Xh, Yh, states, difference=difference
+        draws.theta_draws, draws.spec.per_state, Xh, Yh, probs, difference=difference
     )
 
 
@@ -302,7 +312,7 @@ __all__ = [
     "REFIT_K",
     "ModelScores",
     "heldout_draws",
-    "heldout_states",
+    "heldout_state_probabilities",
     "refit_loo",
     "without_transition",
     "score",

@@ -393,15 +393,45 @@ def _heldout_switched(theta, per_state, Xtest, Ytest, test_states, *, difference
 
 
 @functools.partial(jax.jit, static_argnames=("difference", "jitter"))
+def heldout_state_moments(
+    theta, per_state, Xtest, *, difference: bool = False, jitter=DEFAULT_JITTER
+):
+    """Every state's one-step predictive at every test input, as moments.
+
+    ``y*_j | x*_j, s, θ ~ N(μ_s(x*_j), σ²_s(x*_j) I)`` for each state ``s``, noise and jitter in
+    ``σ²`` and ``μ`` a next point whatever ``difference``. NaN where a state's factorisation
+    failed.
+
+    Args:
+        theta: the model's θ (leaves ``()`` shared or ``(num_states,)``).
+        per_state: ``[(X_s, Y_s), ...]`` training transitions per state.
+        Xtest: test inputs ``(N_test, latent_dim)``.
+        difference: training targets are differences.
+        jitter: absolute diagonal jitter.
+
+    Returns:
+        ``(mean (num_states, N_test, d), variance (num_states, N_test))``.
+    """
+    thetas = _per_state_theta(theta, len(per_state))
+    Xtest = jnp.atleast_2d(jnp.asarray(Xtest, jnp.float64))
+    means, variances = [], []
+    for t, (X, Y) in zip(thetas, per_state, strict=True):
+        X, Y = _pairs(X, Y)
+        post = condition(gpdm_kernel(t), X, Y, jitter=jitter)
+        mean, var = predict(post, Xtest, include_noise=True, difference=difference)
+        means.append(jnp.where(post.ok, mean, jnp.nan))
+        variances.append(jnp.where(post.ok, var, jnp.nan))
+    return jnp.stack(means), jnp.stack(variances)
+
+
+@functools.partial(jax.jit, static_argnames=("difference", "jitter"))
 def heldout_moments_switched(
     theta, per_state, Xtest, test_states, *, difference: bool = False, jitter=DEFAULT_JITTER
 ):
     """The one-step predictive of each test transition under the GP of its state, as moments.
 
-    ``y*_j | x*_j, s_j, θ ~ N(μ_s(x*_j), σ²_s(x*_j) I)`` with ``s = s_j``, noise and jitter in
-    ``σ²`` and ``μ`` a next point whatever ``difference``: the Gaussian whose log density is
-    :func:`heldout_pointwise_switched` (the same plug-in state). NaN where a state's
-    factorisation failed.
+    :func:`heldout_state_moments` of state ``s_j`` for test transition ``j``: the Gaussian whose
+    log density is :func:`heldout_pointwise_switched` (the same plug-in state).
 
     Args:
         theta: the model's θ (leaves ``()`` shared or ``(num_states,)``).
@@ -414,18 +444,33 @@ def heldout_moments_switched(
     Returns:
         ``(mean (N_test, d), variance (N_test,))``.
     """
-    thetas = _per_state_theta(theta, len(per_state))
-    Xtest = jnp.atleast_2d(jnp.asarray(Xtest, jnp.float64))
-    means, variances = [], []
-    for t, (X, Y) in zip(thetas, per_state, strict=True):
-        X, Y = _pairs(X, Y)
-        post = condition(gpdm_kernel(t), X, Y, jitter=jitter)
-        mean, var = predict(post, Xtest, include_noise=True, difference=difference)
-        means.append(jnp.where(post.ok, mean, jnp.nan))
-        variances.append(jnp.where(post.ok, var, jnp.nan))
+    means, variances = heldout_state_moments(
+        theta, per_state, Xtest, difference=difference, jitter=jitter
+    )
     pick = jnp.asarray(test_states)[None, :]
-    mean = jnp.take_along_axis(jnp.stack(means), pick[..., None], axis=0)[0]
-    return mean, jnp.take_along_axis(jnp.stack(variances), pick, axis=0)[0]
+    mean = jnp.take_along_axis(means, pick[..., None], axis=0)[0]
+    return mean, jnp.take_along_axis(variances, pick, axis=0)[0]
+
+
+def _state_weights(test_states, num_draws: int, num_test: int, num_states: int) -> np.ndarray:
+    """``(M, N_test, num_states)`` state probabilities from integer states (one-hot) or
+    probabilities, checked.
+    """
+    w = np.asarray(test_states)
+    if w.ndim == 2 and np.issubdtype(w.dtype, np.integer):
+        if w.size and (w.min() < 0 or w.max() >= num_states):
+            raise BayesGPDMError(f"test_states must lie in [0, {num_states}), got {w.min()}..")
+        w = np.eye(num_states)[w]
+    want = (num_draws, num_test, num_states)
+    if w.shape != want:
+        raise BayesGPDMError(
+            f"test_states must be (M, N_test) integers or (M, N_test, num_states) = {want} "
+            f"probabilities, got {w.dtype} {w.shape}"
+        )
+    w = w.astype(np.float64)
+    if not (np.all(w >= 0) and np.allclose(w.sum(axis=-1), 1.0, atol=1e-6)):
+        raise BayesGPDMError("state probabilities must be >= 0 and sum to one over the states")
+    return w
 
 
 def heldout_over_draws(
@@ -433,25 +478,29 @@ def heldout_over_draws(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The held-out one-step predictive at every θ draw: its log densities and the PIT.
 
-    One vectorised pass over the ``M`` draws computes the moments of each test transition's
-    predictive (:func:`heldout_moments_switched`, each draw with its own states), then
+    One vectorised pass over the ``M`` draws computes every state's predictive moments at every
+    test input (:func:`heldout_state_moments`). Each draw weighs the states of test transition
+    ``j`` by ``w_mjs``: one-hot for given states (the plug-in), or the classifier's predictive
+    probabilities ``p_m(s | x*_j)``, which integrate over the state the way an HMM's filter
+    does over its hidden state. Then
 
-    * ``log_density[m, j] = Σ_c log N(y*_jc; μ_mjc, σ²_mj)``, the value of
-      :func:`heldout_pointwise_switched` at draw ``m`` (``-inf`` where the draw's
-      factorisation failed);
-    * ``pit[j, c] = (1/M) Σ_m Φ((y*_jc - μ_mjc) / σ_mj)``, the probability integral transform
-      of coordinate ``c`` under the mixture over the draws: uniform on ``(0, 1)`` when the
-      predictive is calibrated (Dawid 1984; the held-out counterpart of LOO-PIT). Failed
-      draws are left out of the mixture; a transition without any draw left is NaN.
-      Consecutive transitions of a clip are dependent, so the ``u`` are not independent
-      uniforms even then.
+    * ``log_density[m, j] = log Σ_s w_mjs Π_c N(y*_jc; μ_mjsc, σ²_mjs)``, the value of
+      :func:`heldout_pointwise_switched` at draw ``m`` for one-hot weights (``-inf`` where a
+      state of positive weight failed to factorise);
+    * ``pit[j, c] = (1/M) Σ_m Σ_s w_mjs Φ((y*_jc - μ_mjsc) / σ_mjs)``, the probability integral
+      transform of coordinate ``c`` under the mixture over the draws (and states): uniform on
+      ``(0, 1)`` when the predictive is calibrated (Dawid 1984; the held-out counterpart of
+      LOO-PIT). Failed draws are left out of the mixture; a transition without any draw left
+      is NaN. Consecutive transitions of a clip are dependent, so the ``u`` are not
+      independent uniforms even then.
 
     Args:
         theta_draws: θ with a leading ``M`` axis on every leaf (``(M,)`` or ``(M, num_states)``).
         per_state: ``[(X_s, Y_s), ...]`` training transitions per state.
         Xtest: test inputs ``(N_test, latent_dim)``.
         Ytest: test next points ``(N_test, d)``.
-        test_states: ``(M, N_test)`` integer states (zeros for one state).
+        test_states: ``(M, N_test)`` integer states (zeros for one state), or
+            ``(M, N_test, num_states)`` state probabilities.
         difference: training targets are differences.
         jitter: absolute diagonal jitter.
 
@@ -463,22 +512,26 @@ def heldout_over_draws(
     data = [tuple(jnp.asarray(a, jnp.float64) for a in pair) for pair in per_state]
     theta = {k: jnp.asarray(v, jnp.float64) for k, v in theta_draws.items()}
     Xtest, Ytest = _pairs(Xtest, Ytest, "Xtest, Ytest")
-    states = np.asarray(test_states)
-    if states.size and (states.min() < 0 or states.max() >= len(data)):
-        raise BayesGPDMError(f"test_states must lie in [0, {len(data)}), got {states.min()}..")
+    M = len(next(iter(theta.values())))
+    w = _state_weights(test_states, M, Xtest.shape[0], len(data))
     moments = jax.vmap(
-        lambda th, s: heldout_moments_switched(
-            th, data, Xtest, s, difference=difference, jitter=jitter
-        )
+        lambda th: heldout_state_moments(th, data, Xtest, difference=difference, jitter=jitter)
     )
-    mean, var = (np.asarray(a) for a in moments(theta, jnp.asarray(states.astype(np.int32))))
-    y = np.asarray(Ytest)[None]  # (1, n, d) against (M, n, d)
+    mean, var = (np.asarray(a) for a in moments(theta))  # (M, S, n, d), (M, S, n)
+    mean, var = np.moveaxis(mean, 1, 2), np.moveaxis(var, 1, 2)  # (M, n, S, d), (M, n, S)
+    y = np.asarray(Ytest)[None, :, None]  # (1, n, 1, d)
+    used = w > 0
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        log_density = -0.5 * (
+        each = -0.5 * (
             y.shape[-1] * (LOG_2PI + np.log(var)) + np.sum((y - mean) ** 2, axis=-1) / var
         )
-        u = ndtr((y - mean) / np.sqrt(var)[..., None])
-    log_density = np.where(np.isfinite(log_density), log_density, -np.inf)
+        u = ndtr((y - mean) / np.sqrt(var)[..., None])  # (M, n, S, d)
+    failed = np.any(used & ~np.isfinite(each), axis=-1)  # (M, n): a weighted state failed
+    each = np.where(used & np.isfinite(each), each, -np.inf)
+    log_density = logsumexp(each, b=w, axis=-1)
+    log_density = np.where(failed | ~np.isfinite(log_density), -np.inf, log_density)
+    u = np.einsum("mns,mnsd->mnd", w, np.where(used[..., None], u, 0.0))
+    u = np.where(failed[..., None], np.nan, u)
     ok = np.isfinite(u)
     count = ok.sum(axis=0)
     pit = np.where(count > 0, np.where(ok, u, 0.0).sum(axis=0) / np.maximum(count, 1), np.nan)

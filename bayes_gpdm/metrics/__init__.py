@@ -26,7 +26,7 @@ from .latent import (
     left_training_region,
     point_to_segments_distance,
 )
-from .predictive import gaussian_log_density, one_step_log_density
+from .predictive import gaussian_log_density, mixture_log_density, one_step_log_density
 from .scoring import (
     DEFAULT_LEVELS,
     central_interval,
@@ -57,6 +57,7 @@ __all__ = [
     "foot_contact_mask",
     "foot_skating",
     "gaussian_log_density",
+    "mixture_log_density",
     "horizontal_speeds",
     "latent_amplitude",
     "left_training_region",

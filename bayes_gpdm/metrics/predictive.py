@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from scipy.special import logsumexp
 
 from ..errors import BayesGPDMError
 
@@ -53,6 +54,47 @@ def gaussian_log_density(y: np.ndarray, mean: np.ndarray, var: np.ndarray) -> np
     return -0.5 * np.sum(_LOG_2PI + np.log(var) + (y - mean) ** 2 / var, axis=-1)
 
 
+def mixture_log_density(
+    y: np.ndarray, weights: np.ndarray, mean: np.ndarray, var: np.ndarray
+) -> np.ndarray:
+    """Per-row log density of a mixture of :func:`gaussian_log_density`'s Gaussians, in nats.
+
+    ``log p_i = log Σ_s w_is Π_d N(y_id; μ_isd, σ²_is)``; components of zero weight do not
+    count (their moments may be NaN).
+
+    Args:
+        y: observations ``(n, d)``.
+        weights: ``(n, S)`` component probabilities, ``>= 0``, each row summing to one.
+        mean: ``(n, S, d)`` component means.
+        var: ``(n, S)`` component variances (finite and > 0 where the weight is positive).
+
+    Returns:
+        ``(n,)`` log densities.
+
+    Raises:
+        BayesGPDMError: mismatched shapes, weights that are not probabilities, or a bad
+            variance of a weighted component.
+    """
+    y, w = np.asarray(y, dtype=float), np.asarray(weights, dtype=float)
+    mean, var = np.asarray(mean, dtype=float), np.asarray(var, dtype=float)
+    if y.ndim != 2 or w.ndim != 2 or w.shape[0] != y.shape[0]:
+        raise BayesGPDMError(f"y must be (n, d) and weights (n, S); got {y.shape}, {w.shape}")
+    if mean.shape != (*w.shape, y.shape[1]) or var.shape != w.shape:
+        raise BayesGPDMError(
+            f"mean must be (n, S, d) = {(*w.shape, y.shape[1])} and var (n, S) = {w.shape}; "
+            f"got {mean.shape}, {var.shape}"
+        )
+    if not (np.all(w >= 0) and np.allclose(w.sum(axis=1), 1.0, atol=1e-6)):
+        raise BayesGPDMError("mixture weights must be >= 0 and sum to one per row")
+    used = w > 0
+    each = np.full(w.shape, -np.inf)
+    for s in range(w.shape[1]):
+        rows = used[:, s]
+        if rows.any():
+            each[rows, s] = gaussian_log_density(y[rows], mean[rows, s], var[rows, s])
+    return logsumexp(each, b=w, axis=1)
+
+
 def one_step_log_density(
     predict_fn: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
     segments: Sequence[np.ndarray],
@@ -61,13 +103,16 @@ def one_step_log_density(
 
     For every transition ``z_t -> z_{t+1}`` inside a segment (none joins two segments),
     ``ℓ_t = log p(z_{t+1} | z_t) = gaussian_log_density(z_{t+1}; μ(z_t), σ²(z_t))`` with
-    ``(μ, σ²) = predict_fn(z_t)``, which must already include the observation noise. Totals:
+    ``(μ, σ²) = predict_fn(z_t)``, which must already include the observation noise; or, when
+    ``predict_fn`` returns ``(μ, σ², w)`` with a component axis (a switched model's states
+    weighed by its classifier), the mixture's :func:`mixture_log_density`. Totals:
     ``total = sum_t ℓ_t`` and ``mean_per_transition = total / n`` with ``n`` the number of
     transitions. ``predict_fn`` is called once, on all inputs stacked in segment order.
 
     Args:
         predict_fn: ``X (n, d) -> (mean (n, d), var (n,) or (n, d))``, e.g.
-            ``lambda X: predict(posterior, X, include_noise=True)``.
+            ``lambda X: predict(posterior, X, include_noise=True)``, or ``X -> (mean (n, S, d),
+            var (n, S), weights (n, S))``.
         segments: held-out latent trajectories, each ``(num_frames_i, d)``; a segment of one
             frame has no transition (a single 2-D array is one segment).
 
@@ -92,8 +137,11 @@ def one_step_log_density(
     if not X:
         raise BayesGPDMError("no transition: every segment needs two frames or more")
     X, Y = np.concatenate(X, axis=0), np.concatenate(Y, axis=0)
-    mean, var = predict_fn(X)
-    per = gaussian_log_density(Y, np.asarray(mean), np.asarray(var))
+    pred = predict_fn(X)
+    if len(pred) == 3:
+        per = mixture_log_density(Y, pred[2], pred[0], pred[1])
+    else:
+        per = gaussian_log_density(Y, np.asarray(pred[0]), np.asarray(pred[1]))
     total = float(per.sum())
     return {
         "total": total,

@@ -602,7 +602,9 @@ def comparison_html(summary: Mapping) -> str:
     ]
     note = (
         '<p class="note">Held-out: log mean over posterior draws of the one-step predictive '
-        "density of each held-out transition, summed; the ± is the Monte-Carlo error from the "
+        "density of each held-out transition, summed (a switched model's states weighed by "
+        "its classifier's predictive probabilities of the source frame's state, which a new "
+        "take does not give); the ± is the Monte-Carlo error from the "
         "finite number of draws. Coverage: the fraction of the held-out next points' "
         "coordinates inside the central 50, 80 and 95 % intervals of their one-step posterior "
         "predictive (calibrated: 0.50 / 0.80 / 0.95; lower: overconfident). PSIS-LOO: "

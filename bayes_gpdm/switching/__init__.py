@@ -16,6 +16,7 @@ from .classifier import (
     predict_proba,
     predict_state,
     state_logits_mean,
+    state_probabilities,
 )
 from .model import SwitchedDynamics, fit_switched, state_transitions
 
@@ -35,6 +36,7 @@ __all__ = [
     "predict_proba",
     "predict_state",
     "state_logits_mean",
+    "state_probabilities",
     "SwitchedDynamics",
     "fit_switched",
     "state_transitions",

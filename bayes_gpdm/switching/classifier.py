@@ -916,7 +916,17 @@ def _difference_moments(likelihood, mean, cov):
         return mean, cov
     C = mean.shape[1]
     A = np.concatenate([-np.ones((C - 1, 1)), np.eye(C - 1)], axis=1)
-    return mean @ A.T, np.einsum("ac,ncd,bd->nab", A, cov, A)
+    return mean @ A.T, jnp.einsum("ac,ncd,bd->nab", A, cov, A)
+
+
+def _quadrature_order(dim: int, order: int | None) -> int:
+    """Gauss-Hermite nodes per dimension: ``order``, or the most with at most 1000 in all."""
+    order = order or min(40, int(np.floor(_QUADRATURE_NODES ** (1 / dim))))
+    if order < 2:
+        raise ClassifierError(
+            f"too many states for quadrature ({dim + 1}); use method='mc' with a key"
+        )
+    return order
 
 
 def _gauss_hermite_grid(dim: int, order: int) -> tuple[np.ndarray, np.ndarray]:
@@ -1037,18 +1047,60 @@ def predict_proba(
         if method == "mc":
             probs = _mc_probs(key, jnp.asarray(mean_d), jnp.asarray(cov_d), int(num_samples))
         else:
-            order = quadrature_order or min(40, int(np.floor(_QUADRATURE_NODES ** (1 / dim))))
-            if order < 2:
-                raise ClassifierError(
-                    f"too many states for quadrature ({clf.num_states}); use method='mc' with a key"
-                )
-            nodes, weights = _gauss_hermite_grid(dim, order)
+            nodes, weights = _gauss_hermite_grid(dim, _quadrature_order(dim, quadrature_order))
             probs = _quadrature_probs(
                 jnp.asarray(mean_d), jnp.asarray(cov_d), jnp.asarray(nodes), jnp.asarray(weights)
             )
         probs = np.asarray(probs)
     out[:, list(clf.present)] = probs
     return out
+
+
+def state_probabilities(
+    params: ClassifierParams,
+    Zstar: jax.Array,
+    *,
+    jitter: float = 1e-6,
+    quadrature_order: int | None = None,
+) -> jax.Array:
+    """The averaged predictive state probabilities of :func:`predict_proba` (its default
+    ``"quadrature"`` method) from the jittable :class:`ClassifierParams` alone.
+
+    The Laplace mode is ``f^ = K alpha`` (``K`` with ``jitter`` on its diagonal, as when the
+    mode was found); the factors at ``f^`` give the Gaussian of ``f*`` (R&W eq. 3.24 / 3.43),
+    whose softmax is averaged by Gauss-Hermite quadrature over the logit differences. The
+    model follows from the shapes: ``C = 0`` latent functions is the constant classifier,
+    ``C = 1`` the logistic one, more the softmax. Pure and jittable, so that it maps over a
+    batch of posterior draws' parameters (:func:`jax.lax.map` or :func:`jax.vmap` over
+    ``params``' leading axis).
+
+    Args:
+        params: one classifier's :attr:`GPClassifier.params` (or one draw's of
+            :func:`~bayes_gpdm.inference.classifier_posterior.classifier_params_for_draws`).
+        Zstar: test points ``(n*, latent_dim)``.
+        jitter: the diagonal jitter of ``K`` when the mode was found (1e-6, the default of
+            :func:`fit_classifier` and of the draws).
+        quadrature_order: Gauss-Hermite nodes per dimension (default as :func:`predict_proba`).
+
+    Returns:
+        ``(n*, num_states)`` probabilities; rows sum to one, absent states get 0.
+    """
+    Zstar = jnp.atleast_2d(jnp.asarray(Zstar, jnp.float64))
+    out = jnp.zeros((Zstar.shape[0], params.base_logits.shape[-1]), Zstar.dtype)
+    C = params.alpha.shape[0]
+    if C == 0:  # the constant classifier: its one present state
+        return out.at[:, params.present[0]].set(1.0)
+    likelihood = "logistic" if C == 1 else "softmax"
+    lik = LIKELIHOODS[likelihood]
+    theta = {"log_variance": params.log_variance, "log_lengthscale": params.log_lengthscale}
+    K = _gram(theta, params.Z, jitter)
+    factors = lik.factors(K, _matvec(K, params.alpha))
+    mean, cov = _predictive_moments(lik, theta, params.Z, params.alpha, factors, Zstar)
+    mean_d, cov_d = _difference_moments(likelihood, mean, cov)
+    dim = mean_d.shape[1]
+    nodes, weights = _gauss_hermite_grid(dim, _quadrature_order(dim, quadrature_order))
+    probs = _quadrature_probs(mean_d, cov_d, jnp.asarray(nodes), jnp.asarray(weights))
+    return out.at[:, params.present].set(probs)
 
 
 def predict_state(clf: GPClassifier, Zstar, *, method: str = "quadrature", **kwargs) -> np.ndarray:
