@@ -121,3 +121,67 @@ def test_heldout_scores_next_points_with_difference_targets():
         var = float(np.asarray(k(z[None], z[None]))[0, 0] - ks @ np.linalg.solve(K, ks)) + noise
         ref.append(multivariate_normal(mean, var * np.eye(2)).logpdf(z_next))
     np.testing.assert_allclose(got.heldout_pointwise[0], ref, rtol=1e-8)
+
+
+@pytest.mark.parametrize("batched", [False, True], ids=["ml-classifier", "classifier-draws"])
+def test_switched_heldout_density_integrates_the_state_with_the_classifier(batched):
+    """A switched model scores a held-out transition by the mixture of its states' GPs weighed
+    by its classifier's predictive probabilities (each draw's own classifier when they are
+    sampled): against dense numpy GP predictives and ``predict_proba`` of a classifier fitted
+    at the draw's hyperparameters."""
+    from types import SimpleNamespace
+
+    from scipy.special import logsumexp
+    from scipy.stats import multivariate_normal
+
+    from bayes_gpdm.dynamics.gp import DEFAULT_JITTER
+    from bayes_gpdm.dynamics.kernels import gpdm_kernel
+    from bayes_gpdm.experiment.sample import ModelDraws, ModelSpec
+    from bayes_gpdm.experiment.score import score_model
+    from bayes_gpdm.inference.classifier_posterior import classifier_params_for_draws
+    from bayes_gpdm.switching.classifier import fit_classifier
+
+    rng = np.random.default_rng(5)
+    Z = np.cumsum(0.3 * rng.standard_normal((21, 2)), axis=0)
+    X, Y = Z[:-1], Z[1:]
+    states = (X[:, 0] > np.median(X[:, 0])).astype(int)
+    per_state = tuple((X[states == s], Y[states == s]) for s in (0, 1))
+    Zh = Z[5:12] + 0.1 * rng.standard_normal((7, 2))
+    M = 3
+    draws = {
+        "log_rbf_variance": rng.normal(-1.0, 0.2, M),
+        "log_lengthscale": rng.normal(0.0, 0.2, M),
+        "log_linear_variance": rng.normal(-2.0, 0.2, M),
+        "log_noise_variance": rng.normal(-3.0, 0.2, M),
+    }
+    clf = fit_classifier(X, states, 2)
+    clf_theta = {
+        k: np.asarray(v).reshape(-1)[0] + rng.normal(0, 0.3, M) for k, v in clf.theta.items()
+    }
+    params = classifier_params_for_draws(X, states, 2, clf_theta) if batched else clf.params
+    spec = ModelSpec("switched", per_state, ("a", "b"), True, (X, Y), clf)
+    ens = SimpleNamespace(theta_draws=lambda: {k: v[None] for k, v in draws.items()}, num_walkers=1)
+    median = {k: np.median(v) for k, v in draws.items()}
+    got = score_model(ModelDraws(spec, ens, draws, median, None, params, batched), Zh, False)
+    for m in range(M):
+        theta = {k: v[m] for k, v in draws.items()}
+        if batched:
+            one = {k: clf_theta[k][m] for k in clf_theta}
+            weights = fit_classifier(X, states, 2, theta0=one, fit=False).predict_proba(Zh[:-1])
+        else:
+            weights = clf.predict_proba(Zh[:-1])
+        k = gpdm_kernel(theta)
+        noise = np.exp(theta["log_noise_variance"]) + DEFAULT_JITTER
+        comp = np.zeros((len(Zh) - 1, 2))
+        for s, (Xs, Ys) in enumerate(per_state):
+            K = np.asarray(k(Xs, Xs)) + noise * np.eye(len(Xs))
+            for j, (z, z_next) in enumerate(zip(Zh[:-1], Zh[1:], strict=True)):
+                ks = np.asarray(k(z[None], Xs))[0]
+                mean = ks @ np.linalg.solve(K, Ys)
+                var = float(np.asarray(k(z[None], z[None]))[0, 0] - ks @ np.linalg.solve(K, ks))
+                comp[j, s] = multivariate_normal(mean, (var + noise) * np.eye(2)).logpdf(z_next)
+        want = logsumexp(comp, b=weights, axis=1)
+        np.testing.assert_allclose(got.heldout_pointwise[m], want, rtol=1e-7)
+    # the classifier hesitates here, so the mixture is not the most probable state's density
+    plug_in = comp[np.arange(len(comp)), weights.argmax(axis=1)]
+    assert np.abs(got.heldout_pointwise[-1] - plug_in).max() > 1e-2
