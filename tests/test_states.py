@@ -190,9 +190,11 @@ def test_leave_and_join_updates_equal_a_full_refactorisation():
     [
         ("shared", dict(num_temperatures=2)),  # the default sweep, tempered
         ("per-state", dict(num_temperatures=1)),  # Gibbs and block moves, untempered
-        ("per-state", dict(gibbs=False, num_temperatures=1)),  # block moves and shifts only
+        ("per-state", dict(gibbs=False, num_temperatures=1, filter_moves=0)),  # blocks, shifts
+        # the filtered block proposals alone
+        ("per-state", dict(gibbs=False, block_moves=0, shift_moves=0, num_temperatures=1)),
     ],
-    ids=["shared-tempered", "per-state", "per-state-blocks-only"],
+    ids=["shared-tempered", "per-state", "per-state-blocks-only", "per-state-filter-only"],
 )
 def test_posterior_of_labels_equals_enumeration(tiny, case, moves):
     """θ fixed, T = 8 over two segments: the sampler's P(s_t = k), P(s_t = s_u) and E[runs]
@@ -290,7 +292,7 @@ def test_theta_given_labels_matches_the_ensemble_sampler():
     prob = st.states_problem(segs, 2, priors=pri)
     res = ss.sample_states(
         prob, num_sweeps=300, num_warmup=20, seed=2, init=truth, gibbs=False, block_moves=0,
-        shift_moves=0, num_temperatures=1,
+        shift_moves=0, filter_moves=0, num_temperatures=1,
     )  # fmt: skip
     assert np.all(res.states == truth)
     frames = [np.r_[truth[:20], 0], np.r_[truth[20:], 0]]
@@ -426,7 +428,7 @@ def test_per_state_theta_of_an_empty_state_is_its_prior():
     prob = st.states_problem(segs, 2, share_hyperparameters=False)
     res = ss.sample_states(
         prob, num_sweeps=300, num_warmup=10, seed=4, num_chains=2, init=np.zeros(40, int),
-        gibbs=False, block_moves=0, shift_moves=0, num_temperatures=1,
+        gibbs=False, block_moves=0, shift_moves=0, filter_moves=0, num_temperatures=1,
     )  # fmt: skip
     assert all(v.shape == (2, 300, 2) for v in res.theta.values())
     for name, draws in res.theta.items():

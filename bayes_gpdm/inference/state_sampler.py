@@ -27,6 +27,20 @@ The sampler (:func:`sample_states`): one sweep of several exact MCMC kernels, ea
      ``δ ∈ ±{1 .. SHIFT_MAX}`` (uniformly), only when the shrinking run keeps at least one
      transition; the boundaries keep their number and order, so the reverse move has the same
      probability ``1 / (2 SHIFT_MAX B(s))`` and the acceptance is ``min(1, π(s') / π(s))``.
+   * *filtered block proposal*: an interval ``I`` (a whole segment with probability 1/2, else
+     ``2 .. FILTER_MAX`` transitions of one), chosen independently of ``s``, gets labels drawn
+     by forward filtering, backward sampling from the HMM whose emissions are
+     ``β log p(y_t | Y_{k∖I})``, each state's GP predictive given its transitions *outside*
+     ``I``, and whose transition matrix is the posterior mean of ``P`` given the links that do
+     not touch ``I`` (entering and leaving ``I`` included). That proposal ignores the coupling
+     of the interval's transitions inside a state's GP, and it depends on the labels outside
+     ``I`` only, so it is an independence proposal on ``I`` and the MH ratio
+     ``π(s') q(s_I) / (π(s) q(c))`` makes the move exact. It relabels a whole clip
+     consistently with the others in one step. On the bundled walk (``K = 3``, 4 chains of
+     300 sweeps, one such proposal per sweep) it raised the state fractions' bulk ESS from
+     70-104 to 1,230 and lowered their R-hat from 1.02-1.07 to 1.00, for 1.5x the sweep time
+     (57 against 38 ms): about 8x the ESS per second. It did not make the crawl's or the five
+     walks' chains agree (R-hat 2-3 either way at 100-150 sweeps).
 3. **θ | s, Z**: univariate slice sampling with stepping out and shrinkage (Neal 2003) on each
    log hyperparameter in turn (each state's in turn when per state), with a fixed initial width:
    no tuning, so the chain is one homogeneous Markov chain from the first sweep on and warm-up
@@ -63,7 +77,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.linalg import solve_triangular
 from scipy.linalg.lapack import dpotrf, dtrtri
+from scipy.special import logsumexp
 
 from ..dynamics.kernels import GPDM_PARAMS
 from ..errors import BayesGPDMError
@@ -81,6 +97,8 @@ from .states import (
 
 #: Longest interval of a block proposal (transitions).
 BLOCK_MAX = 8
+#: Longest interval of a filtered block proposal that is not a whole segment (transitions).
+FILTER_MAX = 24
 #: Largest shift of a boundary move (transitions).
 SHIFT_MAX = 3
 #: Weight ``ε`` of the uniform component of the block proposal (keeps ``q > 0`` everywhere).
@@ -91,6 +109,8 @@ BLOCK_UNIFORM = 0.1
 #: single-clip moves cannot leave): of 16 untempered chains 5 stayed in it for 200 sweeps; with
 #: 2 replicas every chain reached the true labels within 35 sweeps, with 4 within 4.
 NUM_TEMPERATURES = 4
+#: The label moves whose acceptance is counted.
+MOVES = ("block", "flip", "shift", "filter")
 #: Initial width of the slice sampler's interval (log units of a hyperparameter).
 SLICE_WIDTH = 1.0
 #: Most stepping-out steps on each side, and most shrinkage steps, of one slice update.
@@ -172,7 +192,7 @@ class SamplerState:
         self.refresh_all()
         if not math.isfinite(self.log_likelihood()):
             raise BayesGPDMError("a state's Gram matrix cannot be factorised at the initial θ")
-        self.accepted = {"block": [0, 0], "flip": [0, 0], "shift": [0, 0]}
+        self.accepted = {kind: [0, 0] for kind in MOVES}
 
     # -- caches
     def _grams(self, theta) -> list[np.ndarray] | None:
@@ -348,6 +368,87 @@ class SamplerState:
         self.accepted["shift"][1] -= 1  # counted in _propose_labels
         self._propose_labels(s_new, 0.0, "shift")
 
+    def _moments_without(self, k: int, u: int, end: int):
+        """State ``k``'s GP predictive at transitions ``u .. end - 1`` given its transitions
+        outside them: ``(mean (m, d), var (m,))`` with the noise, or ``None`` when its Gram
+        matrix cannot be factorised.
+        """
+        K, Y = self.grams[k], self.p.Y
+        idx = self.sets[k].idx
+        keep = idx[(idx < u) | (idx >= end)]
+        kss = np.diagonal(K)[u:end]  # k(x, x) + noise + jitter
+        if keep.size == 0:
+            return np.zeros((end - u, Y.shape[1])), kss.copy()
+        L, info = dpotrf(K[np.ix_(keep, keep)], lower=1, clean=1)
+        if info != 0:
+            return None
+        A = solve_triangular(L, K[keep, u:end], lower=True, check_finite=False)
+        W = solve_triangular(L, Y[keep], lower=True, check_finite=False)
+        return A.T @ W, kss - np.sum(A * A, axis=0)
+
+    def _block_links(self, u: int, end: int) -> np.ndarray:
+        """The counts ``n_kj`` without the links that touch transitions ``u .. end - 1``."""
+        counts = self.counts.copy()
+        pv, nx = self.p.prev[u], self.p.next[end - 1]
+        if pv >= 0:
+            counts[self.s[pv], self.s[u]] -= 1
+        np.subtract.at(counts, (self.s[u : end - 1], self.s[u + 1 : end]), 1)
+        if nx >= 0:
+            counts[self.s[end - 1], self.s[nx]] -= 1
+        return counts
+
+    def filter_move(self):
+        """A filtered block proposal: new labels of an interval drawn by forward filtering,
+        backward sampling under an approximation of ``p(s_I | s_-I, θ, Z)`` that depends on the
+        labels outside the interval only (module docstring); MH-corrected, so exact.
+        """
+        K, T, d = self.p.num_states, self.p.num_transitions, self.p.Y.shape[1]
+        u = int(self.rng.integers(T))
+        if self.rng.random() < 0.5:  # its whole segment
+            u, end = int(self.seg_start[u]), int(self.seg_end[u])
+        else:
+            end = min(u + int(self.rng.integers(2, FILTER_MAX + 1)), int(self.seg_end[u]))
+        m = end - u
+        e = np.full((m, K), -math.inf)
+        y = self.p.Y[u:end]
+        for k in range(K):
+            moments = self._moments_without(k, u, end)
+            if moments is None:
+                continue
+            mean, var = moments
+            with np.errstate(invalid="ignore", divide="ignore"):
+                ll = -0.5 * d * (LOG_2PI + np.log(var)) - 0.5 * np.sum((y - mean) ** 2, 1) / var
+            e[:, k] = np.where(var > 0, self.power * ll, -math.inf)
+        counts = self._block_links(u, end)
+        log_p = np.log(self.beta + counts) - np.log((self.beta + counts).sum(1, keepdims=True))
+        pv, nx = self.p.prev[u], self.p.next[end - 1]
+        first = log_p[self.s[pv]] if pv >= 0 else np.zeros(K)
+        last = log_p[:, self.s[nx]] if nx >= 0 else np.zeros(K)
+        fwd = np.empty((m, K))
+        fwd[0] = first + e[0]
+        for t in range(1, m):
+            fwd[t] = logsumexp(fwd[t - 1][:, None] + log_p, axis=0) + e[t]
+        fwd[-1] += last
+        if not np.isfinite(fwd[-1]).any():
+            self.accepted["filter"][1] += 1
+            return  # no state explains some transition: stay
+        c = np.empty(m, dtype=np.int64)
+        c[-1] = self._draw(fwd[-1])
+        for t in range(m - 2, -1, -1):
+            c[t] = self._draw(fwd[t] + log_p[:, c[t + 1]])
+
+        def log_q(x):  # up to log Z, which the ratio cancels
+            return float(first[x[0]] + e[np.arange(m), x].sum() + log_p[x[:-1], x[1:]].sum()
+                         + last[x[-1]])  # fmt: skip
+
+        s_new = self.s.copy()
+        s_new[u:end] = c
+        self._propose_labels(s_new, log_q(self.s[u:end]) - log_q(c), "filter")
+
+    def _draw(self, logw: np.ndarray) -> int:
+        w = np.exp(logw - logw.max())
+        return min(int(np.searchsorted(np.cumsum(w), self.rng.random() * w.sum())), len(w) - 1)
+
     # -- 3. θ | s by slice sampling
     def _theta_log_density(self, theta, states, subsets) -> float:
         """``Σ_{k ∈ states} log N(Y_k | 0, K_θk(X_k)) + log p(θ)`` (the terms that vary)."""
@@ -455,6 +556,11 @@ class StatesResult:
         return self.states.reshape(-1, self.states.shape[-1])
 
 
+def default_filter_moves(problem: StatesProblem) -> int:
+    """Filtered block proposals per sweep: one per segment (half of them whole segments)."""
+    return len(problem.segment_lengths)
+
+
 def temperature_ladder(num_temperatures: int) -> np.ndarray:
     """Likelihood powers ``β_r = 2^{-r}`` (``r = 0 .. num_temperatures - 1``)."""
     if num_temperatures < 1:
@@ -495,6 +601,7 @@ def sample_states(
     gibbs: bool = True,
     block_moves: int | None = None,
     shift_moves: int | None = None,
+    filter_moves: int | None = None,
     num_temperatures: int = NUM_TEMPERATURES,
     powers: Sequence[float] | None = None,
 ) -> StatesResult:
@@ -519,6 +626,8 @@ def sample_states(
         gibbs: run the single-site Gibbs sweep.
         block_moves: block proposals, and flips, per sweep (default ``max(1, T // 4)``).
         shift_moves: boundary shifts per sweep (default ``max(1, T // 4)``).
+        filter_moves: filtered block proposals per sweep (default
+            :func:`default_filter_moves`).
         num_temperatures: replicas of the parallel-tempering ladder (1: no tempering).
         powers: the ladder's likelihood powers ``1 = β_0 > β_1 > ... > 0`` (default
             :func:`temperature_ladder` of ``num_temperatures``).
@@ -527,6 +636,7 @@ def sample_states(
     num_warmup = num_sweeps // 2 if num_warmup is None else int(num_warmup)
     block_moves = max(1, T // 4) if block_moves is None else int(block_moves)
     shift_moves = max(1, T // 4) if shift_moves is None else int(shift_moves)
+    filter_moves = default_filter_moves(problem) if filter_moves is None else int(filter_moves)
     if theta0 is None:
         theta0 = {n: problem.prior_mean[n] for n in GPDM_PARAMS}
     total = num_warmup + num_sweeps
@@ -536,7 +646,7 @@ def sample_states(
     P = np.zeros((num_chains, num_sweeps, K, K))
     lp = np.zeros((num_chains, num_sweeps))
     secs = np.zeros((num_chains, total))
-    acc = {"block": [0, 0], "flip": [0, 0], "shift": [0, 0]}
+    acc = {kind: [0, 0] for kind in MOVES}
     powers = temperature_ladder(num_temperatures) if powers is None else np.asarray(powers, float)
     if powers[0] != 1.0 or np.any(np.diff(powers) >= 0) or powers[-1] <= 0:
         raise BayesGPDMError(f"powers must start at 1 and decrease to > 0, got {powers}")
@@ -556,6 +666,8 @@ def sample_states(
                     chain.flip_move()
                 for _ in range(shift_moves if K > 1 else 0):
                     chain.shift_move()
+                for _ in range(filter_moves if K > 1 else 0):
+                    chain.filter_move()
                 if sample_theta:
                     chain.theta_sweep()
             for r in range(i % 2, len(ladder) - 1, 2):  # swap neighbours, even and odd in turn
@@ -590,10 +702,13 @@ def sample_states(
 __all__ = [
     "BLOCK_MAX",
     "NUM_TEMPERATURES",
+    "FILTER_MAX",
+    "MOVES",
     "SHIFT_MAX",
     "SamplerState",
     "StateSet",
     "StatesResult",
+    "default_filter_moves",
     "join_one",
     "leave_one_out",
     "sample_states",
