@@ -201,10 +201,7 @@ def _replace_token(draw, data: bytes) -> bytes:
     if m is None:
         return data
     others = [t.group() for t in TOKEN.finditer(data)]
-    new = draw(
-        st.one_of(st.sampled_from(SPECIAL), st.sampled_from(others), _numbers, _words),
-        label="replacement",
-    )
+    new = draw(st.one_of(st.sampled_from(SPECIAL), st.sampled_from(others), _numbers, _words))
     return data[: m.start()] + new + data[m.end() :]
 
 
@@ -217,7 +214,7 @@ def _replace_number(draw, data: bytes) -> bytes:
     if not numbers:
         return data
     m = numbers[draw(st.integers(0, len(numbers) - 1))]
-    new = draw(st.one_of(st.sampled_from(SPECIAL_NUMBERS), _numbers), label="number")
+    new = draw(st.one_of(st.sampled_from(SPECIAL_NUMBERS), _numbers))
     return data[: m.start()] + new + data[m.end() :]
 
 

@@ -251,7 +251,8 @@ def test_the_learned_states_section_is_on_the_page_only_with_them(pc, learned_pc
     assert page.num(sw["foot_skating_ratio"], 3) in sec
     assert "Not converged" not in sec or any((st["r_hat"] or 0) > 1.01 for st in ls["states"])
     bad = json.loads(json.dumps(learned_pc.summary, default=float))
-    bad["learned_states"]["states"][0]["r_hat"] = 1.3
+    for st in bad["learned_states"]["states"]:  # the page quotes the largest R-hat
+        st["r_hat"] = 1.3
     flagged = _section(page.render_page(dataclasses.replace(pc, summary=bad), {}), "learned-states")
     assert "Not converged: the chains disagree (R-hat up to 1.3" in flagged
 
