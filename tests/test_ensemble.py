@@ -17,6 +17,7 @@ from bayes_gpdm.dynamics import DEFAULT_JITTER, GPDM_PARAMS, gpdm_kernel, log_ma
 from bayes_gpdm.dynamics.theta import stack_states
 from bayes_gpdm.inference import (
     ConvergenceWarning,
+    ResumeWarning,
     default_priors,
     diagnostic_warnings,
     gpdm_log_posterior,
@@ -422,6 +423,48 @@ def test_interrupted_run_resumes_from_the_backend_and_loses_nothing(gp_data, tmp
     again = sample_gpdm([(X, Y)], theta_map=theta_map, backend_path=path, **run)
     assert again.num_steps == 200 and _raw_chain(path).shape[0] == 200
     np.testing.assert_array_equal(again.chains, resumed.chains)
+
+
+def _damage_group_header(path, group):
+    """Overwrite the start of ``group``'s object header: what a process killed while HDF5
+    rewrites it leaves (opening the group then fails with "bad object header version number").
+    """
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        addr = h5py.h5o.get_info(f[group].id).addr
+    with open(path, "r+b") as fh:
+        fh.seek(addr)
+        fh.write(b"\xff" * 8)
+
+
+def _truncate(path, group):
+    size = os.path.getsize(path)
+    with open(path, "r+b") as fh:
+        fh.truncate(size // 2)
+
+
+@pytest.mark.parametrize("damage", [_damage_group_header, _truncate])
+def test_a_chain_file_left_unreadable_by_a_kill_is_set_aside_and_the_run_starts_again(
+    gp_data, tmp_path, damage
+):
+    X, Y = gp_data
+    path = tmp_path / "chains.h5"
+    run = dict(seed=9, num_ensembles=2, max_steps=100, check_every=50, warn=False)
+    theta_map = {k: float(v) for k, v in TRUE_THETA.items()}
+    sample_gpdm([(X, Y)], theta_map=theta_map, backend_path=path, **run)
+    damage(path, "ensembles")
+    assert ens.hdf5_problem(path) is not None
+    with pytest.warns(ResumeWarning, match=r"chains\.h5: the stored chains cannot be read"):
+        again = sample_gpdm([(X, Y)], theta_map=theta_map, backend_path=path, **run)
+    assert (tmp_path / "chains.h5.unreadable").exists()  # kept for a look, out of the way
+    assert ens.hdf5_problem(path) is None and _raw_chain(path).shape[0] == 100
+    reference = sample_gpdm([(X, Y)], theta_map=theta_map, **run)  # the same seeded chain
+    np.testing.assert_array_equal(again.chains, reference.chains)
+    # a readable file is resumed, not set aside
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ResumeWarning)
+        sample_gpdm([(X, Y)], theta_map=theta_map, backend_path=path, **run)
 
 
 def test_independent_states_are_one_run_with_a_state_axis(gp_data, tmp_path):

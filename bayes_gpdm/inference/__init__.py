@@ -51,6 +51,7 @@ from .diagnostics import (
 )
 from .ensemble import (
     EnsembleResult,
+    ResumeWarning,
     gpdm_log_posterior,
     load_netcdf,
     map_hyperparameters,
@@ -103,6 +104,7 @@ __all__ = [
     "sample_classifier_hyperparameters",
     "ConvergenceWarning",
     "EnsembleResult",
+    "ResumeWarning",
     "GPDMPriors",
     "LogNormalPrior",
     "Summary",

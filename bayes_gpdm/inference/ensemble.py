@@ -32,7 +32,9 @@ took most of the sampling time). Calling again with
 the same path continues from the last stored state and random state (emcee's
 ``run_mcmc(None, n)``): stored samples are kept as they are, and since the stopping rule is a
 function of the stored chain alone, an interrupted run continues, and stops at, the same Markov
-chain it would have run without the interruption.
+chain it would have run without the interruption. A file left unreadable by a process killed
+while writing it is moved aside with a :class:`ResumeWarning`, and the run starts again from
+its seed: the same chain, only later (:func:`set_aside_unreadable`).
 
 Switched dynamics. Given the state labels, transitions split into per-state sets
 ``(Z₋^s, Z₊^s)`` and the log posterior is ``Σ_s log p(Z₊^s | Z₋^s, θ_s) + log p(θ)``
@@ -1131,6 +1133,56 @@ def _warm_up(evaluate, x_map: np.ndarray, num_walkers: int) -> float:
     return time.perf_counter() - t0
 
 
+class ResumeWarning(UserWarning):
+    """A stored chain file could not be read back, so its run starts again from its seed."""
+
+
+def hdf5_problem(path: str | os.PathLike) -> str | None:
+    """Why the HDF5 file at ``path`` cannot be read back, or ``None`` (no file, or every group
+    and dataset opens with its attributes).
+
+    A process killed while HDF5 writes (a worker's SIGKILL in the middle of
+    :meth:`ChunkedHDFBackend.flush`) can leave a file that opens but has a group whose object
+    header is half-written ("bad object header version number" on opening that group), or a
+    truncated file; HDF5 does not journal its metadata.
+    """
+    import h5py
+
+    if not os.path.exists(path):
+        return None
+
+    def touch(_name, obj):
+        dict(obj.attrs)
+        if isinstance(obj, h5py.Dataset):
+            _ = obj.shape, obj.dtype
+
+    try:
+        with h5py.File(path, "r") as f:
+            f.visititems(touch)
+    except Exception as e:  # h5py raises OSError, KeyError, RuntimeError or ValueError
+        return f"{type(e).__name__}: {e}"
+    return None
+
+
+def set_aside_unreadable(path: str | os.PathLike) -> None:
+    """Move an unreadable chain file (:func:`hdf5_problem`) to ``<path>.unreadable`` with a
+    :class:`ResumeWarning`, so that the run starts again: a seeded run started again is the
+    same Markov chain, so only the time of the lost steps is lost.
+    """
+    problem = hdf5_problem(path)
+    if problem is None:
+        return
+    aside = f"{os.fspath(path)}.unreadable"
+    os.replace(path, aside)
+    warnings.warn(
+        f"{os.fspath(path)}: the stored chains cannot be read back ({problem}), probably because "
+        f"a process was killed while writing them; moved to {aside}, sampling starts again "
+        "from the seed (the same chains, the lost steps' time again)",
+        ResumeWarning,
+        stacklevel=3,
+    )
+
+
 class ChunkedHDFBackend(emcee.backends.HDFBackend):
     """emcee's :class:`~emcee.backends.HDFBackend` that writes a chunk of steps at once.
 
@@ -1142,11 +1194,15 @@ class ChunkedHDFBackend(emcee.backends.HDFBackend):
     :func:`_run` flushes after every chunk of steps, also when the chunk is interrupted by an
     exception; a killed process loses at most the steps since the last flush, and since the
     stored random state is the one of the last stored step, the resumed run is still the same
-    Markov chain.
+    Markov chain. A kill *during* a flush can leave the file unreadable (HDF5 does not journal
+    its metadata): opening such a file for writing sets it aside and starts the run again
+    (:func:`set_aside_unreadable`).
     """
 
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
+    def __init__(self, filename, *args, **kwargs):
+        if not kwargs.get("read_only", False):
+            set_aside_unreadable(filename)  # a file a killed process left half-written
+        super().__init__(filename, *args, **kwargs)
         self._pending: list = []
 
     def save_step(self, state, accepted):
