@@ -1011,11 +1011,13 @@ def test_the_learned_states_sampler_is_checked_like_the_others():
             {"state": 1, "r_hat": None, "tau_sweeps": None},  # the same in every draw
         ],
         "sweep_ms": {"median": 4.25, "max": 9.0},
-        "acceptance": {"flip": 0.02, "swap": 0.3},
+        # a move that made no proposal: NaN, None in summary.json
+        "acceptance": {"flip": 0.02, "swap": 0.3, "long": None},
         "warnings": ["R-hat > 1.01 for the fraction of state0 (3.10): the chains disagree"],
     }
     html = page.diagnostics_html(s)
     assert "learned states (Gibbs; 4.2 ms per sweep)" in html
+    assert "0.020–0.30 (moves)" in html
     assert "fraction of state0" in html and "fraction of state1" in html
     row0 = html[html.index("fraction of state0") : html.index("fraction of state1")]
     assert "fail" in row0 and "3.1" in row0  # R-hat 3.1 flagged

@@ -185,6 +185,10 @@ def test_leave_and_join_updates_equal_a_full_refactorisation():
         np.testing.assert_allclose(fast, full, rtol=1e-8, atol=1e-8)
 
 
+#: the sweep with no block, shift or filter proposals
+NO_LOCAL_MOVES = dict(block_moves=0, shift_moves=0, filter_moves=0)
+
+
 @pytest.mark.parametrize(
     "case, moves",
     [
@@ -193,8 +197,16 @@ def test_leave_and_join_updates_equal_a_full_refactorisation():
         ("per-state", dict(gibbs=False, num_temperatures=1, filter_moves=0)),  # blocks, shifts
         # the filtered block proposals alone
         ("per-state", dict(gibbs=False, block_moves=0, shift_moves=0, num_temperatures=1)),
+        # the long-run proposals alone
+        ("per-state", dict(gibbs=False, **NO_LOCAL_MOVES, long_moves=4, num_temperatures=1)),
     ],
-    ids=["shared-tempered", "per-state", "per-state-blocks-only", "per-state-filter-only"],
+    ids=[
+        "shared-tempered",
+        "per-state",
+        "per-state-blocks-only",
+        "per-state-filter-only",
+        "per-state-long-only",
+    ],
 )
 def test_posterior_of_labels_equals_enumeration(tiny, case, moves):
     """θ fixed, T = 8 over two segments: the sampler's P(s_t = k), P(s_t = s_u) and E[runs]
@@ -480,3 +492,41 @@ def test_learned_states_warn_as_the_other_samplers_do():
     (w,) = warnings([1.0, 1.0], [2.0, 100 / TAU_FACTOR])  # 100 sweeps = 10 τ: too short
     assert "state1" in w and "τ" in w
     assert warnings([1.0], [100 / TAU_FACTOR - 0.1]) == []
+
+
+@pytest.fixture(scope="module")
+def one_clip():
+    """One clip of 9 frames (8 transitions): long-run proposals reach lengths 2 .. 8."""
+    rng = np.random.default_rng(5)
+    segs = [np.cumsum(0.4 * rng.standard_normal((9, 2)), axis=0)]
+    kw = dict(alpha=st.DEFAULT_ALPHA, kappa=st.DEFAULT_KAPPA)
+    return segs, enumerate_statistics(segs, 2, THETA_PER_STATE, **kw)
+
+
+LONG_ONLY = dict(
+    gibbs=False,
+    **NO_LOCAL_MOVES,
+    long_moves=4,
+    num_temperatures=1,
+    num_sweeps=2000,
+    num_warmup=100,
+    seed=11,
+    theta0=THETA_PER_STATE,
+    sample_theta=False,
+)
+
+
+def test_long_run_proposals_alone_give_the_enumerated_posterior(one_clip, monkeypatch):
+    """The long-run move alone (intervals up to the whole clip) samples the labels' posterior
+    (θ fixed, against the sum over all 2^8 sequences); without its ``q(s_I) / q(c)`` it does
+    not (negative control: the same check fails).
+    """
+    segs, exact = one_clip
+    prob = st.states_problem(segs, 2, share_hyperparameters=False)
+    assert z_scores(exact, ss.sample_states(prob, **LONG_ONLY)).max() < 4.5
+
+    def uncorrected(self, c):
+        return 0.0 if np.count_nonzero(np.diff(c)) <= 1 else -np.inf
+
+    monkeypatch.setattr(ss.SamplerState, "_runs_log_q", uncorrected)
+    assert z_scores(exact, ss.sample_states(prob, **LONG_ONLY)).max() > 4.5

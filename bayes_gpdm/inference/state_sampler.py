@@ -41,6 +41,19 @@ The sampler (:func:`sample_states`): one sweep of several exact MCMC kernels, ea
      70-104 to 1,230 and lowered their R-hat from 1.02-1.07 to 1.00, for 1.5x the sweep time
      (57 against 38 ms): about 8x the ESS per second. It did not make the crawl's or the five
      walks' chains agree (R-hat 2-3 either way at 100-150 sweeps).
+   * *long-run proposal*: an interval of ``2 ..`` its whole segment, its length log-uniform
+     and chosen independently of ``s`` (:meth:`SamplerState._long_interval`), gets one
+     constant run (probability 1/2) or two runs ``k₁^j k₂^{m-j}`` (1/2); an independence
+     proposal on the interval, accepted with ``min(1, π(s') q(s_I) / (π(s) q(c)))``, and
+     rejected outright where ``s_I`` has three runs or more (``q(s_I) = 0``). It moves a run
+     of any length at once, which the block proposal (``≤ BLOCK_MAX``) and the boundary shift
+     (``≤ SHIFT_MAX`` a step, through configurations of low density) cannot. Opt-in
+     (``long_moves``, default 0): at K = 3, 4 chains, one per segment per sweep cost 1.1x
+     the sweep time (five walks 263 against 236 ms; crawl 203 against 198 ms) and let two
+     of four chains on the five walks find a gait-phase split shared by all five clips
+     (state fractions 0.46 / 0.54, mean log posterior 5182 against 5175-5183 for one state
+     holding about 90 % of the transitions), but the chains still did not mix between those
+     modes: the state fractions' R-hat rose from 1.6-2.0 to 2.3-4.0 at 80 sweeps.
 3. **θ | s, Z**: univariate slice sampling with stepping out and shrinkage (Neal 2003) on each
    log hyperparameter in turn (each state's in turn when per state), with a fixed initial width:
    no tuning, so the chain is one homogeneous Markov chain from the first sweep on and warm-up
@@ -110,7 +123,7 @@ BLOCK_UNIFORM = 0.1
 #: 2 replicas every chain reached the true labels within 35 sweeps, with 4 within 4.
 NUM_TEMPERATURES = 4
 #: The label moves whose acceptance is counted.
-MOVES = ("block", "flip", "shift", "filter")
+MOVES = ("block", "flip", "shift", "filter", "long")
 #: Initial width of the slice sampler's interval (log units of a hyperparameter).
 SLICE_WIDTH = 1.0
 #: Most stepping-out steps on each side, and most shrinkage steps, of one slice update.
@@ -368,6 +381,53 @@ class SamplerState:
         self.accepted["shift"][1] -= 1  # counted in _propose_labels
         self._propose_labels(s_new, 0.0, "shift")
 
+    def _long_interval(self) -> tuple[int, int]:
+        """An interval of ``2 ..`` its segment's length, chosen independently of ``s``: a start
+        ``u`` uniform over the transitions, a length ``m`` log-uniform (``⌊e^U⌋``, ``U`` uniform
+        on ``[log 2, log(L + 1))``, ``L`` the segment's length), cut at the segment's end.
+        """
+        u = int(self.rng.integers(self.p.num_transitions))
+        L = int(self.seg_end[u] - self.seg_start[u])
+        m = int(math.exp(self.rng.uniform(math.log(2), math.log(L + 1))))
+        return u, min(u + max(m, 2), int(self.seg_end[u]))
+
+    def _runs_log_q(self, c: np.ndarray) -> float:
+        """``log q(c)`` of the long-run proposal: a constant run with probability 1/2, two runs
+        ``k₁^j k₂^{m-j}`` with 1/2 (``j``, then ``k₁ ≠ k₂``, uniform); ``-inf`` for three runs or
+        more, which it never proposes.
+        """
+        K, m = self.p.num_states, c.size
+        runs = 1 + int(np.count_nonzero(np.diff(c)))
+        if runs == 1:
+            return math.log(0.5 / K)
+        if runs == 2:
+            return math.log(0.5 / ((m - 1) * K * (K - 1)))
+        return -math.inf
+
+    def long_move(self):
+        """A long-run proposal (module docstring): an interval of up to its whole segment
+        (:meth:`_long_interval`) gets one or two runs of labels; an independence proposal on
+        the interval, accepted with ``min(1, π(s') q(s_I) / (π(s) q(c)))``, so an interval whose
+        labels are three runs or more (``q(s_I) = 0``) is left as it is.
+        """
+        K = self.p.num_states
+        u, end = self._long_interval()
+        m = end - u
+        back = self._runs_log_q(self.s[u:end])
+        if m < 2 or back == -math.inf:
+            self.accepted["long"][1] += 1
+            return  # the reverse move is impossible: rejected, with no likelihood to compute
+        if self.rng.random() < 0.5:
+            c = np.full(m, self.rng.integers(K))
+        else:
+            j = int(self.rng.integers(1, m))
+            k1 = int(self.rng.integers(K))
+            k2 = (k1 + 1 + int(self.rng.integers(K - 1))) % K
+            c = np.concatenate([np.full(j, k1), np.full(m - j, k2)])
+        s_new = self.s.copy()
+        s_new[u:end] = c
+        self._propose_labels(s_new, back - self._runs_log_q(c), "long")
+
     def _moments_without(self, k: int, u: int, end: int):
         """State ``k``'s GP predictive at transitions ``u .. end - 1`` given its transitions
         outside them: ``(mean (m, d), var (m,))`` with the noise, or ``None`` when its Gram
@@ -602,6 +662,7 @@ def sample_states(
     block_moves: int | None = None,
     shift_moves: int | None = None,
     filter_moves: int | None = None,
+    long_moves: int = 0,
     num_temperatures: int = NUM_TEMPERATURES,
     powers: Sequence[float] | None = None,
 ) -> StatesResult:
@@ -628,6 +689,7 @@ def sample_states(
         shift_moves: boundary shifts per sweep (default ``max(1, T // 4)``).
         filter_moves: filtered block proposals per sweep (default
             :func:`default_filter_moves`).
+        long_moves: long-run proposals per sweep (default 0: opt-in, module docstring).
         num_temperatures: replicas of the parallel-tempering ladder (1: no tempering).
         powers: the ladder's likelihood powers ``1 = β_0 > β_1 > ... > 0`` (default
             :func:`temperature_ladder` of ``num_temperatures``).
@@ -668,6 +730,8 @@ def sample_states(
                     chain.shift_move()
                 for _ in range(filter_moves if K > 1 else 0):
                     chain.filter_move()
+                for _ in range(long_moves if K > 1 else 0):
+                    chain.long_move()
                 if sample_theta:
                     chain.theta_sweep()
             for r in range(i % 2, len(ladder) - 1, 2):  # swap neighbours, even and odd in turn

@@ -468,7 +468,8 @@ def _learned_states_rows(summary: Mapping) -> list[str]:
     states = ls.get("states") or []
     n, length = len(states), int(ls.get("draws_per_chain", 0))
     chains = int(ls.get("chains", 0))
-    acc = list((ls.get("acceptance") or {}).values())
+    # a move that made no proposal has no rate (NaN, None in summary.json)
+    acc = [a for a in (ls.get("acceptance") or {}).values() if a is not None and a == a]
     acc_txt = f"{num(min(acc), 2)}–{num(max(acc), 2)} (moves)" if acc else "n/a"
     sweep = (ls.get("sweep_ms") or {}).get("median")
     label = "learned states (Gibbs" + (f"; {sweep:.1f} ms per sweep)" if sweep else ")")
