@@ -17,6 +17,7 @@ from bayes_gpdm.metrics import (
     foot_skating,
     gaussian_log_density,
     latent_amplitude,
+    left_training_region,
     longest_run,
     mixture_log_density,
     one_step_log_density,
@@ -526,3 +527,53 @@ def test_quantile_bands_equal_numpys_nanpercentile_with_missing_draws():
     x[9, 5, 1] = np.inf  # one overflowed value: left out at that time only
     ref = np.nanpercentile(np.where(np.isfinite(x), x, np.nan), list(BAND_QUANTILES), axis=0)
     np.testing.assert_array_equal(quantile_bands(x), ref)
+
+
+def _brute_force_far(rollouts, clips, factor):
+    """Whether each rollout has a point farther than ``factor`` amplitudes from the clips'
+    polylines: every point against every piece, in plain numpy."""
+    frames = np.concatenate(clips)
+    limit = factor * np.sqrt(np.mean(np.sum((frames - frames.mean(0)) ** 2, axis=1)))
+    a = np.concatenate([c[:-1] if len(c) > 1 else c for c in clips])
+    b = np.concatenate([c[1:] if len(c) > 1 else c for c in clips])
+    p = rollouts.reshape(-1, 1, rollouts.shape[-1])
+    u = b - a
+    uu = np.sum(u * u, axis=1)
+    s = np.clip(np.sum((p - a) * u, axis=-1) / np.where(uu > 0, uu, 1.0), 0.0, 1.0)
+    d = np.sqrt(np.min(np.sum((p - a - s[..., None] * u) ** 2, axis=-1), axis=1))
+    return (d.reshape(rollouts.shape[:-1]) > limit).any(axis=-1)
+
+
+@pytest.mark.parametrize("dim", [2, 5])
+def test_left_training_region_equals_every_point_against_every_piece(dim):
+    """The bounds that decide most points leave the answer of the exact distances unchanged:
+    rollouts inside, far outside, and wandering about the limit (some of them past it),
+    against three clips, one of a single frame."""
+    rng = np.random.default_rng(dim)
+    clips = [np.cumsum(3 * rng.normal(size=(n, dim)), axis=0) for n in (14, 9, 1)]
+    frames = np.concatenate(clips)
+    amp = np.sqrt(np.mean(np.sum((frames - frames.mean(0)) ** 2, axis=1)))
+    factor = 1.0
+    near = frames[rng.integers(len(frames), size=(40, 80))]  # rollouts through the frames
+    wander = near + rng.normal(size=near.shape) * rng.uniform(0.0, 0.6, (40, 1, 1)) * amp
+    out = frames.mean(0) + rng.normal(size=(8, 80, dim)) * 20 * amp
+    rollouts = np.concatenate([near, wander, out])
+    want = _brute_force_far(rollouts, clips, factor)
+    assert 0 < want.sum() < len(want)  # some of each
+    assert want[40:80].sum() >= 4 and not want[40:80].all()  # the wandering ones split
+    np.testing.assert_array_equal(left_training_region(rollouts, clips, factor), want)
+
+
+def test_left_training_region_measures_to_the_pieces_not_the_frames():
+    """A point beside the middle of a long piece: 15 from it, 18.0 from its nearest frame, with
+    the limit (one amplitude) at 16.3: inside, where the frames alone would call it far; at 17
+    from the piece it is outside."""
+    clips = [np.array([[-10.0, 0.0], [10.0, 0.0]]), np.array([[0.0, 30.0]])]
+    assert latent_amplitude(np.concatenate(clips)) == pytest.approx(np.sqrt(800 / 3))
+    rollouts = np.array([[[0.0, -15.0], [0.0, 0.0]], [[0.0, -17.0], [0.0, 0.0]]])
+    np.testing.assert_array_equal(left_training_region(rollouts, clips, 1.0), [False, True])
+    import warnings
+
+    with warnings.catch_warnings():  # a point past float64's squares: far, without a warning
+        warnings.simplefilter("error")
+        assert left_training_region(np.array([[0.0, 0.0], [1e200, -1e200]]), clips, 1.0)

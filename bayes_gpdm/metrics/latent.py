@@ -22,6 +22,11 @@ from ..errors import BayesGPDMError
 #: 1,024 points and 2.5 s in blocks of 2,048 (a cap of 2^19 elements per coordinate array, the
 #: rule before, gave those 2,048); at d = 3, 0.14 s at 1,024 (measured on 2 loaded cores).
 _MAX_BLOCK = 1 << 20
+#: About how many training frames give :func:`left_training_region` its upper bound on a
+#: point's distance to the curve (every ``len // this``-th frame): with all 185 of the five
+#: walks' frames the bound cost 1.5 s on 1.2 million points of d = 10, with 32 0.66 s, and
+#: the points it leaves undecided stay few (measured on 2 cores).
+_BOUND_FRAMES = 32
 
 
 def _as_points(x, name: str, *, batch: bool) -> np.ndarray:
@@ -214,6 +219,21 @@ def distance_to_training_curve(rollout: np.ndarray, training_segments: Sequence[
     }
 
 
+def _nearest_frame_distance(points: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """``(n,)`` distance of each point to its nearest frame, by ``||p||² - 2 p·v + ||v||²``
+    (matrix products over blocks of points; centred inputs keep the expansion's rounding at
+    ``ε ||p||²``): an upper bound in :func:`left_training_region`, never an answer by itself.
+    """
+    vv = np.sum(frames * frames, axis=1)
+    out = np.empty(len(points))
+    block = max(1, (1 << 22) // max(1, len(frames)))
+    for i in range(0, len(points), block):
+        p = points[i : i + block]
+        d2 = np.sum(p * p, axis=1)[:, None] - 2.0 * (p @ frames.T) + vv
+        out[i : i + block] = np.sqrt(np.maximum(np.min(d2, axis=1), 0.0))
+    return out
+
+
 def left_training_region(rollouts, training_segments: Sequence[np.ndarray], factor: float):
     """Whether each rollout leaves the region of the training data (a *diverged* trajectory).
 
@@ -241,9 +261,34 @@ def left_training_region(rollouts, training_segments: Sequence[np.ndarray], fact
         raise BayesGPDMError(f"factor must be > 0, got {factor}")
     rollouts = _as_points(rollouts, "rollouts", batch=True)
     segs = _as_segments(training_segments)
-    reference = latent_amplitude(np.concatenate(segs, axis=0))
+    if rollouts.shape[-1] != segs[0].shape[1]:
+        raise BayesGPDMError(
+            f"rollout latent_dim {rollouts.shape[-1]} != training latent_dim {segs[0].shape[1]}"
+        )
+    frames = np.concatenate(segs, axis=0)
+    limit = factor * latent_amplitude(frames)
     finite = np.isfinite(rollouts).all(axis=(-2, -1))
     safe = np.where(np.isfinite(rollouts), rollouts, 0.0)
-    far = distance_to_training_curve(safe, segs)["max"] > factor * reference
-    out = ~finite | np.asarray(far)
+    # most points are decided by two bounds on their distance d to the curve, so that only
+    # the rest need the exact point-to-segment distance (the same answer, 6-10x faster on a
+    # predictive's million points): d <= the distance to the nearest of some training frames
+    # (every frame lies on the curve), and d >= ||p - c|| - R, with c the frames' centroid
+    # and R the largest ||frame - c|| (the curve lies in that ball, which is convex); a
+    # relative margin keeps rounding at the limit out of the bounds' decisions
+    flat = safe.reshape(-1, safe.shape[-1])
+    centre = frames.mean(axis=0)
+    radius = float(np.sqrt(np.max(np.sum((frames - centre) ** 2, axis=1))))
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverged point: inf, decided below
+        lower = np.sqrt(np.sum((flat - centre) ** 2, axis=1)) - radius
+        sub = (frames - centre)[:: max(1, len(frames) // _BOUND_FRAMES)]
+        upper = _nearest_frame_distance(flat - centre, sub)
+    beyond = (lower > limit * (1 + 1e-9)).reshape(safe.shape[:-1])  # certainly farther
+    open_ = ~beyond & ~(upper < limit * (1 - 1e-9)).reshape(beyond.shape)  # neither decides
+    open_ &= ~beyond.any(axis=-1, keepdims=True)  # a rollout already known to have left
+    if np.any(open_):
+        exact = np.zeros(beyond.shape)
+        exact[open_] = point_to_segments_distance(safe[open_], *_polyline_segments(segs))
+        beyond |= exact > limit
+    far = beyond.any(axis=-1)
+    out = ~finite | far
     return out.item() if out.ndim == 0 else out
