@@ -337,14 +337,21 @@ class SamplerState:
         elif r < BLOCK_UNIFORM + 0.5 * (1 - BLOCK_UNIFORM):
             c = np.full(m, self.rng.integers(K))
         else:
-            j = int(self.rng.integers(1, m))
-            k1 = int(self.rng.integers(K))
-            k2 = (k1 + 1 + int(self.rng.integers(K - 1))) % K
-            c = np.concatenate([np.full(j, k1), np.full(m - j, k2)])
+            c = self._two_runs(m)
         s_new = self.s.copy()
         s_new[u:end] = c
         log_q_ratio = self._block_log_q(self.s[u:end]) - self._block_log_q(c)
         self._propose_labels(s_new, log_q_ratio, "block")
+
+    def _two_runs(self, m: int) -> np.ndarray:
+        """``k₁^j k₂^{m-j}``: a split ``j`` uniform on ``1 .. m - 1``, then ``k₁`` uniform and
+        ``k₂ ≠ k₁`` uniform (probability ``1 / ((m - 1) K (K - 1))``).
+        """
+        K = self.p.num_states
+        j = int(self.rng.integers(1, m))
+        k1 = int(self.rng.integers(K))
+        k2 = (k1 + 1 + int(self.rng.integers(K - 1))) % K
+        return np.concatenate([np.full(j, k1), np.full(m - j, k2)])
 
     def flip_move(self):
         """Two labels exchanged on an interval: symmetric (the same interval and pair undo it)."""
@@ -417,13 +424,7 @@ class SamplerState:
         if m < 2 or back == -math.inf:
             self.accepted["long"][1] += 1
             return  # the reverse move is impossible: rejected, with no likelihood to compute
-        if self.rng.random() < 0.5:
-            c = np.full(m, self.rng.integers(K))
-        else:
-            j = int(self.rng.integers(1, m))
-            k1 = int(self.rng.integers(K))
-            k2 = (k1 + 1 + int(self.rng.integers(K - 1))) % K
-            c = np.concatenate([np.full(j, k1), np.full(m - j, k2)])
+        c = np.full(m, self.rng.integers(K)) if self.rng.random() < 0.5 else self._two_runs(m)
         s_new = self.s.copy()
         s_new[u:end] = c
         self._propose_labels(s_new, back - self._runs_log_q(c), "long")
