@@ -1166,8 +1166,8 @@ def hdf5_problem(path: str | os.PathLike) -> str | None:
 
 def set_aside_unreadable(path: str | os.PathLike) -> None:
     """Move an unreadable chain file (:func:`hdf5_problem`) to ``<path>.unreadable`` with a
-    :class:`ResumeWarning`, so that the run starts again: a seeded run started again is the
-    same Markov chain, so only the time of the lost steps is lost.
+    :class:`ResumeWarning`, so that every run stored in it starts again: a seeded run started
+    again is the same Markov chain, so only the time of the file's runs is lost.
     """
     problem = hdf5_problem(path)
     if problem is None:
@@ -1176,8 +1176,8 @@ def set_aside_unreadable(path: str | os.PathLike) -> None:
     os.replace(path, aside)
     warnings.warn(
         f"{os.fspath(path)}: the stored chains cannot be read back ({problem}), probably because "
-        f"a process was killed while writing them; moved to {aside}, sampling starts again "
-        "from the seed (the same chains, the lost steps' time again)",
+        f"a process was killed while writing them; moved to {aside}, and every run stored in "
+        "it starts again from its seed (the same chains, computed again)",
         ResumeWarning,
         stacklevel=3,
     )
