@@ -49,6 +49,14 @@ def _as_segments(training) -> list[np.ndarray]:
     return segs
 
 
+def _check_latent_dim(rollouts: np.ndarray, segs: list[np.ndarray]) -> None:
+    """Rollouts and training clips in the same latent space, or a clear error."""
+    if rollouts.shape[-1] != segs[0].shape[1]:
+        raise BayesGPDMError(
+            f"rollout latent_dim {rollouts.shape[-1]} != training latent_dim {segs[0].shape[1]}"
+        )
+
+
 def latent_amplitude(points: np.ndarray) -> np.ndarray:
     """RMS distance of points to their mean: ``sqrt(tr Cov)`` with the population covariance.
 
@@ -96,10 +104,7 @@ def cycle_persistence(rollout: np.ndarray, training, *, window: int = 200):
     """
     rollout = _as_points(rollout, "rollout", batch=True)
     segs = _as_segments(training)
-    if rollout.shape[-1] != segs[0].shape[1]:
-        raise BayesGPDMError(
-            f"rollout latent_dim {rollout.shape[-1]} != training latent_dim {segs[0].shape[1]}"
-        )
+    _check_latent_dim(rollout, segs)
     if int(window) < 2:
         raise BayesGPDMError(f"window must be >= 2 steps, got {window}")
     reference = latent_amplitude(np.concatenate(segs, axis=0))
@@ -199,10 +204,7 @@ def distance_to_training_curve(rollout: np.ndarray, training_segments: Sequence[
     """
     rollout = _as_points(rollout, "rollout", batch=True)
     segs = _as_segments(training_segments)
-    if rollout.shape[-1] != segs[0].shape[1]:
-        raise BayesGPDMError(
-            f"rollout latent_dim {rollout.shape[-1]} != training latent_dim {segs[0].shape[1]}"
-        )
+    _check_latent_dim(rollout, segs)
     starts, ends = _polyline_segments(segs)
     flat = rollout.reshape(-1, rollout.shape[-1])
     d = point_to_segments_distance(flat, starts, ends).reshape(rollout.shape[:-1])
@@ -261,10 +263,7 @@ def left_training_region(rollouts, training_segments: Sequence[np.ndarray], fact
         raise BayesGPDMError(f"factor must be > 0, got {factor}")
     rollouts = _as_points(rollouts, "rollouts", batch=True)
     segs = _as_segments(training_segments)
-    if rollouts.shape[-1] != segs[0].shape[1]:
-        raise BayesGPDMError(
-            f"rollout latent_dim {rollouts.shape[-1]} != training latent_dim {segs[0].shape[1]}"
-        )
+    _check_latent_dim(rollouts, segs)
     frames = np.concatenate(segs, axis=0)
     limit = factor * latent_amplitude(frames)
     finite = np.isfinite(rollouts).all(axis=(-2, -1))
@@ -275,13 +274,14 @@ def left_training_region(rollouts, training_segments: Sequence[np.ndarray], fact
     # (every frame lies on the curve), and d >= ||p - c|| - R, with c the frames' centroid
     # and R the largest ||frame - c|| (the curve lies in that ball, which is convex); a
     # relative margin keeps rounding at the limit out of the bounds' decisions
-    flat = safe.reshape(-1, safe.shape[-1])
     centre = frames.mean(axis=0)
-    radius = float(np.sqrt(np.max(np.sum((frames - centre) ** 2, axis=1))))
+    frames_c = frames - centre
+    radius = float(np.sqrt(np.max(np.sum(frames_c**2, axis=1))))
     with np.errstate(over="ignore", invalid="ignore"):  # a diverged point: inf, decided below
-        lower = np.sqrt(np.sum((flat - centre) ** 2, axis=1)) - radius
-        sub = (frames - centre)[:: max(1, len(frames) // _BOUND_FRAMES)]
-        upper = _nearest_frame_distance(flat - centre, sub)
+        flat_c = safe.reshape(-1, safe.shape[-1]) - centre
+        lower = np.sqrt(np.sum(flat_c**2, axis=1)) - radius
+        sub = frames_c[:: max(1, len(frames) // _BOUND_FRAMES)]
+        upper = _nearest_frame_distance(flat_c, sub)
     beyond = (lower > limit * (1 + 1e-9)).reshape(safe.shape[:-1])  # certainly farther
     open_ = ~beyond & ~(upper < limit * (1 - 1e-9)).reshape(beyond.shape)  # neither decides
     open_ &= ~beyond.any(axis=-1, keepdims=True)  # a rollout already known to have left
