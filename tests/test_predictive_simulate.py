@@ -1,5 +1,7 @@
 """Posterior predictive trajectories against dense joint Gaussians and the tested rollouts."""
 
+import importlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -168,6 +170,34 @@ def test_draws_do_not_depend_on_chunking_and_mean_needs_no_key():
     assert np.isfinite(m.latents).all()
     with pytest.raises(bayes_gpdm.errors.BayesGPDMError, match="key"):
         rollouts_over_draws(draws, data, Z[0], 15, kind="simulate")
+
+
+@pytest.mark.parametrize("method", ["pathwise", "exact"])
+def test_function_and_full_process_draws_share_one_compiled_program(method):
+    """process_noise is traced: the paths without and with the noise come from one compiled
+    batch (a second compilation per model cost ~1.4 s of every report), and they are still
+    different processes: with the noise a path leaves the noiseless one, and a one-step
+    simulation's spread about the function draw is the noise sd."""
+    sim = importlib.import_module("bayes_gpdm.predictive.simulate")
+
+    Z = circle(20, 0.02, 0)
+    data = transition_set([(Z[:-1], Z[1:])])
+    draws = {k: np.full(4, v) for k, v in THETA.items()}
+    run = dict(kind="simulate", key=jax.random.key(7), method=method, chunk=4)
+    before = sim._batch._cache_size()
+    fn = rollouts_over_draws(draws, data, Z[0], 12, process_noise=False, **run)
+    after_first = sim._batch._cache_size()
+    full = rollouts_over_draws(draws, data, Z[0], 12, process_noise=True, **run)
+    assert sim._batch._cache_size() == after_first <= before + 1
+    assert not np.allclose(fn.latents[:, 1:], full.latents[:, 1:])
+    np.testing.assert_array_equal(fn.latents[:, 0], full.latents[:, 0])
+    # the first step: the same function value, plus the noise sd times a standard normal
+    many = {k: np.full(400, v) for k, v in THETA.items()}
+    run["chunk"] = 400
+    f1 = rollouts_over_draws(many, data, Z[0], 2, process_noise=False, **run).latents[:, 1]
+    s1 = rollouts_over_draws(many, data, Z[0], 2, process_noise=True, **run).latents[:, 1]
+    sd = np.exp(0.5 * THETA["log_noise_variance"])
+    assert np.std((s1 - f1) / sd) == pytest.approx(1.0, abs=0.06)
 
 
 def test_switched_rollouts_over_draws_match_one_draw_at_a_time():

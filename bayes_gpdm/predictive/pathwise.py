@@ -169,7 +169,7 @@ def simulate_pathwise(
     classify: Callable | None = None,
     classifier_params: Any = None,
     difference: bool = False,
-    process_noise: bool = True,
+    process_noise: bool | jax.Array = True,
     num_frequencies: int = NUM_FREQUENCIES,
     jitter: float = DEFAULT_JITTER,
 ) -> tuple[jax.Array, jax.Array]:
@@ -177,7 +177,8 @@ def simulate_pathwise(
 
     The same process as :func:`~bayes_gpdm.predictive.simulate.simulate`,
     ``z_{t+1} = f_{s_t}(z_t) + ε_t``, with ``f`` one posterior function draw (module docstring)
-    instead of values conditioned one by one.
+    instead of values conditioned one by one. ``process_noise`` may be a traced boolean, so
+    that one compiled program draws paths with and without the noise.
 
     Returns:
         ``(latents (num_steps, latent_dim), states (num_steps,))``.
@@ -190,8 +191,7 @@ def simulate_pathwise(
     def step(z, eta):
         s = state_of(classify, classifier_params, z, data.num_states)
         nxt = next_point(z, function_value(theta_s, draw, data, z, s), difference)
-        if process_noise:
-            nxt = nxt + sd[s] * eta
+        nxt = nxt + jnp.where(process_noise, sd[s], 0.0) * eta  # a bool, or traced
         return nxt, (nxt, s)
 
     z0 = jnp.asarray(z0, jnp.float64)

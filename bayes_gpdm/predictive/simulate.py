@@ -235,7 +235,7 @@ def simulate(
     classify: Callable | None = None,
     classifier_params: Any = None,
     difference: bool = False,
-    process_noise: bool = True,
+    process_noise: bool | jax.Array = True,
     nugget: float = NUGGET,
     jitter: float = DEFAULT_JITTER,
 ) -> tuple[jax.Array, jax.Array]:
@@ -254,7 +254,8 @@ def simulate(
         classify: state scores ``(params, z) -> (num_states,)`` (switched).
         classifier_params: its parameters.
         difference: difference targets.
-        process_noise: add ``ε_t``.
+        process_noise: add ``ε_t`` (a bool, or a traced boolean: one compiled program for
+            both).
         nugget: relative nugget of drawn values.
         jitter: training jitter.
 
@@ -274,8 +275,7 @@ def simulate(
         s = state_of(classify, classifier_params, z, data.num_states)
         f, buf = _draw_value(theta_s, buf, z, s, xi, nugget)
         nxt = next_point(z, f, difference)
-        if process_noise:
-            nxt = nxt + sd[s] * eta
+        nxt = nxt + jnp.where(process_noise, sd[s], 0.0) * eta  # a bool, or traced
         return (nxt, buf), (nxt, s)
 
     z0 = jnp.asarray(z0, jnp.float64)
@@ -291,9 +291,10 @@ METHODS = ("pathwise", "exact")
 
 
 class _Options(NamedTuple):
-    """Static options of one compiled batch (hashable)."""
+    """Static options of one compiled batch (hashable). Whether to add the process noise is
+    an argument instead (traced): function draws and full-process draws share one program.
+    """
 
-    process_noise: bool
     nugget: float
     jitter: float
     method: str
@@ -310,6 +311,7 @@ def _batch(
     data,
     z0,
     classifier_params,
+    process_noise,
     *,
     num_steps,
     classify,
@@ -325,7 +327,7 @@ def _batch(
         common["jitter"] = opts.jitter
         if kind == "mean":
             return mean_rollout(th, data, z0, num_steps, **common)
-        common["process_noise"] = opts.process_noise
+        common["process_noise"] = process_noise
         if opts.method == "pathwise":
             common["num_frequencies"] = opts.num_frequencies
             return simulate_pathwise(key, th, data, z0, num_steps, **common)
@@ -422,7 +424,7 @@ def rollouts_over_draws(
     # mean rollouts use no randomness: any fixed key stands in for the unused argument
     base = key if key is not None else jax.random.key(0)
     keys = jax.vmap(lambda m: jax.random.fold_in(base, m))(jnp.arange(M))
-    opts = _Options(bool(process_noise), float(nugget), float(jitter), method, int(num_frequencies))
+    opts = _Options(float(nugget), float(jitter), method, int(num_frequencies))
     lat, sts = [], []
     if chunk is None and kind == "simulate" and method == "pathwise":
         # equal batches of at most PATHWISE_CHUNK draws: 200 draws run as 4 x 50, not 4 x 64
@@ -447,6 +449,7 @@ def rollouts_over_draws(
             data,
             jnp.asarray(z0, jnp.float64),
             cp,
+            jnp.asarray(bool(process_noise)),
             num_steps=int(num_steps),
             classify=classify,
             batched_classifier=bool(batched_classifier),
