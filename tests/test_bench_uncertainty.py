@@ -122,6 +122,53 @@ def test_one_step_component_ignores_parked_rows():
     assert float(v) == pytest.approx(v_ref, rel=1e-8) and float(v2) == pytest.approx(v_ref)
 
 
+def test_held_out_one_step_of_the_switched_model_is_the_mixture_over_states():
+    """An unlabelled held-out transition: one component per state and θ draw, each the dense
+    GP predictive of that state's rows, weighed by the classifier's ``predict_proba`` (the
+    report's held-out density), not only the argmax state's."""
+    from types import SimpleNamespace
+
+    from scipy.special import logsumexp
+
+    from bayes_gpdm.switching.classifier import fit_classifier
+
+    rng = np.random.default_rng(12)
+    X = rng.normal(size=(16, 2))
+    Y = X + 0.1 * rng.normal(size=X.shape)
+    st = (X[:, 0] > 0).astype(np.int32)
+    clf = fit_classifier(X, st, 2)
+    z0s = np.array([[-1.0, 0.2], [0.05, -0.3], [1.2, 0.4]])  # one near the boundary
+    ys = z0s + 0.1 * rng.normal(size=z0s.shape)
+    draws = {k: v + 0.1 * rng.normal(size=2) for k, v in THETA.items()}  # M = 2 draws
+    n, M = len(z0s), 2
+    thk = U._theta_rows(draws, np.broadcast_to(np.arange(M), (n, M)), 2)
+    keys = jax.random.split(jax.random.key(0), (n, M))
+    args = (keys, thk, *map(jnp.asarray, (X, Y, st, z0s, ys)))
+    run = dict(horizon=1, num_states=2, batched_rows=False)
+    mean, var, logw = U._one_step_state_mixture(
+        SimpleNamespace(classifier=clf.params), args, run, z0s, 2
+    )
+    assert mean.shape == (n, 2 * M, 2) and var.shape == logw.shape == (n, 2 * M)
+    probs = clf.predict_proba(z0s)
+    assert 0.05 < probs[1, 0] < 0.95  # the boundary point's mixture has both states
+    ll = np.empty((n, 2 * M))
+    for j in range(n):
+        for s in range(2):
+            for m in range(M):
+                theta = {k: v[m] for k, v in draws.items()}
+                Xa, Ya = np.vstack([X, z0s[j]]), np.vstack([Y, ys[j]])
+                mu, v = _dense_conditional(Xa, Ya, np.append(st, s), len(X), theta)
+                c = s * M + m
+                np.testing.assert_allclose(mean[j, c], mu, rtol=1e-7, atol=1e-10)
+                assert var[j, c] == pytest.approx(v, rel=1e-7)
+                assert logw[j, c] == pytest.approx(np.log(probs[j, s]), abs=1e-6)
+                ll[j, c] = scipy.stats.multivariate_normal(mu, v * np.eye(2)).logpdf(ys[j])
+    # the mixture's density: Σ_s p_s · mean over draws of N(y; μ, σ² I)
+    sc = U.mixture_scores(ys, mean, var, logw, ensemble_size=8, rng=rng)
+    ref = logsumexp(ll + np.log(np.repeat(probs, M, axis=1) / M), axis=1)
+    np.testing.assert_allclose(-sc.nlpd, ref, rtol=1e-9)
+
+
 # ------------------------------------------------------------------------------ random streams
 
 

@@ -4,7 +4,8 @@ r"""Uncertainty benchmark: sampler calibration, predictive calibration, held-out
 [--baseline FILE] [--write-baseline FILE] [--seed N]`` writes one JSON record and exits with 1
 when a gate fails (CI turns red), 0 otherwise. Both models run in every part: the
 **unswitched** GPDM (one GP) and the **switched** GPDM (one GP per contact state with a shared
-θ, the states chosen by the GP classifier's argmax).
+θ; a rollout's state is the GP classifier's argmax, and a held-out one-step prediction is the
+mixture over the states weighed by the classifier's probabilities).
 
 1. **Simulation-based calibration** (Talts et al. 2018) of the emcee samplers, the design of
    ``tests/test_sbc.py`` parameterised by size: for ``r = 1..R`` draw
@@ -99,9 +100,13 @@ named stream of :class:`~bayes_gpdm.experiment.streams.Streams` (``--seed``): ``
 ``bench/simulated`` and ``bench/simulated/emcee`` (model, replicate), and ``bench/heldout``
 (model; JAX keys model and horizon).
 
+The switched model's held-out one-step predictive integrates over the state of the (unlabelled)
+held-out frame: ``Σ_s p(s | z_t) p(z_{t+1} | z_t, s)`` with the classifier's averaged
+predictive probabilities, as the report's held-out density; its ``k``-step paths follow the
+rollout rule (the mean-logit argmax at every step).
+
 Not covered: the classifier's hyperparameter posterior (the switched model uses one
-classifier; its uncertainty about the state is not integrated over) and NUTS (its compilation
-per SBC replicate does not fit the CI budget).
+classifier) and NUTS (its compilation per SBC replicate does not fit the CI budget).
 """
 
 from __future__ import annotations
@@ -871,13 +876,19 @@ def run_heldout(
             n = z0s.shape[0]
             thk = _theta_rows(walk.draws[model], np.broadcast_to(idx[draw_of], (n, M * per)), S)
             keys = jax.random.split(streams.key("bench/heldout", mi, h), (n, M * per))
-            mk, vk, _ = _components_batch(
-                keys, thk, X, Y, st, jnp.asarray(z0s), jnp.asarray(ys), walk.classifier,
-                horizon=h, num_states=S, classify=_classify(model), batched_rows=False,
-            )  # fmt: skip
-            mk, vk = np.asarray(mk), np.asarray(vk)
+            run = dict(horizon=h, num_states=S, batched_rows=False)
+            args = (keys, thk, X, Y, st, jnp.asarray(z0s), jnp.asarray(ys))
             group = draw_of % MC_GROUPS  # disjoint groups of draws
-            res[f"h{h}"] = _heldout_scores(walk, ys, feet, mk, vk, group, settings, rng)
+            logw = None
+            if h == 1 and S > 1:  # every state, weighed by the classifier's probabilities
+                mk, vk, logw = _one_step_state_mixture(walk, args, run, z0s, S)
+                group = np.tile(group, S)
+            else:  # the rollout rule: the classifier's mean-logit argmax at every step
+                mk, vk, _ = _components_batch(
+                    *args, walk.classifier, classify=_classify(model), **run
+                )
+            mk, vk = np.asarray(mk), np.asarray(vk)
+            res[f"h{h}"] = _heldout_scores(walk, ys, feet, mk, vk, group, settings, rng, logw)
         log(
             f"held-out {model}: "
             + ", ".join(f"{h} CRPS {v['crps']:.4f} NLPD {v['nlpd']:.3f}" for h, v in res.items())
@@ -887,12 +898,46 @@ def run_heldout(
     return out
 
 
-def _heldout_scores(walk, ys, feet, mk, vk, group, settings, rng) -> dict:
-    """Scores of the full mixture and their Monte Carlo sd from disjoint groups of draws."""
+def _given_state(onehot, z):
+    """A "classifier" whose scores are ``onehot`` whatever ``z``: the state it names."""
+    return onehot
+
+
+def _one_step_state_mixture(walk: WalkModels, args, run, z0s, num_states: int):
+    """The switched model's one-step components for every state, and their log weights.
+
+    A held-out transition has no contact label, so its one-step predictive is the mixture
+    ``Σ_s p(s | z_t) p(z_{t+1} | z_t, s)`` over the states, weighed by the classifier's
+    averaged predictive probabilities
+    (:func:`~bayes_gpdm.switching.classifier.state_probabilities`), as the report's held-out
+    density (:mod:`~bayes_gpdm.experiment.score`). Returns ``(means (n, S·C, d), variances
+    (n, S·C), log weights (n, S·C))``, the ``C`` components of state ``s`` at ``s·C .. s·C +
+    C - 1``; a state of probability 0 gets weight ``-inf``.
+    """
+    from ..switching.classifier import state_probabilities
+
+    probs = np.asarray(state_probabilities(walk.classifier, jnp.asarray(z0s)))
+    means, variances = [], []
+    for s in range(num_states):
+        onehot = jnp.asarray(np.eye(num_states)[s])
+        mk, vk, _ = _components_batch(*args, onehot, classify=_given_state, **run)
+        means.append(np.asarray(mk))
+        variances.append(np.asarray(vk))
+    num_components = means[0].shape[1]
+    with np.errstate(divide="ignore"):
+        logw = np.repeat(np.log(probs), num_components, axis=1)
+    return np.concatenate(means, axis=1), np.concatenate(variances, axis=1), logw
+
+
+def _heldout_scores(walk, ys, feet, mk, vk, group, settings, rng, log_weights=None) -> dict:
+    """Scores of the full mixture (components weighed by ``log_weights``, ``(n, C)``; equal
+    when ``None``) and their Monte Carlo sd from disjoint groups of draws.
+    """
 
     def scores(sel):
+        lw = None if log_weights is None else log_weights[:, sel]
         sc = mixture_scores(
-            ys, mk[:, sel], vk[:, sel], None, ensemble_size=settings.ensemble_size, rng=rng
+            ys, mk[:, sel], vk[:, sel], lw, ensemble_size=settings.ensemble_size, rng=rng
         )
         fh = _foot_heights(walk, sc.samples)  # (E, n, feet)
         return (
