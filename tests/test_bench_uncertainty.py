@@ -141,11 +141,14 @@ def test_held_out_one_step_of_the_switched_model_is_the_mixture_over_states():
     ys = z0s + 0.1 * rng.normal(size=z0s.shape)
     draws = {k: v + 0.1 * rng.normal(size=2) for k, v in THETA.items()}  # M = 2 draws
     n, M = len(z0s), 2
-    thk = U._theta_rows(draws, np.broadcast_to(np.arange(M), (n, M)), 2)
+    # per (point, draw) leaves over the 2 states and the parking one
+    thk = {
+        k: jnp.broadcast_to(jnp.asarray(draws[k])[None, :, None], (n, M, 3)) for k in GPDM_PARAMS
+    }
     keys = jax.random.split(jax.random.key(0), (n, M))
     args = (keys, thk, *map(jnp.asarray, (X, Y, st, z0s, ys)))
     run = dict(horizon=1, num_states=2, batched_rows=False)
-    mean, var, logw = U._one_step_state_mixture(
+    mean, var, logw = U.one_step_state_mixture(
         SimpleNamespace(classifier=clf.params), args, run, z0s, 2
     )
     assert mean.shape == (n, 2 * M, 2) and var.shape == logw.shape == (n, 2 * M)

@@ -881,7 +881,7 @@ def run_heldout(
             group = draw_of % MC_GROUPS  # disjoint groups of draws
             logw = None
             if h == 1 and S > 1:  # every state, weighed by the classifier's probabilities
-                mk, vk, logw = _one_step_state_mixture(walk, args, run, z0s, S)
+                mk, vk, logw = one_step_state_mixture(walk, args, run, z0s, S)
                 group = np.tile(group, S)
             else:  # the rollout rule: the classifier's mean-logit argmax at every step
                 mk, vk, _ = _components_batch(
@@ -903,7 +903,7 @@ def _given_state(onehot, z):
     return onehot
 
 
-def _one_step_state_mixture(walk: WalkModels, args, run, z0s, num_states: int):
+def one_step_state_mixture(walk: WalkModels, args, run, z0s, num_states: int):
     """The switched model's one-step components for every state, and their log weights.
 
     A held-out transition has no contact label, so its one-step predictive is the mixture
