@@ -148,9 +148,7 @@ def test_held_out_one_step_of_the_switched_model_is_the_mixture_over_states():
     keys = jax.random.split(jax.random.key(0), (n, M))
     args = (keys, thk, *map(jnp.asarray, (X, Y, st, z0s, ys)))
     run = dict(horizon=1, num_states=2, batched_rows=False)
-    mean, var, logw = U.one_step_state_mixture(
-        SimpleNamespace(classifier=clf.params), args, run, z0s, 2
-    )
+    mean, var, logw = U.one_step_state_mixture(SimpleNamespace(classifier=clf.params), args, run)
     assert mean.shape == (n, 2 * M, 2) and var.shape == logw.shape == (n, 2 * M)
     probs = clf.predict_proba(z0s)
     assert 0.05 < probs[1, 0] < 0.95  # the boundary point's mixture has both states

@@ -881,7 +881,7 @@ def run_heldout(
             group = draw_of % MC_GROUPS  # disjoint groups of draws
             logw = None
             if h == 1 and S > 1:  # every state, weighed by the classifier's probabilities
-                mk, vk, logw = one_step_state_mixture(walk, args, run, z0s, S)
+                mk, vk, logw = one_step_state_mixture(walk, args, run)
                 group = np.tile(group, S)
             else:  # the rollout rule: the classifier's mean-logit argmax at every step
                 mk, vk, _ = _components_batch(
@@ -903,7 +903,7 @@ def _given_state(onehot, z):
     return onehot
 
 
-def one_step_state_mixture(walk: WalkModels, args, run, z0s, num_states: int):
+def one_step_state_mixture(walk: WalkModels, args, run):
     """The switched model's one-step components for every state, and their log weights.
 
     A held-out transition has no contact label, so its one-step predictive is the mixture
@@ -912,10 +912,13 @@ def one_step_state_mixture(walk: WalkModels, args, run, z0s, num_states: int):
     (:func:`~bayes_gpdm.switching.classifier.state_probabilities`), as the report's held-out
     density (:mod:`~bayes_gpdm.experiment.score`). Returns ``(means (n, S·C, d), variances
     (n, S·C), log weights (n, S·C))``, the ``C`` components of state ``s`` at ``s·C .. s·C +
-    C - 1``; a state of probability 0 gets weight ``-inf``.
+    C - 1``; a state of probability 0 gets weight ``-inf``. ``args``: the positional
+    arguments of :func:`_components_batch` before the classifier's (the starts ``z0s`` sixth),
+    ``run``: its keywords but ``classify`` (``num_states`` among them).
     """
     from ..switching.classifier import state_probabilities
 
+    z0s, num_states = args[5], run["num_states"]
     probs = np.asarray(state_probabilities(walk.classifier, jnp.asarray(z0s)))
     means, variances = [], []
     for s in range(num_states):
